@@ -1,0 +1,86 @@
+"""The JaxMARL ``MultiAgentEnv`` interface, without importing JaxMARL.
+
+Method names, signatures and auto-reset semantics are those of
+``jaxmarl.environments.multi_agent_env.MultiAgentEnv`` (JaxMARL 0.2), so JaxMARL's
+wrappers and training code accept our environments (tests/test_envs.py runs JaxMARL's
+``LogWrapper`` over them). We do not inherit from it because importing jaxmarl costs
+several seconds and prints to stdout on every start of the command-line tool.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class State:
+    done: jax.Array
+    step: jax.Array
+
+
+class Box:
+    """A continuous space with bounds, as ``jaxmarl.environments.spaces.Box``."""
+
+    def __init__(self, low, high, shape: tuple[int, ...], dtype=jnp.float32):
+        self.low, self.high, self.shape, self.dtype = low, high, shape, dtype
+
+    def sample(self, rng):
+        return jax.random.uniform(rng, self.shape, minval=self.low, maxval=self.high).astype(self.dtype)
+
+    def contains(self, x):
+        return jnp.logical_and(jnp.all(x >= self.low), jnp.all(x <= self.high))
+
+
+class MultiAgentEnv:
+    """Jittable multi-agent environment: pure ``reset`` and ``step`` over dicts per agent."""
+
+    agents: list[str]
+    observation_spaces: dict[str, Box]
+    action_spaces: dict[str, Box]
+
+    @property
+    def num_agents(self) -> int:
+        return len(self.agents)
+
+    def reset(self, key):
+        """key -> (obs {agent: [obs_dim]}, state)."""
+        raise NotImplementedError
+
+    @partial(jax.jit, static_argnums=(0,))
+    def step(self, key, state, actions, reset_state=None):
+        """Step, and reset where the episode ended: (obs, state, rewards, dones, infos)."""
+        key, key_reset = jax.random.split(key)
+        obs_st, states_st, rewards, dones, infos = self.step_env(key, state, actions)
+        if reset_state is None:
+            obs_re, states_re = self.reset(key_reset)
+        else:
+            states_re, obs_re = reset_state, self.get_obs(reset_state)
+        pick = lambda x, y: jax.lax.select(dones["__all__"], x, y)  # noqa: E731
+        states = jax.tree.map(pick, states_re, states_st)
+        obs = jax.tree.map(pick, obs_re, obs_st)
+        return obs, states, rewards, dones, infos
+
+    def step_env(self, key, state, actions):
+        """One transition without auto-reset."""
+        raise NotImplementedError
+
+    def get_obs(self, state):
+        raise NotImplementedError
+
+    def observation_space(self, agent: str) -> Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> Box:
+        return self.action_spaces[agent]
+
+    @property
+    def name(self) -> str:
+        return type(self).__name__
+
+    @property
+    def agent_classes(self) -> dict:
+        return {a: [a] for a in self.agents}

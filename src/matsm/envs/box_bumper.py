@@ -1,0 +1,55 @@
+"""Box bumper (the paper's appendix, Figure 5): reach the goal past a blocker.
+
+Agents "x" and "y", both large. Each observes ``[own position (2), own velocity (2),
+other's position (2), other's velocity (2)]``, positions absolute (they are not offset
+in segments: nothing else in the observation says where the wall is). Agent x's reward
+is minus its distance to the goal; y's is the negation. ``info["reached"]`` says whether
+x is within ``goal_radius`` of the goal.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from matsm.envs.config import BoxBumperConfig
+from matsm.envs.particle import ParticleEnv
+
+
+class BoxBumper(ParticleEnv):
+    obs_dim = 8
+    model_features = 8
+    offset_features = ()
+
+    def __init__(self, config: BoxBumperConfig = BoxBumperConfig()):
+        if config.start not in ("random", "above_wall"):
+            raise ValueError(f"unknown start {config.start!r}: use random or above_wall")
+        self.config = config
+        super().__init__(["x", "y"], (config.agent, config.agent), (config.wall,),
+                         config.arena, config.physics, config.max_steps)
+
+    def initial_positions(self, key):
+        low, high = self.free_space()
+        if self.config.start == "above_wall":
+            wall_top = self.config.wall.center[1] + self.config.wall.half[1]
+            low = low.at[:, 1].set(wall_top + self.config.agent.size)
+        return self.sample_free(key, low, high)
+
+    def get_obs(self, state):
+        pos, vel = state.p_pos, state.p_vel
+        own = jnp.concatenate([pos, vel, pos[::-1], vel[::-1]], axis=-1)
+        return {a: own[i] for i, a in enumerate(self.agents)}
+
+    def goal_distance(self, x_pos):
+        return jnp.linalg.norm(x_pos - jnp.asarray(self.config.goal), axis=-1)
+
+    def rewards(self, state):
+        dist = self.goal_distance(state.p_pos[0])
+        return {"x": -dist, "y": dist}
+
+    def info(self, state):
+        return {"reached": self.goal_distance(state.p_pos[0]) < self.config.goal_radius}
+
+
+def box_bumper(**overrides) -> BoxBumper:
+    return BoxBumper(BoxBumperConfig(**overrides))
+
