@@ -2,23 +2,41 @@
 
 from __future__ import annotations
 
-from matsm.envs.base import Box, MultiAgentEnv
-from matsm.envs.box_bumper import BoxBumper, box_bumper
-from matsm.envs.particle import ParticleEnv, ParticleState
-from matsm.envs.predator_prey import PredatorPrey, predator_prey, predator_prey_safe_zone
+import dataclasses
 
+from matsm.config import from_dict
+from matsm.envs.base import Box, MultiAgentEnv
+from matsm.envs.box_bumper import BoxBumper
+from matsm.envs.config import SAFE_ZONE, BoxBumperConfig, PredatorPreyConfig
+from matsm.envs.particle import ParticleEnv, ParticleState
+from matsm.envs.predator_prey import PredatorPrey
+
+# name -> (environment class, its default config)
 ENVS = {
-    "predator_prey": predator_prey,
-    "predator_prey_safe_zone": predator_prey_safe_zone,
-    "box_bumper": box_bumper,
+    "predator_prey": (PredatorPrey, PredatorPreyConfig()),
+    "predator_prey_safe_zone": (PredatorPrey, PredatorPreyConfig(safe_zone=SAFE_ZONE)),
+    "box_bumper": (BoxBumper, BoxBumperConfig()),
 }
 
 
-def make(name: str, **overrides) -> ParticleEnv:
-    """An environment by name; keyword arguments override fields of its config."""
+def check_name(name: str) -> None:
     if name not in ENVS:
         raise KeyError(f"unknown environment {name!r}; choose one of {', '.join(ENVS)}")
-    return ENVS[name](**overrides)
 
 
-__all__ = ["ENVS", "Box", "BoxBumper", "MultiAgentEnv", "ParticleEnv", "ParticleState", "PredatorPrey", "make"]
+def make(name: str, **overrides) -> ParticleEnv:
+    """An environment by name; keyword arguments override fields of its default config."""
+    check_name(name)
+    cls, default = ENVS[name]
+    return cls(dataclasses.replace(default, **overrides))
+
+
+def make_from_dict(name: str, config: dict) -> ParticleEnv:
+    """An environment from a config written by ``matsm.config.to_dict`` (dataset metadata)."""
+    check_name(name)
+    cls, default = ENVS[name]
+    return cls(from_dict(type(default), config, where=f"{name} config"))
+
+
+__all__ = ["ENVS", "Box", "BoxBumper", "MultiAgentEnv", "ParticleEnv", "ParticleState", "PredatorPrey",
+           "make", "make_from_dict"]

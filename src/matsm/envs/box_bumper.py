@@ -48,8 +48,3 @@ class BoxBumper(ParticleEnv):
 
     def info(self, state):
         return {"reached": self.goal_distance(state.p_pos[0]) < self.config.goal_radius}
-
-
-def box_bumper(**overrides) -> BoxBumper:
-    return BoxBumper(BoxBumperConfig(**overrides))
-

@@ -10,12 +10,10 @@ the prey is inside the safe zone.
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 
-from matsm.envs.config import SAFE_ZONE, PredatorPreyConfig
+from matsm.envs.config import PredatorPreyConfig
 from matsm.envs.particle import ParticleEnv
 from matsm.envs.physics import Rect
 
@@ -64,11 +62,3 @@ class PredatorPrey(ParticleEnv):
     def rewards(self, state):
         cost = self.predator_cost(state.p_pos[0], state.p_pos[1])
         return {"predator": -cost, "prey": cost}
-
-
-def predator_prey(**overrides) -> PredatorPrey:
-    return PredatorPrey(PredatorPreyConfig(**overrides))
-
-
-def predator_prey_safe_zone(**overrides) -> PredatorPrey:
-    return PredatorPrey(dataclasses.replace(PredatorPreyConfig(safe_zone=SAFE_ZONE), **overrides))

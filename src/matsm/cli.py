@@ -1,0 +1,135 @@
+"""The ``matsm`` command line: a thin layer over the library."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from matsm.config import ConfigError
+from matsm.data.dataset import DatasetError
+from matsm.envs import ENVS
+
+
+class UserError(Exception):
+    """A mistake in the command line: printed as one line, exit status 2."""
+
+
+def positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def cmd_collect(args) -> None:
+    from matsm.data import collect, save
+
+    started = time.perf_counter()
+    data = collect(args.env, args.episodes, args.steps, args.seed, progress=not args.quiet)
+    path = save(args.out, data)
+    print(f"wrote {path}: {data.episodes} episodes x {data.steps} steps x {len(data.agents)} agents "
+          f"({path.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - started:.1f} s")
+
+
+def cmd_plot(args) -> None:
+    from matsm.data import collect, load
+    from matsm.envs import make_from_dict
+    from matsm.plot import plot_data
+
+    if args.target in ENVS:
+        data = collect(args.target, args.episodes, 50, args.seed, progress=False)
+        title = f"{args.target}: {args.episodes} exploration episodes, seed {args.seed}"
+    elif Path(args.target).exists():
+        data = load(args.target)
+        title = f"{Path(args.target).name}: {data.meta['env']}, {data.episodes} episodes, seed {data.meta['seed']}"
+    else:
+        raise UserError(f"{args.target!r} is neither an environment ({', '.join(ENVS)}) nor a dataset file")
+    env = make_from_dict(data.meta["env"], data.meta["env_config"])
+    out = args.out or (Path(args.target).with_suffix(".png") if args.target not in ENVS else Path(f"{args.target}.png"))
+    print(f"wrote {plot_data(env, data.obs, title, out, shown=args.show)}")
+
+
+def cmd_info(args) -> None:
+    from matsm.data import load
+
+    data = load(args.dataset)
+    m = data.meta
+    print(f"{args.dataset}: {m['env']}, {data.episodes} episodes x {data.steps} steps, agents {', '.join(data.agents)}")
+    print(f"  policy {m['policy']}, seed {m['seed']}, matsm {m['matsm_version']}, schema {m['schema_version']}")
+    for i, agent in enumerate(data.agents):
+        print(f"  {agent}: mean reward per step {data.rewards[..., i].mean():+.4f}")
+
+
+def cmd_demo(args) -> None:
+    from matsm.data import collect, save
+    from matsm.envs import make_from_dict
+    from matsm.plot import plot_data
+
+    out = Path(args.out)
+    env_name = "predator_prey"
+    data = collect(env_name, args.episodes, 50, args.seed)
+    path = save(out / f"{env_name}.npz", data)
+    env = make_from_dict(env_name, data.meta["env_config"])
+    png = plot_data(env, data.obs, f"{env_name}: {args.episodes} exploration episodes, seed {args.seed}",
+                    out / f"{env_name}.png")
+    print(f"wrote {path} and {png}")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="matsm", description="Multi-agent model-based RL with Temporal Segment Models.")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    c = sub.add_parser("collect", help="collect an exploration dataset",
+                       description="Run the paper's exploration policy and write a dataset file (.npz).")
+    c.add_argument("env", choices=list(ENVS), metavar="ENV", help=f"one of: {', '.join(ENVS)}")
+    c.add_argument("--episodes", type=positive, default=30000, help="number of episodes (default: 30000, the paper's)")
+    c.add_argument("--steps", type=positive, default=50, help="steps per episode (default: 50)")
+    c.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    c.add_argument("--out", required=True, help="dataset file to write, e.g. data/predator_prey.npz")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(run=cmd_collect)
+
+    c = sub.add_parser("plot", help="draw an environment or a dataset to PNG",
+                       description="Draw the arena with sample trajectories (dots every 10 steps) and where "
+                                   "the agents went. TARGET is an environment name (fresh exploration "
+                                   "episodes) or a dataset file.")
+    c.add_argument("target", metavar="ENV|DATASET")
+    c.add_argument("--out", help="PNG to write (default: next to the dataset, or ENV.png)")
+    c.add_argument("--show", type=positive, default=4, help="episodes to draw (default: 4)")
+    c.add_argument("--episodes", type=positive, default=200, help="episodes to collect for an ENV (default: 200)")
+    c.add_argument("--seed", type=int, default=0, help="seed for an ENV (default: 0)")
+    c.set_defaults(run=cmd_plot)
+
+    c = sub.add_parser("info", help="describe a dataset file", description="Validate a dataset and summarize it.")
+    c.add_argument("dataset")
+    c.set_defaults(run=cmd_info)
+
+    c = sub.add_parser("demo", help="the main job on a small default",
+                       description="Collect a small predator-prey exploration dataset and draw it.")
+    c.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
+    c.add_argument("--episodes", type=positive, default=2000, help="episodes (default: 2000)")
+    c.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    c.set_defaults(run=cmd_demo)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        args.run(args)
+    except (UserError, DatasetError, ConfigError) as e:
+        print(f"matsm {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"matsm {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

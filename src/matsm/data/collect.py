@@ -1,0 +1,79 @@
+"""Collect exploration episodes: one compiled function per chunk of episodes.
+
+Episode ``i`` of seed ``s`` uses the key ``fold_in(PRNGKey(s), i)``, so a dataset does
+not depend on how it was chunked, and its first episodes are those of any larger
+dataset with the same seed.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import matsm
+from matsm.config import to_dict
+from matsm.data.dataset import SCHEMA_VERSION, Dataset
+from matsm.data.exploration import POLICIES, ExplorationPolicy
+from matsm.envs import make
+from matsm.envs.particle import ParticleEnv
+from matsm.progress import progress_bar
+
+
+def rollout(env: ParticleEnv, policy: ExplorationPolicy, key, steps: int):
+    """One episode: (obs [T + 1, A, D], actions [T, A, 2], rewards [T, A], dones [T, A])."""
+    k_reset, k_policy, k_run = jax.random.split(key, 3)
+    obs, state = env.reset(k_reset)
+    ps = policy.init(k_policy, env.num_agents)
+
+    def body(carry, k):
+        state, ps = carry
+        action, ps = policy.act(k, ps, state.p_pos[:env.num_agents])
+        obs, state, reward, done, _ = env.step_env(k, state, dict(zip(env.agents, action)))
+        return (state, ps), (stack(env, obs), action, stack(env, reward), stack(env, done))
+
+    _, (obs_t, actions, rewards, dones) = jax.lax.scan(body, (state, ps), jax.random.split(k_run, steps))
+    return jnp.concatenate([stack(env, obs)[None], obs_t]), actions, rewards, dones
+
+
+def stack(env, per_agent: dict) -> jax.Array:
+    return jnp.stack([per_agent[a] for a in env.agents])
+
+
+@partial(jax.jit, static_argnums=(0, 1, 3))
+def rollouts(env, policy, keys, steps):
+    return jax.vmap(lambda k: rollout(env, policy, k, steps))(keys)
+
+
+def collect(env_name: str, episodes: int, steps: int, seed: int, policy: ExplorationPolicy | None = None,
+            chunk: int = 8192, progress: bool = True, **env_overrides) -> Dataset:
+    """Exploration data for ``env_name``, episodes of exactly ``steps`` steps."""
+    if episodes < 1 or steps < 1:
+        raise ValueError(f"episodes and steps must be positive, got {episodes} and {steps}")
+    env = make(env_name, max_steps=steps, **env_overrides)
+    policy = policy or POLICIES[env_name]
+    root = jax.random.PRNGKey(seed)
+    size = min(chunk, episodes)
+    parts = []
+    with progress_bar(f"collecting {env_name}", total=episodes, unit="episodes", enabled=progress) as bar:
+        for start in range(0, episodes, size):
+            idx = jnp.arange(start, start + size)  # the last chunk runs full size; its tail is dropped
+            keys = jax.vmap(partial(jax.random.fold_in, root))(idx)
+            n = min(size, episodes - start)
+            parts.append(jax.tree.map(lambda x: np.asarray(x[:n]), rollouts(env, policy, keys, steps)))
+            bar.advance(n)
+    obs, actions, rewards, dones = (np.concatenate(p) for p in zip(*parts))
+    meta = {
+        "schema_version": SCHEMA_VERSION,
+        "matsm_version": matsm.__version__,
+        "env": env_name,
+        "env_config": to_dict(env.config),
+        "agents": env.agents,
+        "policy": {"name": "exploration", **to_dict(policy)},
+        "seed": seed,
+        "episodes": episodes,
+        "steps": steps,
+    }
+    return Dataset(obs=obs, actions=actions, rewards=rewards, dones=dones, meta=meta).validate()

@@ -1,0 +1,74 @@
+"""The paper's semi-random exploration policy (appendix), vectorized in JAX.
+
+Each agent pushes with a unit force in a random direction for ``push_steps`` steps,
+coasts on its inertia for ``coast_steps`` steps, then picks a new direction and repeats.
+Agents start at random points of that cycle so they do not turn in lockstep. With
+``toward_other > 0`` the new direction is the normalized sum of a uniformly random unit
+vector and ``toward_other`` times the unit vector to the other agent (box bumper: it
+makes the agents meet and collide more often).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@dataclass(frozen=True)
+class ExplorationPolicy:
+    push_steps: int = 5
+    coast_steps: int = 5
+    toward_other: float = 0.0
+    force: float = 1.0  # action magnitude while pushing, in [0, 1]
+
+    def __post_init__(self):
+        if self.push_steps < 1 or self.coast_steps < 0:
+            raise ValueError("push_steps must be >= 1 and coast_steps >= 0")
+        if not 0.0 <= self.force <= 1.0:
+            raise ValueError(f"force must lie in [0, 1], got {self.force}")
+
+    @property
+    def cycle(self) -> int:
+        return self.push_steps + self.coast_steps
+
+    def init(self, key, n_agents: int) -> PolicyState:
+        k_dir, k_phase = jax.random.split(key)
+        return PolicyState(direction=random_unit(k_dir, n_agents),
+                           phase=jax.random.randint(k_phase, (n_agents,), 0, self.cycle))
+
+    def act(self, key, ps: PolicyState, pos) -> tuple[jax.Array, PolicyState]:
+        """pos: [n_agents, 2] -> (actions [n_agents, 2], next policy state)."""
+        fresh = random_unit(key, pos.shape[0])
+        if self.toward_other:
+            to_other = pos[::-1] - pos  # two agents: each one's partner is the other
+            to_other = to_other / jnp.maximum(jnp.linalg.norm(to_other, axis=-1, keepdims=True), 1e-6)
+            fresh = fresh + self.toward_other * to_other
+            fresh = fresh / jnp.maximum(jnp.linalg.norm(fresh, axis=-1, keepdims=True), 1e-6)
+        direction = jnp.where((ps.phase == 0)[:, None], fresh, ps.direction)
+        pushing = (ps.phase < self.push_steps)[:, None]
+        action = jnp.where(pushing, self.force * direction, 0.0)
+        return action, PolicyState(direction=direction, phase=(ps.phase + 1) % self.cycle)
+
+
+def random_unit(key, n: int) -> jax.Array:
+    """n uniformly random 2-D unit vectors: [n, 2]."""
+    angle = jax.random.uniform(key, (n,), maxval=2 * jnp.pi)
+    return jnp.stack([jnp.cos(angle), jnp.sin(angle)], -1)
+
+
+@struct.dataclass
+class PolicyState:
+    direction: jax.Array  # [n_agents, 2] unit vectors
+    phase: jax.Array  # [n_agents] step within the push-coast cycle
+
+
+# The paper's settings per domain: plain for predator-prey, biased towards the other agent
+# in box bumper.
+POLICIES = {
+    "predator_prey": ExplorationPolicy(),
+    "predator_prey_safe_zone": ExplorationPolicy(),
+    "box_bumper": ExplorationPolicy(toward_other=1.0),
+}

@@ -1,0 +1,77 @@
+"""(past, future) segment windows for the Temporal Segment Models.
+
+A window starting at step t of an episode covers steps t .. t + 2H - 1: the past segment
+(X-, U-) is its first H steps and the future (X+, U+) the next H. A step is the
+environment's model features of obs_t followed by the action taken there, u_t. As in the
+paper's appendix, position features (``env.offset_features``) are offset by their value
+at the window's first step, so one model serves every place in the arena (and, in
+predator-prey, both agents); the vector to the wall is left as it is.
+
+Windows are per agent (``joint=False``: one window per episode, start and agent) or joint
+(``joint=True``: both agents' steps side by side, for the two-agent models). Batches are
+gathered by index arithmetic inside jit: no Python loop per sample.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from matsm.data.dataset import Dataset
+from matsm.envs import make_from_dict
+
+
+class Segments:
+    def __init__(self, data: Dataset, horizon: int, joint: bool = False, episodes=None):
+        """episodes: indices of the episodes to draw windows from (default: all)."""
+        if horizon < 1 or 2 * horizon > data.steps:
+            raise ValueError(f"segments of {horizon} steps need episodes of at least {2 * horizon} steps; "
+                             f"this dataset has {data.steps}")
+        env = make_from_dict(data.meta["env"], data.meta["env_config"])
+        self.horizon, self.joint = horizon, joint
+        self.offset = tuple(env.offset_features)
+        self.features = env.model_features
+        # steps: [E, T, A, features + 2]
+        self.steps = jnp.asarray(np.concatenate([data.obs[:, :-1, :, :self.features], data.actions], -1))
+        e = np.arange(data.episodes) if episodes is None else np.asarray(episodes)
+        s = np.arange(data.steps - 2 * horizon + 1)
+        a = np.zeros(1, int) if joint else np.arange(len(data.agents))
+        grid = np.stack(np.meshgrid(e, s, a, indexing="ij"), -1).reshape(-1, 3)
+        self.windows = jnp.asarray(grid, jnp.int32)  # [N, 3]: episode, start, agent
+
+    @property
+    def channels(self) -> int:
+        """Features per step (per agent): model features then the 2 action components."""
+        return self.features + 2
+
+    def __len__(self) -> int:
+        return self.windows.shape[0]
+
+    def order(self, seed: int) -> np.ndarray:
+        """A permutation of the windows, the same for the same seed."""
+        return np.random.default_rng(seed).permutation(len(self))
+
+    def epoch(self, batch_size: int, seed: int) -> jax.Array:
+        """Window indices [n_batches, batch_size] of one shuffled epoch (remainder dropped)."""
+        n = len(self) // batch_size
+        if n == 0:
+            raise ValueError(f"batch size {batch_size} exceeds the {len(self)} windows")
+        return jnp.asarray(self.order(seed)[: n * batch_size].reshape(n, batch_size))
+
+    def batch(self, idx):
+        """Windows idx [B] -> (past, future), each [B, H, C] (joint: [B, H, A, C])."""
+        return gather(self.steps, self.windows[idx], self.horizon, self.offset, self.joint)
+
+
+@partial(jax.jit, static_argnums=(2, 3, 4))
+def gather(steps, windows, horizon: int, offset: tuple[int, ...], joint: bool):
+    ep, t0, agent = windows[:, 0], windows[:, 1], windows[:, 2]
+    t = t0[:, None] + jnp.arange(2 * horizon)
+    seg = steps[ep[:, None], t] if joint else steps[ep[:, None], t, agent[:, None]]
+    if offset:
+        off = jnp.asarray(offset)
+        seg = seg.at[..., off].add(-seg[:, :1, ..., off])
+    return seg[:, :horizon], seg[:, horizon:]

@@ -1,0 +1,95 @@
+"""Figures in the style of the paper's Figure 3: the arena, its wall, safe zone and goal,
+and trajectories marked every 10 steps (the models' segment length)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Circle as CirclePatch  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+from matsm.envs.particle import ParticleEnv  # noqa: E402
+
+AGENT_COLORS = ("tab:blue", "tab:red")  # agent x (predator) blue, agent y (prey) red, as in the paper
+MARK_EVERY = 10
+
+
+def draw_arena(ax, env: ParticleEnv) -> None:
+    a = env.arena
+    ax.add_patch(Rectangle((-a, -a), 2 * a, 2 * a, fill=False, lw=1.5, color="black"))
+    for r in env.obstacles:
+        ax.add_patch(Rectangle((r.center[0] - r.half[0], r.center[1] - r.half[1]), 2 * r.half[0], 2 * r.half[1],
+                               color="0.35", zorder=2))
+    zone = getattr(env.config, "safe_zone", None)
+    if zone is not None:
+        ax.add_patch(Rectangle((zone.center[0] - zone.half[0], zone.center[1] - zone.half[1]),
+                               2 * zone.half[0], 2 * zone.half[1], color="tab:green", alpha=0.25, lw=0,
+                               label="safe zone"))
+    goal = getattr(env.config, "goal", None)
+    if goal is not None:
+        ax.add_patch(CirclePatch(goal, env.config.goal_radius, color="tab:green", alpha=0.5, label="goal"))
+    ax.set_xlim(-a * 1.12, a * 1.12)  # soft contacts let agents' centres sink a little into the sides
+    ax.set_ylim(-a * 1.12, a * 1.12)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def draw_trajectory(ax, xy: np.ndarray, color, radius: float, label: str | None = None, **line) -> None:
+    """xy: [T, 2]. The agent's body at the start, dots every MARK_EVERY steps."""
+    ax.plot(xy[:, 0], xy[:, 1], color=color, lw=1.2, label=label, **line)
+    ax.plot(xy[::MARK_EVERY, 0], xy[::MARK_EVERY, 1], "o", color=color, ms=3.5)
+    ax.add_patch(CirclePatch(xy[0], radius, color=color, alpha=0.35, zorder=3))
+
+
+def draw_episodes(ax, env: ParticleEnv, positions: np.ndarray) -> None:
+    """positions: [episodes, T, agents, 2]."""
+    draw_arena(ax, env)
+    for e, traj in enumerate(positions):
+        for i, agent in enumerate(env.agents):
+            draw_trajectory(ax, traj[:, i], AGENT_COLORS[i], env.scene.circles[i].size,
+                            label=agent if e == 0 else None, alpha=0.9)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=4, fontsize=8, frameon=False)
+
+
+def draw_occupancy(ax, env: ParticleEnv, positions: np.ndarray) -> None:
+    """A log-scale histogram of where all agents were, over all of positions [..., 2]."""
+    a = env.arena
+    h, xe, ye = np.histogram2d(positions[..., 0].ravel(), positions[..., 1].ravel(), bins=60,
+                               range=[[-a, a], [-a, a]])
+    ax.imshow(np.log1p(h.T), origin="lower", extent=(xe[0], xe[-1], ye[0], ye[-1]), cmap="viridis")
+    draw_arena(ax, env)
+    ax.set_title("where the agents were (log count)", fontsize=9)
+
+
+def save_figure(fig, out: str | os.PathLike) -> Path:
+    """Write a PNG atomically (temporary file, then rename) and close the figure."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".png", dir=out.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=130, bbox_inches="tight", format="png")
+        os.replace(tmp, out)
+    finally:
+        plt.close(fig)
+        Path(tmp).unlink(missing_ok=True)
+    return out
+
+
+def plot_data(env: ParticleEnv, obs: np.ndarray, title: str, out, shown: int = 4) -> Path:
+    """Sample episodes next to the occupancy of the whole dataset. obs: [E, T + 1, A, D]."""
+    positions = obs[..., :2]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(9.5, 4.8))
+    draw_episodes(left, env, positions[:shown])
+    left.set_title(f"{min(shown, len(obs))} episodes, dots every {MARK_EVERY} steps", fontsize=9)
+    draw_occupancy(right, env, positions)
+    fig.suptitle(title, fontsize=10)
+    return save_figure(fig, out)

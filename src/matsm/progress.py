@@ -1,0 +1,25 @@
+"""Progress bars for long work (rich), silent when disabled."""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+
+class Bar:
+    def __init__(self, progress: Progress, task):
+        self._progress, self._task = progress, task
+
+    def advance(self, n: float = 1, **fields) -> None:
+        """Move on by n; keyword fields show after the bar (e.g. loss terms)."""
+        info = "  ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in fields.items())
+        self._progress.update(self._task, advance=n, **({"info": info} if fields else {}))
+
+
+@contextmanager
+def progress_bar(description: str, total: float, unit: str = "", enabled: bool = True):
+    columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn(unit),
+               TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(), TextColumn("{task.fields[info]}")]
+    with Progress(*columns, disable=not enabled, transient=False) as progress:
+        yield Bar(progress, progress.add_task(description, total=total, info=""))

@@ -1,0 +1,170 @@
+"""Exploration policy, collection, dataset files and segment windows."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from matsm.data import DatasetError, ExplorationPolicy, Segments, collect, load, save
+from matsm.data import dataset as dataset_module
+
+
+@pytest.fixture(scope="module")
+def small():
+    return collect("predator_prey", 40, 30, seed=5, progress=False)
+
+
+def test_policy_pushes_five_steps_then_coasts_then_turns(small):
+    u = small.actions[:, :, 0]  # [E, T, 2], the predator
+    norm = np.linalg.norm(u, axis=-1)
+    assert set(np.round(np.unique(norm), 6)) <= {0.0, 1.0}
+    pushing = norm > 0.5
+    for e in range(small.episodes):
+        runs = np.diff(np.flatnonzero(np.diff(np.r_[0, pushing[e], 0])))[::2]  # lengths of push runs
+        assert np.all(runs[1:-1] == 5), runs  # interior runs are whole pushes
+        starts = np.flatnonzero(np.diff(np.r_[0, pushing[e]]) == 1)
+        starts = starts[1:] if pushing[e, 0] else starts  # the episode may begin mid-push
+        for s in starts:  # one direction per push
+            np.testing.assert_allclose(u[e, s:s + 5][pushing[e, s:s + 5]], np.broadcast_to(u[e, s], (int(pushing[e, s:s + 5].sum()), 2)))
+        assert np.all(np.diff(starts) % 10 == 0), "a push starts every 10 steps"
+
+
+def test_box_bumper_directions_lean_towards_the_other_agent():
+    def mean_cos(env_name, policy):
+        d = collect(env_name, 200, 50, seed=1, policy=policy, progress=False)
+        pos, u = d.obs[:, :-1, :, :2], d.actions
+        to_other = pos[:, :, ::-1] - pos
+        push = np.linalg.norm(u, axis=-1) > 0.5
+        cos = np.sum(u * to_other, -1) / (np.linalg.norm(to_other, axis=-1) + 1e-9)
+        return cos[push].mean()
+    assert mean_cos("box_bumper", None) > 0.5
+    assert abs(mean_cos("box_bumper", ExplorationPolicy())) < 0.1
+
+
+def test_same_seed_same_data_whatever_the_chunking(small):
+    again = collect("predator_prey", 40, 30, seed=5, chunk=7, progress=False)
+    for key in ("obs", "actions", "rewards", "dones"):
+        np.testing.assert_array_equal(getattr(small, key), getattr(again, key))
+    assert small.meta == again.meta
+    more = collect("predator_prey", 50, 30, seed=5, progress=False)
+    np.testing.assert_array_equal(more.obs[:40], small.obs)
+    other = collect("predator_prey", 40, 30, seed=6, progress=False)
+    assert not np.allclose(other.obs, small.obs)
+
+
+def test_collected_data_replays_in_the_environment(small):
+    """Stepping the env from a recorded state with the recorded actions gives the next obs."""
+    from matsm.envs import make_from_dict
+    env = make_from_dict("predator_prey", small.meta["env_config"])
+    e, t = 3, 12
+    pos, vel = small.obs[e, t, :, :2], small.obs[e, t, :, 2:4]
+    new_pos, new_vel = env.step_physics(jnp.asarray(pos), jnp.asarray(vel), jnp.asarray(small.actions[e, t]))
+    np.testing.assert_allclose(new_pos, small.obs[e, t + 1, :, :2], atol=1e-6)
+    np.testing.assert_allclose(new_vel, small.obs[e, t + 1, :, 2:4], atol=1e-6)
+    d = np.linalg.norm(small.obs[e, t + 1, 0, :2] - small.obs[e, t + 1, 1, :2])
+    np.testing.assert_allclose(small.rewards[e, t], [-d, d], rtol=1e-5)
+    assert small.dones[:, -1].all() and not small.dones[:, :-1].any()
+
+
+def test_dataset_round_trip_and_metadata(small, tmp_path):
+    path = save(tmp_path / "sub" / "d.npz", small)
+    back = load(path)
+    for key in ("obs", "actions", "rewards", "dones"):
+        np.testing.assert_array_equal(getattr(back, key), getattr(small, key))
+    assert back.meta == json.loads(json.dumps(small.meta))
+    assert back.meta["env"] == "predator_prey" and back.meta["seed"] == 5
+    assert back.meta["env_config"]["wall"]["half"] == [0.2, 0.5]
+    assert back.meta["policy"]["push_steps"] == 5
+    assert [p.name for p in path.parent.iterdir()] == ["d.npz"], "no temporary file left"
+
+
+def test_interrupted_write_leaves_nothing_that_looks_complete(small, tmp_path, monkeypatch):
+    target = tmp_path / "d.npz"
+    save(target, small)
+    before = target.read_bytes()
+
+    def dying_savez(f, **arrays):
+        f.write(b"PK\x03\x04 half a zip")
+        raise KeyboardInterrupt
+    monkeypatch.setattr(dataset_module.np, "savez", dying_savez)
+    with pytest.raises(KeyboardInterrupt):
+        save(target, small)
+    assert target.read_bytes() == before, "the old file is untouched"
+    assert [p.name for p in tmp_path.iterdir()] == ["d.npz"]
+    with pytest.raises(KeyboardInterrupt):
+        save(tmp_path / "new.npz", small)
+    assert not (tmp_path / "new.npz").exists()
+
+
+@pytest.mark.parametrize(("damage", "message"), [
+    (lambda d: d.obs.__setitem__((1, 2, 0, 3), np.nan), r"obs has 1 non-finite values, the first at index \(1, 2, 0, 3\)"),
+    (lambda d: setattr(d, "actions", d.actions[:, :-1]), "actions has shape"),
+    (lambda d: setattr(d, "rewards", d.rewards.astype(np.float64)), "rewards should be a float32 array"),
+    (lambda d: d.meta.__setitem__("schema_version", 99), "schema version 99"),
+    (lambda d: d.meta.pop("seed"), "metadata lacks seed"),
+])
+def test_loading_names_the_problem(small, tmp_path, damage, message):
+    import copy
+    bad = copy.deepcopy(small)
+    damage(bad)
+    path = tmp_path / "bad.npz"
+    arrays = {k: getattr(bad, k) for k in ("obs", "actions", "rewards", "dones")}
+    np.savez(path, meta=np.array(json.dumps(bad.meta)), **arrays)  # bypass save()'s own check
+    with pytest.raises(DatasetError, match=message):
+        load(path)
+
+
+def test_loading_junk_or_missing_files(tmp_path):
+    (tmp_path / "junk.npz").write_bytes(b"not a zip at all")
+    with pytest.raises(DatasetError, match="not a readable matsm dataset"):
+        load(tmp_path / "junk.npz")
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(DatasetError, match="missing obs"):
+        load(tmp_path / "other.npz")
+    with pytest.raises(DatasetError, match="no such file"):
+        load(tmp_path / "absent.npz")
+
+
+def naive_window(data, e, t0, agent, horizon, features=6):
+    """The definition, one sample at a time."""
+    steps = np.concatenate([data.obs[e, t0:t0 + 2 * horizon, agent, :features],
+                            data.actions[e, t0:t0 + 2 * horizon, agent]], -1).copy()
+    steps[:, :2] -= steps[0, :2]
+    return steps[:horizon], steps[horizon:]
+
+
+def test_segment_batches_match_the_definition(small):
+    seg = Segments(small, horizon=10)
+    assert len(seg) == small.episodes * (30 - 20 + 1) * 2 and seg.channels == 8
+    idx = seg.order(seed=0)[:64]
+    past, future = seg.batch(jnp.asarray(idx))
+    assert past.shape == future.shape == (64, 10, 8)
+    for b, i in enumerate(idx):
+        e, t0, agent = np.asarray(seg.windows[i])
+        want_past, want_future = naive_window(small, e, t0, agent, 10)
+        np.testing.assert_allclose(past[b], want_past, atol=1e-6)
+        np.testing.assert_allclose(future[b], want_future, atol=1e-6)
+    np.testing.assert_array_equal(past[:, 0, :2], 0.0)  # offset by the window's first position
+
+
+def test_segment_shuffles_are_deterministic_and_epochs_cover_windows(small):
+    seg = Segments(small, horizon=10, episodes=np.arange(10))
+    np.testing.assert_array_equal(seg.order(3), seg.order(3))
+    assert not np.array_equal(seg.order(3), seg.order(4))
+    epoch = np.asarray(seg.epoch(batch_size=16, seed=0))
+    assert epoch.shape == (len(seg) // 16, 16) and len(np.unique(epoch)) == epoch.size
+    assert int(seg.windows[:, 0].max()) == 9
+
+
+def test_joint_segments_keep_both_agents_side_by_side():
+    data = collect("box_bumper", 6, 25, seed=0, progress=False)
+    seg = Segments(data, horizon=10, joint=True)
+    assert len(seg) == 6 * 6
+    past, future = seg.batch(jnp.arange(len(seg)))
+    assert past.shape == (36, 10, 2, 10)
+    e, t0 = np.asarray(seg.windows[7, :2])
+    np.testing.assert_allclose(future[7, :, 1, :8], data.obs[e, t0 + 10:t0 + 20, 1], atol=1e-6)  # no offset
+    with pytest.raises(ValueError, match="at least 60 steps"):
+        Segments(data, horizon=30)

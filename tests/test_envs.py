@@ -1,0 +1,101 @@
+"""Environment behaviour: interface, observations, rewards, starts, episode ends."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from matsm.envs import ENVS, make, make_from_dict
+from matsm.config import to_dict
+
+
+@pytest.mark.parametrize("name", list(ENVS))
+def test_jaxmarl_log_wrapper_runs_our_envs_with_auto_reset(name):
+    """JaxMARL's own wrapper drives our env under jit and vmap; episodes end and restart."""
+    baselines = pytest.importorskip("jaxmarl.wrappers.baselines")
+    env = baselines.LogWrapper(make(name, max_steps=7))
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    obs, state = jax.vmap(env.reset)(keys)
+    step = jax.jit(jax.vmap(env.step))
+    for t in range(7):
+        actions = {a: jax.vmap(env.action_space(a).sample)(jax.random.split(keys[t % 3], 3)) for a in env.agents}
+        obs, state, reward, dones, info = step(keys, state, actions)
+        assert set(obs) == set(env.agents) and obs[env.agents[0]].shape == (3, env.obs_dim)
+    assert bool(dones["__all__"].all()), "the 7th step ends the episode"
+    assert int(state.env_state.step.max()) == 0, "and the state is reset"
+    np.testing.assert_array_equal(info["returned_episode_lengths"][:, 0], 7)
+
+
+def test_predator_prey_observations_and_rewards():
+    env = make("predator_prey")
+    obs, state = env.reset(jax.random.PRNGKey(3))
+    pos = np.asarray(state.p_pos)
+    np.testing.assert_allclose(obs["predator"], np.r_[pos[0], 0, 0, -pos[0], pos[1]], atol=1e-6)
+    np.testing.assert_allclose(obs["prey"], np.r_[pos[1], 0, 0, -pos[1], pos[0]], atol=1e-6)
+    _, state, reward, _, _ = env.step_env(jax.random.PRNGKey(0), state, {a: jnp.zeros(2) for a in env.agents})
+    d = np.linalg.norm(pos[0] - pos[1])
+    np.testing.assert_allclose([reward["predator"], reward["prey"]], [-d, d], rtol=1e-5)
+
+
+def test_safe_zone_zeroes_the_predator_cost_only_inside():
+    env = make("predator_prey_safe_zone")
+    predator = jnp.array([-0.5, 0.5])
+    inside, outside = jnp.array([0.8, -0.8]), jnp.array([0.3, -0.8])
+    assert float(env.predator_cost(predator, inside)) == 0.0
+    np.testing.assert_allclose(env.predator_cost(predator, outside), jnp.linalg.norm(predator - outside), rtol=1e-6)
+    assert float(make("predator_prey").predator_cost(predator, inside)) > 1.0
+
+
+def test_box_bumper_rewards_and_goal():
+    env = make("box_bumper")
+    goal = np.array(env.config.goal)
+    state = env.reset(jax.random.PRNGKey(0))[1].replace(p_pos=jnp.array([goal + [0.05, 0.0], [0.7, 0.6]]))
+    _, state, reward, _, info = env.step_env(jax.random.PRNGKey(0), state, {a: jnp.zeros(2) for a in env.agents})
+    assert bool(info["reached"])
+    assert float(reward["x"]) == -float(reward["y"]) and -0.06 < float(reward["x"]) < 0
+
+
+@pytest.mark.parametrize("name", list(ENVS))
+def test_random_starts_are_free_and_spread(name):
+    env = make(name)
+    states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(jax.random.PRNGKey(0), 2000))
+    clearance = jax.vmap(env.clearance)(states.p_pos)
+    assert float(clearance.min()) > 0, "no start touches a wall or the other agent"
+    pos = np.asarray(states.p_pos)
+    assert np.all(np.abs(pos) < env.arena)
+    assert pos[..., 0].std() > 0.4 and pos[..., 1].std() > 0.4
+
+
+def test_named_starts_put_agents_on_the_right_sides_of_the_wall():
+    for start, same in (("same_side", True), ("different_sides", False)):
+        env = make("predator_prey_safe_zone", start=start)
+        pos = jax.vmap(lambda k: env.reset(k)[1].p_pos)(jax.random.split(jax.random.PRNGKey(1), 100))
+        side = np.sign(np.asarray(pos[..., 0]) - env.config.wall.center[0])
+        assert np.all((side[:, 0] == side[:, 1]) == same)
+        nominal = np.asarray(getattr(env.config, start))
+        assert np.abs(np.asarray(pos) - nominal).max() <= env.config.start_jitter + 1e-6
+        assert float(jax.vmap(env.clearance)(pos).min()) > 0
+
+
+def test_box_bumper_evaluation_starts_above_the_wall():
+    env = make("box_bumper", start="above_wall")
+    pos = jax.vmap(lambda k: env.reset(k)[1].p_pos)(jax.random.split(jax.random.PRNGKey(1), 200))
+    wall = env.config.wall
+    assert float(pos[..., 1].min()) > wall.center[1] + wall.half[1]
+
+
+def test_config_round_trips_through_a_dict():
+    env = make("predator_prey_safe_zone", start="different_sides")
+    assert make_from_dict("predator_prey_safe_zone", to_dict(env.config)).config == env.config
+
+
+def test_bad_configs_are_refused_clearly():
+    from matsm.config import ConfigError
+    with pytest.raises(KeyError, match="unknown environment"):
+        make("predator")
+    with pytest.raises(ValueError, match="unknown start"):
+        make("predator_prey", start="left")
+    with pytest.raises(ConfigError, match="unknown field"):
+        make_from_dict("box_bumper", {"gaol": [0, 0]})
+    with pytest.raises(ConfigError, match="wall.half"):
+        make_from_dict("box_bumper", {"wall": {"center": [0, 0], "half": [1, 2, 3]}})
