@@ -99,3 +99,74 @@ def test_bad_configs_are_refused_clearly():
         make_from_dict("box_bumper", {"gaol": [0, 0]})
     with pytest.raises(ConfigError, match="wall.half"):
         make_from_dict("box_bumper", {"wall": {"center": [0, 0], "half": [1, 2, 3]}})
+
+
+def reference_step(env, key, state, actions):
+    """JaxMARL's auto-reset, verbatim in effect: always reset, then select."""
+    key, key_reset = jax.random.split(key)
+    obs_st, st, rewards, dones, infos = env.step_env(key, state, actions)
+    obs_re, st_re = env.reset(key_reset)
+    pick = lambda x, y: jax.lax.select(dones["__all__"], x, y)  # noqa: E731
+    return jax.tree.map(pick, obs_re, obs_st), jax.tree.map(pick, st_re, st), rewards, dones
+
+
+@pytest.mark.parametrize("batching", ["single", "vmap", "nested vmap"])
+def test_auto_reset_equals_jaxmarl_semantics(batching):
+    """Our lazy auto-reset gives exactly what resetting at every step and selecting gives,
+    with episodes out of step with each other (some end while others go on)."""
+    env = make("predator_prey", max_steps=5)
+    keys = jax.random.split(jax.random.PRNGKey(0), 6)
+    _, state = jax.vmap(env.reset)(keys)
+    state = state.replace(step=jnp.arange(6, dtype=jnp.int32) % 5)  # desynchronized episodes
+    ours, ref = jax.jit(jax.vmap(env.step)), jax.jit(jax.vmap(lambda k, s, a: reference_step(env, k, s, a)))
+    if batching == "single":
+        ours, ref = jax.jit(env.step), jax.jit(lambda k, s, a: reference_step(env, k, s, a))
+        state, keys = jax.tree.map(lambda x: x[0], state), keys[0]
+    if batching == "nested vmap":
+        ours = jax.jit(jax.vmap(jax.vmap(env.step)))
+        ref = jax.jit(jax.vmap(jax.vmap(lambda k, s, a: reference_step(env, k, s, a))))
+        state, keys = jax.tree.map(lambda x: x.reshape(2, 3, *x.shape[1:]), (state, keys))
+    s_ours = s_ref = state
+    resets = 0
+    for t in range(12):
+        k = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys.reshape(-1, 2)).reshape(keys.shape)
+        actions = {a: jnp.sin(t + jnp.arange(2.0)) * jnp.ones(keys.shape[:-1] + (2,)) for a in env.agents}
+        o1, s_ours, r1, d1 = ours(k, s_ours, actions)[:4]
+        o2, s_ref, r2, d2 = ref(k, s_ref, actions)
+        for a, b in zip(jax.tree.leaves((o1, s_ours, r1, d1)), jax.tree.leaves((o2, s_ref, r2, d2))):
+            np.testing.assert_array_equal(a, b)
+        resets += int(jnp.sum(d1["__all__"]))
+    assert resets >= 2
+
+
+def reference_starts(env, n, above_wall, seed=0):
+    """The start distribution by its definition, with naive rejection: both agents uniform in
+    the arena (minus their radius), each centre outside the wall grown by its radius along
+    both axes, the agents not touching; a draw failing any of these is thrown away."""
+    rng = np.random.default_rng(seed)
+    size = np.array([c.size for c in env.scene.circles])
+    wall = env.config.wall
+    out = np.zeros((0, 2, 2))
+    while len(out) < n:
+        p = rng.uniform(-1, 1, (4 * n, 2, 2)) * (env.arena - size[:, None])
+        ok = np.all(np.any(np.abs(p - wall.center) > np.array(wall.half) + size[:, None], -1), -1)
+        ok &= np.linalg.norm(p[:, 0] - p[:, 1], axis=-1) > size.sum()
+        if above_wall:
+            ok &= np.all(p[..., 1] >= wall.center[1] + wall.half[1] + size, -1)
+        out = np.concatenate([out, p[ok]])
+    return out[:n]
+
+
+@pytest.mark.parametrize(("name", "start"), [("predator_prey", "random"), ("box_bumper", "random"),
+                                             ("box_bumper", "above_wall")])
+def test_random_starts_follow_their_definition(name, start):
+    """Cell frequencies on a 4 x 4 grid, each agent, against naive rejection sampling."""
+    env = make(name, start=start)
+    n = 100_000
+    pos = np.asarray(jax.vmap(env.initial_positions)(jax.random.split(jax.random.PRNGKey(7), n)))
+    ref = reference_starts(env, n, start == "above_wall")
+    cells = lambda p: np.clip(((p + env.arena) / (2 * env.arena) * 4).astype(int), 0, 3) @ [4, 1]  # noqa: E731
+    for agent in range(2):
+        observed = np.bincount(cells(pos[:, agent]), minlength=16) / n
+        expected = np.bincount(cells(ref[:, agent]), minlength=16) / n
+        np.testing.assert_allclose(observed, expected, atol=0.005)

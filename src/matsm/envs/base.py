@@ -56,13 +56,39 @@ class MultiAgentEnv:
         key, key_reset = jax.random.split(key)
         obs_st, states_st, rewards, dones, infos = self.step_env(key, state, actions)
         if reset_state is None:
-            obs_re, states_re = self.reset(key_reset)
+            obs, states = self.reset_where_done(dones["__all__"], key_reset, obs_st, states_st)
         else:
-            states_re, obs_re = reset_state, self.get_obs(reset_state)
-        pick = lambda x, y: jax.lax.select(dones["__all__"], x, y)  # noqa: E731
-        states = jax.tree.map(pick, states_re, states_st)
-        obs = jax.tree.map(pick, obs_re, obs_st)
+            pick = lambda x, y: jax.lax.select(dones["__all__"], x, y)  # noqa: E731
+            states = jax.tree.map(pick, reset_state, states_st)
+            obs = jax.tree.map(pick, self.get_obs(reset_state), obs_st)
         return obs, states, rewards, dones, infos
+
+    def reset_where_done(self, done, key, obs, state):
+        """(obs, state), or ``reset(key)`` where done, as JaxMARL's auto-reset.
+
+        JaxMARL computes the reset at every step and selects; under ``vmap`` this runs
+        the reset only in steps where some episode of the batch ended, which for our
+        fixed-length episodes started together is one step in ``max_steps``.
+        """
+        @jax.custom_batching.custom_vmap
+        def where_done(done, key, obs, state):
+            return jax.lax.cond(done, lambda: self.reset(key), lambda: (obs, state))
+
+        @where_done.def_vmap
+        def batched(axis_size, in_batched, done, key, obs, state):
+            done, key, obs, state = jax.tree.map(
+                lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x))),
+                (done, key, obs, state), tuple(in_batched))
+
+            def reset_some():
+                fresh = jax.vmap(self.reset)(key)
+                pick = lambda x, y: jnp.where(done.reshape(-1, *[1] * (x.ndim - 1)), x, y)  # noqa: E731
+                return jax.tree.map(pick, fresh, (obs, state))
+
+            out = jax.lax.cond(jnp.any(done), reset_some, lambda: (obs, state))
+            return out, jax.tree.map(lambda _: True, out)
+
+        return where_done(done, key, obs, state)
 
     def step_env(self, key, state, actions):
         """One transition without auto-reset."""

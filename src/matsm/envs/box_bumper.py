@@ -19,6 +19,7 @@ class BoxBumper(ParticleEnv):
     obs_dim = 8
     model_features = 8
     offset_features = ()
+    start_draws = 8  # large agents: they overlap in ~20% of draws
 
     def __init__(self, config: BoxBumperConfig = BoxBumperConfig()):
         if config.start not in ("random", "above_wall"):
@@ -31,7 +32,7 @@ class BoxBumper(ParticleEnv):
         low, high = self.free_space()
         if self.config.start == "above_wall":
             wall_top = self.config.wall.center[1] + self.config.wall.half[1]
-            low = low.at[:, 1].set(wall_top + self.config.agent.size)
+            low[:, 1] = wall_top + self.config.agent.size
         return self.sample_free(key, low, high)
 
     def get_obs(self, state):

@@ -6,13 +6,12 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from matsm.envs import physics
 from matsm.envs.base import Box, MultiAgentEnv
 from matsm.envs.physics import Circle, Physics, Rect, Scene
-
-START_CANDIDATES = 32  # rejection-sampling draws per reset; all failing is ~impossible
 
 
 @struct.dataclass
@@ -23,15 +22,17 @@ class ParticleState:
     step: jax.Array
 
 
-def arena_rects(arena: float, border: float = 0.5) -> tuple[Rect, ...]:
-    """Four thick boxes just outside the square [-arena, arena]^2."""
-    out, span = arena + border, arena + 2 * border
-    return (
-        Rect((-out, 0.0), (border, span)),
-        Rect((out, 0.0), (border, span)),
-        Rect((0.0, -out), (span, border)),
-        Rect((0.0, out), (span, border)),
-    )
+def free_rects(obstacles: tuple[Rect, ...], size: np.ndarray, low: np.ndarray, high: np.ndarray):
+    """The box [low, high] minus an obstacle grown by each radius, as four rectangles
+    (left, right, below, above; some may be empty): (lo, hi), [n, 4, 2] each."""
+    if not obstacles:
+        return low[:, None], high[:, None]
+    r = obstacles[0]
+    o_lo = np.clip(np.asarray(r.center) - r.half - size[:, None], low, high)
+    o_hi = np.clip(np.asarray(r.center) + r.half + size[:, None], low, high)
+    lo = np.stack([low, np.c_[o_hi[:, 0], low[:, 1]], np.c_[o_lo[:, 0], low[:, 1]], o_lo * [1, 0] + o_hi * [0, 1]], 1)
+    hi = np.stack([np.c_[o_lo[:, 0], high[:, 1]], high, o_hi * [1, 0] + o_lo * [0, 1], np.c_[o_hi[:, 0], high[:, 1]]], 1)
+    return lo, np.maximum(hi, lo)
 
 
 class ParticleEnv(MultiAgentEnv):
@@ -46,6 +47,9 @@ class ParticleEnv(MultiAgentEnv):
     # positions to offset by the segment's first position (see matsm.data.segments).
     model_features: int
     offset_features: tuple[int, ...]
+    # Draws per random reset so that agents do not start overlapping (see sample_free):
+    # random numbers are most of a reset's cost, and the auto-reset of `step` pays it every step.
+    start_draws: int = 8
 
     def __init__(self, agents: list[str], circles: tuple[Circle, ...], obstacles: tuple[Rect, ...],
                  arena: float, physics_: Physics, max_steps: int):
@@ -54,7 +58,7 @@ class ParticleEnv(MultiAgentEnv):
         self.arena = arena
         self.physics = physics_
         self.max_steps = max_steps
-        self.scene = Scene(circles=circles, rects=obstacles + arena_rects(arena))
+        self.scene = Scene(circles=circles, rects=obstacles, arena=arena)
         self.observation_spaces = {a: Box(-jnp.inf, jnp.inf, (self.obs_dim,)) for a in self.agents}
         self.action_spaces = {a: Box(-1.0, 1.0, (2,)) for a in self.agents}
 
@@ -84,27 +88,52 @@ class ParticleEnv(MultiAgentEnv):
         return physics.step(self.scene, self.physics, pos, vel, action)
 
     def clearance(self, pos):
-        """How far each circle is from touching an obstacle or another circle: [n]."""
+        """How far each circle is from touching a wall, a side or another circle: [n]."""
         size = self.scene.column("size", pos.dtype)
-        to_rect = jnp.min(physics.rect_distance(self.scene.rects, pos)[0], axis=1) - size
+        walls = physics.arena_distance(self.scene, pos)
+        if self.scene.rects:
+            walls = jnp.minimum(walls, jnp.min(physics.rect_distance(self.scene.rects, pos)[0], axis=1))
         gap = jnp.linalg.norm(pos[:, None] - pos[None], axis=-1) - size[:, None] - size[None]
         gap = jnp.where(jnp.eye(len(size), dtype=bool), jnp.inf, gap)
-        return jnp.minimum(to_rect, jnp.min(gap, axis=1))
+        return jnp.minimum(walls - size, jnp.min(gap, axis=1))
 
     def sample_free(self, key, low, high):
-        """Uniform positions in the box [low, high] ([n, 2] each) that touch nothing.
+        """Positions [n, 2], jointly uniform over the configurations where each circle lies
+        in its box [low, high] (numpy rows of [n, 2]) and outside the first obstacle grown
+        by its radius along both axes (a box: the rounded-off corner slivers, 0.21 r^2
+        each, are not used), and no two circles, nor another obstacle, touch.
 
-        Draws START_CANDIDATES joint configurations and keeps the first valid one.
+        Each draw is exact with respect to the first obstacle: the free part of the box is
+        cut into four rectangles, one is picked in proportion to its area by a uniform u,
+        and the rest of u (uniform again) places the point along x. Of ``start_draws``
+        draws the first that touches nothing else (the other agent, other obstacles) is
+        kept, or the last if none does (chance below 1e-5 in our domains). The rectangles
+        are numpy constants: only the draws and the checks run per reset.
         """
-        shape = (START_CANDIDATES,) + jnp.shape(low)
-        cand = jax.random.uniform(key, shape, minval=low, maxval=high)
-        valid = jax.vmap(lambda p: jnp.all(self.clearance(p) > 0))(cand)
-        return cand[jnp.argmax(valid)]
+        r_lo, r_hi = free_rects(self.obstacles[:1], np.asarray([c.size for c in self.scene.circles]),
+                                np.asarray(low, float), np.asarray(high, float))  # [n, R, 2]
+        area = np.prod(r_hi - r_lo, -1)  # [n, R]
+        cum = np.cumsum(area, -1)
+        u = jax.random.uniform(key, (self.start_draws, len(self.scene.circles), 2))
+        mass = u[..., 0] * cum[:, -1]  # [K, n]: a point of the total free area
+        pick = jax.nn.one_hot(jnp.sum(mass[..., None] > cum[:, :-1], -1), cum.shape[-1])  # [K, n, R]
+        lo, hi = (jnp.sum(pick[..., None] * r[None], -2) for r in (r_lo, r_hi))  # [K, n, 2]
+        along = (mass - jnp.sum(pick * (cum - area), -1)) / jnp.sum(pick * np.maximum(area, 1e-12), -1)
+        cand = lo + jnp.stack([jnp.clip(along, 0.0, 1.0), u[..., 1]], -1) * (hi - lo)
+        touching = self.overlaps if len(self.obstacles) <= 1 else lambda p: ~jnp.all(self.clearance(p) > 0)
+        valid = ~jax.vmap(touching)(cand)
+        return cand[jnp.where(jnp.any(valid), jnp.argmax(valid), self.start_draws - 1)]
+
+    def overlaps(self, pos):
+        """Whether any two circles touch. pos: [n, 2]."""
+        i, j, _ = self.scene.pairs
+        size = np.array([c.size for c in self.scene.circles])
+        return jnp.any(jnp.sum(jnp.square(pos[i] - pos[j]), -1) <= (size[i] + size[j]) ** 2)
 
     def free_space(self):
         """Bounds of the arena, shrunk by each agent's radius: (low, high), [n, 2] each."""
-        size = self.scene.column("size")[:, None]
-        return -self.arena + size * jnp.ones((1, 2)), self.arena - size * jnp.ones((1, 2))
+        size = np.array([c.size for c in self.scene.circles])[:, None]
+        return -self.arena + size * np.ones((1, 2)), self.arena - size * np.ones((1, 2))
 
     def initial_positions(self, key) -> jax.Array:
         raise NotImplementedError

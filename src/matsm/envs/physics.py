@@ -35,9 +35,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import jax.numpy as jnp
+import numpy as np
 
 Integration = Literal["velocity_first", "position_first"]
 
@@ -79,31 +81,51 @@ class Circle:
 
 @dataclass(frozen=True)
 class Scene:
-    """Static geometry: circles (the state's rows, agents first) and boxes."""
+    """Static geometry: circles (the state's rows, agents first), boxes, and optionally the
+    arena's sides, walls at |x| = arena and |y| = arena that meet circles with the same law."""
 
     circles: tuple[Circle, ...]
     rects: tuple[Rect, ...] = field(default_factory=tuple)
+    arena: float | None = None
 
     def column(self, name: str, dtype=jnp.float32) -> jnp.ndarray:
         return jnp.asarray([getattr(c, name) for c in self.circles], dtype)
 
+    @cached_property
+    def pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Colliding pairs i < j as index arrays (i, j) and their incidence [n, P, 1]:
+        +1 at (i, p), -1 at (j, p), so that ``sum(incidence * f_p, 1)`` adds f_p to i and -f_p to j."""
+        n = len(self.circles)
+        ij = [(i, j) for i in range(n) for j in range(i + 1, n)
+              if self.circles[i].collide and self.circles[j].collide]
+        i, j = (np.array(x, int) for x in zip(*ij)) if ij else (np.zeros(0, int),) * 2
+        incidence = np.zeros((n, len(ij), 1), np.float32)
+        incidence[i, np.arange(len(ij))] = 1.0
+        incidence[j, np.arange(len(ij))] = -1.0
+        return i, j, incidence
+
 
 def soft_penetration(gap, margin):
-    """MPE's softplus penetration ``k log(1 + exp(-gap / k))``: positive even before contact."""
-    return jnp.logaddexp(0.0, -gap / margin) * margin
+    """MPE's softplus penetration ``k log(1 + exp(-gap / k))``: positive even before contact.
+
+    Written out as logaddexp(0, x) = max(x, 0) + log1p(exp(-|x|)), without jnp.logaddexp's
+    handling of infinities, which costs time and never applies here.
+    """
+    x = -gap / margin
+    return (jnp.maximum(x, 0.0) + jnp.log1p(jnp.exp(-jnp.abs(x)))) * margin
 
 
 def circle_forces(scene: Scene, physics: Physics, pos):
     """Contact forces between circles. pos: [n, 2] -> [n, 2]."""
-    n = len(scene.circles)
-    size = scene.column("size", pos.dtype)
-    collide = scene.column("collide", bool)
-    delta = pos[:, None, :] - pos[None, :, :]  # [n, n, 2]: from b to a
-    pair = collide[:, None] & collide[None, :] & ~jnp.eye(n, dtype=bool)
-    dist = jnp.sqrt(jnp.sum(jnp.square(jnp.where(pair[..., None], delta, 1.0)), -1))
-    pen = soft_penetration(dist - (size[:, None] + size[None, :]), physics.contact_margin)
-    force = physics.contact_force * delta / dist[..., None] * pen[..., None]
-    return jnp.sum(jnp.where(pair[..., None], force, 0.0), axis=1)
+    i, j, incidence = scene.pairs
+    if len(i) == 0:
+        return jnp.zeros_like(pos)
+    size = np.array([c.size for c in scene.circles])
+    delta = pos[i] - pos[j]  # [P, 2]: from j to i
+    dist = jnp.sqrt(jnp.sum(jnp.square(delta), -1, keepdims=True))
+    pen = soft_penetration(dist - (size[i] + size[j])[:, None], physics.contact_margin)
+    f = physics.contact_force * delta / jnp.maximum(dist, 1e-12) * pen
+    return jnp.sum(incidence.astype(pos.dtype) * f[None], axis=1)
 
 
 def rect_distance(rects: tuple[Rect, ...], pos):
@@ -111,27 +133,20 @@ def rect_distance(rects: tuple[Rect, ...], pos):
 
     pos: [n, 2] -> (distance [n, B], normal [n, B, 2]).
     """
-    center = jnp.asarray([r.center for r in rects], pos.dtype)
-    half = jnp.asarray([r.half for r in rects], pos.dtype)
+    center = np.array([r.center for r in rects])
+    half = np.array([r.half for r in rects])
     d = pos[:, None, :] - center[None]  # [n, B, 2]
-    q = jnp.abs(d) - half  # per-axis distance outside the box faces
     sign = jnp.where(d >= 0, 1.0, -1.0).astype(pos.dtype)
+    q = jnp.abs(d) - half  # per-axis distance outside the box faces
     out = jnp.maximum(q, 0.0)
-    out_norm = jnp.sqrt(jnp.sum(jnp.square(out), -1))
+    out_norm = jnp.sqrt(jnp.sum(jnp.square(out), -1, keepdims=True))
     outside = out_norm > 0
-    inside_dist = jnp.max(q, -1)  # <= 0 inside: minus the depth below the nearest face
-    nearest_face = _argmax_one_hot(q)
-    normal = jnp.where(
-        outside[..., None],
-        out / jnp.where(outside, out_norm, 1.0)[..., None] * sign,
-        nearest_face * sign,
-    )
-    return jnp.where(outside, out_norm, inside_dist), normal
-
-
-def _argmax_one_hot(q):
-    """One-hot of the last axis' argmax, as the dtype of q."""
-    return (jnp.arange(q.shape[-1]) == jnp.argmax(q, -1)[..., None]).astype(q.dtype)
+    # Inside, the nearest face is the one with the largest (least negative) q.
+    x_face = q[..., :1] >= q[..., 1:]
+    face = jnp.concatenate([x_face, ~x_face], -1).astype(pos.dtype)
+    normal = sign * jnp.where(outside, out / jnp.where(outside, out_norm, 1.0), face)
+    dist = jnp.where(outside, out_norm, jnp.max(q, -1, keepdims=True))
+    return dist[..., 0], normal
 
 
 def rect_forces(scene: Scene, physics: Physics, pos):
@@ -139,14 +154,33 @@ def rect_forces(scene: Scene, physics: Physics, pos):
     if not scene.rects:
         return jnp.zeros_like(pos)
     dist, normal = rect_distance(scene.rects, pos)
-    size = scene.column("size", pos.dtype)
+    size = np.array([c.size for c in scene.circles])
     pen = soft_penetration(dist - size[:, None], physics.contact_margin)
-    force = jnp.sum(physics.contact_force * normal * pen[..., None], axis=1)
-    return jnp.where(scene.column("collide", bool)[:, None], force, 0.0)
+    return jnp.sum(physics.contact_force * normal * pen[..., None], axis=1)
+
+
+def arena_forces(scene: Scene, physics: Physics, pos):
+    """Contact forces from the arena's sides: per axis, the circle law against the nearer side.
+
+    The farther side's term, k log(1 + exp(-gap / k)) with a gap of nearly the arena's
+    width, is below the smallest float64 and is left out.
+    """
+    if scene.arena is None:
+        return jnp.zeros_like(pos)
+    size = np.array([c.size for c in scene.circles])[:, None]
+    pen = soft_penetration(scene.arena - jnp.abs(pos) - size, physics.contact_margin)
+    return -physics.contact_force * jnp.sign(pos) * pen
+
+
+def arena_distance(scene: Scene, pos):
+    """Distance from circle centres to the nearest side of the arena: [n]."""
+    return jnp.min(scene.arena - jnp.abs(pos), -1)
 
 
 def contact_forces(scene: Scene, physics: Physics, pos):
-    return circle_forces(scene, physics, pos) + rect_forces(scene, physics, pos)
+    force = circle_forces(scene, physics, pos) + rect_forces(scene, physics, pos) + arena_forces(scene, physics, pos)
+    collide = np.array([c.collide for c in scene.circles])
+    return force if collide.all() else jnp.where(collide[:, None], force, 0.0)
 
 
 def step(scene: Scene, physics: Physics, pos, vel, action):
@@ -157,22 +191,26 @@ def step(scene: Scene, physics: Physics, pos, vel, action):
     Returns the new (pos, vel).
     """
     n_agents = action.shape[0]
-    movable = scene.column("movable", bool)[:, None]
-    accel = scene.column("accel", pos.dtype)[:n_agents, None]
-    drive = jnp.zeros_like(pos).at[:n_agents].set(action * accel)
+    accel = np.array([c.accel for c in scene.circles[:n_agents]])[:, None]
+    drive = action * accel
+    if n_agents < len(scene.circles):
+        drive = jnp.concatenate([drive, jnp.zeros((len(scene.circles) - n_agents, 2), pos.dtype)])
     force = drive + contact_forces(scene, physics, pos)
+    mass = np.array([c.mass for c in scene.circles])[:, None]
     if physics.integration == "position_first":
         new_pos = pos + vel * physics.dt
-    new_vel = vel * (1 - physics.damping) + force / scene.column("mass", pos.dtype)[:, None] * physics.dt
-    new_vel = clip_speed(new_vel, scene.column("max_speed", pos.dtype))
+    new_vel = vel * (1 - physics.damping) + force / mass * physics.dt
+    new_vel = clip_speed(new_vel, np.array([c.max_speed for c in scene.circles]))
     if physics.integration == "velocity_first":
         new_pos = pos + new_vel * physics.dt
-    return jnp.where(movable, new_pos, pos), jnp.where(movable, new_vel, vel)
+    movable = np.array([c.movable for c in scene.circles])
+    if movable.all():
+        return new_pos, new_vel
+    return jnp.where(movable[:, None], new_pos, pos), jnp.where(movable[:, None], new_vel, vel)
 
 
 def clip_speed(vel, max_speed):
     """Rescale velocities faster than max_speed [n] to exactly max_speed."""
-    speed = jnp.sqrt(jnp.sum(jnp.square(vel), -1))
-    over = speed > max_speed
-    scale = jnp.where(over, max_speed / jnp.where(over, speed, 1.0), 1.0)
-    return vel * scale[:, None]
+    speed = jnp.sqrt(jnp.sum(jnp.square(vel), -1, keepdims=True))
+    over = speed > max_speed[:, None]
+    return jnp.where(over, vel * (max_speed[:, None] / jnp.where(over, speed, 1.0)), vel)

@@ -1,0 +1,53 @@
+"""The command line, as a user runs it."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from matsm.cli import main
+from matsm.data import load
+
+
+def test_collect_info_plot(tmp_path, capsys):
+    out = tmp_path / "pp.npz"
+    assert main(["collect", "predator_prey_safe_zone", "--episodes", "30", "--steps", "20", "--seed", "2",
+                 "--out", str(out), "--quiet"]) == 0
+    data = load(out)
+    assert data.obs.shape == (30, 21, 2, 8) and data.meta["env"] == "predator_prey_safe_zone"
+    assert data.meta["env_config"]["safe_zone"] is not None
+    assert main(["info", str(out)]) == 0
+    assert "30 episodes x 20 steps" in capsys.readouterr().out
+    assert main(["plot", str(out)]) == 0
+    png = out.with_suffix(".png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["plot", "box_bumper", "--episodes", "5", "--out", str(tmp_path / "bb.png")]) == 0
+    assert (tmp_path / "bb.png").stat().st_size > 10_000
+
+
+def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys):
+    (tmp_path / "junk.npz").write_text("nope")
+    assert main(["info", str(tmp_path / "junk.npz")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("matsm info: error:") and "Traceback" not in err and err.count("\n") == 1
+    assert main(["plot", "no_such_thing"]) == 2
+    assert "neither an environment" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["collect", "predator_prey", "--episodes", "0", "--out", str(tmp_path / "x.npz")])
+    assert e.value.code == 2 and "positive integer" in capsys.readouterr().err
+    assert main(["collect", "predator_prey", "--episodes", "2", "--out", str(tmp_path), "--quiet"]) == 2
+    assert "is a folder" in capsys.readouterr().err
+
+
+def test_help_for_every_subcommand():
+    for cmd in ([], ["collect"], ["plot"], ["info"], ["demo"]):
+        r = subprocess.run([sys.executable, "-m", "matsm.cli", *cmd, "--help"], capture_output=True, text=True)
+        assert r.returncode == 0 and "usage: matsm" in r.stdout
+
+
+def test_demo_collects_and_draws(tmp_path):
+    assert main(["demo", "--out", str(tmp_path), "--episodes", "20"]) == 0
+    assert load(tmp_path / "predator_prey.npz").episodes == 20
+    assert (tmp_path / "predator_prey.png").exists()
+    np.testing.assert_array_equal(load(tmp_path / "predator_prey.npz").obs[:, 0, :, 2:4], 0.0)
