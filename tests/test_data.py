@@ -2,7 +2,6 @@
 
 import json
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -27,7 +26,8 @@ def test_policy_pushes_five_steps_then_coasts_then_turns(small):
         starts = np.flatnonzero(np.diff(np.r_[0, pushing[e]]) == 1)
         starts = starts[1:] if pushing[e, 0] else starts  # the episode may begin mid-push
         for s in starts:  # one direction per push
-            np.testing.assert_allclose(u[e, s:s + 5][pushing[e, s:s + 5]], np.broadcast_to(u[e, s], (int(pushing[e, s:s + 5].sum()), 2)))
+            push = u[e, s:s + 5][pushing[e, s:s + 5]]
+            np.testing.assert_allclose(push, np.broadcast_to(u[e, s], push.shape))
         assert np.all(np.diff(starts) % 10 == 0), "a push starts every 10 steps"
 
 
@@ -99,7 +99,8 @@ def test_interrupted_write_leaves_nothing_that_looks_complete(small, tmp_path, m
 
 
 @pytest.mark.parametrize(("damage", "message"), [
-    (lambda d: d.obs.__setitem__((1, 2, 0, 3), np.nan), r"obs has 1 non-finite values, the first at index \(1, 2, 0, 3\)"),
+    (lambda d: d.obs.__setitem__((1, 2, 0, 3), np.nan),
+     r"obs has 1 non-finite values, the first at index \(1, 2, 0, 3\)"),
     (lambda d: setattr(d, "actions", d.actions[:, :-1]), "actions has shape"),
     (lambda d: setattr(d, "rewards", d.rewards.astype(np.float64)), "rewards should be a float32 array"),
     (lambda d: d.meta.__setitem__("schema_version", 99), "schema version 99"),

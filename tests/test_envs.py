@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from matsm.envs import ENVS, make, make_from_dict
 from matsm.config import to_dict
+from matsm.envs import ENVS, make, make_from_dict
 
 
 @pytest.mark.parametrize("name", list(ENVS))

@@ -30,8 +30,9 @@ def free_rects(obstacles: tuple[Rect, ...], size: np.ndarray, low: np.ndarray, h
     r = obstacles[0]
     o_lo = np.clip(np.asarray(r.center) - r.half - size[:, None], low, high)
     o_hi = np.clip(np.asarray(r.center) + r.half + size[:, None], low, high)
-    lo = np.stack([low, np.c_[o_hi[:, 0], low[:, 1]], np.c_[o_lo[:, 0], low[:, 1]], o_lo * [1, 0] + o_hi * [0, 1]], 1)
-    hi = np.stack([np.c_[o_lo[:, 0], high[:, 1]], high, o_hi * [1, 0] + o_lo * [0, 1], np.c_[o_hi[:, 0], high[:, 1]]], 1)
+    xy = lambda x, y: np.c_[x[:, 0], y[:, 1]]  # noqa: E731  (x from one corner, y from another)
+    lo = np.stack([low, xy(o_hi, low), xy(o_lo, low), xy(o_lo, o_hi)], 1)
+    hi = np.stack([xy(o_lo, high), high, xy(o_hi, o_lo), xy(o_hi, high)], 1)
     return lo, np.maximum(hi, lo)
 
 
