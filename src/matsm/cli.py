@@ -122,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         args.run(args)
-    except (UserError, DatasetError, ConfigError) as e:
+    except (UserError, DatasetError, ConfigError, IsADirectoryError) as e:
         print(f"matsm {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -4,7 +4,6 @@ and trajectories marked every 10 steps (the models' segment length)."""
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -16,6 +15,7 @@ from matplotlib.patches import Circle as CirclePatch  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from matsm.envs.particle import ParticleEnv  # noqa: E402
+from matsm.io import atomic_path  # noqa: E402
 
 AGENT_COLORS = ("tab:blue", "tab:red")  # agent x (predator) blue, agent y (prey) red, as in the paper
 MARK_EVERY = 10
@@ -71,17 +71,12 @@ def draw_occupancy(ax, env: ParticleEnv, positions: np.ndarray) -> None:
 
 def save_figure(fig, out: str | os.PathLike) -> Path:
     """Write a PNG atomically (temporary file, then rename) and close the figure."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".png", dir=out.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=130, bbox_inches="tight", format="png")
-        os.replace(tmp, out)
+        with atomic_path(out) as tmp:
+            fig.savefig(tmp, dpi=130, bbox_inches="tight", format="png")
     finally:
         plt.close(fig)
-        Path(tmp).unlink(missing_ok=True)
-    return out
+    return Path(out)
 
 
 def plot_data(env: ParticleEnv, obs: np.ndarray, title: str, out, shown: int = 4) -> Path:

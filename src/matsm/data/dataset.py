@@ -12,20 +12,21 @@ dones     [E, T, A]         bool     episode over after actions[:, t]
 meta      []                str      JSON: see ``Dataset.meta``
 ========  ================  =======  ==================================================
 
-Writes go to a temporary file in the destination's folder that is renamed into place
-only once complete, so an interrupted write never leaves a file under the final name.
+Writes are atomic (``matsm.io.atomic_path``): an interrupted write never leaves a file
+under the final name.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from matsm.io import atomic_path
 
 SCHEMA_VERSION = 1
 ARRAYS = {"obs": np.float32, "actions": np.float32, "rewards": np.float32, "dones": np.bool_}
@@ -95,18 +96,11 @@ def save(path: str | os.PathLike, data: Dataset) -> Path:
     path = Path(path)
     if path.is_dir():
         raise DatasetError(f"{path} is a folder; give a file name such as {path / 'data.npz'}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            arrays = {k: getattr(data, k) for k in ARRAYS}
-            np.savez(f, meta=np.array(json.dumps(data.meta, sort_keys=True)), **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        arrays = {k: getattr(data, k) for k in ARRAYS}
+        np.savez(f, meta=np.array(json.dumps(data.meta, sort_keys=True)), **arrays)
+        f.flush()
+        os.fsync(f.fileno())
     return path
 
 

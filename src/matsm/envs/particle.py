@@ -90,7 +90,7 @@ class ParticleEnv(MultiAgentEnv):
 
     def clearance(self, pos):
         """How far each circle is from touching a wall, a side or another circle: [n]."""
-        size = self.scene.column("size", pos.dtype)
+        size = self.scene.column("size")
         walls = physics.arena_distance(self.scene, pos)
         if self.scene.rects:
             walls = jnp.minimum(walls, jnp.min(physics.rect_distance(self.scene.rects, pos)[0], axis=1))
@@ -111,7 +111,7 @@ class ParticleEnv(MultiAgentEnv):
         kept, or the last if none does (chance below 1e-5 in our domains). The rectangles
         are numpy constants: only the draws and the checks run per reset.
         """
-        r_lo, r_hi = free_rects(self.obstacles[:1], np.asarray([c.size for c in self.scene.circles]),
+        r_lo, r_hi = free_rects(self.obstacles[:1], self.scene.column("size"),
                                 np.asarray(low, float), np.asarray(high, float))  # [n, R, 2]
         area = np.prod(r_hi - r_lo, -1)  # [n, R]
         cum = np.cumsum(area, -1)
@@ -128,12 +128,12 @@ class ParticleEnv(MultiAgentEnv):
     def overlaps(self, pos):
         """Whether any two circles touch. pos: [n, 2]."""
         i, j, _ = self.scene.pairs
-        size = np.array([c.size for c in self.scene.circles])
+        size = self.scene.column("size")
         return jnp.any(jnp.sum(jnp.square(pos[i] - pos[j]), -1) <= (size[i] + size[j]) ** 2)
 
     def free_space(self):
         """Bounds of the arena, shrunk by each agent's radius: (low, high), [n, 2] each."""
-        size = np.array([c.size for c in self.scene.circles])[:, None]
+        size = self.scene.column("size")[:, None]
         return -self.arena + size * np.ones((1, 2)), self.arena - size * np.ones((1, 2))
 
     def initial_positions(self, key) -> jax.Array:

@@ -88,8 +88,9 @@ class Scene:
     rects: tuple[Rect, ...] = field(default_factory=tuple)
     arena: float | None = None
 
-    def column(self, name: str, dtype=jnp.float32) -> jnp.ndarray:
-        return jnp.asarray([getattr(c, name) for c in self.circles], dtype)
+    def column(self, name: str) -> np.ndarray:
+        """One property of every circle, e.g. column("size"): [n] (a constant under jit)."""
+        return np.array([getattr(c, name) for c in self.circles])
 
     @cached_property
     def pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -120,7 +121,7 @@ def circle_forces(scene: Scene, physics: Physics, pos):
     i, j, incidence = scene.pairs
     if len(i) == 0:
         return jnp.zeros_like(pos)
-    size = np.array([c.size for c in scene.circles])
+    size = scene.column("size")
     delta = pos[i] - pos[j]  # [P, 2]: from j to i
     dist = jnp.sqrt(jnp.sum(jnp.square(delta), -1, keepdims=True))
     pen = soft_penetration(dist - (size[i] + size[j])[:, None], physics.contact_margin)
@@ -154,7 +155,7 @@ def rect_forces(scene: Scene, physics: Physics, pos):
     if not scene.rects:
         return jnp.zeros_like(pos)
     dist, normal = rect_distance(scene.rects, pos)
-    size = np.array([c.size for c in scene.circles])
+    size = scene.column("size")
     pen = soft_penetration(dist - size[:, None], physics.contact_margin)
     return jnp.sum(physics.contact_force * normal * pen[..., None], axis=1)
 
@@ -167,7 +168,7 @@ def arena_forces(scene: Scene, physics: Physics, pos):
     """
     if scene.arena is None:
         return jnp.zeros_like(pos)
-    size = np.array([c.size for c in scene.circles])[:, None]
+    size = scene.column("size")[:, None]
     pen = soft_penetration(scene.arena - jnp.abs(pos) - size, physics.contact_margin)
     return -physics.contact_force * jnp.sign(pos) * pen
 
@@ -179,7 +180,7 @@ def arena_distance(scene: Scene, pos):
 
 def contact_forces(scene: Scene, physics: Physics, pos):
     force = circle_forces(scene, physics, pos) + rect_forces(scene, physics, pos) + arena_forces(scene, physics, pos)
-    collide = np.array([c.collide for c in scene.circles])
+    collide = scene.column("collide")
     return force if collide.all() else jnp.where(collide[:, None], force, 0.0)
 
 
@@ -191,19 +192,19 @@ def step(scene: Scene, physics: Physics, pos, vel, action):
     Returns the new (pos, vel).
     """
     n_agents = action.shape[0]
-    accel = np.array([c.accel for c in scene.circles[:n_agents]])[:, None]
+    accel = scene.column("accel")[:n_agents, None]
     drive = action * accel
     if n_agents < len(scene.circles):
         drive = jnp.concatenate([drive, jnp.zeros((len(scene.circles) - n_agents, 2), pos.dtype)])
     force = drive + contact_forces(scene, physics, pos)
-    mass = np.array([c.mass for c in scene.circles])[:, None]
+    mass = scene.column("mass")[:, None]
     if physics.integration == "position_first":
         new_pos = pos + vel * physics.dt
     new_vel = vel * (1 - physics.damping) + force / mass * physics.dt
-    new_vel = clip_speed(new_vel, np.array([c.max_speed for c in scene.circles]))
+    new_vel = clip_speed(new_vel, scene.column("max_speed"))
     if physics.integration == "velocity_first":
         new_pos = pos + new_vel * physics.dt
-    movable = np.array([c.movable for c in scene.circles])
+    movable = scene.column("movable")
     if movable.all():
         return new_pos, new_vel
     return jnp.where(movable[:, None], new_pos, pos), jnp.where(movable[:, None], new_vel, vel)
