@@ -10,6 +10,7 @@ from pathlib import Path
 from matsm.config import ConfigError
 from matsm.data.dataset import DatasetError
 from matsm.envs import ENVS
+from matsm.models.train import TrainError
 
 
 class UserError(Exception):
@@ -80,6 +81,24 @@ def cmd_demo(args) -> None:
     print(f"wrote {path} and {png}")
 
 
+def cmd_train(args) -> None:
+    from matsm.models.train import load_config, train
+
+    overrides = {"out": args.out} if args.out else {}
+    cfg = load_config(args.config, **overrides)
+    train(cfg, resume=args.resume, progress=not args.quiet)
+    print(f"trained {cfg.model} in {cfg.out} ({cfg.train.epochs} epochs)")
+
+
+def cmd_eval_model(args) -> None:
+    from matsm.experiments import prediction
+
+    result = prediction.prediction_error(args.tsm, args.single_step, args.episodes, args.samples, args.seed)
+    paths = prediction.write(result, args.out or Path(args.tsm) / "eval")
+    print(prediction.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="matsm", description="Multi-agent model-based RL with Temporal Segment Models.")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -109,6 +128,29 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("dataset")
     c.set_defaults(run=cmd_info)
 
+    c = sub.add_parser("train", help="train a model from a config file",
+                       description="Train the model a TOML config describes (see configs/). The run folder "
+                                   "(config's out) gets the data, Orbax checkpoints, metrics.jsonl and "
+                                   "TensorBoard events. A run killed at any moment continues with --resume "
+                                   "and ends with the parameters of an uninterrupted run.")
+    c.add_argument("config", help="TOML config, e.g. configs/small_tsm.toml")
+    c.add_argument("--resume", action="store_true", help="continue the run in the config's out folder")
+    c.add_argument("--out", help="run folder (default: the config's out)")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(run=cmd_train)
+
+    c = sub.add_parser("eval-model", help="open-loop prediction error: TSM against single step",
+                       description="Roll a trained TSM and a trained single-step model open loop for 50 steps "
+                                   "on held-out episodes; write the per-step position error as a table "
+                                   "(markdown, CSV, JSON) and a plot, with the held-out ELBO terms.")
+    c.add_argument("tsm", help="run folder of a tsm model")
+    c.add_argument("single_step", help="run folder of a single_step model")
+    c.add_argument("--episodes", type=positive, default=200, help="held-out episodes (default: 200)")
+    c.add_argument("--samples", type=positive, default=32, help="prior samples for best-of-N (default: 32)")
+    c.add_argument("--seed", type=int, default=12345, help="seed of the held-out episodes (default: 12345)")
+    c.add_argument("--out", help="output folder (default: TSM_RUN/eval)")
+    c.set_defaults(run=cmd_eval_model)
+
     c = sub.add_parser("demo", help="the main job on a small default",
                        description="Collect a small predator-prey exploration dataset and draw it.")
     c.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
@@ -122,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         args.run(args)
-    except (UserError, DatasetError, ConfigError, IsADirectoryError) as e:
+    except (UserError, DatasetError, ConfigError, TrainError, IsADirectoryError) as e:
         print(f"matsm {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -88,3 +88,22 @@ def plot_data(env: ParticleEnv, obs: np.ndarray, title: str, out, shown: int = 4
     draw_occupancy(right, env, positions)
     fig.suptitle(title, fontsize=10)
     return save_figure(fig, out)
+
+
+def plot_errors(result: dict, out) -> Path:
+    """Open-loop position error against prediction step, one line per model (+- 1 s.e.)."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    styles = {"single_step": ("tab:orange", "single-step MLP (true actions)")}
+    for name, series in result["per_step"].items():
+        mean, sem = np.asarray(series["mean"]), np.asarray(series["sem"])
+        color, label = styles.get(name, (None, name.replace("_", " ")))
+        steps = np.arange(1, len(mean) + 1)
+        line, = ax.plot(steps, mean, color=color, label=label)
+        ax.fill_between(steps, mean - sem, mean + sem, color=line.get_color(), alpha=0.2, lw=0)
+    for s in range(result["horizon"], len(mean) + 1, result["horizon"]):
+        ax.axvline(s + 0.5, color="0.85", lw=0.8, zorder=0)
+    ax.set_xlabel("steps predicted open loop")
+    ax.set_ylabel("position error")
+    ax.set_title(f"{result['env']}: {result['episodes']} held-out episodes x {result['agents']} agents", fontsize=10)
+    ax.legend(fontsize=8)
+    return save_figure(fig, out)

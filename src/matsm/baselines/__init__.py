@@ -1,0 +1,1 @@
+"""Baselines: the single-step MLP model (MADDPG comes later)."""

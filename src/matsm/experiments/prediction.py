@@ -1,0 +1,159 @@
+"""The paper's first claim: a multi-step model does not accumulate error the way a
+single-step model does (Section 5.1).
+
+On held-out exploration episodes (a seed the models were not trained on), both models
+predict open loop from the same start: they know the episode up to step H - 1 (the TSM
+its last H steps as the past segment, the single-step model the state at H - 1) and
+predict steps H .. H + 49. The single-step model is given the true actions; the TSM
+predicts states and actions from its latents, taken either from its encoder (the mean of
+Q(Z | true future segment), each segment encoded in the frame of its own true past) or
+from the prior (N samples of all k latents, the best sample per episode by mean position
+error). The error at a step is the distance between predicted and true positions,
+averaged over episodes and agents.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from matsm.baselines import single_step
+from matsm.data import Segments, collect
+from matsm.envs import make_from_dict
+from matsm.io import atomic_path
+from matsm.models import tsm
+from matsm.models.kinds import SingleStepModel, TSMModel
+from matsm.models.train import Run, TrainError, evaluate
+
+STEPS = 50
+TABLE_STEPS = (1, 5, 10, 20, 30, 40, 50)
+
+
+def held_out(data_meta: dict, episodes: int, steps: int, seed: int):
+    """Fresh exploration episodes in the training data's environment and config."""
+    name = data_meta["env"]
+    cfg = make_from_dict(name, data_meta["env_config"]).config
+    overrides = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name != "max_steps"}
+    return collect(name, episodes, steps, seed, progress=False, **overrides)
+
+
+def tsm_predictions(model: TSMModel, params, seqs, offset, samples: int, key):
+    """seqs: [S, H + 50 + ..., C] true steps -> predicted positions from the encoder's latents
+    and from the best of ``samples`` prior draws: ([S, 50, 2], [S, 50, 2])."""
+    h = model.horizon
+    k = math.ceil(STEPS / h)
+    module = model.module
+    def encode(seq):
+        windows = jnp.stack([seq[i * h:(i + 2) * h] for i in range(k)])  # [k, 2H, C]
+        frame = tsm.offset_frame(windows[:, 0], offset)
+        mean, _ = module.apply(params, (windows - frame[:, None])[:, h:], method=tsm.TSM.encode)
+        return mean  # [k, l]
+
+    def roll(seq, z):
+        return tsm.rollout(module, params, seq[:h], z, offset)[:STEPS, :2]
+
+    z_enc = jax.vmap(encode)(seqs)
+    enc = jax.vmap(roll)(seqs, z_enc)
+    z_prior = jax.random.normal(key, (seqs.shape[0], samples, k, model.cfg.latent))
+    drawn = jax.vmap(lambda s, zs: jax.vmap(lambda z: roll(s, z))(zs))(seqs, z_prior)  # [S, N, 50, 2]
+    truth = seqs[:, h:h + STEPS, :2]
+    err = jnp.linalg.norm(drawn - truth[:, None], axis=-1).mean(-1)  # [S, N]
+    best = jnp.take_along_axis(drawn, jnp.argmin(err, 1)[:, None, None, None], 1)[:, 0]
+    return enc, best
+
+
+def single_step_predictions(model: SingleStepModel, params, seqs, h: int):
+    """From the state at step h - 1 under the true actions -> positions [S, 50, 2]."""
+    f = model.channels - 2
+    x0, actions = seqs[:, h - 1, :f], seqs[:, h - 1:h - 1 + STEPS, f:]
+    return jax.vmap(lambda x, u: single_step.rollout(model.module, params, x, u, model.offset))(x0, actions)[..., :2]
+
+
+def prediction_error(tsm_run: str, single_step_run: str, episodes: int = 200, samples: int = 32,
+                     seed: int = 12345) -> dict:
+    """Per-step position errors of both models on held-out episodes, and held-out ELBO terms."""
+    tsm_model, tsm_params, data = Run.open(tsm_run).model_and_params()
+    ss_model, ss_params, ss_data = Run.open(single_step_run).model_and_params()
+    if not isinstance(tsm_model, TSMModel) or not isinstance(ss_model, SingleStepModel):
+        raise TrainError(f"expected a tsm run and a single_step run, got {type(tsm_model).__name__} "
+                         f"and {type(ss_model).__name__}")
+    if data.meta["env"] != ss_data.meta["env"] or data.meta["env_config"] != ss_data.meta["env_config"]:
+        raise TrainError("the two runs were trained on different environments")
+    if seed == data.meta["seed"]:
+        raise TrainError(f"seed {seed} is the training data's seed; held-out episodes need another")
+    h = tsm_model.horizon
+    k = math.ceil(STEPS / h)
+    test = held_out(data.meta, episodes, (k + 1) * h, seed)
+    env = make_from_dict(data.meta["env"], data.meta["env_config"])
+    f = env.model_features
+    steps = np.concatenate([test.obs[:, :-1, :, :f], test.actions], -1)  # [E, T, A, C]
+    seqs = jnp.asarray(steps.transpose(0, 2, 1, 3).reshape(-1, steps.shape[1], f + 2))
+    truth = seqs[:, h:h + STEPS, :2]
+    enc, prior = tsm_predictions(tsm_model, tsm_params, seqs, env.offset_features, samples,
+                                 jax.random.PRNGKey(seed))
+    ss = single_step_predictions(ss_model, ss_params, seqs, h)
+    errors = {name: np.asarray(jnp.linalg.norm(p - truth, axis=-1)) for name, p in
+              (("single_step", ss), ("tsm_encoder", enc), (f"tsm_prior_best_of_{samples}", prior))}
+
+    seg = Segments(test, h)
+    elbo = evaluate(tsm_model, tsm_params, seg.steps, seg.windows, h, seg.offset, False, jax.random.PRNGKey(seed))
+    seg1 = Segments(test, 1)
+    mse = evaluate(ss_model, ss_params, seg1.steps, seg1.windows, 1, seg1.offset, False, jax.random.PRNGKey(seed))
+    return {
+        "env": data.meta["env"], "episodes": episodes, "agents": len(test.agents), "seed": seed,
+        "samples": samples, "horizon": h,
+        "per_step": {name: {"mean": e.mean(0).tolist(), "sem": (e.std(0) / math.sqrt(len(e))).tolist()}
+                     for name, e in errors.items()},
+        "held_out": {"tsm_recon": float(elbo["recon"]), "tsm_kl": float(elbo["kl"]),
+                     "tsm_elbo": -float(elbo["recon"] + elbo["kl"]), "single_step_mse": float(mse["mse"])},
+        "tsm_run": str(tsm_run), "single_step_run": str(single_step_run),
+    }
+
+
+def markdown(result: dict) -> str:
+    names = list(result["per_step"])
+    lines = [f"Open-loop position error on {result['episodes']} held-out {result['env']} episodes "
+             f"x {result['agents']} agents (seed {result['seed']}): mean (standard error) at step",
+             "", "| step | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+    for s in TABLE_STEPS:
+        cells = [f"{result['per_step'][n]['mean'][s - 1]:.4f} ({result['per_step'][n]['sem'][s - 1]:.4f})"
+                 for n in names]
+        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+    ho = result["held_out"]
+    lines += ["", f"Held-out ELBO terms of the TSM (per window, unit-variance Gaussian, constant dropped): "
+              f"recon {ho['tsm_recon']:.4f}, KL {ho['tsm_kl']:.4f}; single-step MSE (0.5 sum of squares per "
+              f"transition) {ho['single_step_mse']:.5f}."]
+    return "\n".join(lines) + "\n"
+
+
+def write(result: dict, out: str | Path) -> list[Path]:
+    """prediction_error.{json,csv,md,png} in out."""
+    from matsm.plot import plot_errors
+
+    out = Path(out)
+    paths = []
+    with atomic_path(out / "prediction_error.json") as tmp:
+        tmp.write_text(json.dumps(result, indent=2))
+    paths.append(out / "prediction_error.json")
+    with atomic_path(out / "prediction_error.csv") as tmp, open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        names = list(result["per_step"])
+        w.writerow(["step"] + [f"{n}_{s}" for n in names for s in ("mean", "sem")])
+        for i in range(STEPS):
+            w.writerow([i + 1] + [f"{result['per_step'][n][s][i]:.6f}" for n in names for s in ("mean", "sem")])
+    paths.append(out / "prediction_error.csv")
+    with atomic_path(out / "prediction_error.md") as tmp:
+        tmp.write_text(markdown(result))
+    paths.append(out / "prediction_error.md")
+    paths.append(plot_errors(result, out / "prediction_error.png"))
+    return paths
+
+
+__all__ = ["markdown", "prediction_error", "write"]

@@ -1,0 +1,201 @@
+"""The Temporal Segment Model (Mishra et al. 2017, as used in the paper's Section 3 and
+appendix): a conditional VAE over trajectory segments.
+
+A step of a segment is [model features of x_t, action u_t] (C channels). Shapes:
+past (X-, U-) and future (X+, U+) are [B, H, C]; the latent Z is [B, l].
+
+* Encoder Q(Z | X+, U+): dilated causal 1-D convolutions with tanh (paper: 2 layers of 32
+  channels), flattened, then a dense layer to the mean and log-variance of Z.
+* Decoder D(X-, U-, Z) -> (X+, U+): dilated causal convolutions over the past segment
+  followed by the future's H slots (zeros: the future is what it predicts), each layer
+  the gated activation tanh(W_f * s + V_f z) * sigmoid(W_g * s + V_g z) (paper: 3 layers
+  of 32 channels), then a 1x1 output convolution; its outputs at the future slots are the
+  prediction. With ``residual=True`` every layer becomes a residual block of two gated
+  convolutions (the paper's two-robot decoder), and ``head`` adds a 1x1 convolution with
+  ReLU before the output (two-robot: 128 channels).
+* Loss: the Gaussian negative log-likelihood with unit variance,
+  0.5 ||(X+, U+) - D(X-, U-, Z)||^2 summed over the segment (the constant dropped), plus
+  beta times KL(Q || N(0, I)) (paper: beta = 0.005).
+
+The paper gives no kernel sizes or dilations; ours (kernel 3, decoder dilations 1, 3, 9)
+give the decoder a receptive field of 27 steps, so every predicted step sees the whole
+past segment of H = 10 (``TSMConfig.receptive_field``).
+
+An optional ``context`` [B, 2H, Cc] (another agent's past and future steps) is appended to
+the channels of the encoder's and decoder's inputs: the conditional model's
+P(Y+, W+ | X+, U+) for agents whose dynamics interact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+
+@dataclass(frozen=True)
+class TSMConfig:
+    horizon: int = 10  # H, steps per segment
+    latent: int = 8  # l, size of Z (paper: 8 or 12)
+    kernel: int = 3
+    encoder_channels: tuple[int, ...] = (32, 32)
+    encoder_dilations: tuple[int, ...] = (1, 3)
+    decoder_channels: tuple[int, ...] = (32, 32, 32)
+    decoder_dilations: tuple[int, ...] = (1, 3, 9)
+    residual: bool = False
+    head: int = 0  # channels of a 1x1 convolution before the output; 0 for none
+    beta: float = 0.005
+
+    def __post_init__(self):
+        if len(self.encoder_channels) != len(self.encoder_dilations):
+            raise ValueError("encoder_channels and encoder_dilations must have the same length")
+        if len(self.decoder_channels) != len(self.decoder_dilations):
+            raise ValueError("decoder_channels and decoder_dilations must have the same length")
+        if min(self.horizon, self.latent, self.kernel) < 1:
+            raise ValueError("horizon, latent and kernel must be positive")
+
+    @property
+    def receptive_field(self) -> int:
+        """Steps of input that one decoder output sees (itself included)."""
+        per_layer = 2 if self.residual else 1
+        return 1 + per_layer * (self.kernel - 1) * sum(self.decoder_dilations)
+
+
+class CausalConv(nn.Module):
+    """1-D convolution over time [B, T, C] whose output at t sees inputs t - (k-1)d .. t.
+
+    Computed as one matrix product over the k shifted copies of the input side by side
+    (XLA's CPU convolution is tens of times slower at these sizes).
+    """
+
+    features: int
+    kernel: int
+    dilation: int
+
+    @nn.compact
+    def __call__(self, x):
+        t = x.shape[1]
+        padded = jnp.pad(x, ((0, 0), ((self.kernel - 1) * self.dilation, 0), (0, 0)))
+        taps = [padded[:, j * self.dilation: j * self.dilation + t] for j in range(self.kernel)]
+        return nn.Dense(self.features)(jnp.concatenate(taps, -1))
+
+
+class Gated(nn.Module):
+    """tanh(W_f * s + V_f z) * sigmoid(W_g * s + V_g z), both halves from one convolution."""
+
+    features: int
+    kernel: int
+    dilation: int
+
+    @nn.compact
+    def __call__(self, s, z):
+        h = CausalConv(2 * self.features, self.kernel, self.dilation)(s)
+        h = h + nn.Dense(2 * self.features, use_bias=False)(z)[:, None, :]
+        f, g = jnp.split(h, 2, axis=-1)
+        return jnp.tanh(f) * jax.nn.sigmoid(g)
+
+
+class Encoder(nn.Module):
+    cfg: TSMConfig
+
+    @nn.compact
+    def __call__(self, future, context=None):
+        """future [B, H, C] (context [B, H, Cc]) -> (mean, logvar), each [B, l]."""
+        h = future if context is None else jnp.concatenate([future, context], -1)
+        for ch, d in zip(self.cfg.encoder_channels, self.cfg.encoder_dilations):
+            h = jnp.tanh(CausalConv(ch, self.cfg.kernel, d)(h))
+        stats = nn.Dense(2 * self.cfg.latent)(h.reshape(h.shape[0], -1))
+        mean, logvar = jnp.split(stats, 2, axis=-1)
+        return mean, logvar
+
+
+class Decoder(nn.Module):
+    cfg: TSMConfig
+    channels: int  # C, what it predicts per step
+
+    @nn.compact
+    def __call__(self, past, z, context=None):
+        """past [B, H, C], z [B, l] (context [B, 2H, Cc]) -> predicted future [B, H, C]."""
+        h = jnp.concatenate([past, jnp.zeros_like(past)], axis=1)
+        if context is not None:
+            h = jnp.concatenate([h, context], -1)
+        for ch, d in zip(self.cfg.decoder_channels, self.cfg.decoder_dilations):
+            if self.cfg.residual:
+                skip = h if h.shape[-1] == ch else nn.Dense(ch, use_bias=False)(h)
+                h = skip + Gated(ch, self.cfg.kernel, d)(Gated(ch, self.cfg.kernel, d)(h, z), z)
+            else:
+                h = Gated(ch, self.cfg.kernel, d)(h, z)
+        if self.cfg.head:
+            h = nn.relu(nn.Dense(self.cfg.head)(h))
+        return nn.Dense(self.channels)(h)[:, past.shape[1]:]
+
+
+class TSM(nn.Module):
+    cfg: TSMConfig
+    channels: int
+
+    def setup(self):
+        self.encoder = Encoder(self.cfg)
+        self.decoder = Decoder(self.cfg, self.channels)
+
+    def __call__(self, past, future, eps, context=None):
+        """Reconstruct: (prediction [B, H, C], mean, logvar) with z = mean + std * eps."""
+        mean, logvar = self.encode(future, None if context is None else context[:, past.shape[1]:])
+        z = mean + jnp.exp(0.5 * logvar) * eps
+        return self.decode(past, z, context), mean, logvar
+
+    def encode(self, future, context=None):
+        return self.encoder(future, context)
+
+    def decode(self, past, z, context=None):
+        return self.decoder(past, z, context)
+
+
+def kl_standard_normal(mean, logvar):
+    """KL(N(mean, exp(logvar)) || N(0, I)), summed over the last axis."""
+    return 0.5 * jnp.sum(jnp.square(mean) + jnp.exp(logvar) - 1.0 - logvar, axis=-1)
+
+
+def elbo_terms(model: TSM, params, past, future, key, context=None):
+    """Batch means of the two ELBO terms: recon = 0.5 ||future - D(past, z)||^2 with
+    z ~ Q(Z | future) (reparameterized), and kl = KL(Q || N(0, I))."""
+    eps = jax.random.normal(key, (past.shape[0], model.cfg.latent), past.dtype)
+    pred, mean, logvar = model.apply(params, past, future, eps, context)
+    recon = 0.5 * jnp.sum(jnp.square(pred - future), axis=(1, 2))
+    return {"recon": jnp.mean(recon), "kl": jnp.mean(kl_standard_normal(mean, logvar))}
+
+
+def loss(model: TSM, params, past, future, key, context=None):
+    """recon + beta * kl, and the terms."""
+    terms = elbo_terms(model, params, past, future, key, context)
+    return terms["recon"] + model.cfg.beta * terms["kl"], terms
+
+
+def offset_frame(step, offset: tuple[int, ...]):
+    """The segment frame of a window starting at ``step`` [..., C]: its position features
+    (``offset``), zeros elsewhere. Subtract it to enter the frame, add it to leave."""
+    if not offset:
+        return jnp.zeros_like(step)
+    idx = jnp.asarray(offset, int)
+    return jnp.zeros_like(step).at[..., idx].set(step[..., idx])
+
+
+def rollout(model: TSM, params, past, z, offset: tuple[int, ...] = (), context=None):
+    """k segments from k latents, each prediction becoming the next past segment.
+
+    past: [H, C] in the environment's coordinates; z: [k, l]; context (conditional model):
+    [k, 2H, Cc], the other agent's (past, future) windows. Each segment is decoded in the
+    frame of its own past (positions offset by the past's first position, as in training)
+    and moved back. Returns [k * H, C]; one ``lax.scan``, differentiable in z.
+    """
+    def body(past, xs):
+        z_i, ctx = xs
+        frame = offset_frame(past[0], offset)
+        pred = model.apply(params, (past - frame)[None], z_i[None], None if ctx is None else ctx[None],
+                           method=TSM.decode)[0] + frame
+        return pred, pred
+
+    _, segments = jax.lax.scan(body, past, (z, context))
+    return segments.reshape(-1, past.shape[-1])
