@@ -38,6 +38,14 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys):
     assert e.value.code == 2 and "positive integer" in capsys.readouterr().err
     assert main(["collect", "predator_prey", "--episodes", "2", "--out", str(tmp_path), "--quiet"]) == 2
     assert "is a folder" in capsys.readouterr().err
+    (tmp_path / "afile").write_text("")
+    assert main(["collect", "predator_prey", "--out", str(tmp_path / "afile" / "x.npz"), "--quiet"]) == 2
+    assert "afile is a file" in capsys.readouterr().err
+    assert main(["info", str(tmp_path)]) == 2
+    assert "is a folder, not a dataset file" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["collect", "predator_prey", "--seed", str(2 ** 32), "--out", str(tmp_path / "x.npz")])
+    assert e.value.code == 2 and "seeds lie in [0, 2**32)" in capsys.readouterr().err
 
 
 def test_help_for_every_subcommand():

@@ -39,8 +39,16 @@ def test_box_bumper_directions_lean_towards_the_other_agent():
         push = np.linalg.norm(u, axis=-1) > 0.5
         cos = np.sum(u * to_other, -1) / (np.linalg.norm(to_other, axis=-1) + 1e-9)
         return cos[push].mean()
-    assert mean_cos("box_bumper", None) > 0.5
+    assert mean_cos("box_bumper", ExplorationPolicy(toward_other=1.0)) > 0.5
+    assert mean_cos("box_bumper", None) > 0.4  # the paper's: biased, then along an axis
     assert abs(mean_cos("box_bumper", ExplorationPolicy())) < 0.1
+
+
+def test_box_bumper_pushes_along_the_axes():
+    u = collect("box_bumper", 50, 30, seed=2, progress=False).actions.reshape(-1, 2)
+    push = u[np.linalg.norm(u, axis=-1) > 0.5]
+    np.testing.assert_array_equal(np.sort(np.abs(push), -1), np.broadcast_to([0.0, 1.0], push.shape))
+    assert len(np.unique(push, axis=0)) == 4
 
 
 def test_same_seed_same_data_whatever_the_chunking(small):
@@ -105,6 +113,9 @@ def test_interrupted_write_leaves_nothing_that_looks_complete(small, tmp_path, m
     (lambda d: setattr(d, "rewards", d.rewards.astype(np.float64)), "rewards should be a float32 array"),
     (lambda d: d.meta.__setitem__("schema_version", 99), "schema version 99"),
     (lambda d: d.meta.pop("seed"), "metadata lacks seed"),
+    (lambda d: d.meta.__setitem__("env", "tag"), "unknown environment 'tag'"),
+    (lambda d: d.meta.__setitem__("agents", 2), "agents should be a list of names"),
+    (lambda d: setattr(d, "obs", d.obs[..., :5].copy()), "obs has 5 features"),
 ])
 def test_loading_names_the_problem(small, tmp_path, damage, message):
     import copy
@@ -169,3 +180,13 @@ def test_joint_segments_keep_both_agents_side_by_side():
     np.testing.assert_allclose(future[7, :, 1, :8], data.obs[e, t0 + 10:t0 + 20, 1], atol=1e-6)  # no offset
     with pytest.raises(ValueError, match="at least 60 steps"):
         Segments(data, horizon=30)
+
+
+def test_segments_refuse_indices_out_of_range(small):
+    with pytest.raises(ValueError, match="episodes must be indices"):
+        Segments(small, 5, episodes=[7, 40])
+    with pytest.raises(ValueError, match="episodes must be indices"):
+        Segments(small, 5, episodes=[-1])
+    seg = Segments(small, 5)
+    with pytest.raises(IndexError, match="window indices"):
+        seg.batch(np.array([len(seg)]))

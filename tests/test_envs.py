@@ -170,3 +170,19 @@ def test_random_starts_follow_their_definition(name, start):
         observed = np.bincount(cells(pos[:, agent]), minlength=16) / n
         expected = np.bincount(cells(ref[:, agent]), minlength=16) / n
         np.testing.assert_allclose(observed, expected, atol=0.005)
+
+
+def test_gradients_flow_through_step_as_through_the_reference():
+    env = make("predator_prey")
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 3))[1]
+    key = jax.random.PRNGKey(1)
+
+    def value(step, s, a):
+        obs, st, reward = step(key, s, {"predator": a, "prey": -a})[:3]
+        return reward["predator"] + jnp.sum(st.p_pos ** 2) + jnp.sum(obs["prey"])
+    ours = jax.vmap(jax.grad(lambda s, a: value(env.step, s, a), argnums=1), in_axes=(0, None))
+    ref = jax.vmap(jax.grad(lambda s, a: value(lambda *x: reference_step(env, *x), s, a), argnums=1),
+                   in_axes=(0, None))
+    a = jnp.array([0.3, -0.7])
+    np.testing.assert_allclose(ours(states, a), ref(states, a), rtol=1e-6)
+    assert float(jnp.abs(ours(states, a)).sum()) > 0

@@ -93,32 +93,65 @@ def test_box_forces_mirror_the_geometry_and_push_outwards():
     assert touching.sum() > 10 and np.all(away[touching] > 0)
 
 
-def coasting_energy(integration, damping, runs=16):
-    """Kinetic energy [runs, steps] and initial energy [runs] of agents coasting (no
-    action) from random starts at speed 0.9, bouncing off walls, sides and each other."""
-    env = make("predator_prey", physics=Physics(integration=integration, damping=damping))
+def contact_potential(env, pos):
+    """The potential energy of the soft contacts, pos [S, n, 2] -> [S] (float64, numpy).
+
+    Each contact's force is contact_force * k * softplus(-gap / k) along the normal, the
+    gradient of U(gap) = contact_force * k^2 * -Li2(-exp(-gap / k)); Li2(x) = spence(1 - x).
+    """
+    from scipy.special import spence
+
+    k, cf = env.physics.contact_margin, env.physics.contact_force
+    size = env.scene.column("size")
+    i, j, _ = env.scene.pairs
+    s = pos.shape[0]
+    to_rects = np.asarray(physics.rect_distance(env.scene.rects, jnp.asarray(pos.reshape(-1, 2)))[0])
+    gaps = np.concatenate([
+        np.linalg.norm(pos[:, i] - pos[:, j], axis=-1) - size[i] - size[j],
+        (to_rects.reshape(s, len(size), -1) - size[None, :, None]).reshape(s, -1),
+        (env.arena - np.abs(pos) - size[None, :, None]).reshape(s, -1)], 1)
+    return cf * k * k * np.sum(-spence(1 + np.exp(-gaps / k)), 1)
+
+
+def test_contact_law_is_conservative():
+    """No energy from the law itself: the work of the contact force around closed loops that
+    run through the wall's face and corner, into it, and into the arena's side, is zero."""
+    env = make("predator_prey")
+    wall = env.config.wall
+    corner = np.array(wall.center) + np.array(wall.half)
+    loops = [(corner, 0.06), (np.array([wall.center[0] - wall.half[0], 0.1]), 0.05),
+             (np.array([wall.center[0], 0.2]), 0.15), (np.array([0.95, -0.3]), 0.04)]
+    theta = np.linspace(0, 2 * np.pi, 20001)
+    for centre, radius in loops:
+        path = centre + radius * np.stack([np.cos(theta), 0.6 * np.sin(theta)], -1)
+        pos = np.stack([path, np.broadcast_to([-0.8, -0.8], path.shape)], 1)  # the prey parked away
+        with jax.enable_x64(True):
+            f = np.asarray(jax.vmap(lambda p: physics.contact_forces(env.scene, env.physics, p))(jnp.asarray(pos)))
+        dl = np.diff(path, axis=0)
+        work = 0.5 * (f[1:, 0] + f[:-1, 0]) * dl
+        assert np.abs(work).sum() > 1e-3, "the loop must meet the contact"
+        assert abs(work.sum()) < 1e-3 * np.abs(work).sum()  # quadrature error at the normal's kinks
+
+
+def test_damped_energy_never_exceeds_the_start():
+    """Coasting agents (no action) bouncing off the wall, the sides and each other, with MPE's
+    damping and our order: kinetic plus contact energy never exceeds its starting value.
+    (The time stepping itself is not energy-conserving at dt = 0.1: undamped, a step can
+    add energy in a squeeze between two bodies. That is MPE's, and mpe2's.)"""
+    env = make("predator_prey")
     rng = np.random.default_rng(2)
-    mass = np.asarray(env.scene.column("mass"))
-    ke, ke0, contacts = [], [], 0
-    for _ in range(runs):
-        pos = env.initial_positions(jax.random.PRNGKey(rng.integers(1 << 30)))
+    contacts = 0
+    for run in range(100):
+        pos = env.initial_positions(jax.random.PRNGKey(run))
         direction = rng.normal(size=(2, 2))
-        vel = 0.9 * direction / np.linalg.norm(direction, axis=-1, keepdims=True)
-        p, v = rollout(env, pos, jnp.asarray(vel, jnp.float32), jnp.zeros((2, 2)), 60)
-        ke.append(0.5 * np.sum(mass[:, None] * np.asarray(v) ** 2, axis=(1, 2)))
-        ke0.append(0.5 * np.sum(mass[:, None] * vel ** 2))
-        contacts += int(np.sum(np.asarray(jax.vmap(env.clearance)(p)) < 0))
-    return np.array(ke), np.array(ke0), contacts
-
-
-def test_contacts_create_no_energy_with_mpe_damping():
-    """With MPE's damping and our (velocity-first) order, no contact ever adds kinetic
-    energy. Position-first integration does add energy in these same runs."""
-    ke, ke0, contacts = coasting_energy("velocity_first", 0.25)
-    assert contacts > 20
-    assert np.all(ke <= ke0[:, None] * (1 + 1e-6))
-    ke, ke0, _ = coasting_energy("position_first", 0.25)
-    assert np.any(ke > ke0[:, None] * 1.01)
+        vel = jnp.asarray(0.9 * direction / np.linalg.norm(direction, axis=-1, keepdims=True), jnp.float32)
+        p, v = rollout(env, pos, vel, jnp.zeros((2, 2)), 60)
+        p = np.concatenate([np.asarray(pos)[None], np.asarray(p)]).astype(np.float64)
+        v = np.concatenate([np.asarray(vel)[None], np.asarray(v)]).astype(np.float64)
+        energy = 0.5 * np.sum(env.scene.column("mass")[:, None] * v ** 2, (1, 2)) + contact_potential(env, p)
+        assert np.all(energy[1:] <= energy[0])
+        contacts += int(np.sum(np.asarray(jax.vmap(env.clearance)(jnp.asarray(p, jnp.float32))) < 0))
+    assert contacts > 100
 
 
 def test_head_on_bounce_without_damping_returns_at_most_the_incoming_speed():

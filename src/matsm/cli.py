@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -27,9 +28,33 @@ def positive(text: str) -> int:
     return value
 
 
+def seed(text: str) -> int:
+    """A seed for jax.random.PRNGKey, which keeps 32 bits: larger ones would alias."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer seed, got {text!r}") from None
+    if not 0 <= value < 2 ** 32:
+        raise argparse.ArgumentTypeError(f"seeds lie in [0, 2**32), got {value}")
+    return value
+
+
+def writable(path: Path) -> Path:
+    """Fail before the work, not after it, when an output path cannot be written."""
+    for parent in [path, *path.parents]:
+        if parent.exists():
+            if parent != path and not parent.is_dir():
+                raise UserError(f"cannot write {path}: {parent} is a file")
+            if not os.access(parent if parent.is_dir() else parent.parent, os.W_OK):
+                raise UserError(f"cannot write {path}: {parent} is not writable")
+            return path
+    return path
+
+
 def cmd_collect(args) -> None:
     from matsm.data import collect, save
 
+    writable(Path(args.out))
     started = time.perf_counter()
     data = collect(args.env, args.episodes, args.steps, args.seed, progress=not args.quiet)
     path = save(args.out, data)
@@ -71,7 +96,7 @@ def cmd_demo(args) -> None:
     from matsm.envs import make_from_dict
     from matsm.plot import plot_data
 
-    out = Path(args.out)
+    out = writable(Path(args.out))
     env_name = "predator_prey"
     data = collect(env_name, args.episodes, 50, args.seed)
     path = save(out / f"{env_name}.npz", data)
@@ -108,7 +133,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("env", choices=list(ENVS), metavar="ENV", help=f"one of: {', '.join(ENVS)}")
     c.add_argument("--episodes", type=positive, default=30000, help="number of episodes (default: 30000, the paper's)")
     c.add_argument("--steps", type=positive, default=50, help="steps per episode (default: 50)")
-    c.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    c.add_argument("--seed", type=seed, default=0, help="random seed (default: 0)")
     c.add_argument("--out", required=True, help="dataset file to write, e.g. data/predator_prey.npz")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(run=cmd_collect)
@@ -121,7 +146,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--out", help="PNG to write (default: next to the dataset, or ENV.png)")
     c.add_argument("--show", type=positive, default=4, help="episodes to draw (default: 4)")
     c.add_argument("--episodes", type=positive, default=200, help="episodes to collect for an ENV (default: 200)")
-    c.add_argument("--seed", type=int, default=0, help="seed for an ENV (default: 0)")
+    c.add_argument("--seed", type=seed, default=0, help="seed for an ENV (default: 0)")
     c.set_defaults(run=cmd_plot)
 
     c = sub.add_parser("info", help="describe a dataset file", description="Validate a dataset and summarize it.")
@@ -147,7 +172,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("single_step", help="run folder of a single_step model")
     c.add_argument("--episodes", type=positive, default=200, help="held-out episodes (default: 200)")
     c.add_argument("--samples", type=positive, default=32, help="prior samples for best-of-N (default: 32)")
-    c.add_argument("--seed", type=int, default=12345, help="seed of the held-out episodes (default: 12345)")
+    c.add_argument("--seed", type=seed, default=12345, help="seed of the held-out episodes (default: 12345)")
     c.add_argument("--out", help="output folder (default: TSM_RUN/eval)")
     c.set_defaults(run=cmd_eval_model)
 
@@ -155,7 +180,7 @@ def parser() -> argparse.ArgumentParser:
                        description="Collect a small predator-prey exploration dataset and draw it.")
     c.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     c.add_argument("--episodes", type=positive, default=2000, help="episodes (default: 2000)")
-    c.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    c.add_argument("--seed", type=seed, default=0, help="random seed (default: 0)")
     c.set_defaults(run=cmd_demo)
     return p
 
@@ -164,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         args.run(args)
-    except (UserError, DatasetError, ConfigError, TrainError, IsADirectoryError) as e:
+    except (UserError, DatasetError, ConfigError, TrainError, OSError) as e:
         print(f"matsm {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -30,8 +30,9 @@ def rollout(env: ParticleEnv, policy: ExplorationPolicy, key, steps: int):
 
     def body(carry, k):
         state, ps = carry
-        action, ps = policy.act(k, ps, state.p_pos[:env.num_agents])
-        obs, state, reward, done, _ = env.step_env(k, state, dict(zip(env.agents, action)))
+        k_act, k_step = jax.random.split(k)
+        action, ps = policy.act(k_act, ps, state.p_pos[:env.num_agents])
+        obs, state, reward, done, _ = env.step_env(k_step, state, dict(zip(env.agents, action)))
         return (state, ps), (stack(env, obs), action, stack(env, reward), stack(env, done))
 
     _, (obs_t, actions, rewards, dones) = jax.lax.scan(body, (state, ps), jax.random.split(k_run, steps))

@@ -76,11 +76,24 @@ class Dataset:
         missing = [k for k in META_KEYS if k not in self.meta]
         if missing:
             raise DatasetError(f"{source}: metadata lacks {', '.join(missing)}")
+        if not isinstance(self.meta["agents"], list) or not all(isinstance(a, str) for a in self.meta["agents"]):
+            raise DatasetError(f"{source}: metadata agents should be a list of names, got {self.meta['agents']!r}")
         if self.meta["schema_version"] != SCHEMA_VERSION:
             raise DatasetError(f"{source}: schema version {self.meta['schema_version']}, this matsm "
                                f"reads version {SCHEMA_VERSION}; collect the data again")
         if len(self.meta["agents"]) != a or self.meta["episodes"] != e or self.meta["steps"] != t1 - 1:
             raise DatasetError(f"{source}: metadata (agents, episodes, steps) disagrees with the arrays")
+        from matsm.envs import ENVS, make_from_dict
+
+        if self.meta["env"] not in ENVS:
+            raise DatasetError(f"{source}: unknown environment {self.meta['env']!r} (known: {', '.join(ENVS)})")
+        try:
+            env = make_from_dict(self.meta["env"], self.meta["env_config"])
+        except (ValueError, TypeError) as e:
+            raise DatasetError(f"{source}: its environment config does not load ({e})") from None
+        if self.obs.shape[-1] != env.obs_dim or env.agents != self.meta["agents"]:
+            raise DatasetError(f"{source}: obs has {self.obs.shape[-1]} features for agents {self.meta['agents']}, "
+                               f"{self.meta['env']} has {env.obs_dim} for {env.agents}")
         for key in ("obs", "actions", "rewards"):
             bad = ~np.isfinite(getattr(self, key))
             if bad.any():
@@ -107,6 +120,8 @@ def save(path: str | os.PathLike, data: Dataset) -> Path:
 def load(path: str | os.PathLike) -> Dataset:
     """Read and validate a dataset; any problem raises DatasetError naming it."""
     path = Path(path)
+    if path.is_dir():
+        raise DatasetError(f"{path} is a folder, not a dataset file")
     if not path.is_file():
         raise DatasetError(f"{path}: no such file")
     try:

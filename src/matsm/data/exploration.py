@@ -5,7 +5,9 @@ coasts on its inertia for ``coast_steps`` steps, then picks a new direction and 
 Agents start at random points of that cycle so they do not turn in lockstep. With
 ``toward_other > 0`` the new direction is the normalized sum of a uniformly random unit
 vector and ``toward_other`` times the unit vector to the other agent (box bumper: it
-makes the agents meet and collide more often).
+makes the agents meet and collide more often). With ``cardinal`` the direction is then
+rounded to the nearest of the four axis directions (the paper's box-bumper agents push
+"in one of the four cardinal directions"); the environment itself takes any 2-D force.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ class ExplorationPolicy:
     coast_steps: int = 5
     toward_other: float = 0.0
     force: float = 1.0  # action magnitude while pushing, in [0, 1]
+    cardinal: bool = False
 
     def __post_init__(self):
         if self.push_steps < 1 or self.coast_steps < 0:
@@ -36,8 +39,15 @@ class ExplorationPolicy:
 
     def init(self, key, n_agents: int) -> PolicyState:
         k_dir, k_phase = jax.random.split(key)
-        return PolicyState(direction=random_unit(k_dir, n_agents),
+        return PolicyState(direction=self.snap(random_unit(k_dir, n_agents)),
                            phase=jax.random.randint(k_phase, (n_agents,), 0, self.cycle))
+
+    def snap(self, direction):
+        """With ``cardinal``, unit directions [n, 2] rounded to the nearest axis direction."""
+        if not self.cardinal:
+            return direction
+        along_x = jnp.abs(direction[:, :1]) >= jnp.abs(direction[:, 1:])
+        return jnp.sign(direction) * jnp.concatenate([along_x, ~along_x], -1)
 
     def act(self, key, ps: PolicyState, pos) -> tuple[jax.Array, PolicyState]:
         """pos: [n_agents, 2] -> (actions [n_agents, 2], next policy state)."""
@@ -47,7 +57,7 @@ class ExplorationPolicy:
             to_other = to_other / jnp.maximum(jnp.linalg.norm(to_other, axis=-1, keepdims=True), 1e-6)
             fresh = fresh + self.toward_other * to_other
             fresh = fresh / jnp.maximum(jnp.linalg.norm(fresh, axis=-1, keepdims=True), 1e-6)
-        direction = jnp.where((ps.phase == 0)[:, None], fresh, ps.direction)
+        direction = jnp.where((ps.phase == 0)[:, None], self.snap(fresh), ps.direction)
         pushing = (ps.phase < self.push_steps)[:, None]
         action = jnp.where(pushing, self.force * direction, 0.0)
         return action, PolicyState(direction=direction, phase=(ps.phase + 1) % self.cycle)
@@ -65,10 +75,10 @@ class PolicyState:
     phase: jax.Array  # [n_agents] step within the push-coast cycle
 
 
-# The paper's settings per domain: plain for predator-prey, biased towards the other agent
-# in box bumper.
+# The paper's settings per domain: plain for predator-prey; in box bumper, biased towards
+# the other agent and along the axes.
 POLICIES = {
     "predator_prey": ExplorationPolicy(),
     "predator_prey_safe_zone": ExplorationPolicy(),
-    "box_bumper": ExplorationPolicy(toward_other=1.0),
+    "box_bumper": ExplorationPolicy(toward_other=1.0, cardinal=True),
 }

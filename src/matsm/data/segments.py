@@ -37,6 +37,8 @@ class Segments:
         # steps: [E, T, A, features + 2]
         self.steps = jnp.asarray(np.concatenate([data.obs[:, :-1, :, :self.features], data.actions], -1))
         e = np.arange(data.episodes) if episodes is None else np.asarray(episodes)
+        if e.ndim != 1 or not np.issubdtype(e.dtype, np.integer) or (e.size and (e.min() < 0 or e.max() >= data.episodes)):
+            raise ValueError(f"episodes must be indices in [0, {data.episodes}), got {episodes!r}")
         s = np.arange(data.steps - 2 * horizon + 1)
         a = np.zeros(1, int) if joint else np.arange(len(data.agents))
         grid = np.stack(np.meshgrid(e, s, a, indexing="ij"), -1).reshape(-1, 3)
@@ -63,6 +65,10 @@ class Segments:
 
     def batch(self, idx):
         """Windows idx [B] -> (past, future), each [B, H, C] (joint: [B, H, A, C])."""
+        if not isinstance(idx, jax.core.Tracer):
+            i = np.asarray(idx)
+            if i.size and (i.min() < 0 or i.max() >= len(self)):
+                raise IndexError(f"window indices must lie in [0, {len(self)})")
         return gather(self.steps, self.windows[idx], self.horizon, self.offset, self.joint)
 
 

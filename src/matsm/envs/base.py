@@ -68,27 +68,27 @@ class MultiAgentEnv:
 
         JaxMARL computes the reset at every step and selects; under ``vmap`` this runs
         the reset only in steps where some episode of the batch ended, which for our
-        fixed-length episodes started together is one step in ``max_steps``.
+        fixed-length episodes started together is one step in ``max_steps``. The lazy part
+        sees only ``done`` and ``key`` (no floats), so gradients flow through the step.
         """
+        shapes = jax.eval_shape(self.reset, key)
+
+        def blank(*batch):
+            return jax.tree.map(lambda s: jnp.zeros((*batch, *s.shape), s.dtype), shapes)
+
         @jax.custom_batching.custom_vmap
-        def where_done(done, key, obs, state):
-            return jax.lax.cond(done, lambda: self.reset(key), lambda: (obs, state))
+        def fresh(done, key):
+            return jax.lax.cond(done, lambda: self.reset(key), blank)
 
-        @where_done.def_vmap
-        def batched(axis_size, in_batched, done, key, obs, state):
-            done, key, obs, state = jax.tree.map(
-                lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x))),
-                (done, key, obs, state), tuple(in_batched))
-
-            def reset_some():
-                fresh = jax.vmap(self.reset)(key)
-                pick = lambda x, y: jnp.where(done.reshape(-1, *[1] * (x.ndim - 1)), x, y)  # noqa: E731
-                return jax.tree.map(pick, fresh, (obs, state))
-
-            out = jax.lax.cond(jnp.any(done), reset_some, lambda: (obs, state))
+        @fresh.def_vmap
+        def fresh_batched(axis_size, in_batched, done, key):
+            done, key = (x if b else jnp.broadcast_to(x, (axis_size, *x.shape))
+                         for x, b in zip((done, key), in_batched))
+            out = jax.lax.cond(jnp.any(done), lambda: jax.vmap(self.reset)(key), lambda: blank(axis_size))
             return out, jax.tree.map(lambda _: True, out)
 
-        return where_done(done, key, obs, state)
+        pick = lambda x, y: jax.lax.select(jnp.broadcast_to(done, jnp.shape(x)), x, y)  # noqa: E731
+        return jax.tree.map(pick, fresh(done, key), (obs, state))
 
     def step_env(self, key, state, actions):
         """One transition without auto-reset."""

@@ -19,7 +19,7 @@ class BoxBumper(ParticleEnv):
     obs_dim = 8
     model_features = 8
     offset_features = ()
-    start_draws = 8  # large agents: they overlap in ~20% of draws
+    start_draws = 16  # large agents: they overlap in up to 25% of draws (above_wall); all 16 fail < 1e-9
 
     def __init__(self, config: BoxBumperConfig = BoxBumperConfig()):
         if config.start not in ("random", "above_wall"):

@@ -108,7 +108,7 @@ class ParticleEnv(MultiAgentEnv):
         cut into four rectangles, one is picked in proportion to its area by a uniform u,
         and the rest of u (uniform again) places the point along x. Of ``start_draws``
         draws the first that touches nothing else (the other agent, other obstacles) is
-        kept, or the last if none does (chance below 1e-5 in our domains). The rectangles
+        kept, or the last if none does (chance below 1e-8 in our domains). The rectangles
         are numpy constants: only the draws and the checks run per reset.
         """
         r_lo, r_hi = free_rects(self.obstacles[:1], self.scene.column("size"),

@@ -26,9 +26,11 @@ The integration order is a parameter (``Physics.integration``):
 
 Both orders are tested step by step against mpe2 (tests/test_physics_reference.py).
 Velocity-first is the default because the contact (stiffness up to
-``contact_force``) is stiff for ``dt = 0.1``: explicit, position-first Euler lets the prey
-tunnel through our wall and lets coasting agents gain kinetic energy in contacts, while
-velocity-first does neither (tests/test_physics.py).
+``contact_force``) is stiff for ``dt = 0.1``: with explicit, position-first Euler the prey
+tunnels through our wall, with velocity-first it does not (tests/test_physics.py). The
+contact law is conservative (no work around closed loops), but neither order conserves
+energy at this time step: undamped, a step can add energy when a body is squeezed between
+two others; with MPE's damping the total never exceeded its start in our tests.
 """
 
 from __future__ import annotations

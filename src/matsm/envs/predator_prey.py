@@ -28,7 +28,7 @@ class PredatorPrey(ParticleEnv):
     obs_dim = 8
     model_features = 6
     offset_features = (0, 1)
-    start_draws = 3  # the agents overlap in ~2% of draws
+    start_draws = 5  # the agents overlap in ~2% of draws; all 5 fail < 1e-8
 
     def __init__(self, config: PredatorPreyConfig = PredatorPreyConfig()):
         if config.start not in ("random", "same_side", "different_sides"):

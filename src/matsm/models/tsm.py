@@ -115,12 +115,18 @@ class Decoder(nn.Module):
     cfg: TSMConfig
     channels: int  # C, what it predicts per step
 
-    @nn.compact
     def __call__(self, past, z, context=None):
         """past [B, H, C], z [B, l] (context [B, 2H, Cc]) -> predicted future [B, H, C]."""
-        h = jnp.concatenate([past, jnp.zeros_like(past)], axis=1)
+        seq = jnp.concatenate([past, jnp.zeros_like(past)], axis=1)
         if context is not None:
-            h = jnp.concatenate([h, context], -1)
+            seq = jnp.concatenate([seq, context], -1)
+        return self.stack(seq, z)[:, past.shape[1]:]
+
+    @nn.compact
+    def stack(self, seq, z):
+        """The causal stack over a whole sequence [B, T, C (+ Cc)] -> [B, T, C]: the output
+        at step t depends on the inputs at steps t - receptive_field + 1 .. t only."""
+        h = seq
         for ch, d in zip(self.cfg.decoder_channels, self.cfg.decoder_dilations):
             if self.cfg.residual:
                 skip = h if h.shape[-1] == ch else nn.Dense(ch, use_bias=False)(h)
@@ -129,7 +135,7 @@ class Decoder(nn.Module):
                 h = Gated(ch, self.cfg.kernel, d)(h, z)
         if self.cfg.head:
             h = nn.relu(nn.Dense(self.cfg.head)(h))
-        return nn.Dense(self.channels)(h)[:, past.shape[1]:]
+        return nn.Dense(self.channels)(h)
 
 
 class TSM(nn.Module):

@@ -1,0 +1,115 @@
+"""The models against definitions: causality, the KL, reparameterized gradients, fitting."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from matsm.models import tsm
+from matsm.models.tsm import TSM, TSMConfig
+
+C = 8
+SMALL = TSMConfig(latent=4, encoder_channels=(8, 8), decoder_channels=(8, 8, 8))
+
+
+def init(cfg=SMALL, batch=3, key=0):
+    model = TSM(cfg, C)
+    past, future = jax.random.normal(jax.random.PRNGKey(key), (2, batch, cfg.horizon, C))
+    params = model.init(jax.random.PRNGKey(1), past, future, jnp.zeros((batch, cfg.latent)))
+    return model, params, past, future
+
+
+@pytest.mark.parametrize("residual", [False, True])
+def test_shapes_and_receptive_field(residual):
+    cfg = TSMConfig(residual=residual, head=16)
+    model, params, past, future = init(cfg)
+    pred, mean, logvar = model.apply(params, past, future, jnp.zeros((3, cfg.latent)))
+    assert pred.shape == future.shape and mean.shape == logvar.shape == (3, cfg.latent)
+    assert cfg.receptive_field >= 2 * cfg.horizon, "every predicted step must see the whole past"
+
+
+@pytest.mark.parametrize("residual", [False, True])
+def test_decoder_is_causal(residual):
+    """d output[t] / d input[s] is zero for s > t and for s <= t - receptive field, and
+    nonzero inside the receptive field, over a whole (past, future) sequence."""
+    cfg = TSMConfig(latent=4, decoder_channels=(8, 8, 8), decoder_dilations=(1, 2, 4), residual=residual)
+    model, params, past, future = init(cfg, batch=1)
+    z = jax.random.normal(jax.random.PRNGKey(2), (1, cfg.latent))
+    seq = jnp.concatenate([past, future], 1)  # [1, 2H, C]
+    jac = jax.jacobian(lambda s: model.apply(params, s, z, method=lambda m, s, z: m.decoder.stack(s, z)))(seq)
+    dep = np.asarray(jnp.abs(jac[0, :, :, 0]).sum((1, 3)))  # [2H outputs, 2H inputs]
+    t, s = np.indices(dep.shape)
+    assert np.all(dep[s > t] == 0), "no output depends on a later input"
+    assert np.all(dep[(s <= t) & (s > t - cfg.receptive_field)] > 0)
+    assert np.all(dep[s <= t - cfg.receptive_field] == 0)
+    # and the prediction of the future segment never reads the future slots
+    jac = jax.jacobian(lambda f: model.apply(params, past, f, jnp.zeros((1, cfg.latent)))[0])(future)
+    assert float(jnp.abs(jac).sum()) > 0  # only through the encoder's z
+
+
+def test_decoder_prediction_ignores_future_slots_given_z():
+    model, params, past, future = init()
+    z = jax.random.normal(jax.random.PRNGKey(5), (3, SMALL.latent))
+    pred = model.apply(params, past, z, method=TSM.decode)
+    dep = jax.jacobian(lambda p: model.apply(params, p, z, method=TSM.decode))(past)
+    assert pred.shape == (3, SMALL.horizon, C) and float(jnp.abs(dep).sum()) > 0
+
+
+def test_kl_matches_closed_form_and_monte_carlo():
+    rng = np.random.default_rng(0)
+    mean, logvar = rng.normal(size=(5, 3)), rng.normal(size=(5, 3)) * 0.5
+    ours = np.asarray(tsm.kl_standard_normal(jnp.asarray(mean), jnp.asarray(logvar)))
+    var = np.exp(logvar)
+    closed = np.sum(0.5 * (mean ** 2 + var - 1 - logvar), -1)  # per dimension: log(1/s) + (s^2 + m^2 - 1) / 2
+    np.testing.assert_allclose(ours, closed, rtol=1e-5)
+    x = mean + np.sqrt(var) * rng.normal(size=(200_000, 5, 3))
+    log_q = -0.5 * (np.log(2 * np.pi) + logvar + (x - mean) ** 2 / var)
+    log_p = -0.5 * (np.log(2 * np.pi) + x ** 2)
+    mc = np.sum(np.mean(log_q - log_p, 0), -1)
+    np.testing.assert_allclose(ours, mc, atol=0.02)
+
+
+def test_reparameterized_gradient_matches_finite_differences():
+    """The gradient of the loss (at fixed noise) against central differences, in float64."""
+    with jax.enable_x64(True):
+        model, params, past, future = init(batch=4)
+        params = jax.tree.map(lambda x: x.astype(jnp.float64), params)
+        past, future = past.astype(jnp.float64), future.astype(jnp.float64)
+        key = jax.random.PRNGKey(7)
+        f = lambda p: tsm.loss(model, p, past, future, key)[0]  # noqa: E731
+        grads = jax.grad(f)(params)
+        leaves, tree = jax.tree.flatten(params)
+        rng = np.random.default_rng(0)
+        checked = 0
+        for li, leaf in enumerate(leaves):
+            for _ in range(2):
+                idx = tuple(rng.integers(0, n) for n in leaf.shape)
+                h = 1e-6
+
+                def shifted(d):
+                    new = list(leaves)
+                    new[li] = leaf.at[idx].add(d)
+                    return f(jax.tree.unflatten(tree, new))
+                fd = (shifted(h) - shifted(-h)) / (2 * h)
+                g = jax.tree.leaves(grads)[li][idx]
+                np.testing.assert_allclose(g, fd, rtol=1e-4, atol=1e-7)
+                checked += 1
+        assert checked >= 20  # encoder and decoder weights, so through z's reparameterization
+
+
+def test_rollout_chains_segments_and_is_differentiable_in_z():
+    model, params, past, _ = init(batch=1)
+    z = jax.random.normal(jax.random.PRNGKey(3), (4, SMALL.latent))
+    out = tsm.rollout(model, params, past[0], z, offset=(0, 1))
+    assert out.shape == (4 * SMALL.horizon, C)
+    # segment 2 is the decoding of segment 1 (in its own frame)
+    seg1 = out[:SMALL.horizon]
+    frame = tsm.offset_frame(seg1[0], (0, 1))
+    seg2 = model.apply(params, (seg1 - frame)[None], z[1:2], method=TSM.decode)[0] + frame
+    np.testing.assert_allclose(out[SMALL.horizon:2 * SMALL.horizon], seg2, atol=1e-5)
+    # a translation of the past translates the whole prediction (positions offset per segment)
+    shift = jnp.zeros(C).at[:2].set(jnp.array([0.3, -0.2]))
+    moved = tsm.rollout(model, params, past[0] + shift, z, offset=(0, 1))
+    np.testing.assert_allclose(moved, out + shift, atol=1e-5)
+    g = jax.grad(lambda z: jnp.sum(tsm.rollout(model, params, past[0], z, (0, 1))[-1, :2]))(z)
+    assert g.shape == z.shape and float(jnp.abs(g).sum()) > 0
