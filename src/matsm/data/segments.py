@@ -37,7 +37,8 @@ class Segments:
         # steps: [E, T, A, features + 2]
         self.steps = jnp.asarray(np.concatenate([data.obs[:, :-1, :, :self.features], data.actions], -1))
         e = np.arange(data.episodes) if episodes is None else np.asarray(episodes)
-        if e.ndim != 1 or not np.issubdtype(e.dtype, np.integer) or (e.size and (e.min() < 0 or e.max() >= data.episodes)):
+        in_range = e.size == 0 or (e.min() >= 0 and e.max() < data.episodes)
+        if e.ndim != 1 or not np.issubdtype(e.dtype, np.integer) or not in_range:
             raise ValueError(f"episodes must be indices in [0, {data.episodes}), got {episodes!r}")
         s = np.arange(data.steps - 2 * horizon + 1)
         a = np.zeros(1, int) if joint else np.arange(len(data.agents))

@@ -7,8 +7,9 @@ its last H steps as the past segment, the single-step model the state at H - 1) 
 predict steps H .. H + 49. The single-step model is given the true actions; the TSM
 predicts states and actions from its latents, taken either from its encoder (the mean of
 Q(Z | true future segment), each segment encoded in the frame of its own true past) or
-from the prior (N samples of all k latents, the best sample per episode by mean position
-error). The error at a step is the distance between predicted and true positions,
+from the prior (for each segment in turn, N samples decoded from the predicted past so
+far, keeping the one closest to the true segment: the best of N, segment by segment,
+still open loop in the states). The error at a step is the distance between predicted and true positions,
 averaged over episodes and agents.
 """
 
@@ -46,7 +47,7 @@ def held_out(data_meta: dict, episodes: int, steps: int, seed: int):
 
 def tsm_predictions(model: TSMModel, params, seqs, offset, samples: int, key):
     """seqs: [S, H + 50 + ..., C] true steps -> predicted positions from the encoder's latents
-    and from the best of ``samples`` prior draws: ([S, 50, 2], [S, 50, 2])."""
+    and from the segment-by-segment best of ``samples`` prior draws: ([S, 50, 2], [S, 50, 2])."""
     h = model.horizon
     k = math.ceil(STEPS / h)
     module = model.module
@@ -59,14 +60,22 @@ def tsm_predictions(model: TSMModel, params, seqs, offset, samples: int, key):
     def roll(seq, z):
         return tsm.rollout(module, params, seq[:h], z, offset)[:STEPS, :2]
 
-    z_enc = jax.vmap(encode)(seqs)
-    enc = jax.vmap(roll)(seqs, z_enc)
-    z_prior = jax.random.normal(key, (seqs.shape[0], samples, k, model.cfg.latent))
-    drawn = jax.vmap(lambda s, zs: jax.vmap(lambda z: roll(s, z))(zs))(seqs, z_prior)  # [S, N, 50, 2]
-    truth = seqs[:, h:h + STEPS, :2]
-    err = jnp.linalg.norm(drawn - truth[:, None], axis=-1).mean(-1)  # [S, N]
-    best = jnp.take_along_axis(drawn, jnp.argmin(err, 1)[:, None, None, None], 1)[:, 0]
-    return enc, best
+    def best_of_prior(seq, key):
+        def segment(past, xs):
+            z, truth = xs  # [N, l], [H, C]
+            frame = tsm.offset_frame(past[0], offset)
+            preds = module.apply(params, jnp.broadcast_to(past - frame, (samples, *past.shape)), z,
+                                 method=tsm.TSM.decode) + frame
+            best = preds[jnp.argmin(jnp.linalg.norm(preds[..., :2] - truth[:, :2], axis=-1).mean(-1))]
+            return best, best
+
+        z = jax.random.normal(key, (k, samples, model.cfg.latent))
+        truths = seq[h:(k + 1) * h].reshape(k, h, -1)
+        return jax.lax.scan(segment, seq[:h], (z, truths))[1].reshape(-1, seq.shape[-1])[:STEPS, :2]
+
+    enc = jax.vmap(roll)(seqs, jax.vmap(encode)(seqs))
+    prior = jax.vmap(best_of_prior)(seqs, jax.random.split(key, seqs.shape[0]))
+    return enc, prior
 
 
 def single_step_predictions(model: SingleStepModel, params, seqs, h: int):
@@ -100,7 +109,7 @@ def prediction_error(tsm_run: str, single_step_run: str, episodes: int = 200, sa
                                  jax.random.PRNGKey(seed))
     ss = single_step_predictions(ss_model, ss_params, seqs, h)
     errors = {name: np.asarray(jnp.linalg.norm(p - truth, axis=-1)) for name, p in
-              (("single_step", ss), ("tsm_encoder", enc), (f"tsm_prior_best_of_{samples}", prior))}
+              (("single_step", ss), ("tsm_encoder", enc), (f"tsm_prior_best_of_{samples}_per_segment", prior))}
 
     seg = Segments(test, h)
     elbo = evaluate(tsm_model, tsm_params, seg.steps, seg.windows, h, seg.offset, False, jax.random.PRNGKey(seed))

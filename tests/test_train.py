@@ -1,0 +1,144 @@
+"""Training runs: fitting, exact resume after a kill, divergence, and the paper's first claim."""
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from matsm.models import train as train_module
+from matsm.models.train import DataConfig, RunConfig, TrainConfig, TrainError, load_config, train
+from matsm.models.tsm import TSMConfig
+
+TINY_TSM = TSMConfig(latent=4, encoder_channels=(16, 16), decoder_channels=(16, 16, 16))
+
+
+def tiny(out, model="tsm", epochs=4, episodes=40, **train_fields):
+    fields = dict(epochs=epochs, batch_size=32, checkpoint_every=1, validation=0.1) | train_fields
+    return RunConfig(out=str(out), model=model, data=DataConfig(episodes=episodes, steps=25, seed=3),
+                     tsm=TINY_TSM, train=TrainConfig(**fields))
+
+
+def leaves(params):
+    return [np.asarray(x) for x in jax.tree.leaves(params)]
+
+
+def test_a_tiny_model_overfits_a_tiny_dataset(tmp_path):
+    cfg = tiny(tmp_path / "run", episodes=8, epochs=150, learning_rate=3e-3, validation=0.0)
+    cfg = dataclasses.replace(cfg, tsm=dataclasses.replace(TINY_TSM, beta=0.0))
+    train(cfg, progress=False)
+    lines = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert len(lines) == 150
+    first, last = lines[0]["train/recon"], lines[-1]["train/recon"]
+    assert last < 0.05 * first, (first, last)
+
+
+def test_resume_after_stopping_equals_an_uninterrupted_run(tmp_path):
+    _, straight = train(tiny(tmp_path / "a"), progress=False)
+    cfg = tiny(tmp_path / "b")
+    train(cfg, progress=False, stop_after=2)
+    _, resumed = train(cfg, resume=True, progress=False)
+    for x, y in zip(leaves(straight), leaves(resumed)):
+        np.testing.assert_array_equal(x, y)
+    lines = (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(x)["epoch"] for x in lines] == [1, 2, 3, 4]
+    strip = lambda ls: [{k: v for k, v in json.loads(x).items() if k != "seconds"} for x in ls]  # noqa: E731
+    assert strip(lines) == strip((tmp_path / "a" / "metrics.jsonl").read_text().splitlines())
+
+
+def test_killed_process_resumes_to_the_same_parameters(tmp_path):
+    """SIGKILL a real `matsm train` once it has written a checkpoint, resume it, compare."""
+    cfg = tiny(tmp_path / "killed", epochs=6)
+    path = tmp_path / "cfg.toml"
+    path.write_text(to_toml(cfg))
+    cmd = [sys.executable, "-m", "matsm.cli", "train", str(path), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt = tmp_path / "killed" / "checkpoints"
+    deadline = time.time() + 240
+    while time.time() < deadline and not (ckpt.exists() and any(p.name.isdigit() for p in ckpt.iterdir())):
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = {int(p.name) for p in ckpt.iterdir() if p.name.isdigit()}
+    assert done and max(done) < 6, "killed mid-run"
+    assert subprocess.run(cmd + ["--resume"], capture_output=True).returncode == 0
+    _, straight = train(tiny(tmp_path / "straight", epochs=6), progress=False)
+    _, resumed, _ = train_module.Run.open(tmp_path / "killed").model_and_params()
+    for x, y in zip(leaves(straight), leaves(resumed)):
+        np.testing.assert_array_equal(x, y)
+
+
+def to_toml(cfg: RunConfig) -> str:
+    from matsm.config import to_dict
+
+    d = to_dict(cfg)
+    def value(v):
+        return json.dumps(v)
+    out = [f"{k} = {value(v)}" for k, v in d.items() if not isinstance(v, dict)]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out += [f"[{k}]"] + [f"{kk} = {value(vv)}" for kk, vv in v.items()]
+    return "\n".join(out) + "\n"
+
+
+def test_a_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+    real = train_module.make_epoch
+
+    def failing(*args):
+        epoch = real(*args)
+        calls = []
+
+        def wrapped(*a):
+            calls.append(1)
+            params, opt_state, terms = epoch(*a)
+            if len(calls) == 3:
+                terms = dict(terms, kl=terms["kl"] * np.nan)
+            return params, opt_state, terms
+        return wrapped
+    monkeypatch.setattr(train_module, "make_epoch", failing)
+    with pytest.raises(TrainError, match=r"epoch 3: train/kl not finite.*last good checkpoint is epoch 2"):
+        train(tiny(tmp_path / "run"), progress=False)
+    run = train_module.Run.open(tmp_path / "run")
+    assert run.latest_epoch() == 2
+
+
+def test_starting_over_an_existing_run_or_resuming_a_changed_config_is_refused(tmp_path):
+    cfg = tiny(tmp_path / "run", epochs=1)
+    train(cfg, progress=False)
+    with pytest.raises(TrainError, match="already holds a run"):
+        train(cfg, progress=False)
+    with pytest.raises(TrainError, match="config differs"):
+        train(dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, epochs=2)), resume=True, progress=False)
+
+
+def test_the_shipped_configs_load():
+    configs = sorted(Path(__file__).parent.parent.glob("configs/*.toml"))
+    assert len(configs) >= 4
+    for path in configs:
+        load_config(path)
+    with pytest.raises(Exception, match="unknown field"):
+        load_config(configs[0], epochz=3)
+
+
+def test_a_trained_tsm_beats_the_single_step_model_at_50_steps(tmp_path):
+    """The paper's first claim, on held-out episodes, with small models trained here."""
+    from matsm.experiments import prediction
+
+    data = DataConfig(episodes=600, steps=50, seed=0)
+    fit = dict(epochs=12, batch_size=128, checkpoint_every=12)
+    train(RunConfig(out=str(tmp_path / "tsm"), model="tsm", data=data, train=TrainConfig(**fit)), progress=False)
+    train(RunConfig(out=str(tmp_path / "ss"), model="single_step", data=data, train=TrainConfig(**fit)),
+          progress=False)
+    result = prediction.prediction_error(tmp_path / "tsm", tmp_path / "ss", episodes=100, samples=16, seed=99)
+    ss, tsm = result["per_step"]["single_step"]["mean"], result["per_step"]["tsm_encoder"]["mean"]
+    assert ss[0] < tsm[0], "one step ahead the single-step model is the better one"
+    assert tsm[49] < 0.7 * ss[49], "but it accumulates error: at 50 steps the TSM is well ahead"
+    paths = prediction.write(result, tmp_path / "eval")
+    assert all(p.exists() for p in paths)
