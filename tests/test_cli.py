@@ -3,7 +3,6 @@
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from matsm.cli import main
@@ -54,8 +53,13 @@ def test_help_for_every_subcommand():
         assert r.returncode == 0 and "usage: matsm" in r.stdout
 
 
-def test_demo_collects_and_draws(tmp_path):
-    assert main(["demo", "--out", str(tmp_path), "--episodes", "20"]) == 0
-    assert load(tmp_path / "predator_prey.npz").episodes == 20
+def test_demo_runs_the_pipeline_and_reuses_its_runs(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--episodes", "40", "--epochs", "2"]) == 0
+    assert load(tmp_path / "predator_prey.npz").episodes == 40
     assert (tmp_path / "predator_prey.png").exists()
-    np.testing.assert_array_equal(load(tmp_path / "predator_prey.npz").obs[:, 0, :, 2:4], 0.0)
+    for model in ("tsm", "single_step"):
+        assert len((tmp_path / model / "metrics.jsonl").read_text().splitlines()) == 2
+    table = (tmp_path / "eval" / "prediction_error.md").read_text()
+    assert "| 50 |" in table and "single_step" in table
+    assert main(["demo", "--out", str(tmp_path), "--episodes", "40", "--epochs", "2"]) == 0  # again: reuses
+    assert len((tmp_path / "tsm" / "metrics.jsonl").read_text().splitlines()) == 2

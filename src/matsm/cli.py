@@ -94,6 +94,8 @@ def cmd_info(args) -> None:
 def cmd_demo(args) -> None:
     from matsm.data import collect, save
     from matsm.envs import make_from_dict
+    from matsm.experiments import prediction
+    from matsm.models.train import DataConfig, RunConfig, TrainConfig, train
     from matsm.plot import plot_data
 
     out = writable(Path(args.out))
@@ -104,6 +106,17 @@ def cmd_demo(args) -> None:
     png = plot_data(env, data.obs, f"{env_name}: {args.episodes} exploration episodes, seed {args.seed}",
                     out / f"{env_name}.png")
     print(f"wrote {path} and {png}")
+    fit = TrainConfig(epochs=args.epochs, batch_size=256, checkpoint_every=5, seed=args.seed)
+    runs = {}
+    for model in ("tsm", "single_step"):
+        cfg = RunConfig(out=str(out / model), model=model, data=DataConfig(env_name, args.episodes, 50, args.seed),
+                        train=fit)
+        train(cfg, resume=(out / model / "config.json").exists())
+        runs[model] = cfg.out
+    result = prediction.prediction_error(runs["tsm"], runs["single_step"], seed=args.seed + 12345)
+    paths = prediction.write(result, out / "eval")
+    print(prediction.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
 
 
 def cmd_train(args) -> None:
@@ -177,9 +190,13 @@ def parser() -> argparse.ArgumentParser:
     c.set_defaults(run=cmd_eval_model)
 
     c = sub.add_parser("demo", help="the main job on a small default",
-                       description="Collect a small predator-prey exploration dataset and draw it.")
+                       description="The pipeline on a small budget: collect a predator-prey exploration "
+                                   "dataset and draw it, train a TSM and the single-step baseline on it, "
+                                   "and compare their open-loop prediction errors (a few minutes). "
+                                   "Run again, it reuses what is done.")
     c.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     c.add_argument("--episodes", type=positive, default=2000, help="episodes (default: 2000)")
+    c.add_argument("--epochs", type=positive, default=15, help="training epochs of each model (default: 15)")
     c.add_argument("--seed", type=seed, default=0, help="random seed (default: 0)")
     c.set_defaults(run=cmd_demo)
     return p
