@@ -113,3 +113,30 @@ def test_rollout_chains_segments_and_is_differentiable_in_z():
     np.testing.assert_allclose(moved, out + shift, atol=1e-5)
     g = jax.grad(lambda z: jnp.sum(tsm.rollout(model, params, past[0], z, (0, 1))[-1, :2]))(z)
     assert g.shape == z.shape and float(jnp.abs(g).sum()) > 0
+
+
+def test_conditional_model_lets_y_depend_on_x_and_not_the_reverse():
+    from matsm.data import Segments, collect
+    from matsm.models.kinds import ConditionalTSM
+
+    data = collect("box_bumper", 4, 25, seed=0, progress=False)
+    seg = Segments(data, SMALL.horizon, joint=True)
+    past, future = seg.batch(jnp.arange(4))
+    model = ConditionalTSM(SMALL, seg.channels)
+    params = model.init(jax.random.PRNGKey(0), past, future)
+    loss, terms = model.loss(params, past, future, jax.random.PRNGKey(1))
+    assert set(terms) == {"recon_x", "kl_x", "recon_y", "kl_y"} and np.isfinite(float(loss))
+    z = jnp.zeros((4, SMALL.latent))
+
+    def y_pred(context):
+        return model.module.apply(params["y"], past[:, :, 1], z, context, method=TSM.decode)
+
+    context = jnp.concatenate([past[:, :, 0], future[:, :, 0]], 1)
+    assert float(jnp.abs(jax.jacobian(y_pred)(context)).sum()) > 0, "y reacts to x"
+    first = lambda p: p["params"]["decoder"]["Gated_0"]["CausalConv_0"]["Dense_0"]["kernel"].shape[0]  # noqa: E731
+    assert first(params["x"]) == SMALL.kernel * seg.channels, "x's decoder reads only x's own steps"
+    assert first(params["y"]) == SMALL.kernel * 2 * seg.channels, "y's reads its own and x's"
+    # and a rollout of y conditioned on x's windows runs, one context window per segment
+    y = tsm.rollout(model.module, params["y"], past[0, :, 1], jnp.zeros((2, SMALL.latent)), (),
+                    jnp.stack([context[0], context[0]]))
+    assert y.shape == (2 * SMALL.horizon, seg.channels)

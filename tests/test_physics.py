@@ -139,18 +139,17 @@ def test_damped_energy_never_exceeds_the_start():
     (The time stepping itself is not energy-conserving at dt = 0.1: undamped, a step can
     add energy in a squeeze between two bodies. That is MPE's, and mpe2's.)"""
     env = make("predator_prey")
-    rng = np.random.default_rng(2)
-    contacts = 0
-    for run in range(100):
-        pos = env.initial_positions(jax.random.PRNGKey(run))
-        direction = rng.normal(size=(2, 2))
-        vel = jnp.asarray(0.9 * direction / np.linalg.norm(direction, axis=-1, keepdims=True), jnp.float32)
-        p, v = rollout(env, pos, vel, jnp.zeros((2, 2)), 60)
-        p = np.concatenate([np.asarray(pos)[None], np.asarray(p)]).astype(np.float64)
-        v = np.concatenate([np.asarray(vel)[None], np.asarray(v)]).astype(np.float64)
-        energy = 0.5 * np.sum(env.scene.column("mass")[:, None] * v ** 2, (1, 2)) + contact_potential(env, p)
-        assert np.all(energy[1:] <= energy[0])
-        contacts += int(np.sum(np.asarray(jax.vmap(env.clearance)(jnp.asarray(p, jnp.float32))) < 0))
+    runs = 100
+    pos = jax.vmap(env.initial_positions)(jax.random.split(jax.random.PRNGKey(0), runs))
+    direction = np.random.default_rng(2).normal(size=(runs, 2, 2))
+    vel = jnp.asarray(0.9 * direction / np.linalg.norm(direction, axis=-1, keepdims=True), jnp.float32)
+    p, v = jax.jit(jax.vmap(lambda x, y: rollout(env, x, y, jnp.zeros((2, 2)), 60)))(pos, vel)
+    p = np.concatenate([np.asarray(pos)[:, None], np.asarray(p)], 1).astype(np.float64)  # [runs, 61, 2, 2]
+    v = np.concatenate([np.asarray(vel)[:, None], np.asarray(v)], 1).astype(np.float64)
+    kinetic = 0.5 * np.sum(env.scene.column("mass")[:, None] * v ** 2, (2, 3))
+    energy = kinetic + contact_potential(env, p.reshape(-1, 2, 2)).reshape(runs, -1)
+    assert np.all(energy[:, 1:] <= energy[:, :1])
+    contacts = int(np.sum(np.asarray(jax.vmap(env.clearance)(jnp.asarray(p.reshape(-1, 2, 2), jnp.float32))) < 0))
     assert contacts > 100
 
 
