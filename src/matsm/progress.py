@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import sys
 from contextlib import contextmanager
 
+from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 
@@ -19,7 +21,9 @@ class Bar:
 
 @contextmanager
 def progress_bar(description: str, total: float, unit: str = "", enabled: bool = True):
-    columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn(unit),
+    columns = [TextColumn("{task.description}"), BarColumn(bar_width=24), MofNCompleteColumn(), TextColumn(unit),
                TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(), TextColumn("{task.fields[info]}")]
-    with Progress(*columns, disable=not enabled, transient=False) as progress:
+    # Not a terminal (a log, CI): rich would assume 80 columns and cut the loss terms off.
+    console = None if sys.stdout.isatty() else Console(width=160)
+    with Progress(*columns, console=console, disable=not enabled, transient=False) as progress:
         yield Bar(progress, progress.add_task(description, total=total, info=""))
