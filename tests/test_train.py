@@ -125,6 +125,11 @@ def test_the_shipped_configs_load():
         load_config(path)
     with pytest.raises(Exception, match="unknown field"):
         load_config(configs[0], epochz=3)
+    from matsm.config import ConfigError
+    with pytest.raises(ConfigError, match="must be positive"):
+        load_config(configs[0], train={"epochs": 0})
+    with pytest.raises(ConfigError, match="unknown environment"):
+        load_config(configs[0], data={"env": "tag"})
 
 
 def test_a_trained_tsm_beats_the_single_step_model_at_50_steps(tmp_path):
@@ -142,3 +147,14 @@ def test_a_trained_tsm_beats_the_single_step_model_at_50_steps(tmp_path):
     assert tsm[49] < 0.7 * ss[49], "but it accumulates error: at 50 steps the TSM is well ahead"
     paths = prediction.write(result, tmp_path / "eval")
     assert all(p.exists() for p in paths)
+
+
+def test_impossible_configs_are_refused_before_any_work(tmp_path):
+    with pytest.raises(TrainError, match="at least 20 steps"):
+        train(dataclasses.replace(tiny(tmp_path / "a"), data=DataConfig(episodes=10, steps=15)), progress=False)
+    with pytest.raises(TrainError, match="fewer than batch_size"):
+        train(tiny(tmp_path / "b", episodes=2, batch_size=512), progress=False)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    from matsm.config import ConfigError
+    with pytest.raises(ConfigError, match="must be positive"):
+        load_config(Path(__file__).parent.parent / "configs/small_tsm.toml", tsm={"decoder_dilations": [1, -3, 9]})

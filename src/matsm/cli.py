@@ -131,8 +131,9 @@ def cmd_train(args) -> None:
 def cmd_eval_model(args) -> None:
     from matsm.experiments import prediction
 
+    out = writable(Path(args.out) if args.out else Path(args.tsm) / "eval")
     result = prediction.prediction_error(args.tsm, args.single_step, args.episodes, args.samples, args.seed)
-    paths = prediction.write(result, args.out or Path(args.tsm) / "eval")
+    paths = prediction.write(result, out)
     print(prediction.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
 
@@ -178,9 +179,11 @@ def parser() -> argparse.ArgumentParser:
     c.set_defaults(run=cmd_train)
 
     c = sub.add_parser("eval-model", help="open-loop prediction error: TSM against single step",
-                       description="Roll a trained TSM and a trained single-step model open loop for 50 steps "
-                                   "on held-out episodes; write the per-step position error as a table "
-                                   "(markdown, CSV, JSON) and a plot, with the held-out ELBO terms.")
+                       description="Predict 50 steps open loop in the states with a trained TSM and a trained "
+                                   "single-step model on held-out episodes (the single-step model given the true "
+                                   "actions, the TSM latents from its encoder of the true future, or the best "
+                                   "of N prior samples per segment); write the per-step position error as a "
+                                   "table (markdown, CSV, JSON) and a plot, with the held-out ELBO terms.")
     c.add_argument("tsm", help="run folder of a tsm model")
     c.add_argument("single_step", help="run folder of a single_step model")
     c.add_argument("--episodes", type=positive, default=200, help="held-out episodes (default: 200)")

@@ -20,6 +20,10 @@ import jax.numpy as jnp
 class SingleStepConfig:
     hidden: tuple[int, ...] = (256, 256)  # two hidden layers and the output: 3 layers
 
+    def __post_init__(self):
+        if not self.hidden or min(self.hidden) < 1:
+            raise ValueError(f"hidden widths must be positive, got {self.hidden}")
+
 
 class MLP(nn.Module):
     hidden: tuple[int, ...]

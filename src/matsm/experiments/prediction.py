@@ -95,8 +95,8 @@ def prediction_error(tsm_run: str, single_step_run: str, episodes: int = 200, sa
                          f"and {type(ss_model).__name__}")
     if data.meta["env"] != ss_data.meta["env"] or data.meta["env_config"] != ss_data.meta["env_config"]:
         raise TrainError("the two runs were trained on different environments")
-    if seed == data.meta["seed"]:
-        raise TrainError(f"seed {seed} is the training data's seed; held-out episodes need another")
+    if seed in (data.meta["seed"], ss_data.meta["seed"]):
+        raise TrainError(f"seed {seed} is a training data seed; held-out episodes need another")
     h = tsm_model.horizon
     k = math.ceil(STEPS / h)
     test = held_out(data.meta, episodes, (k + 1) * h, seed)
@@ -128,8 +128,11 @@ def prediction_error(tsm_run: str, single_step_run: str, episodes: int = 200, sa
 
 def markdown(result: dict) -> str:
     names = list(result["per_step"])
-    lines = [f"Open-loop position error on {result['episodes']} held-out {result['env']} episodes "
-             f"x {result['agents']} agents (seed {result['seed']}): mean (standard error) at step",
+    lines = [f"Position error predicting 50 steps open loop in the states, on {result['episodes']} held-out "
+             f"{result['env']} episodes x {result['agents']} agents (seed {result['seed']}): mean (standard "
+             f"error) at step. The single-step model is given the true actions; the TSM's latents are "
+             f"inferred from the true future (its encoder) or chosen by their fit to it (best of N prior "
+             f"samples per segment): a test of accumulated model error, not of control.",
              "", "| step | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
     for s in TABLE_STEPS:
         cells = [f"{result['per_step'][n]['mean'][s - 1]:.4f} ({result['per_step'][n]['sem'][s - 1]:.4f})"

@@ -48,6 +48,14 @@ class DataConfig:
     steps: int = 50
     seed: int = 0
 
+    def __post_init__(self):
+        from matsm.envs import ENVS
+
+        if self.env not in ENVS:
+            raise ValueError(f"unknown environment {self.env!r}; choose one of {', '.join(ENVS)}")
+        if self.episodes < 1 or self.steps < 1 or not 0 <= self.seed < 2 ** 32:
+            raise ValueError("episodes and steps must be positive and the seed in [0, 2**32)")
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -58,6 +66,14 @@ class TrainConfig:
     validation_windows: int = 8192  # of which this many windows are scored each epoch
     checkpoint_every: int = 50
     seed: int = 0
+
+    def __post_init__(self):
+        if min(self.epochs, self.batch_size, self.validation_windows, self.checkpoint_every) < 1:
+            raise ValueError("epochs, batch_size, validation_windows and checkpoint_every must be positive")
+        if not self.learning_rate > 0 or not 0 <= self.validation < 1:
+            raise ValueError("learning_rate must be positive and validation in [0, 1)")
+        if not 0 <= self.seed < 2 ** 32:
+            raise ValueError("the seed must lie in [0, 2**32)")
 
 
 @dataclass(frozen=True)
@@ -120,7 +136,8 @@ def make_epoch(model, optimizer, segments: Segments):
 
         keys = jax.random.split(key, idx.shape[0])
         (params, opt_state), terms = jax.lax.scan(update, (params, opt_state), (idx, keys))
-        return params, opt_state, jax.tree.map(jnp.mean, terms)
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(params)]))
+        return params, opt_state, jax.tree.map(jnp.mean, terms) | {"parameters": jnp.where(finite, 0.0, jnp.nan)}
 
     return epoch
 
@@ -187,18 +204,38 @@ class Run:
         return model, self.restore(target)["params"], data
 
 
+def preflight(cfg: RunConfig) -> None:
+    """Refuse, before any data is collected, a config whose windows cannot be formed."""
+    from matsm.envs import make
+
+    horizon = 1 if cfg.model == "single_step" else cfg.tsm.horizon
+    d, t = cfg.data, cfg.train
+    if d.steps < 2 * horizon:
+        raise TrainError(f"segments of {horizon} steps need episodes of at least {2 * horizon} steps; "
+                         f"data.steps is {d.steps}")
+    n_train = d.episodes - (max(1, math.ceil(t.validation * d.episodes)) if t.validation > 0 else 0)
+    agents = 1 if cfg.model == "conditional" else make(d.env).num_agents
+    windows = n_train * (d.steps - 2 * horizon + 1) * agents
+    if n_train < 1 or windows < t.batch_size:
+        raise TrainError(f"{n_train} training episodes give {windows} windows, fewer than batch_size "
+                         f"{t.batch_size}: collect more episodes, hold out fewer or use smaller batches")
+
+
 def train(cfg: RunConfig, resume: bool = False, progress: bool = True, stop_after: int | None = None):
     """Train (or resume) the run; returns (model, params). ``stop_after`` ends the call after
     that many epochs of this call (for tests of resuming)."""
+    preflight(cfg)
     run = Run(cfg)
     saved = run.out / "config.json"
     if resume:
         if not saved.exists():
             raise TrainError(f"{run.out}: nothing to resume (no config.json); start without --resume")
         if json.loads(saved.read_text()) != json.loads(json.dumps(to_dict(cfg))):
-            raise TrainError(f"{run.out}: the config differs from the one this run started with ({saved})")
+            raise TrainError(f"{run.out}: the config differs from the one this run started with ({saved}); "
+                             f"resume with that config, or start the new one in another out folder")
     elif saved.exists() or run.ckpt_dir.exists():
-        raise TrainError(f"{run.out} already holds a run; pass --resume to continue it or choose another out")
+        raise TrainError(f"{run.out} already holds a run; pass --resume to continue it, choose another out, "
+                         f"or delete the folder to start over")
     else:
         run.out.mkdir(parents=True, exist_ok=True)
         with atomic_path(saved) as tmp:
@@ -245,12 +282,14 @@ def train(cfg: RunConfig, resume: bool = False, progress: bool = True, stop_afte
                 key = jax.random.fold_in(jax.random.PRNGKey(t.seed), epoch)
                 params, opt_state, terms = epoch_fn(state["params"], state["opt_state"], train_seg.steps,
                                                     train_seg.windows, idx, key)
+                finite = terms.pop("parameters")
                 record = {"epoch": epoch, **{f"train/{k}": float(v) for k, v in terms.items()}}
                 if val_seg is not None:
                     val = evaluate(model, params, val_seg.steps, val_windows, model.horizon, val_seg.offset,
                                    val_seg.joint, jax.random.PRNGKey(t.seed + 1))
                     record |= {f"val/{k}": float(v) for k, v in val.items()}
                 bad = [k for k, v in record.items() if k != "epoch" and not math.isfinite(v)]
+                bad += [] if math.isfinite(float(finite)) else ["the parameters"]
                 if bad:
                     last = mngr.latest_step()
                     raise TrainError(f"epoch {epoch}: {', '.join(bad)} not finite; training stopped, "

@@ -23,7 +23,9 @@ past segment of H = 10 (``TSMConfig.receptive_field``).
 
 An optional ``context`` [B, 2H, Cc] (another agent's past and future steps) is appended to
 the channels of the encoder's and decoder's inputs: the conditional model's
-P(Y+, W+ | X+, U+) for agents whose dynamics interact.
+P(Y+, W+ | X+, U+) for agents whose dynamics interact. Being causal, y's prediction at a
+step sees x's steps up to that one, not x's whole future segment as the paper's
+P(Y+ | X+) could: y reacts to what x has done, as a physical agent would.
 """
 
 from __future__ import annotations
@@ -53,8 +55,14 @@ class TSMConfig:
             raise ValueError("encoder_channels and encoder_dilations must have the same length")
         if len(self.decoder_channels) != len(self.decoder_dilations):
             raise ValueError("decoder_channels and decoder_dilations must have the same length")
-        if min(self.horizon, self.latent, self.kernel) < 1:
-            raise ValueError("horizon, latent and kernel must be positive")
+        if min(self.horizon, self.latent, self.kernel, *self.encoder_dilations, *self.decoder_dilations,
+               *self.encoder_channels, *self.decoder_channels) < 1 or self.head < 0:
+            raise ValueError("horizon, latent, kernel, channels and dilations must be positive")
+        if not 0 <= self.beta < float("inf"):
+            raise ValueError(f"beta must be a finite number >= 0, got {self.beta}")
+        if self.receptive_field < self.horizon + 1:
+            raise ValueError(f"the decoder sees {self.receptive_field} steps; predicting a segment of "
+                             f"{self.horizon} from the whole past needs at least {self.horizon + 1}")
 
     @property
     def receptive_field(self) -> int:
@@ -192,7 +200,9 @@ def rollout(model: TSM, params, past, z, offset: tuple[int, ...] = (), context=N
     """k segments from k latents, each prediction becoming the next past segment.
 
     past: [H, C] in the environment's coordinates; z: [k, l]; context (conditional model):
-    [k, 2H, Cc], the other agent's (past, future) windows. Each segment is decoded in the
+    [k, 2H, Cc], the other agent's (past, future) windows, each already in the frame the
+    training windows used (its own positions offset by its first step: ``offset_frame``).
+    Each segment is decoded in the
     frame of its own past (positions offset by the past's first position, as in training)
     and moved back. Returns [k * H, C]; one ``lax.scan``, differentiable in z.
     """
