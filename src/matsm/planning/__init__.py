@@ -1,0 +1,5 @@
+"""Latent-space trajectory optimization (the paper's Algorithm 1)."""
+
+from matsm.planning.latent import Plan, PlannerConfig, aggregate, plan
+
+__all__ = ["Plan", "PlannerConfig", "aggregate", "plan"]

@@ -1,0 +1,109 @@
+"""Multi-agent latent trajectory optimization: the paper's Algorithm 1 (appendix).
+
+The controlled agent x optimises N restarts of its k segment latents z_x [N, k, l],
+initialised from the prior, with Adam; the other agent y is represented by m latent
+sequences z_y [m, k, l] sampled from the prior. Every pair (i, j) is rolled out for k
+segments and scored: loss_ij = the controlled agent's cost (minus its reward) summed over
+the predicted steps. The gradient flows through an aggregate over j:
+
+* ``worst``: max_j loss_ij (competitive: y plays against x),
+* ``soft_worst``: t log mean_j exp(loss_ij / t), between the mean and the worst case,
+* ``mean``: the average over y's samples,
+* ``best``: min_j loss_ij (cooperative: y helps).
+
+The returned plan is the restart i with the lowest aggregated loss and, within it, the j
+with the highest loss (competitive, max-min) or the lowest (cooperative).
+
+With independent dynamics (the conditional predator-prey model, where x's segments do
+not depend on y's), x's N rollouts and y's m rollouts are computed once each, N + m
+decodings instead of N x m, and only the N x m cost matrix couples them; y's rollouts do
+not depend on z_x at all, so they are computed once outside the optimisation loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Literal
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    restarts: int = 10  # N
+    opponent_samples: int = 10  # m
+    segments: int = 5  # k (paper, predator-prey: 5)
+    iterations: int = 30
+    learning_rate: float = 0.1  # Adam on the latents (the paper gives none)
+    aggregate: Literal["worst", "soft_worst", "mean", "best"] = "worst"
+    temperature: float = 1.0  # of soft_worst, in units of the loss
+
+    def __post_init__(self):
+        if min(self.restarts, self.opponent_samples, self.segments) < 1 or self.iterations < 0:
+            raise ValueError("restarts, opponent_samples and segments must be positive, iterations >= 0")
+        if self.aggregate not in ("worst", "soft_worst", "mean", "best"):
+            raise ValueError(f"unknown aggregate {self.aggregate!r}")
+        if not self.temperature > 0 or not self.learning_rate > 0:
+            raise ValueError("temperature and learning_rate must be positive")
+
+    @property
+    def cooperative(self) -> bool:
+        return self.aggregate == "best"
+
+
+@struct.dataclass
+class Plan:
+    z_x: jax.Array  # [k, l] the chosen restart's latents
+    x: jax.Array  # [T, C] its predicted trajectory
+    y: jax.Array  # [T, C] the chosen opponent trajectory (worst or best case)
+    losses: jax.Array  # [N, m] final loss matrix
+    i: jax.Array
+    j: jax.Array
+
+
+def aggregate(cfg: PlannerConfig, losses):
+    """losses [..., m] -> [...]: the configured aggregate over the opponent's samples."""
+    if cfg.aggregate == "worst":
+        return jnp.max(losses, -1)
+    if cfg.aggregate == "best":
+        return jnp.min(losses, -1)
+    if cfg.aggregate == "mean":
+        return jnp.mean(losses, -1)
+    m = losses.shape[-1]
+    return cfg.temperature * (jax.nn.logsumexp(losses / cfg.temperature, -1) - jnp.log(m))
+
+
+def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Callable, latent: int, key) -> Plan:
+    """Algorithm 1 for independent dynamics.
+
+    rollout_x(z [k, l]) -> x's trajectory [T, C] (its past already bound), likewise
+    rollout_y; cost(x [T, C], y [T, C]) -> the controlled agent's summed cost. Pure and
+    jittable; ``latent`` is l.
+    """
+    kx, ky = jax.random.split(key)
+    z_x = jax.random.normal(kx, (cfg.restarts, cfg.segments, latent))
+    z_y = jax.random.normal(ky, (cfg.opponent_samples, cfg.segments, latent))
+    ys = jax.vmap(rollout_y)(z_y)  # [m, T, C]: fixed while x optimises
+
+    def loss_matrix(z_x):
+        xs = jax.vmap(rollout_x)(z_x)
+        return jax.vmap(lambda x: jax.vmap(lambda y: cost(x, y))(ys))(xs), xs  # [N, m]
+
+    def objective(z_x):  # restarts are independent: the sum gives each its own gradient
+        return jnp.sum(aggregate(cfg, loss_matrix(z_x)[0]))
+
+    optimizer = optax.adam(cfg.learning_rate)
+
+    def step(carry, _):
+        z, state = carry
+        updates, state = optimizer.update(jax.grad(objective)(z), state, z)
+        return (optax.apply_updates(z, updates), state), None
+
+    (z_x, _), _ = jax.lax.scan(step, (z_x, optimizer.init(z_x)), None, length=cfg.iterations)
+    losses, xs = loss_matrix(z_x)
+    i = jnp.argmin(aggregate(cfg, losses))
+    j = jnp.argmin(losses[i]) if cfg.cooperative else jnp.argmax(losses[i])
+    return Plan(z_x=z_x[i], x=xs[i], y=ys[j], losses=losses, i=i, j=j)

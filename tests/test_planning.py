@@ -1,0 +1,116 @@
+"""Algorithm 1 on problems whose answers are known."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from matsm.planning import PlannerConfig, aggregate, plan
+
+L = 2  # latent size of the toys: a latent is a 2-D velocity for one segment
+
+
+def path(z):
+    """A toy 'model': each segment's latent moves the agent by z; [k, 2] -> positions [k, 2]."""
+    return jnp.cumsum(z, 0)
+
+
+def chase_cost(x, y):
+    """The controlled agent wants to end near the other's end point."""
+    return jnp.sum(jnp.square(x[-1] - y[-1]))
+
+
+def test_optimisation_reaches_the_goal_and_beats_no_optimisation():
+    goal = jnp.array([2.0, -1.0])
+    cfg = PlannerConfig(restarts=4, opponent_samples=1, segments=3, iterations=200, aggregate="mean")
+    opponent = lambda z: jnp.broadcast_to(goal, (3, 2))  # noqa: E731  (y stands still at the goal)
+    p = jax.jit(lambda k: plan(cfg, path, opponent, chase_cost, L, k))(jax.random.PRNGKey(0))
+    assert float(chase_cost(p.x, p.y)) < 1e-3
+    lazy = plan(dataclasses.replace(cfg, iterations=0), path, opponent, chase_cost, L, jax.random.PRNGKey(0))
+    assert float(chase_cost(lazy.x, lazy.y)) > 0.1
+
+
+@pytest.mark.parametrize("mode", ["worst", "best"])
+def test_selection_is_max_min_or_min_min(mode):
+    cfg = PlannerConfig(restarts=6, opponent_samples=5, segments=2, iterations=5, aggregate=mode)
+    p = plan(cfg, path, path, chase_cost, L, jax.random.PRNGKey(3))
+    losses = np.asarray(p.losses)
+    row = losses.max(1) if mode == "worst" else losses.min(1)
+    assert int(p.i) == int(np.argmin(row))
+    assert int(p.j) == (int(np.argmax(losses[p.i])) if mode == "worst" else int(np.argmin(losses[p.i])))
+    np.testing.assert_allclose(chase_cost(p.x, p.y), losses[p.i, p.j], rtol=1e-5)
+
+
+def test_worst_case_planning_hedges_against_every_opponent():
+    """y may end at (+1, 0) or (-1, 0): against the worst case x's best end is the middle,
+    while the cooperative planner goes to one of them."""
+    ends = jnp.array([[1.0, 0.0], [-1.0, 0.0]])
+    opponent = lambda z: jnp.broadcast_to(jnp.where(z[0, 0] > 0, ends[0], ends[1]), (2, 2))  # noqa: E731
+    base = PlannerConfig(restarts=8, opponent_samples=16, segments=2, iterations=300, learning_rate=0.05)
+    worst = plan(base, path, opponent, chase_cost, L, jax.random.PRNGKey(1))
+    np.testing.assert_allclose(worst.x[-1], [0.0, 0.0], atol=0.05)
+    best = plan(dataclasses.replace(base, aggregate="best"), path, opponent, chase_cost, L, jax.random.PRNGKey(1))
+    assert float(jnp.min(jnp.linalg.norm(best.x[-1] - ends, axis=-1))) < 0.05
+
+
+def test_soft_worst_lies_between_the_mean_and_the_worst():
+    losses = jnp.array([[0.0, 1.0, 5.0], [2.0, 2.0, 2.0]])
+    mean, worst = (aggregate(PlannerConfig(aggregate=a), losses) for a in ("mean", "worst"))
+    for t in (0.1, 1.0, 10.0):
+        soft = aggregate(PlannerConfig(aggregate="soft_worst", temperature=t), losses)
+        assert np.all(mean - 1e-6 <= soft) and np.all(soft <= worst + 1e-6)
+    np.testing.assert_allclose(aggregate(PlannerConfig(aggregate="soft_worst", temperature=0.01), losses), worst,
+                               atol=0.05)
+
+
+def test_the_opponent_is_rolled_out_once_per_sample():
+    calls = []
+
+    def counting(z):
+        calls.append(1)
+        return path(z)
+    cfg = PlannerConfig(restarts=3, opponent_samples=4, segments=2, iterations=7)
+    jax.make_jaxpr(lambda k: plan(cfg, path, counting, chase_cost, L, k))(jax.random.PRNGKey(0))
+    assert len(calls) == 1, "traced once, under vmap over its samples, outside the optimisation loop"
+
+
+@pytest.mark.parametrize("opponent", ["evader", "exploration", "planner"])
+def test_mpc_executes_the_first_segment_of_each_plan(opponent):
+    from matsm.envs import make
+    from matsm.models.kinds import TSMModel
+    from matsm.models.tsm import TSMConfig
+    from matsm.planning.mpc import MPCConfig, distance_outside_safe_zone, episode
+
+    env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
+    model = TSMModel(TSMConfig(latent=4, encoder_channels=(8, 8), decoder_channels=(8, 8, 8)), 8)
+    params = model.init(jax.random.PRNGKey(0), jnp.zeros((1, 10, 8)), jnp.zeros((1, 10, 8)))
+    cfg = MPCConfig(planner=PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=2),
+                    opponent=opponent)
+    state = env.reset(jax.random.PRNGKey(1))[1]
+    ep = jax.jit(lambda k, s: episode(env, model, params, cfg, k, s))(jax.random.PRNGKey(2), state)
+    assert ep.pos.shape == (21, 2, 2) and ep.predicted_x.shape == (2, 20, 2)
+    np.testing.assert_allclose(ep.pos[0], state.p_pos)
+    np.testing.assert_array_equal(ep.actions[:, 0], ep.planned.reshape(-1, 2))  # the predator's
+    assert float(jnp.abs(ep.actions).max()) <= 1.0
+    pos, vel = state.p_pos, state.p_vel  # replaying the executed actions gives the executed path
+    for t in range(20):
+        pos, vel = env.step_physics(pos, vel, ep.actions[t])
+        np.testing.assert_allclose(pos, ep.pos[t + 1], atol=1e-5)
+    d = distance_outside_safe_zone(env, ep.pos)
+    assert np.isnan(float(d)) or 0 < float(d) < 3
+    if opponent == "evader":
+        assert float(jnp.linalg.norm(ep.pos[-1, 1] - ep.pos[0, 1])) > 0.1, "the evader moves"
+
+
+def test_table1_metric_counts_only_steps_outside_the_safe_zone():
+    from matsm.envs import make
+    from matsm.planning.mpc import distance_outside_safe_zone
+
+    env = make("predator_prey_safe_zone")
+    pred = jnp.zeros((4, 2))
+    prey = jnp.array([[0.0, 0.0], [0.5, 0.0], [0.8, -0.8], [0.0, 0.3]])  # the 3rd step is in the zone
+    pos = jnp.stack([pred, prey], 1)
+    np.testing.assert_allclose(distance_outside_safe_zone(env, pos), (0.5 + 0.3) / 2, rtol=1e-6)
+    assert np.isnan(float(distance_outside_safe_zone(env, pos.at[1:, 1].set(jnp.array([0.8, -0.8])))))
