@@ -47,19 +47,23 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys):
     assert e.value.code == 2 and "seeds lie in [0, 2**32)" in capsys.readouterr().err
 
 
-def test_help_for_every_subcommand():
-    for cmd in ([], ["collect"], ["plot"], ["info"], ["demo"]):
-        r = subprocess.run([sys.executable, "-m", "matsm.cli", *cmd, "--help"], capture_output=True, text=True)
-        assert r.returncode == 0 and "usage: matsm" in r.stdout
+def test_help_for_every_subcommand(capsys):
+    for cmd in ([], ["collect"], ["plot"], ["info"], ["train"], ["eval-model"], ["demo"]):
+        with pytest.raises(SystemExit) as e:
+            main([*cmd, "--help"])
+        assert e.value.code == 0 and "usage: matsm" in capsys.readouterr().out
+    r = subprocess.run([sys.executable, "-m", "matsm.cli", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "usage: matsm" in r.stdout  # and as a program
 
 
 def test_demo_runs_the_pipeline_and_reuses_its_runs(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path), "--episodes", "40", "--epochs", "2"]) == 0
+    demo = ["demo", "--out", str(tmp_path), "--episodes", "40", "--epochs", "2", "--held-out", "10"]
+    assert main(demo) == 0
     assert load(tmp_path / "predator_prey.npz").episodes == 40
     assert (tmp_path / "predator_prey.png").exists()
     for model in ("tsm", "single_step"):
         assert len((tmp_path / model / "metrics.jsonl").read_text().splitlines()) == 2
     table = (tmp_path / "eval" / "prediction_error.md").read_text()
     assert "| 50 |" in table and "single_step" in table
-    assert main(["demo", "--out", str(tmp_path), "--episodes", "40", "--epochs", "2"]) == 0  # again: reuses
+    assert main(demo) == 0  # again: reuses the runs
     assert len((tmp_path / "tsm" / "metrics.jsonl").read_text().splitlines()) == 2

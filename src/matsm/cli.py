@@ -113,7 +113,8 @@ def cmd_demo(args) -> None:
                         train=fit)
         train(cfg, resume=(out / model / "config.json").exists())
         runs[model] = cfg.out
-    result = prediction.prediction_error(runs["tsm"], runs["single_step"], seed=args.seed + 12345)
+    result = prediction.prediction_error(runs["tsm"], runs["single_step"], episodes=args.held_out,
+                                         seed=args.seed + 12345)
     paths = prediction.write(result, out / "eval")
     print(prediction.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
@@ -200,6 +201,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     c.add_argument("--episodes", type=positive, default=2000, help="episodes (default: 2000)")
     c.add_argument("--epochs", type=positive, default=15, help="training epochs of each model (default: 15)")
+    c.add_argument("--held-out", type=positive, default=200, help="held-out episodes to evaluate (default: 200)")
     c.add_argument("--seed", type=seed, default=0, help="random seed (default: 0)")
     c.set_defaults(run=cmd_demo)
     return p

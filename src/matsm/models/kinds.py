@@ -23,10 +23,9 @@ from matsm.models.tsm import TSM, TSMConfig
 
 
 @dataclass(frozen=True)
-class TSMModel:
+class TSMBased:
     cfg: TSMConfig
     channels: int
-    joint = False
 
     @property
     def horizon(self) -> int:
@@ -35,6 +34,11 @@ class TSMModel:
     @property
     def module(self) -> TSM:
         return TSM(self.cfg, self.channels)
+
+
+@dataclass(frozen=True)
+class TSMModel(TSMBased):
+    joint = False
 
     def init(self, key, past, future):
         eps = jax.numpy.zeros((past.shape[0], self.cfg.latent))
@@ -45,20 +49,10 @@ class TSMModel:
 
 
 @dataclass(frozen=True)
-class ConditionalTSM:
+class ConditionalTSM(TSMBased):
     """params: {"x": TSM params, "y": TSM params}; y's inputs carry x's steps as context."""
 
-    cfg: TSMConfig
-    channels: int
     joint = True
-
-    @property
-    def horizon(self) -> int:
-        return self.cfg.horizon
-
-    @property
-    def module(self) -> TSM:
-        return TSM(self.cfg, self.channels)
 
     def init(self, key, past, future):
         kx, ky = jax.random.split(key)
