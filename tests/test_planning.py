@@ -26,16 +26,16 @@ def test_optimisation_reaches_the_goal_and_beats_no_optimisation():
     goal = jnp.array([2.0, -1.0])
     cfg = PlannerConfig(restarts=4, opponent_samples=1, segments=3, iterations=200, aggregate="mean")
     opponent = lambda z: jnp.broadcast_to(goal, (3, 2))  # noqa: E731  (y stands still at the goal)
-    p = jax.jit(lambda k: plan(cfg, path, opponent, chase_cost, L, k))(jax.random.PRNGKey(0))
+    p = jax.jit(lambda k: plan(cfg, path, opponent, chase_cost, (3, L), k))(jax.random.PRNGKey(0))
     assert float(chase_cost(p.x, p.y)) < 1e-3
-    lazy = plan(dataclasses.replace(cfg, iterations=0), path, opponent, chase_cost, L, jax.random.PRNGKey(0))
+    lazy = plan(dataclasses.replace(cfg, iterations=0), path, opponent, chase_cost, (3, L), jax.random.PRNGKey(0))
     assert float(chase_cost(lazy.x, lazy.y)) > 0.1
 
 
 @pytest.mark.parametrize("mode", ["worst", "best"])
 def test_selection_is_max_min_or_min_min(mode):
     cfg = PlannerConfig(restarts=6, opponent_samples=5, segments=2, iterations=5, aggregate=mode)
-    p = plan(cfg, path, path, chase_cost, L, jax.random.PRNGKey(3))
+    p = plan(cfg, path, path, chase_cost, (2, L), jax.random.PRNGKey(3))
     losses = np.asarray(p.losses)
     row = losses.max(1) if mode == "worst" else losses.min(1)
     assert int(p.i) == int(np.argmin(row))
@@ -49,9 +49,9 @@ def test_worst_case_planning_hedges_against_every_opponent():
     ends = jnp.array([[1.0, 0.0], [-1.0, 0.0]])
     opponent = lambda z: jnp.broadcast_to(jnp.where(z[0, 0] > 0, ends[0], ends[1]), (2, 2))  # noqa: E731
     base = PlannerConfig(restarts=8, opponent_samples=16, segments=2, iterations=300, learning_rate=0.05)
-    worst = plan(base, path, opponent, chase_cost, L, jax.random.PRNGKey(1))
+    worst = plan(base, path, opponent, chase_cost, (2, L), jax.random.PRNGKey(1))
     np.testing.assert_allclose(worst.x[-1], [0.0, 0.0], atol=0.05)
-    best = plan(dataclasses.replace(base, aggregate="best"), path, opponent, chase_cost, L, jax.random.PRNGKey(1))
+    best = plan(dataclasses.replace(base, aggregate="best"), path, opponent, chase_cost, (2, L), jax.random.PRNGKey(1))
     assert float(jnp.min(jnp.linalg.norm(best.x[-1] - ends, axis=-1))) < 0.05
 
 
@@ -72,24 +72,31 @@ def test_the_opponent_is_rolled_out_once_per_sample():
         calls.append(1)
         return path(z)
     cfg = PlannerConfig(restarts=3, opponent_samples=4, segments=2, iterations=7)
-    jax.make_jaxpr(lambda k: plan(cfg, path, counting, chase_cost, L, k))(jax.random.PRNGKey(0))
+    jax.make_jaxpr(lambda k: plan(cfg, path, counting, chase_cost, (2, L), k))(jax.random.PRNGKey(0))
     assert len(calls) == 1, "traced once, under vmap over its samples, outside the optimisation loop"
 
 
-@pytest.mark.parametrize("opponent", ["evader", "exploration", "planner"])
-def test_mpc_executes_the_first_segment_of_each_plan(opponent):
+@pytest.mark.parametrize(("model", "opponent"), [("tsm", "evader"), ("tsm", "exploration"), ("tsm", "planner"),
+                                               ("single_step", "evader")])
+def test_mpc_executes_the_first_segment_of_each_plan(model, opponent):
+    from matsm.baselines.single_step import SingleStepConfig
     from matsm.envs import make
-    from matsm.models.kinds import TSMModel
+    from matsm.models.kinds import SingleStepModel, TSMModel
     from matsm.models.tsm import TSMConfig
-    from matsm.planning.mpc import MPCConfig, distance_outside_safe_zone, episode
+    from matsm.planning.mpc import MPCConfig, SingleStepPlanning, TSMPlanning, distance_outside_safe_zone, episode
 
     env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
-    model = TSMModel(TSMConfig(latent=4, encoder_channels=(8, 8), decoder_channels=(8, 8, 8)), 8)
-    params = model.init(jax.random.PRNGKey(0), jnp.zeros((1, 10, 8)), jnp.zeros((1, 10, 8)))
+    zeros = jnp.zeros((1, 10, 8))
+    if model == "tsm":
+        m = TSMModel(TSMConfig(latent=4, encoder_channels=(8, 8), decoder_channels=(8, 8, 8)), 8)
+        planning = TSMPlanning(m, m.init(jax.random.PRNGKey(0), zeros, zeros), (0, 1))
+    else:
+        m = SingleStepModel(SingleStepConfig(hidden=(16, 16)), 8, (0, 1))
+        planning = SingleStepPlanning(m, m.init(jax.random.PRNGKey(0), zeros, zeros), horizon=10)
     cfg = MPCConfig(planner=PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=2),
                     opponent=opponent)
     state = env.reset(jax.random.PRNGKey(1))[1]
-    ep = jax.jit(lambda k, s: episode(env, model, params, cfg, k, s))(jax.random.PRNGKey(2), state)
+    ep = jax.jit(lambda k, s: episode(env, planning, cfg, k, s))(jax.random.PRNGKey(2), state)
     assert ep.pos.shape == (21, 2, 2) and ep.predicted_x.shape == (2, 20, 2)
     np.testing.assert_allclose(ep.pos[0], state.p_pos)
     np.testing.assert_array_equal(ep.actions[:, 0], ep.planned.reshape(-1, 2))  # the predator's

@@ -56,7 +56,7 @@ class PlannerConfig:
 
 @struct.dataclass
 class Plan:
-    z_x: jax.Array  # [k, l] the chosen restart's latents
+    z_x: jax.Array  # the chosen restart's variables: latents [k, l] (or raw actions)
     x: jax.Array  # [T, C] its predicted trajectory
     y: jax.Array  # [T, C] the chosen opponent trajectory (worst or best case)
     losses: jax.Array  # [N, m] final loss matrix
@@ -76,16 +76,18 @@ def aggregate(cfg: PlannerConfig, losses):
     return cfg.temperature * (jax.nn.logsumexp(losses / cfg.temperature, -1) - jnp.log(m))
 
 
-def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Callable, latent: int, key) -> Plan:
+def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Callable, shape: tuple[int, ...],
+         key) -> Plan:
     """Algorithm 1 for independent dynamics.
 
-    rollout_x(z [k, l]) -> x's trajectory [T, C] (its past already bound), likewise
-    rollout_y; cost(x [T, C], y [T, C]) -> the controlled agent's summed cost. Pure and
-    jittable; ``latent`` is l.
+    rollout_x(z) -> x's trajectory [T, C] (its past already bound), likewise rollout_y;
+    cost(x [T, C], y [T, C]) -> the controlled agent's summed cost. z has ``shape`` and a
+    standard normal prior: a TSM's latents (k, l), or the single-step baseline's action
+    sequence before its squashing (k * H, 2). Pure and jittable.
     """
     kx, ky = jax.random.split(key)
-    z_x = jax.random.normal(kx, (cfg.restarts, cfg.segments, latent))
-    z_y = jax.random.normal(ky, (cfg.opponent_samples, cfg.segments, latent))
+    z_x = jax.random.normal(kx, (cfg.restarts, *shape))
+    z_y = jax.random.normal(ky, (cfg.opponent_samples, *shape))
     ys = jax.vmap(rollout_y)(z_y)  # [m, T, C]: fixed while x optimises
 
     def loss_matrix(z_x):

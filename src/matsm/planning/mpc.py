@@ -1,11 +1,17 @@
 """Model-predictive control with the latent planner, in the real predator-prey environment.
 
 Before each segment, the controlled agent plans the next k segments with Algorithm 1
-(``matsm.planning.latent``) on a TSM with independent dynamics, executes the predicted
-actions of the first segment (clipped to the action space) for H steps, and plans again,
-to the end of the episode. The past segment that the model needs is the last H real
-steps of each agent (features and actions); at the start, an agent at rest has been at
-rest, so the first past is its initial state repeated with zero actions.
+(``matsm.planning.latent``) on its model, executes the first segment's actions for H
+steps, and plans again, to the end of the episode. On a TSM with independent dynamics
+(``TSMPlanning``) the variables are the segment latents and the actions executed are the
+decoder's predicted ones, clipped to the action space; on the single-step baseline
+(``SingleStepPlanning``, the paper's comparison) the variables are the k * H actions
+themselves (through tanh, so that they stay in [-1, 1]), optimised with the same
+optimiser and budget, and the opponent's samples are random action sequences.
+
+The past segment that the model needs is the last H real steps of each agent (features
+and actions); at the start, an agent at rest has been at rest, so the first past is its
+initial state repeated with zero actions.
 
 The other agent is a named policy: ``planner`` (the same planner with the mirrored
 objective, planning at the same moments), ``exploration`` (the data-collection policy)
@@ -23,10 +29,11 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from matsm.baselines import single_step
 from matsm.data.exploration import POLICIES
 from matsm.envs.predator_prey import PredatorPrey
 from matsm.models import tsm
-from matsm.models.kinds import TSMModel
+from matsm.models.kinds import SingleStepModel, TSMModel
 from matsm.planning.latent import PlannerConfig, plan
 
 
@@ -35,6 +42,51 @@ class MPCConfig:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     controlled: Literal["predator", "prey"] = "predator"
     opponent: Literal["planner", "exploration", "evader"] = "evader"
+
+
+@dataclass(frozen=True)
+class TSMPlanning:
+    """Planning on a TSM: z [k, l] -> the decoded trajectory; the first segment's actions."""
+
+    model: TSMModel
+    params: dict
+    offset: tuple[int, ...]
+
+    @property
+    def horizon(self) -> int:
+        return self.model.horizon
+
+    def shape(self, segments: int) -> tuple[int, int]:
+        return (segments, self.model.cfg.latent)
+
+    def rollout(self, past, z):
+        """past [H, C] -> [k * H, C]."""
+        return tsm.rollout(self.model.module, self.params, past, z, self.offset)
+
+    def actions(self, z, trajectory):
+        return jnp.clip(trajectory[:self.horizon, self.model.channels - 2:], -1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class SingleStepPlanning:
+    """Planning on the single-step MLP: z [k * H, 2] -> actions tanh(z) rolled out from the
+    last state of the past. ``horizon`` is the MPC's replanning interval."""
+
+    model: SingleStepModel
+    params: dict
+    horizon: int
+
+    def shape(self, segments: int) -> tuple[int, int]:
+        return (segments * self.horizon, 2)
+
+    def rollout(self, past, z):
+        f = self.model.channels - 2
+        u = jnp.tanh(z)
+        x = single_step.rollout(self.model.module, self.params, past[-1, :f], u, self.model.offset)
+        return jnp.concatenate([x, u], -1)  # [k * H, C]: the state after each action, and the action
+
+    def actions(self, z, trajectory):
+        return jnp.tanh(z[:self.horizon])
 
 
 @struct.dataclass
@@ -65,12 +117,11 @@ def agent_cost(env: PredatorPrey, agent: int):
     return cost
 
 
-def episode(env: PredatorPrey, model: TSMModel, params, cfg: MPCConfig, key, state) -> Episode:
+def episode(env: PredatorPrey, planning: TSMPlanning | SingleStepPlanning, cfg: MPCConfig, key, state) -> Episode:
     """One MPC episode from ``state`` to the env's ``max_steps``. Pure and jittable."""
-    h, f = model.horizon, env.model_features
+    h, f = planning.horizon, env.model_features
     if env.max_steps % h:
         raise ValueError(f"episodes of {env.max_steps} steps are not whole segments of {h}")
-    module, offset = model.module, tuple(env.offset_features)
     me = env.agents.index(cfg.controlled)
     policy = POLICIES["predator_prey"]
 
@@ -80,9 +131,10 @@ def episode(env: PredatorPrey, model: TSMModel, params, cfg: MPCConfig, key, sta
 
     def planned(agent, past, key):
         def roll(who):
-            return lambda z: tsm.rollout(module, params, past[:, who], z, offset)
-        p = plan(cfg.planner, roll(agent), roll(1 - agent), agent_cost(env, agent), model.cfg.latent, key)
-        return jnp.clip(p.x[:h, f:], -1.0, 1.0), p
+            return lambda z: planning.rollout(past[:, who], z)
+        p = plan(cfg.planner, roll(agent), roll(1 - agent), agent_cost(env, agent),
+                 planning.shape(cfg.planner.segments), key)
+        return planning.actions(p.z_x, p.x), p
 
     def segment(carry, key):
         state, past, ps = carry
