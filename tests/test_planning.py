@@ -76,8 +76,8 @@ def test_the_opponent_is_rolled_out_once_per_sample():
     assert len(calls) == 1, "traced once, under vmap over its samples, outside the optimisation loop"
 
 
-@pytest.mark.parametrize(("model", "opponent"), [("tsm", "evader"), ("tsm", "exploration"), ("tsm", "planner"),
-                                               ("single_step", "evader")])
+@pytest.mark.parametrize(("model", "opponent"), [("tsm", "evader"), ("tsm", "planner"),
+                                               ("single_step", "exploration")])
 def test_mpc_executes_the_first_segment_of_each_plan(model, opponent):
     from matsm.baselines.single_step import SingleStepConfig
     from matsm.envs import make
@@ -109,6 +109,8 @@ def test_mpc_executes_the_first_segment_of_each_plan(model, opponent):
     assert np.isnan(float(d)) or 0 < float(d) < 3
     if opponent == "evader":
         assert float(jnp.linalg.norm(ep.pos[-1, 1] - ep.pos[0, 1])) > 0.1, "the evader moves"
+        away = np.asarray(ep.pos[1, 1] - ep.pos[0, 1]) @ np.asarray(state.p_pos[1] - state.p_pos[0])
+        assert away > 0, "away from the predator at first"
 
 
 def test_table1_metric_counts_only_steps_outside_the_safe_zone():

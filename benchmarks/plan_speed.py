@@ -1,0 +1,90 @@
+"""Planning latency per MPC decision at the paper's settings, TSM and single-step planners.
+
+    .venv/bin/python benchmarks/plan_speed.py [--decisions 30]
+
+One decision is one call of Algorithm 1 (``matsm.planning.plan``) with N = 10 restarts,
+m = 10 opponent samples, k = 5 segments and 30 Adam iterations, on the paper-sized
+predator-prey TSM (``configs/predator_prey_tsm.toml``, random weights: speed does not
+depend on them) and on the paper's single-step MLP over the same 50 steps. Compilation is
+timed separately; the latencies are the median and 90th percentile of ``--decisions``
+calls from different pasts and keys. FLOPs per decision from XLA's cost analysis of the
+compiled decision without its Adam loop, times the loop's length (XLA counts a loop body
+once); the matmul rate is a 2048 x 2048 float32 product in the same process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from matsm.baselines.single_step import SingleStepConfig
+from matsm.envs import make
+from matsm.models.kinds import SingleStepModel, TSMModel
+from matsm.models.train import load_config
+from matsm.planning import PlannerConfig, plan
+from matsm.planning.mpc import SingleStepPlanning, TSMPlanning, agent_cost
+
+
+def matmul_rate() -> float:
+    a = jax.random.normal(jax.random.PRNGKey(0), (2048, 2048))
+    mm = jax.jit(lambda a: a @ a)
+    jax.block_until_ready(mm(a))
+    start = time.perf_counter()
+    for _ in range(10):
+        jax.block_until_ready(mm(a))
+    return 2 * 2048 ** 3 * 10 / (time.perf_counter() - start) / 1e9
+
+
+def measure(name, planning, cfg: PlannerConfig, env, decisions: int, mm: float):
+    def decide(past, key, iterations=cfg.iterations):
+        c = PlannerConfig(**{**cfg.__dict__, "iterations": iterations})
+        roll = lambda who: (lambda z: planning.rollout(past[:, who], z))  # noqa: E731
+        return plan(c, roll(0), roll(1), agent_cost(env, 0), planning.shape(cfg.segments), key).z_x
+
+    h = planning.horizon
+    pasts = jax.random.normal(jax.random.PRNGKey(1), (decisions, h, 2, 8)) * 0.3
+    keys = jax.random.split(jax.random.PRNGKey(2), decisions)
+    started = time.perf_counter()
+    compiled = jax.jit(decide).lower(pasts[0], keys[0]).compile()
+    compile_s = time.perf_counter() - started
+    one_iteration = jax.jit(lambda p, k: decide(p, k, 1)).lower(pasts[0], keys[0]).compile().cost_analysis()
+    no_loop = jax.jit(lambda p, k: decide(p, k, 0)).lower(pasts[0], keys[0]).compile().cost_analysis()
+    flops_of = lambda a: (a[0] if isinstance(a, list) else a)["flops"]  # noqa: E731
+    flops = flops_of(no_loop) + cfg.iterations * (flops_of(one_iteration) - flops_of(no_loop))
+    jax.block_until_ready(compiled(pasts[0], keys[0]))
+    times = []
+    for p, k in zip(pasts, keys):
+        start = time.perf_counter()
+        jax.block_until_ready(compiled(p, k))
+        times.append(time.perf_counter() - start)
+    med, p90 = np.median(times), np.percentile(times, 90)
+    print(f"{name:>12} {med * 1e3:>8.1f} {p90 * 1e3:>8.1f} {compile_s:>9.1f} {flops / 1e9:>9.2f} "
+          f"{flops / med / 1e9:>8.1f} {flops / med / 1e9 / mm:>9.0%}")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--decisions", type=int, default=30)
+    args = p.parse_args()
+    env = make("predator_prey_safe_zone")
+    cfg = PlannerConfig(restarts=10, opponent_samples=10, segments=5, iterations=30)
+    run = load_config("configs/predator_prey_tsm.toml")
+    zeros = jnp.zeros((1, run.tsm.horizon, 8))
+    tsm_model = TSMModel(run.tsm, 8)
+    ss_model = SingleStepModel(SingleStepConfig(), 8, (0, 1))
+    mm = matmul_rate()
+    print(f"jax {jax.__version__}; matmul 2048^2 float32: {mm:.1f} GFLOP/s; N=10 m=10 k=5, 30 iterations")
+    print(f"{'planner':>12} {'median ms':>8} {'p90 ms':>8} {'compile s':>9} {'GFLOP':>9} {'GFLOP/s':>8} "
+          f"{'of matmul':>9}")
+    measure("tsm", TSMPlanning(tsm_model, tsm_model.init(jax.random.PRNGKey(0), zeros, zeros), (0, 1)),
+            cfg, env, args.decisions, mm)
+    measure("single_step", SingleStepPlanning(ss_model, ss_model.init(jax.random.PRNGKey(0), zeros, zeros),
+                                              run.tsm.horizon), cfg, env, args.decisions, mm)
+
+
+if __name__ == "__main__":
+    main()
