@@ -93,10 +93,11 @@ def plot_data(env: ParticleEnv, obs: np.ndarray, title: str, out, shown: int = 4
 def plot_errors(result: dict, out) -> Path:
     """Open-loop position error against prediction step, one line per model (+- 1 s.e.)."""
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    styles = {"single_step": ("tab:orange", "single-step MLP (true actions)")}
+    colors = {"single_step": "tab:orange", "tsm_encoder": "tab:blue"}  # other columns: the TSM's prior
+    labels = {"single_step": "single-step MLP (true actions)", "tsm_encoder": "TSM, latents from its encoder"}
     for name, series in result["per_step"].items():
         mean, sem = np.asarray(series["mean"]), np.asarray(series["sem"])
-        color, label = styles.get(name, (None, name.replace("_", " ")))
+        color, label = colors.get(name, "tab:green"), labels.get(name, name.replace("_", " "))
         steps = np.arange(1, len(mean) + 1)
         line, = ax.plot(steps, mean, color=color, label=label)
         ax.fill_between(steps, mean - sem, mean + sem, color=line.get_color(), alpha=0.2, lw=0)
