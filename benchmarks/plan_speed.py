@@ -7,9 +7,10 @@ m = 10 opponent samples, k = 5 segments and 30 Adam iterations, on the paper-siz
 predator-prey TSM (``configs/predator_prey_tsm.toml``, random weights: speed does not
 depend on them) and on the paper's single-step MLP over the same 50 steps. Compilation is
 timed separately; the latencies are the median and 90th percentile of ``--decisions``
-calls from different pasts and keys. FLOPs per decision from XLA's cost analysis of the
-compiled decision without its Adam loop, times the loop's length (XLA counts a loop body
-once); the matmul rate is a 2048 x 2048 float32 product in the same process.
+calls from different pasts and keys. FLOPs per decision are the matrix products' (2 M N K
+each, elementwise work not counted), counted on the decision's jaxpr with every loop body
+times its trip count (XLA's cost analysis counts a loop body once); the matmul rate is a
+2048 x 2048 float32 product in the same process.
 """
 
 from __future__ import annotations
@@ -39,6 +40,20 @@ def matmul_rate() -> float:
     return 2 * 2048 ** 3 * 10 / (time.perf_counter() - start) / 1e9
 
 
+def matmul_flops(jaxpr) -> float:
+    """FLOPs of the dot_generals of a closed jaxpr, loop bodies times their lengths."""
+    total = 0.0
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "dot_general":
+            (contract, _), _ = eqn.params["dimension_numbers"]
+            a = eqn.invars[0].aval.shape
+            total += 2 * np.prod(eqn.outvars[0].aval.shape) * np.prod([a[i] for i in contract])
+        times = eqn.params.get("length", 1) if eqn.primitive.name == "scan" else 1
+        for sub in jax.core.jaxprs_in_params(eqn.params):
+            total += times * matmul_flops(getattr(sub, "jaxpr", sub))
+    return float(total)
+
+
 def measure(name, planning, cfg: PlannerConfig, env, decisions: int, mm: float):
     def decide(past, key, iterations=cfg.iterations):
         c = PlannerConfig(**{**cfg.__dict__, "iterations": iterations})
@@ -51,10 +66,7 @@ def measure(name, planning, cfg: PlannerConfig, env, decisions: int, mm: float):
     started = time.perf_counter()
     compiled = jax.jit(decide).lower(pasts[0], keys[0]).compile()
     compile_s = time.perf_counter() - started
-    one_iteration = jax.jit(lambda p, k: decide(p, k, 1)).lower(pasts[0], keys[0]).compile().cost_analysis()
-    no_loop = jax.jit(lambda p, k: decide(p, k, 0)).lower(pasts[0], keys[0]).compile().cost_analysis()
-    flops_of = lambda a: (a[0] if isinstance(a, list) else a)["flops"]  # noqa: E731
-    flops = flops_of(no_loop) + cfg.iterations * (flops_of(one_iteration) - flops_of(no_loop))
+    flops = matmul_flops(jax.make_jaxpr(decide)(pasts[0], keys[0]).jaxpr)
     jax.block_until_ready(compiled(pasts[0], keys[0]))
     times = []
     for p, k in zip(pasts, keys):

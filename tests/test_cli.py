@@ -1,5 +1,6 @@
 """The command line, as a user runs it."""
 
+import json
 import subprocess
 import sys
 
@@ -45,10 +46,20 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["collect", "predator_prey", "--seed", str(2 ** 32), "--out", str(tmp_path / "x.npz")])
     assert e.value.code == 2 and "seeds lie in [0, 2**32)" in capsys.readouterr().err
+    (tmp_path / "t1.toml").write_text('tsm = "configs/small_tsm.toml"\nrollouts = 1\n')
+    assert main(["reproduce", "table1", "--config", str(tmp_path / "t1.toml")]) == 2
+    assert "rollouts must be at least 2" in capsys.readouterr().err
+    (tmp_path / "t1.toml").write_text('prey = ["wolf"]\n')
+    assert main(["reproduce", "table1", "--config", str(tmp_path / "t1.toml")]) == 2
+    assert "prey must be distinct names" in capsys.readouterr().err
+    assert main(["reproduce", "table1", "--config", str(tmp_path / "none.toml")]) == 2
+    assert "no such config file" in capsys.readouterr().err
+    assert main(["demo", "--out", str(tmp_path / "d"), "--prey", "evader,wolf"]) == 2
+    assert "prey must be distinct names" in capsys.readouterr().err
 
 
 def test_help_for_every_subcommand(capsys):
-    for cmd in ([], ["collect"], ["plot"], ["info"], ["train"], ["eval-model"], ["demo"]):
+    for cmd in ([], ["collect"], ["plot"], ["info"], ["train"], ["eval-model"], ["reproduce"], ["demo"]):
         with pytest.raises(SystemExit) as e:
             main([*cmd, "--help"])
         assert e.value.code == 0 and "usage: matsm" in capsys.readouterr().out
@@ -57,7 +68,8 @@ def test_help_for_every_subcommand(capsys):
 
 
 def test_demo_runs_the_pipeline_and_reuses_its_runs(tmp_path, capsys):
-    demo = ["demo", "--out", str(tmp_path), "--episodes", "40", "--epochs", "2", "--held-out", "10"]
+    demo = ["demo", "--out", str(tmp_path), "--episodes", "40", "--epochs", "2", "--held-out", "10",
+            "--rollouts", "2", "--prey", "exploration"]
     assert main(demo) == 0
     assert load(tmp_path / "predator_prey.npz").episodes == 40
     assert (tmp_path / "predator_prey.png").exists()
@@ -65,5 +77,9 @@ def test_demo_runs_the_pipeline_and_reuses_its_runs(tmp_path, capsys):
         assert len((tmp_path / model / "metrics.jsonl").read_text().splitlines()) == 2
     table = (tmp_path / "eval" / "prediction_error.md").read_text()
     assert "| 50 |" in table and "single_step" in table
+    result = json.loads((tmp_path / "table1" / "table1.json").read_text())
+    assert list(result["cells"]) == ["exploration"] and result["config"]["rollouts"] == 2
+    for name in ("table1.md", "table1.csv", "table1.png", "figure3_chase.png", "figure3_safe_zone.png"):
+        assert (tmp_path / "table1" / name).stat().st_size > 100
     assert main(demo) == 0  # again: reuses the runs
     assert len((tmp_path / "tsm" / "metrics.jsonl").read_text().splitlines()) == 2

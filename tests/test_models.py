@@ -55,6 +55,21 @@ def test_decoder_prediction_ignores_future_slots_given_z():
     assert pred.shape == (3, SMALL.horizon, C) and float(jnp.abs(dep).sum()) > 0
 
 
+def test_delta_decoder_adds_the_last_past_state_to_the_states_only():
+    import dataclasses
+
+    cfg = dataclasses.replace(SMALL, delta=True)
+    model, params, past, _ = init(cfg)
+    z = jax.random.normal(jax.random.PRNGKey(5), (3, cfg.latent))
+    plain = model.apply(params, past, z, method=TSM.decode)
+    zero = jax.tree.map(jnp.zeros_like, params)  # every layer's output zero: the prediction is the offset
+    expected = np.broadcast_to(np.asarray(past[:, -1:]), plain.shape).copy()
+    expected[..., -2:] = 0.0
+    np.testing.assert_allclose(model.apply(zero, past, z, method=TSM.decode), expected, atol=1e-7)
+    no_delta = TSM(SMALL, C).apply(params, past, z, method=TSM.decode)
+    np.testing.assert_allclose(plain - no_delta, expected, atol=1e-5)
+
+
 def test_kl_matches_closed_form_and_monte_carlo():
     rng = np.random.default_rng(0)
     mean, logvar = rng.normal(size=(5, 3)), rng.normal(size=(5, 3)) * 0.5

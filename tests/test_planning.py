@@ -76,41 +76,84 @@ def test_the_opponent_is_rolled_out_once_per_sample():
     assert len(calls) == 1, "traced once, under vmap over its samples, outside the optimisation loop"
 
 
-@pytest.mark.parametrize(("model", "opponent"), [("tsm", "evader"), ("tsm", "planner"),
-                                               ("single_step", "exploration")])
-def test_mpc_executes_the_first_segment_of_each_plan(model, opponent):
+def test_warm_start_replaces_the_first_restart():
+    goal = jnp.array([2.0, -1.0])
+    best = jnp.array([[1.0, -0.5], [1.0, -0.5]])  # reaches the goal exactly in two segments
+    cfg = PlannerConfig(restarts=5, opponent_samples=1, segments=2, iterations=0, aggregate="mean")
+    opponent = lambda z: jnp.broadcast_to(goal, (2, 2))  # noqa: E731
+    p = plan(cfg, path, opponent, chase_cost, (2, L), jax.random.PRNGKey(0), init=best)
+    assert int(p.i) == 0 and float(p.losses[0, 0]) < 1e-10
+    np.testing.assert_array_equal(p.z_x, best)
+
+
+def test_warm_start_shifts_the_previous_solution_by_one_segment():
+    from matsm.planning.mpc import Planner
+
+    for planning, rows in ((small_planning("tsm"), 1), (small_planning("single_step"), 10)):  # rows per segment
+        p = Planner(planning, PlannerConfig(segments=3))
+        z = jnp.arange(np.prod(p.shape()), dtype=jnp.float32).reshape(p.shape())
+        shifted = p.shifted(z, jax.random.PRNGKey(0))
+        np.testing.assert_array_equal(shifted[:-rows], z[rows:])
+        assert shifted.shape == z.shape and not np.any(np.isin(np.asarray(shifted[-rows:]), np.asarray(z)))
+
+
+def small_planning(model):
     from matsm.baselines.single_step import SingleStepConfig
-    from matsm.envs import make
     from matsm.models.kinds import SingleStepModel, TSMModel
     from matsm.models.tsm import TSMConfig
-    from matsm.planning.mpc import MPCConfig, SingleStepPlanning, TSMPlanning, distance_outside_safe_zone, episode
+    from matsm.planning.mpc import SingleStepPlanning, TSMPlanning
 
-    env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
     zeros = jnp.zeros((1, 10, 8))
     if model == "tsm":
         m = TSMModel(TSMConfig(latent=4, encoder_channels=(8, 8), decoder_channels=(8, 8, 8)), 8)
-        planning = TSMPlanning(m, m.init(jax.random.PRNGKey(0), zeros, zeros), (0, 1))
-    else:
-        m = SingleStepModel(SingleStepConfig(hidden=(16, 16)), 8, (0, 1))
-        planning = SingleStepPlanning(m, m.init(jax.random.PRNGKey(0), zeros, zeros), horizon=10)
-    cfg = MPCConfig(planner=PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=2),
-                    opponent=opponent)
+        return TSMPlanning(m, m.init(jax.random.PRNGKey(0), zeros, zeros), (0, 1))
+    m = SingleStepModel(SingleStepConfig(hidden=(16, 16)), 8, (0, 1))
+    return SingleStepPlanning(m, m.init(jax.random.PRNGKey(0), zeros, zeros), horizon=10)
+
+
+@pytest.mark.parametrize(("predator", "prey"), [("tsm", "tsm"), ("single_step", "exploration"),
+                                                ("exploration", "tsm")])
+def test_mpc_executes_the_first_segment_of_each_plan(predator, prey):
+    """Either agent may plan (here with a warm start when both do); each executes its plan's
+    first segment, and replaying the executed actions through the physics gives the path."""
+    from matsm.envs import make
+    from matsm.planning.mpc import Planner, distance_outside_safe_zone, episode
+
+    env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
+    cfg = PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=2)
+    policies = [Planner(small_planning(name), cfg, warm_start=(predator == prey)) if name in ("tsm", "single_step")
+                else name for name in (predator, prey)]
     state = env.reset(jax.random.PRNGKey(1))[1]
-    ep = jax.jit(lambda k, s: episode(env, planning, cfg, k, s))(jax.random.PRNGKey(2), state)
-    assert ep.pos.shape == (21, 2, 2) and ep.predicted_x.shape == (2, 20, 2)
+    ep = jax.jit(lambda k, s: episode(env, *policies, k, s))(jax.random.PRNGKey(2), state)
+    assert ep.pos.shape == (21, 2, 2)
     np.testing.assert_allclose(ep.pos[0], state.p_pos)
-    np.testing.assert_array_equal(ep.actions[:, 0], ep.planned.reshape(-1, 2))  # the predator's
+    for a, p in enumerate(policies):
+        if isinstance(p, Planner):
+            assert ep.predicted[a].shape == ep.against[a].shape == (2, 20, 8)
+            first = np.clip(np.asarray(ep.predicted[a][:, :10, -2:]), -1, 1).reshape(-1, 2)
+            np.testing.assert_array_equal(ep.actions[:, a], first)
+        else:
+            assert ep.predicted[a] is None
     assert float(jnp.abs(ep.actions).max()) <= 1.0
-    pos, vel = state.p_pos, state.p_vel  # replaying the executed actions gives the executed path
+    pos, vel = state.p_pos, state.p_vel
     for t in range(20):
         pos, vel = env.step_physics(pos, vel, ep.actions[t])
         np.testing.assert_allclose(pos, ep.pos[t + 1], atol=1e-5)
     d = distance_outside_safe_zone(env, ep.pos)
     assert np.isnan(float(d)) or 0 < float(d) < 3
-    if opponent == "evader":
-        assert float(jnp.linalg.norm(ep.pos[-1, 1] - ep.pos[0, 1])) > 0.1, "the evader moves"
-        away = np.asarray(ep.pos[1, 1] - ep.pos[0, 1]) @ np.asarray(state.p_pos[1] - state.p_pos[0])
-        assert away > 0, "away from the predator at first"
+
+
+def test_the_evader_flees_the_predator_towards_the_safe_zone():
+    from matsm.envs import make
+    from matsm.planning.mpc import episode
+
+    env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
+    state = env.reset(jax.random.PRNGKey(1))[1]
+    ep = jax.jit(lambda k, s: episode(env, "exploration", "evader", k, s))(jax.random.PRNGKey(2), state)
+    away = np.asarray(ep.pos[1, 1] - ep.pos[0, 1]) @ np.asarray(state.p_pos[1] - state.p_pos[0])
+    assert away > 0, "away from the predator at first"
+    zone = np.asarray(env.config.safe_zone.center)
+    assert np.linalg.norm(ep.pos[-1, 1] - zone) < np.linalg.norm(ep.pos[0, 1] - zone) - 0.3
 
 
 def test_table1_metric_counts_only_steps_outside_the_safe_zone():

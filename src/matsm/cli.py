@@ -94,11 +94,17 @@ def cmd_info(args) -> None:
 def cmd_demo(args) -> None:
     from matsm.data import collect, save
     from matsm.envs import make_from_dict
-    from matsm.experiments import prediction
+    from matsm.experiments import prediction, table1
+    from matsm.experiments.runs import pair
     from matsm.models.train import DataConfig, RunConfig, TrainConfig, train
     from matsm.plot import plot_data
 
     out = writable(Path(args.out))
+    prey = {"prey": tuple(args.prey.split(","))} if args.prey else {}
+    try:  # before the work
+        table_cfg = table1.Table1Config(out=str(out / "table1"), rollouts=args.rollouts, seed=args.seed, **prey)
+    except ValueError as e:
+        raise UserError(str(e)) from None
     env_name = "predator_prey"
     data = collect(env_name, args.episodes, 50, args.seed)
     path = save(out / f"{env_name}.npz", data)
@@ -118,6 +124,10 @@ def cmd_demo(args) -> None:
     paths = prediction.write(result, out / "eval")
     print(prediction.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
+    result = table1.run(table_cfg, pair(runs["tsm"], runs["single_step"]))
+    paths = table1.write(result, table_cfg.out)
+    print(table1.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
 
 
 def cmd_train(args) -> None:
@@ -136,6 +146,19 @@ def cmd_eval_model(args) -> None:
     result = prediction.prediction_error(args.tsm, args.single_step, args.episodes, args.samples, args.seed)
     paths = prediction.write(result, out)
     print(prediction.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
+
+
+def cmd_reproduce(args) -> None:
+    from matsm.experiments import table1
+    from matsm.experiments.runs import trained_pair
+
+    cfg = table1.load(args.config, out=args.out, rollouts=args.rollouts, seed=args.seed)
+    writable(Path(cfg.out))
+    models = trained_pair(cfg.tsm, cfg.single_step, progress=not args.quiet)
+    result = table1.run(cfg, models, progress=not args.quiet)
+    paths = table1.write(result, cfg.out)
+    print(table1.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
 
 
@@ -193,15 +216,36 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--out", help="output folder (default: TSM_RUN/eval)")
     c.set_defaults(run=cmd_eval_model)
 
+    c = sub.add_parser("reproduce", help="reproduce a table of the paper",
+                       description="table1: the paper's Table 1 (MPC in safe-zone predator-prey: ours, the "
+                                   "single-step baseline and the exploration policy as the predator, from two "
+                                   "starts, against each prey policy of the config) with Welch t-tests, and its "
+                                   "Figure 3. The config names the two models' run configs; each is trained "
+                                   "first unless its run is finished. Writes table1.{md,csv,json,png} and "
+                                   "figure3_{chase,safe_zone}.png to the config's out.")
+    c.add_argument("experiment", choices=["table1"], help="which one")
+    c.add_argument("--config", default="configs/table1.toml",
+                   help="experiment config (default: configs/table1.toml, the paper's models; "
+                        "configs/table1_medium.toml trains in ~30 min on 2 cores)")
+    c.add_argument("--out", help="output folder (default: the config's out)")
+    c.add_argument("--rollouts", type=positive, help="rollouts per cell (default: the config's, 20)")
+    c.add_argument("--seed", type=seed, help="seed of the starts and episodes (default: the config's)")
+    c.add_argument("--quiet", action="store_true", help="no progress bars")
+    c.set_defaults(run=cmd_reproduce)
+
     c = sub.add_parser("demo", help="the main job on a small default",
                        description="The pipeline on a small budget: collect a predator-prey exploration "
                                    "dataset and draw it, train a TSM and the single-step baseline on it, "
-                                   "and compare their open-loop prediction errors (a few minutes). "
-                                   "Run again, it reuses what is done.")
+                                   "compare their open-loop prediction errors, and run a reduced Table 1 "
+                                   "(MPC with both models and the exploration policy in safe-zone "
+                                   "predator-prey) with its Figure 3. Run again, it reuses the trained runs.")
     c.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     c.add_argument("--episodes", type=positive, default=2000, help="episodes (default: 2000)")
     c.add_argument("--epochs", type=positive, default=15, help="training epochs of each model (default: 15)")
     c.add_argument("--held-out", type=positive, default=200, help="held-out episodes to evaluate (default: 200)")
+    c.add_argument("--rollouts", type=positive, default=10, help="Table 1 rollouts per cell (default: 10)")
+    c.add_argument("--prey", help="Table 1's prey policies, comma-separated, the first the headline "
+                                   "(default: evader,exploration,planner)")
     c.add_argument("--seed", type=seed, default=0, help="random seed (default: 0)")
     c.set_defaults(run=cmd_demo)
     return p

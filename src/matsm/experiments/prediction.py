@@ -28,10 +28,11 @@ import numpy as np
 from matsm.baselines import single_step
 from matsm.data import Segments, collect
 from matsm.envs import make_from_dict
+from matsm.experiments.runs import pair
 from matsm.io import atomic_path
 from matsm.models import tsm
 from matsm.models.kinds import SingleStepModel, TSMModel
-from matsm.models.train import Run, TrainError, evaluate
+from matsm.models.train import TrainError, evaluate
 
 STEPS = 50
 TABLE_STEPS = (1, 5, 10, 20, 30, 40, 50)
@@ -88,14 +89,8 @@ def single_step_predictions(model: SingleStepModel, params, seqs, h: int):
 def prediction_error(tsm_run: str, single_step_run: str, episodes: int = 200, samples: int = 32,
                      seed: int = 12345) -> dict:
     """Per-step position errors of both models on held-out episodes, and held-out ELBO terms."""
-    tsm_model, tsm_params, data = Run.open(tsm_run).model_and_params()
-    ss_model, ss_params, ss_data = Run.open(single_step_run).model_and_params()
-    if not isinstance(tsm_model, TSMModel) or not isinstance(ss_model, SingleStepModel):
-        raise TrainError(f"expected a tsm run and a single_step run, got {type(tsm_model).__name__} "
-                         f"and {type(ss_model).__name__}")
-    if data.meta["env"] != ss_data.meta["env"] or data.meta["env_config"] != ss_data.meta["env_config"]:
-        raise TrainError("the two runs were trained on different environments")
-    if seed in (data.meta["seed"], ss_data.meta["seed"]):
+    tsm_model, tsm_params, ss_model, ss_params, data = pair(tsm_run, single_step_run)
+    if seed == data.meta["seed"]:
         raise TrainError(f"seed {seed} is a training data seed; held-out episodes need another")
     h = tsm_model.horizon
     k = math.ceil(STEPS / h)

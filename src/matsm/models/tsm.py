@@ -12,7 +12,10 @@ past (X-, U-) and future (X+, U+) are [B, H, C]; the latent Z is [B, l].
   of 32 channels), then a 1x1 output convolution; its outputs at the future slots are the
   prediction. With ``residual=True`` every layer becomes a residual block of two gated
   convolutions (the paper's two-robot decoder), and ``head`` adds a 1x1 convolution with
-  ReLU before the output (two-robot: 128 channels).
+  ReLU before the output (two-robot: 128 channels). With ``delta=True`` the outputs at
+  the state channels are changes from the last past step (the paper does not say; a step
+  that the past determines, such as the first future position, is then near zero output
+  rather than a copy through three gated layers).
 * Loss: the Gaussian negative log-likelihood with unit variance,
   0.5 ||(X+, U+) - D(X-, U-, Z)||^2 summed over the segment (the constant dropped), plus
   beta times KL(Q || N(0, I)) (paper: beta = 0.005).
@@ -48,6 +51,7 @@ class TSMConfig:
     decoder_dilations: tuple[int, ...] = (1, 3, 9)
     residual: bool = False
     head: int = 0  # channels of a 1x1 convolution before the output; 0 for none
+    delta: bool = False  # predict the future's states as changes from the last past step (actions as they are)
     beta: float = 0.005
 
     def __post_init__(self):
@@ -128,7 +132,10 @@ class Decoder(nn.Module):
         seq = jnp.concatenate([past, jnp.zeros_like(past)], axis=1)
         if context is not None:
             seq = jnp.concatenate([seq, context], -1)
-        return self.stack(seq, z)[:, past.shape[1]:]
+        pred = self.stack(seq, z)[:, past.shape[1]:]
+        if self.cfg.delta:  # the last two channels are the action
+            pred = pred + past[:, -1:].at[..., -2:].set(0.0)
+        return pred
 
     @nn.compact
     def stack(self, seq, z):
@@ -213,5 +220,5 @@ def rollout(model: TSM, params, past, z, offset: tuple[int, ...] = (), context=N
                            method=TSM.decode)[0] + frame
         return pred, pred
 
-    _, segments = jax.lax.scan(body, past, (z, context))
+    _, segments = jax.lax.scan(body, past, (z, context), unroll=True)
     return segments.reshape(-1, past.shape[-1])

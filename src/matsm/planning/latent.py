@@ -77,16 +77,19 @@ def aggregate(cfg: PlannerConfig, losses):
 
 
 def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Callable, shape: tuple[int, ...],
-         key) -> Plan:
+         key, init=None) -> Plan:
     """Algorithm 1 for independent dynamics.
 
     rollout_x(z) -> x's trajectory [T, C] (its past already bound), likewise rollout_y;
     cost(x [T, C], y [T, C]) -> the controlled agent's summed cost. z has ``shape`` and a
     standard normal prior: a TSM's latents (k, l), or the single-step baseline's action
-    sequence before its squashing (k * H, 2). Pure and jittable.
+    sequence before its squashing (k * H, 2). ``init`` (of ``shape``), if given, starts the
+    first restart instead of a prior sample (MPC's warm start). Pure and jittable.
     """
     kx, ky = jax.random.split(key)
     z_x = jax.random.normal(kx, (cfg.restarts, *shape))
+    if init is not None:
+        z_x = z_x.at[0].set(init)
     z_y = jax.random.normal(ky, (cfg.opponent_samples, *shape))
     ys = jax.vmap(rollout_y)(z_y)  # [m, T, C]: fixed while x optimises
 

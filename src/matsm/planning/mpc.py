@@ -1,29 +1,32 @@
 """Model-predictive control with the latent planner, in the real predator-prey environment.
 
-Before each segment, the controlled agent plans the next k segments with Algorithm 1
-(``matsm.planning.latent``) on its model, executes the first segment's actions for H
-steps, and plans again, to the end of the episode. On a TSM with independent dynamics
-(``TSMPlanning``) the variables are the segment latents and the actions executed are the
-decoder's predicted ones, clipped to the action space; on the single-step baseline
-(``SingleStepPlanning``, the paper's comparison) the variables are the k * H actions
-themselves (through tanh, so that they stay in [-1, 1]), optimised with the same
-optimiser and budget, and the opponent's samples are random action sequences.
+Each agent follows a policy. A ``Planner`` plans before each segment: the next k segments
+with Algorithm 1 (``matsm.planning.latent``) on its model and its own objective (the
+predator's distance cost, or its negation for the prey), executes the first segment's
+actions for H steps, and plans again, to the end of the episode. With ``warm_start`` its
+first restart starts from the previous solution shifted by one segment (the last segment
+drawn from the prior); the other restarts start from the prior as always.
 
-The past segment that the model needs is the last H real steps of each agent (features
-and actions); at the start, an agent at rest has been at rest, so the first past is its
+On a TSM (``TSMPlanning``) the variables are the segment latents and the actions executed
+are the decoder's predicted ones, clipped to the action space; on the single-step
+baseline (``SingleStepPlanning``, the paper's comparison) the variables are the k * H
+actions themselves (through tanh, so that they stay in [-1, 1]), optimised with the same
+optimiser and budget, and the opponent's samples are random action sequences. Either
+way the executed actions are the first H action channels of the chosen trajectory.
+
+The past segment that a model needs is the last H real steps of each agent (features and
+actions); at the start, an agent at rest has been at rest, so the first past is its
 initial state repeated with zero actions.
 
-The other agent is a named policy: ``planner`` (the same planner with the mirrored
-objective, planning at the same moments), ``exploration`` (the data-collection policy)
-or ``evader`` (scripted: flee the predator while heading for the safe zone, if any).
-One episode is one compiled function: an outer ``lax.scan`` over segments (planning)
-around an inner one over steps.
+The scripted policies: ``"exploration"`` (the data-collection policy) and ``"evader"``
+(flee the predator while heading for the safe zone, if any). One episode is one compiled
+function: an outer ``lax.scan`` over segments (planning) around an inner one over steps.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, Union
 
 import jax
 import jax.numpy as jnp
@@ -36,17 +39,12 @@ from matsm.models import tsm
 from matsm.models.kinds import SingleStepModel, TSMModel
 from matsm.planning.latent import PlannerConfig, plan
 
-
-@dataclass(frozen=True)
-class MPCConfig:
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
-    controlled: Literal["predator", "prey"] = "predator"
-    opponent: Literal["planner", "exploration", "evader"] = "evader"
+SCRIPTED = ("exploration", "evader")
 
 
 @dataclass(frozen=True)
 class TSMPlanning:
-    """Planning on a TSM: z [k, l] -> the decoded trajectory; the first segment's actions."""
+    """Planning on a TSM: z [k, l] -> the decoded trajectory [k * H, C]."""
 
     model: TSMModel
     params: dict
@@ -62,9 +60,6 @@ class TSMPlanning:
     def rollout(self, past, z):
         """past [H, C] -> [k * H, C]."""
         return tsm.rollout(self.model.module, self.params, past, z, self.offset)
-
-    def actions(self, z, trajectory):
-        return jnp.clip(trajectory[:self.horizon, self.model.channels - 2:], -1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -85,17 +80,33 @@ class SingleStepPlanning:
         x = single_step.rollout(self.model.module, self.params, past[-1, :f], u, self.model.offset)
         return jnp.concatenate([x, u], -1)  # [k * H, C]: the state after each action, and the action
 
-    def actions(self, z, trajectory):
-        return jnp.tanh(z[:self.horizon])
+
+@dataclass(frozen=True)
+class Planner:
+    """An agent that plans on its model before every segment (MPC)."""
+
+    planning: TSMPlanning | SingleStepPlanning
+    cfg: PlannerConfig = field(default_factory=PlannerConfig)
+    warm_start: bool = False
+
+    def shape(self) -> tuple[int, int]:
+        return self.planning.shape(self.cfg.segments)
+
+    def shifted(self, z, key):
+        """The previous solution one segment on: its segments 2..k, then a prior sample."""
+        n = z.shape[0] // self.cfg.segments
+        return jnp.concatenate([z[n:], jax.random.normal(key, z[:n].shape)])
+
+
+Policy = Union[Planner, Literal["exploration", "evader"]]
 
 
 @struct.dataclass
 class Episode:
     pos: jax.Array  # [T + 1, 2, 2] executed positions, the start included
     actions: jax.Array  # [T, 2, 2] executed actions
-    planned: jax.Array  # [segments, H, 2] the controlled agent's planned first-segment actions
-    predicted_x: jax.Array  # [segments, k * H, 2] the controlled agent's chosen plan at each decision
-    predicted_y: jax.Array  # [segments, k * H, 2] the opponent trajectory it was chosen against
+    predicted: tuple  # per agent: [segments, k * H, C] its chosen plan at each decision (None if scripted)
+    against: tuple  # per agent: [segments, k * H, C] the opponent trajectory it was chosen against
 
 
 def evader(env: PredatorPrey, pos) -> jax.Array:
@@ -117,57 +128,87 @@ def agent_cost(env: PredatorPrey, agent: int):
     return cost
 
 
-def episode(env: PredatorPrey, planning: TSMPlanning | SingleStepPlanning, cfg: MPCConfig, key, state) -> Episode:
-    """One MPC episode from ``state`` to the env's ``max_steps``. Pure and jittable."""
-    h, f = planning.horizon, env.model_features
+def features(env: PredatorPrey, state) -> jax.Array:
+    """Both agents' model features [2, F]."""
+    obs = env.get_obs(state)
+    return jnp.stack([obs[a][:env.model_features] for a in env.agents])
+
+
+def initial_past(env: PredatorPrey, state, h: int) -> jax.Array:
+    """The past segment [H, 2, C] of agents at rest: their state repeated, zero actions."""
+    return jnp.concatenate([jnp.broadcast_to(features(env, state), (h, 2, env.model_features)),
+                            jnp.zeros((h, 2, 2))], -1)
+
+
+def horizon_of(policies, default: int = 10) -> int:
+    """The segment length H that every planner replans at (scripted policies have none)."""
+    hs = {p.planning.horizon for p in policies if isinstance(p, Planner)}
+    if len(hs) > 1:
+        raise ValueError(f"the planners' segment lengths differ: {sorted(hs)}")
+    return hs.pop() if hs else default
+
+
+def episode(env: PredatorPrey, predator: Policy, prey: Policy, key, state) -> Episode:
+    """One episode from ``state`` to the env's ``max_steps``. Pure and jittable."""
+    policies = (predator, prey)
+    for p in policies:
+        if not isinstance(p, Planner) and p not in SCRIPTED:
+            raise ValueError(f"unknown policy {p!r}: a Planner or one of {', '.join(SCRIPTED)}")
+    h, f = horizon_of(policies), env.model_features
     if env.max_steps % h:
         raise ValueError(f"episodes of {env.max_steps} steps are not whole segments of {h}")
-    me = env.agents.index(cfg.controlled)
-    policy = POLICIES["predator_prey"]
+    explore = POLICIES["predator_prey"]
 
-    def features(state):
-        obs = env.get_obs(state)
-        return jnp.stack([obs[a][:f] for a in env.agents])  # [2, F]
+    def decide(agent, past, z_prev, key):
+        """A planner's (actions [H, 2], plan, solution); None for a scripted agent."""
+        p = policies[agent]
+        if not isinstance(p, Planner):
+            return None, None, z_prev
 
-    def planned(agent, past, key):
         def roll(who):
-            return lambda z: planning.rollout(past[:, who], z)
-        p = plan(cfg.planner, roll(agent), roll(1 - agent), agent_cost(env, agent),
-                 planning.shape(cfg.planner.segments), key)
-        return planning.actions(p.z_x, p.x), p
+            return lambda z: p.planning.rollout(past[:, who], z)
+        k_warm, k_plan = jax.random.split(key)
+        init = p.shifted(z_prev, k_warm) if p.warm_start else None
+        result = plan(p.cfg, roll(agent), roll(1 - agent), agent_cost(env, agent), p.shape(), k_plan, init)
+        return jnp.clip(result.x[:h, -2:], -1.0, 1.0), result, result.z_x
 
     def segment(carry, key):
-        state, past, ps = carry
-        k_me, k_other, k_steps = jax.random.split(key, 3)
-        mine, p = planned(me, past, k_me)
-        theirs = planned(1 - me, past, k_other)[0] if cfg.opponent == "planner" else jnp.zeros((h, 2))
+        state, past, ps, z_prev = carry
+        keys = jax.random.split(key, 3)
+        decided = [decide(a, past, z_prev[a], keys[a]) for a in (0, 1)]
 
         def step(carry, xs):
             state, ps = carry
             t, k = xs
             k_policy, k_env = jax.random.split(k)
-            if cfg.opponent == "exploration":
-                explore, ps = policy.act(k_policy, ps, state.p_pos)
-                other = explore[1 - me]
-            elif cfg.opponent == "evader":
-                other = evader(env, state.p_pos)
-            else:
-                other = theirs[t]
-            action = jnp.zeros((2, 2)).at[me].set(mine[t]).at[1 - me].set(other)
-            before = features(state)
+            scripted, ps = explore.act(k_policy, ps, state.p_pos)
+            acts = []
+            for a, (mine, _, _) in enumerate(decided):
+                if mine is not None:
+                    acts.append(mine[t])
+                elif policies[a] == "exploration":
+                    acts.append(scripted[a])
+                else:
+                    acts.append(evader(env, state.p_pos))
+            action = jnp.stack(acts)
+            before = features(env, state)
             _, state, _, _, _ = env.step_env(k_env, state, dict(zip(env.agents, action)))
             return (state, ps), (jnp.concatenate([before, action], -1), state.p_pos)
 
-        (state, ps), (steps, pos) = jax.lax.scan(step, (state, ps), (jnp.arange(h), jax.random.split(k_steps, h)))
-        return (state, steps, ps), (pos, steps[:, :, f:], mine, p.x[:, :2], p.y[:, :2])
+        (state, ps), (steps, pos) = jax.lax.scan(step, (state, ps), (jnp.arange(h), jax.random.split(keys[2], h)))
+        plans = tuple(None if r is None else (r.x, r.y) for _, r, _ in decided)
+        return (state, steps, ps, tuple(z for _, _, z in decided)), (pos, steps[:, :, f:], plans)
 
-    rest = features(state)
-    past = jnp.concatenate([jnp.broadcast_to(rest, (h, 2, f)), jnp.zeros((h, 2, 2))], -1)
-    k_policy, k_run = jax.random.split(key)
-    carry = (state, past, policy.init(k_policy, 2))
-    _, (pos, actions, mine, px, py) = jax.lax.scan(segment, carry, jax.random.split(k_run, env.max_steps // h))
+    past = initial_past(env, state, h)
+    k_policy, k_z, k_run = jax.random.split(key, 3)
+    z0 = tuple(jax.random.normal(k, p.shape()) if isinstance(p, Planner) else None
+               for k, p in zip(jax.random.split(k_z), policies))
+    carry = (state, past, explore.init(k_policy, 2), z0)
+    _, (pos, actions, plans) = jax.lax.scan(segment, carry, jax.random.split(k_run, env.max_steps // h))
     return Episode(pos=jnp.concatenate([state.p_pos[None], pos.reshape(-1, 2, 2)]),
-                   actions=actions.reshape(-1, 2, 2), planned=mine, predicted_x=px, predicted_y=py)
+                   actions=actions.reshape(-1, 2, 2),
+                   predicted=tuple(None if p is None else p[0] for p in plans),
+                   against=tuple(None if p is None else p[1] for p in plans))
 
 
 def distance_outside_safe_zone(env: PredatorPrey, pos) -> jax.Array:

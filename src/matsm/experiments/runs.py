@@ -1,0 +1,34 @@
+"""The trained models an experiment compares: a TSM and the single-step baseline on the same data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from matsm.models.kinds import SingleStepModel, TSMModel
+from matsm.models.train import Run, TrainError, load_config, train
+
+
+def pair(tsm_run: str | Path, single_step_run: str | Path):
+    """(tsm model, params, single-step model, params, the TSM's data) from two finished run folders."""
+    tsm_model, tsm_params, data = Run.open(tsm_run).model_and_params()
+    ss_model, ss_params, ss_data = Run.open(single_step_run).model_and_params()
+    if not isinstance(tsm_model, TSMModel) or not isinstance(ss_model, SingleStepModel):
+        raise TrainError(f"expected a tsm run and a single_step run, got {type(tsm_model).__name__} "
+                         f"and {type(ss_model).__name__}")
+    if data.meta["env"] != ss_data.meta["env"] or data.meta["env_config"] != ss_data.meta["env_config"]:
+        raise TrainError("the two runs were trained on different environments")
+    return tsm_model, tsm_params, ss_model, ss_params, data
+
+
+def trained(config: str | Path, progress: bool = True) -> str:
+    """The run folder of a run config, trained (or its training resumed) unless it is finished."""
+    cfg = load_config(config)
+    run = Run(cfg)
+    if not ((run.out / "config.json").exists() and run.latest_epoch() == cfg.train.epochs):
+        train(cfg, resume=(run.out / "config.json").exists(), progress=progress)
+    return cfg.out
+
+
+def trained_pair(tsm_config: str | Path, single_step_config: str | Path, progress: bool = True):
+    """``pair`` of two run configs, each trained first if it is not finished."""
+    return pair(trained(tsm_config, progress), trained(single_step_config, progress))

@@ -1,0 +1,285 @@
+"""The paper's Table 1 and Figure 3: MPC in safe-zone predator-prey (Section 5.1).
+
+The predator is controlled by one of three policies, the table's columns:
+
+* ``ours``: MPC with Algorithm 1 on the TSM (the paper's conditional model: with the
+  agents' independent dynamics it factorizes into one TSM for both agents, our ``tsm``
+  model), max-min selection, the paper's N, m, k;
+* ``single_step``: the same MPC and planner budget over action sequences of the
+  single-step MLP, trained on the same data;
+* ``random``: the exploration policy that collected the data, acting as the predator.
+
+Rows are the starts: ``same_side`` (both left of the wall) and ``different_sides``
+(predator left, prey right), each with the env's start jitter. Every cell runs the same
+``rollouts`` start states and episode keys (fixed by ``seed``), so the columns differ only
+in the predator's policy.
+
+The metric, for one episode of T = 50 steps: the mean over the steps t = 1..T at which
+the prey is outside the safe zone of the predator-prey distance at t (an episode in which
+the prey never leaves the zone has none and is left out; the output counts them). Lower
+is better. The paper's caption calls it the "average distance to prey"; its text, "the
+sum of distances to the prey, as long as the prey is not in the safe zone": we average.
+
+The paper does not say how its prey moved. The headline table's prey is the first of
+``prey``; by default the scripted ``evader`` (flee the predator, head for the safe zone: a
+prey that uses the safe zone, which the paper's domain is built around). The table is also
+reported against the ``exploration`` prey (semi-random) and a ``planner`` prey (MPC on
+ours, with the mirrored objective: a learned adversary, the same in every column).
+
+Statistics: mean, sample standard deviation and Welch's two-sided t-test of ours against
+each baseline; the claim is "ours is lower than both, p < 0.05, in both rows".
+
+Figure 3: (a, b) from the first different-sides start of the headline table, each model's
+first plan, predicted (dashed) against the episode executed (solid), and (c) the TSM's
+worst-case (max-min) and best-case (cooperative) predictions from the same start. With it,
+how often a model's plan takes the predator through the wall, over every plan of every
+cell: deeper into the wall than any executed step of the whole experiment went (the soft
+contact lets centres sink in a little; a predicted path deeper than reality ever goes is
+impossible). The paper draws (a, b) in plain predator-prey; ours are the table's own
+safe-zone episodes, whose physics is the same.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from matsm.envs import PredatorPrey, make_from_dict
+from matsm.envs.config import SAFE_ZONE
+from matsm.envs.physics import rect_distance
+from matsm.io import atomic_path
+from matsm.planning import PlannerConfig, plan
+from matsm.planning.mpc import (
+    Planner,
+    SingleStepPlanning,
+    TSMPlanning,
+    agent_cost,
+    distance_outside_safe_zone,
+    episode,
+    initial_past,
+)
+from matsm.progress import progress_bar
+
+ROWS = ("same_side", "different_sides")
+COLUMNS = ("ours", "single_step", "random")
+PREY = ("evader", "exploration", "planner")
+PAPER = {"same_side": {"ours": 0.7204, "single_step": 0.9223, "random": 1.5512},
+         "different_sides": {"ours": 0.9486, "single_step": 1.2537, "random": 1.7213}}
+
+
+@dataclass(frozen=True)
+class Table1Config:
+    """One Table 1 experiment. The model configs are trained first unless their runs are finished."""
+
+    out: str = "runs/table1"
+    tsm: str = "configs/predator_prey_tsm.toml"  # run config of ours (model "tsm")
+    single_step: str = "configs/predator_prey_single_step.toml"  # and of the baseline, on the same data
+    rollouts: int = 20  # per cell (paper: 20)
+    steps: int = 50  # per episode (paper: 50, as in the data)
+    seed: int = 0  # of the start states and episode keys
+    prey: tuple[str, ...] = PREY  # prey policies, one table each; the first is the headline
+    planner: PlannerConfig = field(default_factory=PlannerConfig)  # N, m, k, iterations (both models)
+    warm_start: bool = False  # MPC: start one restart from the previous plan, shifted
+
+    def __post_init__(self):
+        if self.steps < 1:
+            raise ValueError("steps must be positive")
+        if self.rollouts < 2:
+            raise ValueError("rollouts must be at least 2 (a standard deviation needs two)")
+        if not self.prey or any(p not in PREY for p in self.prey) or len(set(self.prey)) < len(self.prey):
+            raise ValueError(f"prey must be distinct names among {', '.join(PREY)}, got {list(self.prey)}")
+        if self.planner.cooperative:
+            raise ValueError("the predator plays against the prey: planner.aggregate cannot be 'best'")
+
+
+def load(path: str | Path, **overrides) -> Table1Config:
+    import tomllib
+
+    from matsm.config import ConfigError, from_dict
+
+    try:
+        with open(path, "rb") as f:
+            raw = tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML ({e})") from None
+    return from_dict(Table1Config, raw | {k: v for k, v in overrides.items() if v is not None}, where=str(path))
+
+
+def table_env(data_meta: dict, start: str, steps: int) -> PredatorPrey:
+    """The training data's predator-prey physics with the safe zone, a named start and episodes of ``steps``."""
+    if data_meta["env"] not in ("predator_prey", "predator_prey_safe_zone"):
+        from matsm.models.train import TrainError
+        raise TrainError(f"Table 1 needs models of predator-prey, these were trained on {data_meta['env']}")
+    env = make_from_dict(data_meta["env"], data_meta["env_config"])
+    return PredatorPrey(dataclasses.replace(env.config, safe_zone=SAFE_ZONE, start=start, max_steps=steps))
+
+
+def welch(a: np.ndarray, b: np.ndarray) -> float:
+    from scipy import stats
+
+    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def summary(values: np.ndarray) -> dict:
+    kept = values[~np.isnan(values)]
+    return {"mean": float(kept.mean()) if len(kept) else math.nan,
+            "std": float(kept.std(ddof=1)) if len(kept) > 1 else math.nan,
+            "n": int(len(kept)), "never_outside": int(np.isnan(values).sum()), "values": values.tolist()}
+
+
+def wall_depth(env: PredatorPrey, xy) -> jax.Array:
+    """How deep points [..., 2] lie inside the wall (<= 0 outside it)."""
+    d, _ = rect_distance((env.config.wall,), xy.reshape(-1, 2))
+    return -d.reshape(xy.shape[:-1])
+
+
+def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
+    """Table 1 and Figure 3's data. models: (tsm model, params, single-step model, params,
+    their data), as ``matsm.experiments.runs.pair`` returns them."""
+    tsm_model, tsm_params, ss_model, ss_params, data = models
+    env = table_env(data.meta, "random", cfg.steps)  # the episodes' physics and reward; each row draws its own starts
+    planners = {"ours": Planner(TSMPlanning(tsm_model, tsm_params, tuple(env.offset_features)), cfg.planner,
+                                cfg.warm_start),
+                "single_step": Planner(SingleStepPlanning(ss_model, ss_params, tsm_model.horizon), cfg.planner,
+                                       cfg.warm_start)}
+    predators = {"ours": planners["ours"], "single_step": planners["single_step"], "random": "exploration"}
+    base = jax.random.PRNGKey(cfg.seed)
+    cells, deepest, plans = {}, 0.0, {"ours": [], "single_step": []}
+    with progress_bar("Table 1", total=len(cfg.prey) * len(ROWS) * len(COLUMNS), unit="cells",
+                      enabled=progress) as bar:
+        for prey in cfg.prey:
+            prey_policy = planners["ours"] if prey == "planner" else prey  # a planner prey: its own MPC on ours
+            compiled = {c: rollouts(env, predators[c], prey_policy) for c in COLUMNS}
+            cells[prey] = {}
+            for r, row in enumerate(ROWS):
+                k_start, k_run = jax.random.split(jax.random.fold_in(base, r))
+                starts = table_env(data.meta, row, cfg.steps)
+                states = jax.vmap(lambda k: starts.reset(k)[1])(jax.random.split(k_start, cfg.rollouts))
+                keys = jax.random.split(k_run, cfg.rollouts)
+                cells[prey][row] = {}
+                for column in COLUMNS:
+                    ep = compiled[column](keys, states)
+                    deepest = max(deepest, float(jnp.max(wall_depth(env, ep.pos))))
+                    if column in plans:
+                        plans[column].append(ep)
+                    metric = np.asarray(jax.vmap(lambda p: distance_outside_safe_zone(env, p))(ep.pos))
+                    cells[prey][row][column] = summary(metric)
+                    bar.advance(1, cell=f"{prey}/{row}/{column}", mean=cells[prey][row][column]["mean"])
+                for column in COLUMNS[1:]:
+                    ours, other = (np.array(cells[prey][row][c]["values"]) for c in ("ours", column))
+                    cells[prey][row][column]["p_ours_vs"] = welch(ours[~np.isnan(ours)], other[~np.isnan(other)])
+    figure = figure3(cfg, env, planners, plans, deepest)
+    return {"config": dataclasses.asdict(cfg), "headline_prey": cfg.prey[0], "cells": cells, "paper": PAPER,
+            "figure3": figure, "claim": claim(cells[cfg.prey[0]])}
+
+
+def rollouts(env, predator, prey):
+    """(keys [R], start states [R]) -> R ``Episode``s: one compiled function."""
+    return jax.jit(jax.vmap(lambda k, s: episode(env, predator, prey, k, s)))
+
+
+def claim(cells: dict) -> dict:
+    """Whether ours is lower than each baseline with p < 0.05, per row."""
+    return {row: {c: bool(cells[row]["ours"]["mean"] < cells[row][c]["mean"] and cells[row][c]["p_ours_vs"] < 0.05)
+                  for c in COLUMNS[1:]} for row in ROWS}
+
+
+def figure3(cfg: Table1Config, env: PredatorPrey, planners: dict, plans: dict, deepest: float) -> dict:
+    """The data of Figure 3 (drawn by ``matsm.plot.plot_figure3``) and the through-the-wall count.
+
+    (a, b): the first rollout of the headline prey's different-sides row, each model's first
+    plan against the executed episode. The count: over every plan of every cell, the fraction
+    whose predicted predator path goes deeper into the wall than any executed step did.
+    (c): the TSM's max-min and cooperative plans from that rollout's start.
+    """
+    row = ROWS.index("different_sides")
+    chase = {}
+    for name, eps in plans.items():
+        ep = eps[row]  # the headline prey comes first
+        depth = np.concatenate([np.asarray(jnp.max(wall_depth(env, e.predicted[0][..., :2]), -1)).ravel()
+                                for e in eps])
+        chase[name] = {"predicted": np.asarray(ep.predicted[0][0, 0, :, :2]).tolist(),
+                       "predicted_prey": np.asarray(ep.against[0][0, 0, :, :2]).tolist(),
+                       "executed": np.asarray(ep.pos[0]).tolist(),
+                       "through_wall": float(np.mean(depth > deepest)), "plans": int(depth.size)}
+    ours = planners["ours"].planning
+    start = plans["ours"][row].pos[0, 0]
+    state = env.reset(jax.random.PRNGKey(0))[1].replace(p_pos=start, p_vel=jnp.zeros_like(start))
+    past = initial_past(env, state, ours.horizon)
+    cases = {}
+    for case in ("worst", "best"):
+        pc = dataclasses.replace(cfg.planner, aggregate=case)
+        p = jax.jit(lambda k: plan(pc, lambda z: ours.rollout(past[:, 0], z), lambda z: ours.rollout(past[:, 1], z),
+                                   agent_cost(env, 0), ours.shape(pc.segments), k))(jax.random.PRNGKey(cfg.seed))
+        cases[case] = {"predator": np.asarray(p.x[:, :2]).tolist(), "prey": np.asarray(p.y[:, :2]).tolist(),
+                       "cost": float(p.losses[p.i, p.j])}
+    return {"chase": chase, "safe_zone": cases, "start": np.asarray(start).tolist(), "deepest_executed": deepest}
+
+
+def markdown(result: dict) -> str:
+    cfg = result["config"]
+    pc = cfg["planner"]
+    lines = [f"# Table 1: safe-zone predator-prey, {cfg['rollouts']} rollouts per cell (seed {cfg['seed']})", "",
+             "Metric: the predator's mean distance to the prey over the steps 1..50 at which the prey is outside "
+             "the safe zone (lower is better); mean (standard deviation), Welch two-sided p of ours against the "
+             "column. Planner: N = {restarts}, m = {opponent_samples}, k = {segments}, {iterations} Adam "
+             "iterations, aggregate {aggregate}{warm}.".format(**pc, warm=", warm start" if cfg["warm_start"]
+                                                              else ""), ""]
+    for prey, rows in result["cells"].items():
+        title = "headline" if prey == result["headline_prey"] else "also"
+        lines += [f"## Prey: {prey} ({title})", "",
+                  "| start | ours | single step | random | paper: ours / single step / random |",
+                  "|---|---|---|---|---|"]
+        for row in ROWS:
+            c = rows[row]
+            cell = [f"{c['ours']['mean']:.4f} ({c['ours']['std']:.4f})"]
+            for col in COLUMNS[1:]:
+                cell.append(f"{c[col]['mean']:.4f} ({c[col]['std']:.4f}), p = {c[col]['p_ours_vs']:.2g}")
+            skipped = sum(c[col]["never_outside"] for col in COLUMNS)
+            note = f" ({skipped} episodes with the prey never outside left out)" if skipped else ""
+            paper = " / ".join(f"{PAPER[row][col]:.4f}" for col in COLUMNS)
+            lines.append(f"| {row.replace('_', ' ')}{note} | " + " | ".join(cell) + f" | {paper} |")
+        lines.append("")
+    verdict = result["claim"]
+    held = all(all(v.values()) for v in verdict.values())
+    lines.append(f"Claim (ours lower than single step and random, p < 0.05, both rows, prey "
+                 f"{result['headline_prey']}): {'reproduced' if held else 'not reproduced'}: "
+                 + "; ".join(f"{row}: " + ", ".join(f"vs {c} {'yes' if ok else 'no'}" for c, ok in v.items())
+                             for row, v in verdict.items()) + ".")
+    chase = result["figure3"]["chase"]
+    lines += ["", "Plans that take the predator through the wall (its predicted path deeper in than any executed "
+              f"step went, {result['figure3']['deepest_executed']:.3f}), over every plan of every cell: "
+              + ", ".join(f"{name} {v['through_wall']:.1%} of {v['plans']}" for name, v in chase.items()) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def write(result: dict, out: str | Path) -> list[Path]:
+    """table1.{json,csv,md,png} and figure3_{chase,safe_zone}.png in out."""
+    from matsm.plot import plot_figure3, plot_table1
+
+    out = Path(out)
+    with atomic_path(out / "table1.json") as tmp:
+        tmp.write_text(json.dumps(result, indent=2))
+    with atomic_path(out / "table1.csv") as tmp, open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["prey", "start", "column", "mean", "std", "n", "never_outside", "p_ours_vs", "paper"])
+        for prey, rows in result["cells"].items():
+            for row in ROWS:
+                for col in COLUMNS:
+                    c = rows[row][col]
+                    w.writerow([prey, row, col, f"{c['mean']:.6f}", f"{c['std']:.6f}", c["n"], c["never_outside"],
+                                f"{c['p_ours_vs']:.6g}" if "p_ours_vs" in c else "", PAPER[row][col]])
+    with atomic_path(out / "table1.md") as tmp:
+        tmp.write_text(markdown(result))
+    return [out / "table1.json", out / "table1.csv", out / "table1.md", plot_table1(result, out / "table1.png"),
+            *plot_figure3(result, out)]

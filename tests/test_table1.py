@@ -1,0 +1,82 @@
+"""Table 1's experiment: its statistics, its verdict and its outputs, on tiny untrained models."""
+
+import csv
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import stats
+
+from matsm.baselines.single_step import SingleStepConfig
+from matsm.data import collect
+from matsm.experiments import table1
+from matsm.models.kinds import SingleStepModel, TSMModel
+from matsm.models.tsm import TSMConfig
+from matsm.planning import PlannerConfig
+
+
+def tiny_models():
+    data = collect("predator_prey", 2, 20, 0, progress=False)
+    zeros = jnp.zeros((1, 10, 8))
+    tsm_model = TSMModel(TSMConfig(latent=2, encoder_channels=(4, 4), decoder_channels=(4, 4, 4)), 8)
+    ss_model = SingleStepModel(SingleStepConfig(hidden=(8, 8)), 8, (0, 1))
+    return (tsm_model, tsm_model.init(jax.random.PRNGKey(0), zeros, zeros),
+            ss_model, ss_model.init(jax.random.PRNGKey(1), zeros, zeros), data)
+
+
+def test_claim_needs_lower_means_and_significance():
+    def cell(mean, p=None):
+        return {"mean": mean} | ({} if p is None else {"p_ours_vs": p})
+    cells = {"same_side": {"ours": cell(0.7), "single_step": cell(0.9, 0.01), "random": cell(1.5, 0.2)},
+             "different_sides": {"ours": cell(1.3), "single_step": cell(1.2, 0.001), "random": cell(1.7, 1e-6)}}
+    assert table1.claim(cells) == {"same_side": {"single_step": True, "random": False},
+                                   "different_sides": {"single_step": False, "random": True}}
+
+
+def test_config_rejects_what_cannot_be_run():
+    for bad in ({"rollouts": 1}, {"prey": ("evader", "evader")}, {"prey": ("wolf",)}, {"prey": ()},
+                {"planner": PlannerConfig(aggregate="best")}):
+        with pytest.raises(ValueError):
+            table1.Table1Config(**bad)
+
+
+def test_table1_cells_statistics_and_files(tmp_path):
+    cfg = table1.Table1Config(out=str(tmp_path), rollouts=3, steps=20, seed=5, prey=("planner",),
+                              planner=PlannerConfig(restarts=2, opponent_samples=2, segments=2, iterations=1))
+    result = table1.run(cfg, tiny_models(), progress=False)
+    paths = table1.write(result, tmp_path)
+    assert {p.name for p in paths} == {"table1.json", "table1.csv", "table1.md", "table1.png", "figure3_chase.png",
+                                       "figure3_safe_zone.png"}
+    assert json.loads((tmp_path / "table1.json").read_text())["cells"] == result["cells"]
+    for prey in cfg.prey:
+        for row in table1.ROWS:
+            c = result["cells"][prey][row]
+            for col in table1.COLUMNS:
+                values = np.array(c[col]["values"])
+                assert values.shape == (3,) and np.all((values > 0) | np.isnan(values))
+                np.testing.assert_allclose(c[col]["mean"], np.nanmean(values), rtol=1e-6)
+            ours = np.array(c["ours"]["values"])
+            for col in table1.COLUMNS[1:]:
+                other = np.array(c[col]["values"])
+                expected = stats.ttest_ind(ours, other, equal_var=False).pvalue
+                np.testing.assert_allclose(c[col]["p_ours_vs"], expected, rtol=1e-6)
+    with open(tmp_path / "table1.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == len(cfg.prey) * 6
+    first = rows[0]
+    assert first["prey"] == "planner" and first["column"] == "ours" and float(first["paper"]) == 0.7204
+    np.testing.assert_allclose(float(first["mean"]), result["cells"]["planner"]["same_side"]["ours"]["mean"],
+                               rtol=1e-5)
+    md = (tmp_path / "table1.md").read_text()
+    assert "## Prey: planner (headline)" in md and "0.7204 / 0.9223 / 1.5512" in md
+    assert "not reproduced" in md or "reproduced" in md
+    chase = result["figure3"]["chase"]
+    assert set(chase) == {"ours", "single_step"}
+    assert np.asarray(chase["ours"]["predicted"]).shape == (20, 2)  # k * H predicted steps
+    assert np.asarray(chase["ours"]["executed"]).shape == (21, 2, 2)
+    assert chase["ours"]["plans"] == 2 * 3 * 2  # rows x rollouts x decisions
+    assert 0.0 <= chase["ours"]["through_wall"] <= 1.0
+    np.testing.assert_allclose(result["figure3"]["start"], chase["ours"]["executed"][0])
+
