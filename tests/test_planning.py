@@ -55,6 +55,17 @@ def test_worst_case_planning_hedges_against_every_opponent():
     assert float(jnp.min(jnp.linalg.norm(best.x[-1] - ends, axis=-1))) < 0.05
 
 
+def test_prior_weight_pulls_the_plan_to_the_map_point():
+    """Cost ||x_end - g||^2 with x_end = sum of the latents, plus lambda 0.5 ||z||^2: the
+    optimum puts every segment's latent at g / (k + lambda / 2)."""
+    goal, k, lam = jnp.array([2.0, -1.0]), 2, 1.0
+    cfg = PlannerConfig(restarts=3, opponent_samples=1, segments=k, iterations=2000, learning_rate=0.02,
+                        aggregate="mean", prior_weight=lam)
+    opponent = lambda z: jnp.broadcast_to(goal, (k, 2))  # noqa: E731
+    p = plan(cfg, path, opponent, chase_cost, (k, L), jax.random.PRNGKey(0))
+    np.testing.assert_allclose(p.z_x, np.broadcast_to(goal / (k + lam / 2), (k, 2)), atol=2e-3)
+
+
 def test_soft_worst_lies_between_the_mean_and_the_worst():
     losses = jnp.array([[0.0, 1.0, 5.0], [2.0, 2.0, 2.0]])
     mean, worst = (aggregate(PlannerConfig(aggregate=a), losses) for a in ("mean", "worst"))

@@ -59,4 +59,4 @@ def rollout(model: MLP, params, x0, actions, offset: tuple[int, ...]):
     def body(x, u):
         x = x + model.apply(params, step_inputs(x, u, offset))
         return x, x
-    return jax.lax.scan(body, x0, actions, unroll=10)[1]
+    return jax.lax.scan(body, x0, actions)[1]

@@ -233,8 +233,9 @@ def markdown(result: dict) -> str:
              "Metric: the predator's mean distance to the prey over the steps 1..50 at which the prey is outside "
              "the safe zone (lower is better); mean (standard deviation), Welch two-sided p of ours against the "
              "column. Planner: N = {restarts}, m = {opponent_samples}, k = {segments}, {iterations} Adam "
-             "iterations, aggregate {aggregate}{warm}.".format(**pc, warm=", warm start" if cfg["warm_start"]
-                                                              else ""), ""]
+             "iterations, aggregate {aggregate}{prior}{warm}.".format(
+                 **pc, prior=f", prior weight {pc['prior_weight']}" if pc["prior_weight"] else "",
+                 warm=", warm start" if cfg["warm_start"] else ""), ""]
     for prey, rows in result["cells"].items():
         title = "headline" if prey == result["headline_prey"] else "also"
         lines += [f"## Prey: {prey} ({title})", "",

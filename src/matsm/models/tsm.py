@@ -220,5 +220,5 @@ def rollout(model: TSM, params, past, z, offset: tuple[int, ...] = (), context=N
                            method=TSM.decode)[0] + frame
         return pred, pred
 
-    _, segments = jax.lax.scan(body, past, (z, context), unroll=True)
+    _, segments = jax.lax.scan(body, past, (z, context))
     return segments.reshape(-1, past.shape[-1])

@@ -12,7 +12,10 @@ the predicted steps. The gradient flows through an aggregate over j:
 * ``best``: min_j loss_ij (cooperative: y helps).
 
 The returned plan is the restart i with the lowest aggregated loss and, within it, the j
-with the highest loss (competitive, max-min) or the lowest (cooperative).
+with the highest loss (competitive, max-min) or the lowest (cooperative). With
+``prior_weight`` lambda > 0 each restart's objective, for the gradient and for choosing
+i, adds lambda * 0.5 ||z_x||^2, minus the log prior up to a constant (not in the paper):
+it keeps the latents where the decoder was trained, against plans that exploit it.
 
 With independent dynamics (the conditional predator-prey model, where x's segments do
 not depend on y's), x's N rollouts and y's m rollouts are computed once each, N + m
@@ -40,6 +43,7 @@ class PlannerConfig:
     learning_rate: float = 0.1  # Adam on the latents (the paper gives none)
     aggregate: Literal["worst", "soft_worst", "mean", "best"] = "worst"
     temperature: float = 1.0  # of soft_worst, in units of the loss
+    prior_weight: float = 0.0  # lambda: each restart's objective adds lambda * 0.5 ||z||^2 (-log prior)
 
     def __post_init__(self):
         if min(self.restarts, self.opponent_samples, self.segments) < 1 or self.iterations < 0:
@@ -48,6 +52,8 @@ class PlannerConfig:
             raise ValueError(f"unknown aggregate {self.aggregate!r}")
         if not self.temperature > 0 or not self.learning_rate > 0:
             raise ValueError("temperature and learning_rate must be positive")
+        if not self.prior_weight >= 0:
+            raise ValueError("prior_weight must be >= 0")
 
     @property
     def cooperative(self) -> bool:
@@ -97,8 +103,12 @@ def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Cal
         xs = jax.vmap(rollout_x)(z_x)
         return jax.vmap(lambda x: jax.vmap(lambda y: cost(x, y))(ys))(xs), xs  # [N, m]
 
+    def penalized(losses, z_x):  # [N]
+        prior = 0.5 * jnp.sum(jnp.square(z_x).reshape(z_x.shape[0], -1), -1)
+        return aggregate(cfg, losses) + cfg.prior_weight * prior
+
     def objective(z_x):  # restarts are independent: the sum gives each its own gradient
-        return jnp.sum(aggregate(cfg, loss_matrix(z_x)[0]))
+        return jnp.sum(penalized(loss_matrix(z_x)[0], z_x))
 
     optimizer = optax.adam(cfg.learning_rate)
 
@@ -109,6 +119,6 @@ def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Cal
 
     (z_x, _), _ = jax.lax.scan(step, (z_x, optimizer.init(z_x)), None, length=cfg.iterations)
     losses, xs = loss_matrix(z_x)
-    i = jnp.argmin(aggregate(cfg, losses))
+    i = jnp.argmin(penalized(losses, z_x))
     j = jnp.argmin(losses[i]) if cfg.cooperative else jnp.argmax(losses[i])
     return Plan(z_x=z_x[i], x=xs[i], y=ys[j], losses=losses, i=i, j=j)
