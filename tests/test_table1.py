@@ -35,6 +35,24 @@ def test_claim_needs_lower_means_and_significance():
                                    "different_sides": {"single_step": False, "random": True}}
 
 
+def test_fidelity_compares_each_plan_with_the_steps_it_predicted():
+    """A plan whose step h is the state h steps after the decision, exactly, has error 0;
+    shifted by (0.3, 0.4) it has error 0.5."""
+    from matsm.planning.mpc import Episode
+
+    r, s, h, k = 2, 3, 4, 2
+    pos = jax.random.normal(jax.random.PRNGKey(0), (r, s * h + 1, 2, 2))
+    actions = jnp.full((r, s * h, 2, 2), 0.6).at[..., 1].set(0.8)  # magnitude 1
+    planned = pos[:, :-1, 0].reshape(r, s, h, 2)
+    predicted = jnp.concatenate([planned, jnp.zeros((r, s, (k - 1) * h, 2))], 2)  # k segments planned
+    channels = jnp.concatenate([predicted, jnp.zeros((r, s, k * h, 6))], -1)
+    exact = Episode(pos=pos, actions=actions, predicted=(channels, None), against=(channels, None))
+    f = table1.fidelity([exact])
+    np.testing.assert_allclose([f["first_segment_error"], f["action_magnitude"]], [0.0, 1.0], atol=1e-6)
+    shifted = exact.replace(predicted=(channels.at[:, :, :, :2].add(jnp.array([0.3, 0.4])), None))
+    np.testing.assert_allclose(table1.fidelity([shifted])["first_segment_error"], 0.5, rtol=1e-5)
+
+
 def test_config_rejects_what_cannot_be_run():
     for bad in ({"rollouts": 1}, {"prey": ("evader", "evader")}, {"prey": ("wolf",)}, {"prey": ()},
                 {"planner": PlannerConfig(aggregate="best")}):
@@ -78,5 +96,8 @@ def test_table1_cells_statistics_and_files(tmp_path):
     assert np.asarray(chase["ours"]["executed"]).shape == (21, 2, 2)
     assert chase["ours"]["plans"] == 2 * 3 * 2  # rows x rollouts x decisions
     assert 0.0 <= chase["ours"]["through_wall"] <= 1.0
+    for c in chase.values():
+        assert 0.0 < c["first_segment_error"] < 3.0 and 0.0 <= c["action_magnitude"] <= 2 ** 0.5
+    assert "mean magnitude of the predator's executed actions" in md
     np.testing.assert_allclose(result["figure3"]["start"], chase["ours"]["executed"][0])
 

@@ -211,7 +211,8 @@ def figure3(cfg: Table1Config, env: PredatorPrey, planners: dict, plans: dict, d
         chase[name] = {"predicted": np.asarray(ep.predicted[0][0, 0, :, :2]).tolist(),
                        "predicted_prey": np.asarray(ep.against[0][0, 0, :, :2]).tolist(),
                        "executed": np.asarray(ep.pos[0]).tolist(),
-                       "through_wall": float(np.mean(depth > deepest)), "plans": int(depth.size)}
+                       "through_wall": float(np.mean(depth > deepest)), "plans": int(depth.size),
+                       **fidelity(eps)}
     ours = planners["ours"].planning
     start = plans["ours"][row].pos[0, 0]
     state = env.reset(jax.random.PRNGKey(0))[1].replace(p_pos=start, p_vel=jnp.zeros_like(start))
@@ -224,6 +225,21 @@ def figure3(cfg: Table1Config, env: PredatorPrey, planners: dict, plans: dict, d
         cases[case] = {"predator": np.asarray(p.x[:, :2]).tolist(), "prey": np.asarray(p.y[:, :2]).tolist(),
                        "cost": float(p.losses[p.i, p.j])}
     return {"chase": chase, "safe_zone": cases, "start": np.asarray(start).tolist(), "deepest_executed": deepest}
+
+
+def fidelity(eps: list) -> dict:
+    """Whether the predator does what it plans, over the episodes of every cell: the mean
+    distance between each plan's first segment (its step h predicts the state h steps after
+    the decision) and the executed one, and the mean magnitude of the executed actions."""
+    errors, actions = [], []
+    for e in eps:
+        r, s, _, _ = e.predicted[0].shape
+        h = e.actions.shape[1] // s
+        executed = e.pos[:, :-1, 0].reshape(r, s, h, 2)
+        errors.append(np.asarray(jnp.linalg.norm(e.predicted[0][:, :, :h, :2] - executed, axis=-1)).ravel())
+        actions.append(np.asarray(jnp.linalg.norm(e.actions[:, :, 0], axis=-1)).ravel())
+    return {"first_segment_error": float(np.concatenate(errors).mean()),
+            "action_magnitude": float(np.concatenate(actions).mean())}
 
 
 def markdown(result: dict) -> str:
@@ -260,7 +276,11 @@ def markdown(result: dict) -> str:
     chase = result["figure3"]["chase"]
     lines += ["", "Plans that take the predator through the wall (its predicted path deeper in than any executed "
               f"step went, {result['figure3']['deepest_executed']:.3f}), over every plan of every cell: "
-              + ", ".join(f"{name} {v['through_wall']:.1%} of {v['plans']}" for name, v in chase.items()) + "."]
+              + ", ".join(f"{name} {v['through_wall']:.1%} of {v['plans']}" for name, v in chase.items()) + ". "
+              "Each plan's first segment against the one executed, mean distance: "
+              + ", ".join(f"{name} {v['first_segment_error']:.3f}" for name, v in chase.items())
+              + "; mean magnitude of the predator's executed actions: "
+              + ", ".join(f"{name} {v['action_magnitude']:.2f}" for name, v in chase.items()) + "."]
     return "\n".join(lines) + "\n"
 
 
