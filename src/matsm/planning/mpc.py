@@ -75,10 +75,14 @@ class SingleStepPlanning:
         return (segments * self.horizon, 2)
 
     def rollout(self, past, z):
+        """past [H, C] -> [k * H, C]: as a TSM's, step h is the state before action h, and
+        action h. Like the TSM it sees only the past, so the current state is predicted too:
+        the past's last step, then its action, then the planned ones."""
         f = self.model.channels - 2
         u = jnp.tanh(z)
-        x = single_step.rollout(self.model.module, self.params, past[-1, :f], u, self.model.offset)
-        return jnp.concatenate([x, u], -1)  # [k * H, C]: the state after each action, and the action
+        x = single_step.rollout(self.model.module, self.params, past[-1, :f], jnp.concatenate([past[-1:, f:], u]),
+                                self.model.offset)
+        return jnp.concatenate([x[:-1], u], -1)
 
 
 @dataclass(frozen=True)
