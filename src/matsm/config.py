@@ -42,6 +42,20 @@ def from_dict(cls, data: dict, where: str = ""):
         raise ConfigError(f"{where or cls.__name__}: {e}") from None
 
 
+def load_toml(cls, path, **overrides):
+    """Dataclass ``cls`` from a TOML file; keyword arguments replace top-level fields."""
+    import tomllib
+
+    try:
+        with open(path, "rb") as f:
+            raw = tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML ({e})") from None
+    return from_dict(cls, raw | overrides, where=str(path))
+
+
 def _coerce(tp, value: Any, where: str):
     origin, args = get_origin(tp), get_args(tp)
     if dataclasses.is_dataclass(tp):

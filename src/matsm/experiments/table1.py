@@ -101,18 +101,10 @@ class Table1Config:
 
 
 def load(path: str | Path, **overrides) -> Table1Config:
-    import tomllib
+    """A Table1Config from a TOML file; keyword arguments that are not None replace its fields."""
+    from matsm.config import load_toml
 
-    from matsm.config import ConfigError, from_dict
-
-    try:
-        with open(path, "rb") as f:
-            raw = tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML ({e})") from None
-    return from_dict(Table1Config, raw | {k: v for k, v in overrides.items() if v is not None}, where=str(path))
+    return load_toml(Table1Config, path, **{k: v for k, v in overrides.items() if v is not None})
 
 
 def table_env(data_meta: dict, start: str, steps: int) -> PredatorPrey:

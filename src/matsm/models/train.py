@@ -27,7 +27,7 @@ import numpy as np
 import optax
 
 from matsm.baselines.single_step import SingleStepConfig
-from matsm.config import from_dict, to_dict
+from matsm.config import from_dict, load_toml, to_dict
 from matsm.data import Dataset, Segments, collect, load, save
 from matsm.data.segments import gather
 from matsm.envs import make_from_dict
@@ -90,16 +90,7 @@ class RunConfig:
 
 def load_config(path: str | Path, **overrides) -> RunConfig:
     """A RunConfig from a TOML file; keyword arguments replace top-level fields."""
-    import tomllib
-
-    try:
-        with open(path, "rb") as f:
-            raw = tomllib.load(f)
-    except FileNotFoundError:
-        raise TrainError(f"{path}: no such config file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise TrainError(f"{path}: not valid TOML ({e})") from None
-    return from_dict(RunConfig, raw | overrides, where=str(path))
+    return load_toml(RunConfig, path, **overrides)
 
 
 def build(cfg: RunConfig, data: Dataset):
