@@ -5,21 +5,26 @@
   P(Y+, W+ | X+, U+) factorizes and one set of weights serves predator and prey).
 * ``ConditionalTSM``: the conditional model for agents that interact: a TSM for agent x
   and one for agent y that also sees x's past and future steps (joint windows).
+* ``JointTSM``: one TSM over both agents' steps side by side, P(X+, U+, Y+, W+ | Z_x, Z_y,
+  Z_n), optionally disentangled (``matsm.models.disentangle``).
 * ``SingleStepModel``: the single-step MLP baseline (``matsm.baselines.single_step``).
 
-All share the interface the trainer uses: ``horizon`` and ``joint`` (the windows),
+All share the interface the trainer uses: ``horizon`` and ``joint_windows`` (the windows),
 ``init(key, past, future) -> params`` and ``loss(params, past, future, key) -> (loss, terms)``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Literal
 
 import jax
+import jax.numpy as jnp
 
 from matsm.baselines import single_step
 from matsm.models import tsm
-from matsm.models.tsm import TSM, TSMConfig
+from matsm.models.disentangle import block_tangents, jacobian_sq_norms, mi_lower_bound
+from matsm.models.tsm import TSM, Encoder, TSMConfig
 
 
 @dataclass(frozen=True)
@@ -38,7 +43,7 @@ class TSMBased:
 
 @dataclass(frozen=True)
 class TSMModel(TSMBased):
-    joint = False
+    joint_windows = False
 
     def init(self, key, past, future):
         eps = jax.numpy.zeros((past.shape[0], self.cfg.latent))
@@ -52,7 +57,7 @@ class TSMModel(TSMBased):
 class ConditionalTSM(TSMBased):
     """params: {"x": TSM params, "y": TSM params}; y's inputs carry x's steps as context."""
 
-    joint = True
+    joint_windows = True
 
     def init(self, key, past, future):
         kx, ky = jax.random.split(key)
@@ -78,12 +83,127 @@ class ConditionalTSM(TSMBased):
 
 
 @dataclass(frozen=True)
+class JointConfig:
+    """The joint model's latent layout and disentanglement (the ``[joint]`` table).
+
+    Z = [Z_x, Z_y, Z_n]: Z_x and Z_y have ``tsm.latent`` dimensions each, Z_n (noise, the
+    appendix's unconstrained part for stochastic dynamics) ``noise``. ``disentangle``
+    picks the term the loss adds, weighted by ``gamma``: "none" (the control),
+    "mutual_information" (auxiliary encoders with ``aux_channels``-channel layers, the
+    main encoder's depth and dilations: the paper's 16) or "gradient" (squared cross
+    Jacobian norms, ``jacobian`` "random" with ``directions`` JVPs per block, or "exact").
+    The paper's two-robot values: beta = 0.002, gamma = 0.001.
+    """
+
+    noise: int = 0
+    disentangle: Literal["none", "mutual_information", "gradient"] = "mutual_information"
+    gamma: float = 0.001
+    aux_channels: int = 16
+    jacobian: Literal["random", "exact"] = "random"
+    directions: int = 1
+
+    def __post_init__(self):
+        if self.disentangle not in ("none", "mutual_information", "gradient"):
+            raise ValueError(f"unknown disentangle {self.disentangle!r}: use none, mutual_information or gradient")
+        if self.jacobian not in ("random", "exact"):
+            raise ValueError(f"unknown jacobian {self.jacobian!r}: use random or exact")
+        if self.noise < 0 or self.aux_channels < 1 or self.directions < 1:
+            raise ValueError("noise must be >= 0, aux_channels and directions positive")
+        if not 0 <= self.gamma < float("inf"):
+            raise ValueError(f"gamma must be a finite number >= 0, got {self.gamma}")
+
+
+@dataclass(frozen=True)
+class JointTSM(TSMBased):
+    """params: {"tsm": the TSM over [B, H, 2C] steps, and with mutual information "aux_x",
+    "aux_y": the auxiliary encoders}. Agent x's channels come first; each agent's actions
+    are its last two channels (U and W)."""
+
+    joint: JointConfig = JointConfig()  # channels: C, per agent
+    joint_windows = True
+
+    @property
+    def latent(self) -> int:
+        return 2 * self.cfg.latent + self.joint.noise
+
+    @property
+    def module(self) -> TSM:
+        return TSM(replace(self.cfg, latent=self.latent), 2 * self.channels)
+
+    @property
+    def aux(self) -> Encoder:
+        n = len(self.cfg.encoder_channels)
+        return Encoder(replace(self.cfg, encoder_channels=(self.joint.aux_channels,) * n))
+
+    @property
+    def blocks(self) -> tuple[slice, slice]:
+        """Where Z_x and Z_y lie in Z."""
+        lat = self.cfg.latent
+        return slice(0, lat), slice(lat, 2 * lat)
+
+    def actions(self, out):
+        """Decoded [B, H, 2C] -> (U, W), each [B, H, 2]."""
+        c = self.channels
+        return out[..., c - 2:c], out[..., 2 * c - 2:]
+
+    def decode(self, params, past, z):
+        """past [B, H, 2, C], z [B, latent] -> the decoded future [B, H, 2, C]."""
+        b, h = past.shape[:2]
+        out = self.module.apply(params["tsm"], past.reshape(b, h, -1), z, method=TSM.decode)
+        return out.reshape(b, h, 2, self.channels)
+
+    def init(self, key, past, future):
+        k_tsm, kx, ky = jax.random.split(key, 3)
+        b, h = past.shape[:2]
+        eps = jnp.zeros((b, self.latent))
+        params = {"tsm": self.module.init(k_tsm, past.reshape(b, h, -1), future.reshape(b, h, -1), eps)}
+        if self.joint.disentangle == "mutual_information":
+            u = jnp.zeros((b, h, 2))
+            params |= {"aux_x": self.aux.init(kx, u), "aux_y": self.aux.init(ky, u)}
+        return params
+
+    def loss(self, params, past, future, key):
+        b, h = past.shape[:2]
+        k_eps, k_extra = jax.random.split(key)
+        flat_past, flat_future = past.reshape(b, h, -1), future.reshape(b, h, -1)
+        eps = jax.random.normal(k_eps, (b, self.latent))
+        pred, mean, logvar = self.module.apply(params["tsm"], flat_past, flat_future, eps)
+        recon = jnp.mean(0.5 * jnp.sum(jnp.square(pred - flat_future), axis=(1, 2)))
+        kl = jnp.mean(tsm.kl_standard_normal(mean, logvar))
+        terms = {"recon": recon, "kl": kl}
+        total = recon + self.cfg.beta * kl
+        bx, by = self.blocks
+        if self.joint.disentangle == "mutual_information":
+            z = jax.random.normal(k_extra, (b, self.latent))  # InfoGAN: codes from the prior
+            u, w = self.actions(self.module.apply(params["tsm"], flat_past, z, method=TSM.decode))
+            mi_x = jnp.mean(mi_lower_bound(z[:, bx], *self.aux.apply(params["aux_x"], u)))
+            mi_y = jnp.mean(mi_lower_bound(z[:, by], *self.aux.apply(params["aux_y"], w)))
+            terms |= {"mi_x": mi_x, "mi_y": mi_y}
+            total = total - self.joint.gamma * (mi_x + mi_y)
+        elif self.joint.disentangle == "gradient":
+            z = mean + jnp.exp(0.5 * logvar) * eps
+
+            def f(z):
+                return self.actions(self.module.apply(params["tsm"], flat_past, z, method=TSM.decode))
+
+            j = self.joint
+            kx, ky = jax.random.split(k_extra)
+            du_dzy = jacobian_sq_norms(f, z, block_tangents(ky, b, self.latent, by, j.jacobian, j.directions),
+                                       j.jacobian)[0]
+            dw_dzx = jacobian_sq_norms(f, z, block_tangents(kx, b, self.latent, bx, j.jacobian, j.directions),
+                                       j.jacobian)[1]
+            terms |= {"cross_u": jnp.mean(du_dzy), "cross_w": jnp.mean(dw_dzx)}
+            total = total + j.gamma * (terms["cross_u"] + terms["cross_w"])
+        return total, terms
+
+
+@dataclass(frozen=True)
 class SingleStepModel:
     cfg: single_step.SingleStepConfig
     channels: int
     offset: tuple[int, ...]
     horizon = 1
-    joint = False
+    joint_windows = False
 
     @property
     def module(self) -> single_step.MLP:

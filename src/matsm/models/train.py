@@ -32,7 +32,7 @@ from matsm.data import Dataset, Segments, collect, load, save
 from matsm.data.segments import gather
 from matsm.envs import make_from_dict
 from matsm.io import atomic_path
-from matsm.models.kinds import ConditionalTSM, SingleStepModel, TSMModel
+from matsm.models.kinds import ConditionalTSM, JointConfig, JointTSM, SingleStepModel, TSMModel
 from matsm.models.tsm import TSMConfig
 from matsm.progress import progress_bar
 
@@ -81,9 +81,10 @@ class RunConfig:
     """One model, its data and its training. ``model`` picks which of the model tables applies."""
 
     out: str = "runs/tsm"
-    model: Literal["tsm", "conditional", "single_step"] = "tsm"
+    model: Literal["tsm", "conditional", "joint", "single_step"] = "tsm"
     data: DataConfig = field(default_factory=DataConfig)
     tsm: TSMConfig = field(default_factory=TSMConfig)
+    joint: JointConfig = field(default_factory=JointConfig)
     single_step: SingleStepConfig = field(default_factory=SingleStepConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
 
@@ -100,6 +101,8 @@ def build(cfg: RunConfig, data: Dataset):
         return TSMModel(cfg.tsm, channels)
     if cfg.model == "conditional":
         return ConditionalTSM(cfg.tsm, channels)
+    if cfg.model == "joint":
+        return JointTSM(cfg.tsm, channels, cfg.joint)
     return SingleStepModel(cfg.single_step, channels, tuple(env.offset_features))
 
 
@@ -188,7 +191,7 @@ class Run:
         """The trained model and its latest parameters."""
         data = self.data(progress=False)
         model = build(self.cfg, data)
-        seg = Segments(data, model.horizon, joint=model.joint, episodes=np.arange(1))
+        seg = Segments(data, model.horizon, joint=model.joint_windows, episodes=np.arange(1))
         past, future = seg.batch(jnp.arange(1))
         params = model.init(jax.random.PRNGKey(0), past, future)
         target = {"params": params, "opt_state": optax.adam(self.cfg.train.learning_rate).init(params)}
@@ -205,7 +208,7 @@ def preflight(cfg: RunConfig) -> None:
         raise TrainError(f"segments of {horizon} steps need episodes of at least {2 * horizon} steps; "
                          f"data.steps is {d.steps}")
     n_train = d.episodes - (max(1, math.ceil(t.validation * d.episodes)) if t.validation > 0 else 0)
-    agents = 1 if cfg.model == "conditional" else make(d.env).num_agents
+    agents = 1 if cfg.model in ("conditional", "joint") else make(d.env).num_agents
     windows = n_train * (d.steps - 2 * horizon + 1) * agents
     if n_train < 1 or windows < t.batch_size:
         raise TrainError(f"{n_train} training episodes give {windows} windows, fewer than batch_size "
@@ -236,8 +239,8 @@ def train(cfg: RunConfig, resume: bool = False, progress: bool = True, stop_afte
     data = run.data(progress)
     model = build(cfg, data)
     train_eps, val_eps = split_episodes(data.episodes, t.validation, t.seed)
-    train_seg = Segments(data, model.horizon, joint=model.joint, episodes=train_eps)
-    val_seg = Segments(data, model.horizon, joint=model.joint, episodes=val_eps) if len(val_eps) else None
+    train_seg = Segments(data, model.horizon, joint=model.joint_windows, episodes=train_eps)
+    val_seg = Segments(data, model.horizon, joint=model.joint_windows, episodes=val_eps) if len(val_eps) else None
     if len(train_seg) < t.batch_size:
         raise TrainError(f"batch size {t.batch_size} exceeds the {len(train_seg)} training windows")
 
