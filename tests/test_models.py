@@ -69,6 +69,14 @@ def test_delta_decoder_adds_the_last_past_state_to_the_states_only():
     no_delta = TSM(SMALL, C).apply(params, past, z, method=TSM.decode)
     np.testing.assert_allclose(plain - no_delta, expected, atol=1e-5)
 
+    # two agents side by side (the joint model): each block's own last two channels are its action
+    two = TSM(cfg, 2 * C, agents=2)
+    both = jnp.concatenate([past, past[:, ::-1]], -1)
+    zero = jax.tree.map(jnp.zeros_like, two.init(jax.random.PRNGKey(0), both, both, z))
+    expected = np.broadcast_to(np.asarray(both[:, -1:]), both.shape).copy()
+    expected[..., C - 2:C] = expected[..., -2:] = 0.0
+    np.testing.assert_allclose(two.apply(zero, both, z, method=TSM.decode), expected, atol=1e-7)
+
 
 def test_kl_matches_closed_form_and_monte_carlo():
     rng = np.random.default_rng(0)

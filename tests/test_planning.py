@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from matsm.planning import PlannerConfig, aggregate, plan
+from matsm.planning import PlannerConfig, aggregate, plan, plan_joint
 
 L = 2  # latent size of the toys: a latent is a 2-D velocity for one segment
 
@@ -85,6 +85,27 @@ def test_the_opponent_is_rolled_out_once_per_sample():
     cfg = PlannerConfig(restarts=3, opponent_samples=4, segments=2, iterations=7)
     jax.make_jaxpr(lambda k: plan(cfg, path, counting, chase_cost, (2, L), k))(jax.random.PRNGKey(0))
     assert len(calls) == 1, "traced once, under vmap over its samples, outside the optimisation loop"
+
+
+def test_joint_planning_decodes_every_pair_together():
+    """With a separable joint rollout the joint planner finds the independent planner's plan;
+    with a coupled one (y ends where x ends, pushed by its latent) the chosen pair's
+    trajectories are the rollout of the chosen latents, and worst-case selection holds."""
+    cfg = PlannerConfig(restarts=4, opponent_samples=3, segments=2, iterations=20)
+    key = jax.random.PRNGKey(4)
+    independent = plan(cfg, path, path, chase_cost, (2, L), key)
+    joint = plan_joint(cfg, lambda a, b: (path(a), path(b)), chase_cost, (2, L), key)
+    for field in ("z_x", "x", "y", "losses", "i", "j"):
+        np.testing.assert_allclose(getattr(joint, field), getattr(independent, field), rtol=1e-5, atol=1e-6)
+
+    def coupled(a, b):
+        return path(a), path(a) + jnp.tanh(path(b))
+    p = plan_joint(cfg, coupled, chase_cost, (2, L), key)
+    z_y = jax.random.normal(jax.random.split(key)[1], (cfg.opponent_samples, 2, L))
+    x, y = coupled(p.z_x, z_y[p.j])
+    np.testing.assert_allclose(p.x, x, rtol=1e-5)
+    np.testing.assert_allclose(p.y, y, rtol=1e-5)
+    assert int(p.j) == int(np.argmax(p.losses[p.i])) and int(p.i) == int(np.argmin(np.max(p.losses, 1)))
 
 
 def test_warm_start_replaces_the_first_restart():

@@ -166,3 +166,41 @@ def plot_figure3(result: dict, out) -> list[Path]:
     fig.suptitle("TSM predictions in the safe-zone domain: max-min (left) and cooperative (right)", fontsize=10)
     paths.append(save_figure(fig, out / "figure3_safe_zone.png"))
     return paths
+
+
+def number_segments(ax, xy: np.ndarray, horizon: int, color) -> None:
+    """Label the end of each segment of a path [T, 2] with its order in time (1, 2, ...)."""
+    for i, point in enumerate(xy[horizon - 1::horizon], start=1):
+        ax.annotate(str(i), point, color=color, fontsize=7, ha="center", va="center", weight="bold",
+                    xytext=(0, 7), textcoords="offset points")
+
+
+def plot_figure5(result: dict, out) -> Path:
+    """Figure 5: per x-model, its first worst-case prediction (segments numbered) and the
+    episode executed against the blocker, from the same start."""
+    from matsm.envs import make_from_dict
+
+    env = make_from_dict("box_bumper", result["env_config"])
+    h, size = result["horizon"], env.config.agent.size
+    models = result["figure5"]
+    fig, axes = plt.subplots(len(models), 2, figsize=(8.6, 4.4 * len(models)), squeeze=False)
+    for row, (name, f) in zip(axes, models.items()):
+        r = result["models"][name]
+        draw_arena(row[0], env)
+        for i, key in enumerate(("predicted_x", "predicted_y")):
+            xy = np.asarray(f[key])
+            draw_trajectory(row[0], xy, AGENT_COLORS[i], size, label=f"{env.agents[i]}, predicted", ls="--")
+            number_segments(row[0], xy, h, AGENT_COLORS[i])
+        row[0].set_title(f"{name}: x's worst case at step 0 (reach predicted in {r['predicted']:.0%} of starts)",
+                         fontsize=9)
+        draw_arena(row[1], env)
+        executed = np.asarray(f["executed"])
+        for i, agent in enumerate(env.agents):
+            draw_trajectory(row[1], executed[:, i], AGENT_COLORS[i], size, label=f"{agent}, executed")
+            number_segments(row[1], executed[1:, i], h, AGENT_COLORS[i])
+        row[1].set_title(f"{name}: executed against the blocker (reached in {r['executed']:.0%})", fontsize=9)
+        for ax in row:
+            ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=3, fontsize=7, frameon=False)
+    fig.suptitle(f"Box bumper: x (blue) to the goal, y (red) blocking; start {result['config']['figure_start']}",
+                 fontsize=10)
+    return save_figure(fig, out)

@@ -82,3 +82,10 @@ POLICIES = {
     "predator_prey_safe_zone": ExplorationPolicy(),
     "box_bumper": ExplorationPolicy(toward_other=1.0, cardinal=True),
 }
+
+
+def policy_for(env) -> ExplorationPolicy:
+    """The exploration policy of an environment object (``POLICIES`` is keyed by registry name)."""
+    from matsm.envs.box_bumper import BoxBumper
+
+    return POLICIES["box_bumper" if isinstance(env, BoxBumper) else "predator_prey"]

@@ -43,9 +43,16 @@ class BoxBumper(ParticleEnv):
     def goal_distance(self, x_pos):
         return jnp.linalg.norm(x_pos - jnp.asarray(self.config.goal), axis=-1)
 
+    def cost(self, x_pos, y_pos):
+        """Agent x's cost per step, its distance to the goal (y's is the negation): what planners optimise."""
+        return self.goal_distance(x_pos)
+
+    def reached(self, x_pos):
+        return self.goal_distance(x_pos) < self.config.goal_radius
+
     def rewards(self, state):
         dist = self.goal_distance(state.p_pos[0])
         return {"x": -dist, "y": dist}
 
     def info(self, state):
-        return {"reached": self.goal_distance(state.p_pos[0]) < self.config.goal_radius}
+        return {"reached": self.reached(state.p_pos[0])}

@@ -60,6 +60,10 @@ class PredatorPrey(ParticleEnv):
         dist = jnp.linalg.norm(predator_pos - prey_pos, axis=-1)
         return jnp.where(self.prey_safe(prey_pos), 0.0, dist)
 
+    def cost(self, predator_pos, prey_pos):
+        """Agent 0's cost per step (the prey's is its negation): what planners optimise."""
+        return self.predator_cost(predator_pos, prey_pos)
+
     def rewards(self, state):
         cost = self.predator_cost(state.p_pos[0], state.p_pos[1])
         return {"predator": -cost, "prey": cost}

@@ -32,3 +32,8 @@ def trained(config: str | Path, progress: bool = True) -> str:
 def trained_pair(tsm_config: str | Path, single_step_config: str | Path, progress: bool = True):
     """``pair`` of two run configs, each trained first if it is not finished."""
     return pair(trained(tsm_config, progress), trained(single_step_config, progress))
+
+
+def trained_model(config: str | Path, progress: bool = True):
+    """(model, params, data) of a run config, trained first unless its run is finished."""
+    return Run.open(trained(config, progress)).model_and_params()

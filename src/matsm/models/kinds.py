@@ -128,7 +128,7 @@ class JointTSM(TSMBased):
 
     @property
     def module(self) -> TSM:
-        return TSM(replace(self.cfg, latent=self.latent), 2 * self.channels)
+        return TSM(replace(self.cfg, latent=self.latent), 2 * self.channels, agents=2)
 
     @property
     def aux(self) -> Encoder:

@@ -126,6 +126,7 @@ class Encoder(nn.Module):
 class Decoder(nn.Module):
     cfg: TSMConfig
     channels: int  # C, what it predicts per step
+    agents: int = 1  # the channels are this many agents' blocks side by side, each ending in its action
 
     def __call__(self, past, z, context=None):
         """past [B, H, C], z [B, l] (context [B, 2H, Cc]) -> predicted future [B, H, C]."""
@@ -133,8 +134,9 @@ class Decoder(nn.Module):
         if context is not None:
             seq = jnp.concatenate([seq, context], -1)
         pred = self.stack(seq, z)[:, past.shape[1]:]
-        if self.cfg.delta:  # the last two channels are the action
-            pred = pred + past[:, -1:].at[..., -2:].set(0.0)
+        if self.cfg.delta:  # the last two channels of each agent's block are its action
+            last = past[:, -1:].reshape(*past.shape[:1], 1, self.agents, -1).at[..., -2:].set(0.0)
+            pred = pred + last.reshape(past[:, -1:].shape)
         return pred
 
     @nn.compact
@@ -156,10 +158,11 @@ class Decoder(nn.Module):
 class TSM(nn.Module):
     cfg: TSMConfig
     channels: int
+    agents: int = 1  # of the joint model: its steps hold both agents' channels
 
     def setup(self):
         self.encoder = Encoder(self.cfg)
-        self.decoder = Decoder(self.cfg, self.channels)
+        self.decoder = Decoder(self.cfg, self.channels, self.agents)
 
     def __call__(self, past, future, eps, context=None):
         """Reconstruct: (prediction [B, H, C], mean, logvar) with z = mean + std * eps."""

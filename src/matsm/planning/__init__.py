@@ -1,5 +1,5 @@
 """Latent-space trajectory optimization (the paper's Algorithm 1)."""
 
-from matsm.planning.latent import Plan, PlannerConfig, aggregate, plan
+from matsm.planning.latent import Plan, PlannerConfig, aggregate, plan, plan_joint
 
-__all__ = ["Plan", "PlannerConfig", "aggregate", "plan"]
+__all__ = ["Plan", "PlannerConfig", "aggregate", "plan", "plan_joint"]

@@ -17,10 +17,12 @@ with the highest loss (competitive, max-min) or the lowest (cooperative). With
 i, adds lambda * 0.5 ||z_x||^2, minus the log prior up to a constant (not in the paper):
 it keeps the latents where the decoder was trained, against plans that exploit it.
 
-With independent dynamics (the conditional predator-prey model, where x's segments do
-not depend on y's), x's N rollouts and y's m rollouts are computed once each, N + m
+With independent dynamics (``plan``: the predator-prey TSM, where x's segments do not
+depend on y's), x's N rollouts and y's m rollouts are computed once each, N + m
 decodings instead of N x m, and only the N x m cost matrix couples them; y's rollouts do
-not depend on z_x at all, so they are computed once outside the optimisation loop.
+not depend on z_x at all, so they are computed once outside the optimisation loop. A
+model of both agents (``plan_joint``: the joint and conditional models) decodes every
+pair (z_x^i, z_y^j) together, N x m decodings per iteration.
 """
 
 from __future__ import annotations
@@ -92,16 +94,45 @@ def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Cal
     sequence before its squashing (k * H, 2). ``init`` (of ``shape``), if given, starts the
     first restart instead of a prior sample (MPC's warm start). Pure and jittable.
     """
+    z_x, z_y = initial(cfg, shape, key, init)
+    ys = jax.vmap(rollout_y)(z_y)  # [m, T, C]: fixed while x optimises
+    n, m = cfg.restarts, cfg.opponent_samples
+
+    def pairs(z_x):
+        xs = jax.vmap(rollout_x)(z_x)
+        return (jnp.broadcast_to(xs[:, None], (n, m, *xs.shape[1:])),
+                jnp.broadcast_to(ys[None], (n, m, *ys.shape[1:])))
+
+    return search(cfg, pairs, cost, z_x)
+
+
+def plan_joint(cfg: PlannerConfig, rollout: Callable, cost: Callable, shape: tuple[int, ...], key,
+               init=None) -> Plan:
+    """Algorithm 1 for a model of both agents (joint or conditional): rollout(z_x, z_y) ->
+    (x [T, C], y [T, C]) decodes each pair (z_x^i, z_y^j) together, N x m decodings per
+    iteration. Otherwise as ``plan``."""
+    z_x, z_y = initial(cfg, shape, key, init)
+
+    def pairs(z_x):
+        return jax.vmap(lambda a: jax.vmap(lambda b: rollout(a, b))(z_y))(z_x)
+
+    return search(cfg, pairs, cost, z_x)
+
+
+def initial(cfg: PlannerConfig, shape, key, init):
+    """x's N restarts (the first replaced by ``init`` if given) and y's m samples, from the prior."""
     kx, ky = jax.random.split(key)
     z_x = jax.random.normal(kx, (cfg.restarts, *shape))
     if init is not None:
         z_x = z_x.at[0].set(init)
-    z_y = jax.random.normal(ky, (cfg.opponent_samples, *shape))
-    ys = jax.vmap(rollout_y)(z_y)  # [m, T, C]: fixed while x optimises
+    return z_x, jax.random.normal(ky, (cfg.opponent_samples, *shape))
 
+
+def search(cfg: PlannerConfig, pairs: Callable, cost: Callable, z_x) -> Plan:
+    """Adam on z_x [N, ...] against pairs(z_x) -> (xs, ys), each [N, m, T, C]; then the choice."""
     def loss_matrix(z_x):
-        xs = jax.vmap(rollout_x)(z_x)
-        return jax.vmap(lambda x: jax.vmap(lambda y: cost(x, y))(ys))(xs), xs  # [N, m]
+        xs, ys = pairs(z_x)
+        return jax.vmap(jax.vmap(cost))(xs, ys), xs, ys  # [N, m]
 
     def penalized(losses, z_x):  # [N]
         prior = 0.5 * jnp.sum(jnp.square(z_x).reshape(z_x.shape[0], -1), -1)
@@ -118,7 +149,7 @@ def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Cal
         return (optax.apply_updates(z, updates), state), None
 
     (z_x, _), _ = jax.lax.scan(step, (z_x, optimizer.init(z_x)), None, length=cfg.iterations)
-    losses, xs = loss_matrix(z_x)
+    losses, xs, ys = loss_matrix(z_x)
     i = jnp.argmin(penalized(losses, z_x))
     j = jnp.argmin(losses[i]) if cfg.cooperative else jnp.argmax(losses[i])
-    return Plan(z_x=z_x[i], x=xs[i], y=ys[j], losses=losses, i=i, j=j)
+    return Plan(z_x=z_x[i], x=xs[i, j], y=ys[i, j], losses=losses, i=i, j=j)

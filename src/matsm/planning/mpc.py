@@ -1,4 +1,4 @@
-"""Model-predictive control with the latent planner, in the real predator-prey environment.
+"""Model-predictive control with the latent planner, in the real particle environments.
 
 Each agent follows a policy. A ``Planner`` plans before each segment: the next k segments
 with Algorithm 1 (``matsm.planning.latent``) on its model and its own objective (the
@@ -11,15 +11,19 @@ On a TSM (``TSMPlanning``) the variables are the segment latents and the actions
 are the decoder's predicted ones, clipped to the action space; on the single-step
 baseline (``SingleStepPlanning``, the paper's comparison) the variables are the k * H
 actions themselves (through tanh, so that they stay in [-1, 1]), optimised with the same
-optimiser and budget, and the opponent's samples are random action sequences. Either
-way the executed actions are the first H action channels of the chosen trajectory.
+optimiser and budget, and the opponent's samples are random action sequences. On a
+model of both agents (``JointPlanning``, ``ConditionalPlanning``) each pair of the
+planner's and the opponent's latents is decoded together (``plan_joint``). Either way
+the executed actions are the first H action channels of the chosen trajectory.
 
 The past segment that a model needs is the last H real steps of each agent (features and
 actions); at the start, an agent at rest has been at rest, so the first past is its
 initial state repeated with zero actions.
 
-The scripted policies: ``"exploration"`` (the data-collection policy) and ``"evader"``
-(flee the predator while heading for the safe zone, if any). One episode is one compiled
+The scripted policies: ``"exploration"`` (the data-collection policy) and, in
+predator-prey, ``"evader"`` (flee the predator while heading for the safe zone, if any).
+Each planner's objective is the env's ``cost`` (agent 0's, zero-sum: agent 1 minimises
+its negation). One episode is one compiled
 function: an outer ``lax.scan`` over segments (planning) around an inner one over steps.
 """
 
@@ -33,11 +37,12 @@ import jax.numpy as jnp
 from flax import struct
 
 from matsm.baselines import single_step
-from matsm.data.exploration import POLICIES
+from matsm.data.exploration import policy_for
+from matsm.envs.particle import ParticleEnv
 from matsm.envs.predator_prey import PredatorPrey
 from matsm.models import tsm
-from matsm.models.kinds import SingleStepModel, TSMModel
-from matsm.planning.latent import PlannerConfig, plan
+from matsm.models.kinds import ConditionalTSM, JointTSM, SingleStepModel, TSMModel
+from matsm.planning.latent import PlannerConfig, plan, plan_joint
 
 SCRIPTED = ("exploration", "evader")
 
@@ -49,6 +54,7 @@ class TSMPlanning:
     model: TSMModel
     params: dict
     offset: tuple[int, ...]
+    joint = False
 
     @property
     def horizon(self) -> int:
@@ -70,6 +76,7 @@ class SingleStepPlanning:
     model: SingleStepModel
     params: dict
     horizon: int
+    joint = False
 
     def shape(self, segments: int) -> tuple[int, int]:
         return (segments * self.horizon, 2)
@@ -85,11 +92,78 @@ class SingleStepPlanning:
         return jnp.concatenate([x[:-1], u], -1)
 
 
+class BothAgents:
+    """Planning on a model of both agents: rollout(past [H, 2, C], z_x, z_y [k, l]) -> [k * H, 2, C]."""
+
+    joint = True
+
+    @property
+    def horizon(self) -> int:
+        return self.model.horizon
+
+    def shape(self, segments: int) -> tuple[int, int]:
+        return (segments, self.model.cfg.latent)
+
+    def pair(self, past, agent: int, mine, other):
+        """The planner ``agent``'s latents and its opponent's -> (its trajectory, the opponent's), [k * H, C] each."""
+        traj = self.rollout(past, *((mine, other) if agent == 0 else (other, mine)))
+        return traj[:, agent], traj[:, 1 - agent]
+
+
+@dataclass(frozen=True)
+class JointPlanning(BothAgents):
+    """The joint model: segment i decodes [z_x_i, z_y_i, Z_n = 0 (its prior mean)] for both agents at once."""
+
+    model: JointTSM
+    params: dict
+    offset: tuple[int, ...]
+
+    def rollout(self, past, z_x, z_y):
+        z = jnp.concatenate([z_x, z_y, jnp.zeros((z_x.shape[0], self.model.joint.noise))], -1)
+
+        def body(past, z_i):
+            frame = tsm.offset_frame(past[0], self.offset)  # each agent's own first position
+            pred = self.model.decode(self.params, (past - frame)[None], z_i[None])[0] + frame
+            return pred, pred
+
+        _, segments = jax.lax.scan(body, past, z)
+        return segments.reshape(-1, *past.shape[1:])
+
+
+@dataclass(frozen=True)
+class ConditionalPlanning(BothAgents):
+    """The conditional model: x's segments from z_x alone, then y's from z_y and x's steps."""
+
+    model: ConditionalTSM
+    params: dict
+    offset: tuple[int, ...]
+
+    def rollout(self, past, z_x, z_y):
+        module, h = self.model.module, self.model.horizon
+        x = tsm.rollout(module, self.params["x"], past[:, 0], z_x, self.offset)
+        seq = jnp.concatenate([past[:, 0], x])
+        windows = jnp.stack([seq[i * h:(i + 2) * h] for i in range(z_x.shape[0])])  # [k, 2H, C]
+        context = windows - tsm.offset_frame(windows[:, :1], self.offset)  # in x's frame, as in training
+        y = tsm.rollout(module, self.params["y"], past[:, 1], z_y, self.offset, context)
+        return jnp.stack([x, y], 1)
+
+
+def planning_for(model, params, offset: tuple[int, ...], horizon: int = 10):
+    """The planning view of a trained model (``horizon``: the single-step model's replanning interval)."""
+    if isinstance(model, JointTSM):
+        return JointPlanning(model, params, offset)
+    if isinstance(model, ConditionalTSM):
+        return ConditionalPlanning(model, params, offset)
+    if isinstance(model, SingleStepModel):
+        return SingleStepPlanning(model, params, horizon)
+    return TSMPlanning(model, params, offset)
+
+
 @dataclass(frozen=True)
 class Planner:
     """An agent that plans on its model before every segment (MPC)."""
 
-    planning: TSMPlanning | SingleStepPlanning
+    planning: TSMPlanning | SingleStepPlanning | JointPlanning | ConditionalPlanning
     cfg: PlannerConfig = field(default_factory=PlannerConfig)
     warm_start: bool = False
 
@@ -123,22 +197,23 @@ def evader(env: PredatorPrey, pos) -> jax.Array:
     return unit(d)
 
 
-def agent_cost(env: PredatorPrey, agent: int):
-    """cost(own [T, C], other [T, C]): the predator's summed distance cost, or its negation for the prey."""
+def agent_cost(env: ParticleEnv, agent: int):
+    """cost(own [T, C], other [T, C]): agent 0's summed cost (``env.cost`` of the positions,
+    the first two features), or its negation for agent 1."""
     def cost(own, other):
-        pred, prey = (own, other) if agent == 0 else (other, own)
-        c = jnp.sum(env.predator_cost(pred[:, :2], prey[:, :2]))
+        first, second = (own, other) if agent == 0 else (other, own)
+        c = jnp.sum(env.cost(first[:, :2], second[:, :2]))
         return c if agent == 0 else -c
     return cost
 
 
-def features(env: PredatorPrey, state) -> jax.Array:
+def features(env: ParticleEnv, state) -> jax.Array:
     """Both agents' model features [2, F]."""
     obs = env.get_obs(state)
     return jnp.stack([obs[a][:env.model_features] for a in env.agents])
 
 
-def initial_past(env: PredatorPrey, state, h: int) -> jax.Array:
+def initial_past(env: ParticleEnv, state, h: int) -> jax.Array:
     """The past segment [H, 2, C] of agents at rest: their state repeated, zero actions."""
     return jnp.concatenate([jnp.broadcast_to(features(env, state), (h, 2, env.model_features)),
                             jnp.zeros((h, 2, 2))], -1)
@@ -152,16 +227,19 @@ def horizon_of(policies, default: int = 10) -> int:
     return hs.pop() if hs else default
 
 
-def episode(env: PredatorPrey, predator: Policy, prey: Policy, key, state) -> Episode:
-    """One episode from ``state`` to the env's ``max_steps``. Pure and jittable."""
-    policies = (predator, prey)
+def episode(env: ParticleEnv, first: Policy, second: Policy, key, state) -> Episode:
+    """One episode from ``state`` to the env's ``max_steps``, agent 0 (predator, x) following
+    ``first`` and agent 1 (prey, y) ``second``. Pure and jittable."""
+    policies = (first, second)
     for p in policies:
         if not isinstance(p, Planner) and p not in SCRIPTED:
             raise ValueError(f"unknown policy {p!r}: a Planner or one of {', '.join(SCRIPTED)}")
+        if p == "evader" and not isinstance(env, PredatorPrey):
+            raise ValueError(f"the evader is a predator-prey policy; {env.name} has none")
     h, f = horizon_of(policies), env.model_features
     if env.max_steps % h:
         raise ValueError(f"episodes of {env.max_steps} steps are not whole segments of {h}")
-    explore = POLICIES["predator_prey"]
+    explore = policy_for(env)
 
     def decide(agent, past, z_prev, key):
         """A planner's (actions [H, 2], plan, solution); None for a scripted agent."""
@@ -173,7 +251,11 @@ def episode(env: PredatorPrey, predator: Policy, prey: Policy, key, state) -> Ep
             return lambda z: p.planning.rollout(past[:, who], z)
         k_warm, k_plan = jax.random.split(key)
         init = p.shifted(z_prev, k_warm) if p.warm_start else None
-        result = plan(p.cfg, roll(agent), roll(1 - agent), agent_cost(env, agent), p.shape(), k_plan, init)
+        cost = agent_cost(env, agent)
+        if p.planning.joint:
+            result = plan_joint(p.cfg, lambda a, b: p.planning.pair(past, agent, a, b), cost, p.shape(), k_plan, init)
+        else:
+            result = plan(p.cfg, roll(agent), roll(1 - agent), cost, p.shape(), k_plan, init)
         return jnp.clip(result.x[:h, -2:], -1.0, 1.0), result, result.z_x
 
     def segment(carry, key):

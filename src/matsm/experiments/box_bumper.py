@@ -1,0 +1,182 @@
+"""Box bumper (the paper's appendix, Figure 5): is the conditional model over-optimistic?
+
+Agent x must reach the goal below the wall; agent y, its opponent, gains by blocking the
+passages. x plans with max-min MPC (Algorithm 1, worst case over y's samples) on one of
+two models trained on the same exploration data:
+
+* ``conditional``: P(X+, U+) P(Y+, W+ | X+, U+). x's predicted path does not depend on
+  z_y, so even its worst case lets x "play first": y can only react to a path x has
+  already chosen. The paper: it predicts that x gets through.
+* ``disentangled``: the joint model with mutual-information disentanglement; z_y moves
+  y's actions, and the decoder predicts what they do to x. The paper: it predicts the
+  block and plans around it.
+
+Both x planners play the same blocker, y planning with MPC on the ``blocker`` model with
+the negated objective (by default the conditional model, in which y plays second: it
+reacts to x's sampled paths, as a blocker should), from the same ``starts`` start states
+above the wall (fixed by ``seed``), with the same episode keys.
+
+The measure: over the starts, the fraction of x's first worst-case predictions (the plan
+made at step 0; with k H = 50 it covers the whole episode) in which x comes within the
+goal radius, against the fraction of episodes in which x really does. A prediction is
+optimistic where it says x gets there and x does not; pessimistic, the reverse. The test
+of over-optimism is exact McNemar, one-sided: optimistic against pessimistic among the
+discordant starts. The claim: the conditional model is over-optimistic (p < 0.05), the
+disentangled model is not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from matsm.config import to_dict
+from matsm.envs import BoxBumper, make_from_dict
+from matsm.io import atomic_path
+from matsm.planning import PlannerConfig
+from matsm.planning.mpc import Planner, episode, planning_for
+from matsm.progress import progress_bar
+
+MODELS = ("conditional", "disentangled")
+
+
+@dataclass(frozen=True)
+class BoxBumperExperiment:
+    """The run configs of the two models (trained first unless finished) and the MPC setting."""
+
+    out: str = "runs/box_bumper"
+    conditional: str = "configs/medium_box_bumper_conditional.toml"  # model "conditional"
+    disentangled: str = "configs/medium_box_bumper_mi.toml"  # model "joint", mutual information
+    blocker: Literal["conditional", "disentangled"] = "conditional"  # the model y plans on
+    starts: int = 40
+    steps: int = 50
+    seed: int = 0
+    figure_start: int = 0  # which start Figure 5 draws
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+
+    def __post_init__(self):
+        if self.blocker not in MODELS:
+            raise ValueError(f"blocker must be one of {', '.join(MODELS)}, got {self.blocker!r}")
+        if self.starts < 1 or self.steps < 1:
+            raise ValueError("starts and steps must be positive")
+        if not 0 <= self.figure_start < self.starts:
+            raise ValueError(f"figure_start must lie in [0, {self.starts})")
+        if self.planner.cooperative:
+            raise ValueError("x plays against a blocker: planner.aggregate cannot be 'best'")
+
+
+def load(path: str | Path, **overrides) -> BoxBumperExperiment:
+    """A BoxBumperExperiment from a TOML file; keyword arguments that are not None replace its fields."""
+    from matsm.config import load_toml
+
+    return load_toml(BoxBumperExperiment, path, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def experiment_env(data_meta: dict, steps: int) -> BoxBumper:
+    """The training data's box bumper with both agents starting above the wall."""
+    if data_meta["env"] != "box_bumper":
+        from matsm.models.train import TrainError
+        raise TrainError(f"the box-bumper experiment needs models of box_bumper, not {data_meta['env']}")
+    env = make_from_dict("box_bumper", data_meta["env_config"])
+    return BoxBumper(dataclasses.replace(env.config, start="above_wall", max_steps=steps))
+
+
+def mcnemar_greater(optimistic: int, pessimistic: int) -> float:
+    """Exact one-sided McNemar p: more optimistic than pessimistic discordant pairs than chance."""
+    from scipy import stats
+
+    n = optimistic + pessimistic
+    return float(stats.binomtest(optimistic, n, 0.5, alternative="greater").pvalue) if n else 1.0
+
+
+def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
+    """models: {"conditional": (model, params, data), "disentangled": (...)}."""
+    for name, (model, _, _) in models.items():
+        kind = type(model).__name__
+        if (name == "conditional") != (kind == "ConditionalTSM") or (name == "disentangled" and kind != "JointTSM"):
+            from matsm.models.train import TrainError
+            raise TrainError(f"{name}: expected a {'conditional' if name == 'conditional' else 'joint'} model, "
+                             f"got {kind}")
+    data = models["conditional"][2]
+    env = experiment_env(data.meta, cfg.steps)
+    views = {name: planning_for(m, p, tuple(env.offset_features)) for name, (m, p, _) in models.items()}
+    blocker = Planner(views[cfg.blocker], cfg.planner)
+    k_start, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
+    states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, cfg.starts))
+    keys = jax.random.split(k_run, cfg.starts)
+    results, figure = {}, {}
+    with progress_bar("box bumper", total=len(MODELS), unit="models", enabled=progress) as bar:
+        for name in MODELS:
+            x = Planner(views[name], cfg.planner)
+            ep = jax.jit(jax.vmap(lambda k, s: episode(env, x, blocker, k, s)))(keys, states)
+            plans, against = ep.predicted[0], ep.against[0]  # [R, decisions, k H, C]
+            predicted = np.asarray(jnp.any(env.reached(plans[:, 0, :, :2]), -1))
+            every = np.asarray(jnp.any(env.reached(plans[..., :2]), -1))  # [R, decisions]
+            executed = np.asarray(jnp.any(env.reached(ep.pos[:, 1:, 0]), -1))
+            optimistic, pessimistic = int(np.sum(predicted & ~executed)), int(np.sum(~predicted & executed))
+            results[name] = {
+                "predicted": float(predicted.mean()), "executed": float(executed.mean()),
+                "every_decision": float(every.mean()),
+                "optimistic": optimistic, "pessimistic": pessimistic,
+                "p_over_optimistic": mcnemar_greater(optimistic, pessimistic),
+                "predicted_final_distance": float(jnp.mean(env.goal_distance(plans[:, 0, -1, :2]))),
+                "executed_final_distance": float(jnp.mean(env.goal_distance(ep.pos[:, -1, 0]))),
+                "per_start": {"predicted": predicted.tolist(), "executed": executed.tolist()}}
+            s = cfg.figure_start
+            figure[name] = {"predicted_x": np.asarray(plans[s, 0, :, :2]).tolist(),
+                            "predicted_y": np.asarray(against[s, 0, :, :2]).tolist(),
+                            "executed": np.asarray(ep.pos[s]).tolist()}
+            bar.advance(1, model=name, predicted=results[name]["predicted"], executed=results[name]["executed"])
+    return {"config": dataclasses.asdict(cfg), "env_config": to_dict(env.config), "models": results, "figure5": figure,
+            "horizon": int(views["conditional"].horizon), "claim": claim(results)}
+
+
+def claim(results: dict) -> dict:
+    cond, dis = results["conditional"], results["disentangled"]
+    return {"conditional_over_optimistic": cond["p_over_optimistic"] < 0.05,
+            "disentangled_not_over_optimistic": dis["p_over_optimistic"] >= 0.05,
+            "conditional_more_optimistic": cond["predicted"] - cond["executed"] > dis["predicted"] - dis["executed"]}
+
+
+def markdown(result: dict) -> str:
+    cfg, pc = result["config"], result["config"]["planner"]
+    lines = [f"# Box bumper: worst-case predictions against outcomes ({cfg['starts']} starts above the wall, "
+             f"seed {cfg['seed']})", "",
+             f"x plans max-min (N = {pc['restarts']}, m = {pc['opponent_samples']}, k = {pc['segments']}, "
+             f"{pc['iterations']} Adam iterations) on each model against the same blocker (y's MPC on the "
+             f"{cfg['blocker']} model). Predicted: x's first worst-case plan reaches the goal; executed: x reaches "
+             "it in the episode. p: exact one-sided McNemar, optimistic against pessimistic starts.", "",
+             "| x's model | predicted reach | executed reach | optimistic / pessimistic starts | p (over-optimistic) "
+             "| every plan reaches | final distance predicted / executed |",
+             "|---|---|---|---|---|---|---|"]
+    for name, r in result["models"].items():
+        lines.append(f"| {name} | {r['predicted']:.0%} | {r['executed']:.0%} | {r['optimistic']} / "
+                     f"{r['pessimistic']} | {r['p_over_optimistic']:.3g} | {r['every_decision']:.0%} | "
+                     f"{r['predicted_final_distance']:.3f} / {r['executed_final_distance']:.3f} |")
+    c = result["claim"]
+    held = all(c.values())
+    lines += ["", f"Claim (the conditional model is over-optimistic, the disentangled model is not): "
+              f"{'reproduced' if held else 'not reproduced'}: conditional over-optimistic "
+              f"{'yes' if c['conditional_over_optimistic'] else 'no'}; disentangled not over-optimistic "
+              f"{'yes' if c['disentangled_not_over_optimistic'] else 'no'}; conditional more optimistic "
+              f"{'yes' if c['conditional_more_optimistic'] else 'no'}."]
+    return "\n".join(lines) + "\n"
+
+
+def write(result: dict, out: str | Path) -> list[Path]:
+    """box_bumper.{json,md} and figure5.png in out."""
+    from matsm.plot import plot_figure5
+
+    out = Path(out)
+    with atomic_path(out / "box_bumper.json") as tmp:
+        tmp.write_text(json.dumps(result, indent=2))
+    with atomic_path(out / "box_bumper.md") as tmp:
+        tmp.write_text(markdown(result))
+    return [out / "box_bumper.json", out / "box_bumper.md", plot_figure5(result, out / "figure5.png")]
