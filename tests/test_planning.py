@@ -175,6 +175,52 @@ def test_mpc_executes_the_first_segment_of_each_plan(predator, prey):
     assert np.isnan(float(d)) or 0 < float(d) < 3
 
 
+def both_agents_planning(model):
+    """An untrained joint or conditional model of box bumper (C = 10 channels per agent)."""
+    from matsm.models.kinds import ConditionalTSM, JointConfig, JointTSM
+    from matsm.models.tsm import TSMConfig
+    from matsm.planning.mpc import planning_for
+
+    cfg = TSMConfig(latent=3, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), delta=True)
+    m = JointTSM(cfg, 10, JointConfig(noise=1)) if model == "joint" else ConditionalTSM(cfg, 10)
+    zeros = jnp.zeros((1, 10, 2, 10))
+    return planning_for(m, m.init(jax.random.PRNGKey(0), zeros, zeros), ())
+
+
+def test_mpc_plans_on_models_of_both_agents_in_box_bumper():
+    """x on the joint model, y (the blocker, negated objective) on the conditional one: each
+    executes the first segment of its plan; the conditional model's x path ignores z_y,
+    the joint model's does not."""
+    from matsm.envs import make
+    from matsm.planning.mpc import Planner, episode
+
+    env = make("box_bumper", start="above_wall", max_steps=20)
+    cfg = PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=2)
+    joint, conditional = both_agents_planning("joint"), both_agents_planning("conditional")
+    state = env.reset(jax.random.PRNGKey(1))[1]
+    ep = jax.jit(lambda k, s: episode(env, Planner(joint, cfg), Planner(conditional, cfg), k, s))(
+        jax.random.PRNGKey(2), state)
+    for a in (0, 1):
+        assert ep.predicted[a].shape == (2, 20, 10)
+        np.testing.assert_array_equal(ep.actions[:, a], np.clip(np.asarray(ep.predicted[a][:, :10, -2:]), -1, 1)
+                                      .reshape(-1, 2))
+    pos, vel = state.p_pos, state.p_vel
+    for t in range(20):
+        pos, vel = env.step_physics(pos, vel, ep.actions[t])
+        np.testing.assert_allclose(pos, ep.pos[t + 1], atol=1e-5)
+
+    past = jax.random.normal(jax.random.PRNGKey(3), (10, 2, 10))
+    z_x, z_y, z_y2 = jax.random.normal(jax.random.PRNGKey(4), (3, 2, 3))
+    for view, x_moves in ((conditional, False), (joint, True)):
+        a, b = view.rollout(past, z_x, z_y), view.rollout(past, z_x, z_y2)
+        assert a.shape == (20, 2, 10)
+        assert bool(jnp.any(a[:, 0] != b[:, 0])) == x_moves
+        assert bool(jnp.any(a[:, 1] != b[:, 1]))
+        mine, other = view.pair(past, 1, z_y, z_x)  # y planning: its own latents first
+        np.testing.assert_array_equal(mine, a[:, 1])
+        np.testing.assert_array_equal(other, a[:, 0])
+
+
 def test_the_evader_flees_the_predator_towards_the_safe_zone():
     from matsm.envs import make
     from matsm.planning.mpc import episode

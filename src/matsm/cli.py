@@ -150,16 +150,41 @@ def cmd_eval_model(args) -> None:
 
 
 def cmd_reproduce(args) -> None:
-    from matsm.experiments import table1
-    from matsm.experiments.runs import trained_pair
+    from matsm.experiments import box_bumper, table1
+    from matsm.experiments.runs import trained_model, trained_pair
 
-    cfg = table1.load(args.config, out=args.out, rollouts=args.rollouts, seed=args.seed)
-    writable(Path(cfg.out))
-    models = trained_pair(cfg.tsm, cfg.single_step, progress=not args.quiet)
-    result = table1.run(cfg, models, progress=not args.quiet)
-    paths = table1.write(result, cfg.out)
-    print(table1.markdown(result))
+    wrong = "--starts" if args.experiment == "table1" else "--rollouts"
+    if getattr(args, wrong.lstrip("-")) is not None:
+        raise UserError(f"{wrong} does not apply to {args.experiment}")
+    config = args.config or CONFIGS[args.experiment]
+    if args.experiment == "table1":
+        module = table1
+        cfg = table1.load(config, out=args.out, rollouts=args.rollouts, seed=args.seed)
+        writable(Path(cfg.out))
+        models = trained_pair(cfg.tsm, cfg.single_step, progress=not args.quiet)
+    else:
+        module = box_bumper
+        cfg = box_bumper.load(config, out=args.out, starts=args.starts, seed=args.seed)
+        writable(Path(cfg.out))
+        models = {name: trained_model(getattr(cfg, name), progress=not args.quiet) for name in box_bumper.MODELS}
+    result = module.run(cfg, models, progress=not args.quiet)
+    paths = module.write(result, cfg.out)
+    print(module.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
+
+
+def cmd_eval_disentanglement(args) -> None:
+    from matsm.experiments import disentanglement
+
+    out = writable(Path(args.out))
+    result = disentanglement.evaluate_runs(args.runs, progress=not args.quiet, episodes=args.episodes,
+                                           samples=args.samples, segments=args.segments, seed=args.seed)
+    paths = disentanglement.write(result, out)
+    print(disentanglement.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
+
+
+CONFIGS = {"table1": "configs/table1.toml", "box-bumper": "configs/box_bumper.toml"}
 
 
 def parser() -> argparse.ArgumentParser:
@@ -216,22 +241,43 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--out", help="output folder (default: TSM_RUN/eval)")
     c.set_defaults(run=cmd_eval_model)
 
-    c = sub.add_parser("reproduce", help="reproduce a table of the paper",
+    c = sub.add_parser("reproduce", help="reproduce a table or figure of the paper",
                        description="table1: the paper's Table 1 (MPC in safe-zone predator-prey: ours, the "
                                    "single-step baseline and the exploration policy as the predator, from two "
                                    "starts, against each prey policy of the config) with Welch t-tests, and its "
-                                   "Figure 3. The config names the two models' run configs; each is trained "
-                                   "first unless its run is finished. Writes table1.{md,csv,json,png} and "
-                                   "figure3_{chase,safe_zone}.png to the config's out.")
-    c.add_argument("experiment", choices=["table1"], help="which one")
-    c.add_argument("--config", default="configs/table1.toml",
-                   help="experiment config (default: configs/table1.toml, the paper's models; "
-                        "configs/table1_medium.toml trains in ~30 min on 2 cores)")
+                                   "Figure 3; writes table1.{md,csv,json,png} and figure3_{chase,safe_zone}.png. "
+                                   "box-bumper: the appendix's Figure 5, quantified: x plans max-min on the "
+                                   "conditional and on the mutual-information model against a blocking planner; "
+                                   "how often each model's worst case predicts x reaching the goal, against how "
+                                   "often it does (McNemar); writes box_bumper.{md,json} and figure5.png. The "
+                                   "config names the models' run configs; each is trained first unless its run "
+                                   "is finished.")
+    c.add_argument("experiment", choices=list(CONFIGS), help="which one")
+    c.add_argument("--config", help="experiment config (default: configs/table1.toml, the paper's models, or "
+                                    "configs/box_bumper.toml; configs/table1_medium.toml trains in ~30 min on "
+                                    "2 cores)")
     c.add_argument("--out", help="output folder (default: the config's out)")
-    c.add_argument("--rollouts", type=positive, help="rollouts per cell (default: the config's, 20)")
+    c.add_argument("--rollouts", type=positive, help="table1: rollouts per cell (default: the config's, 20)")
+    c.add_argument("--starts", type=positive, help="box-bumper: start states (default: the config's, 40)")
     c.add_argument("--seed", type=seed, help="seed of the starts and episodes (default: the config's)")
     c.add_argument("--quiet", action="store_true", help="no progress bars")
     c.set_defaults(run=cmd_reproduce)
+
+    c = sub.add_parser("eval-disentanglement", help="measure how disentangled two-agent models are",
+                       description="For each run of a joint or conditional model, on held-out exploration "
+                                   "episodes: Proposition 1's cross terms (mean ||dU/dz_y|| / ||dU/dz_x|| and "
+                                   "||dW/dz_x|| / ||dW/dz_y||, exact Jacobians at prior latents), the freeze "
+                                   "experiment (one agent's latents fixed, the other's sampled: the spread of "
+                                   "each agent's predicted actions and positions) and the held-out "
+                                   "reconstruction. Writes disentanglement.{md,json} and freeze.png (Figure 6).")
+    c.add_argument("runs", nargs="+", metavar="RUN", help="run folders of joint or conditional models")
+    c.add_argument("--out", default="runs/disentanglement", help="output folder (default: runs/disentanglement)")
+    c.add_argument("--episodes", type=positive, default=200, help="held-out episodes (default: 200)")
+    c.add_argument("--samples", type=positive, default=32, help="prior draws per frozen latent (default: 32)")
+    c.add_argument("--segments", type=positive, default=3, help="segments decoded in the freeze (default: 3)")
+    c.add_argument("--seed", type=seed, default=4321, help="seed of the held-out episodes (default: 4321)")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(run=cmd_eval_disentanglement)
 
     c = sub.add_parser("demo", help="the main job on a small default",
                        description="The pipeline on a small budget: collect a predator-prey exploration "

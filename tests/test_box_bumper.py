@@ -1,0 +1,120 @@
+"""The box-bumper experiment and the disentanglement measures, end to end on tiny trained models."""
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from matsm.cli import main
+from matsm.envs import make_from_dict
+from matsm.experiments import box_bumper, disentanglement
+from matsm.models.kinds import JointConfig
+from matsm.models.train import DataConfig, RunConfig, TrainConfig, train
+from matsm.models.tsm import TSMConfig
+from matsm.planning import PlannerConfig
+
+TINY = TSMConfig(latent=3, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), delta=True)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bb")
+    data = DataConfig("box_bumper", episodes=40, steps=50, seed=0)
+    fit = TrainConfig(epochs=1, batch_size=64, checkpoint_every=1, validation_windows=64)
+    out = {}
+    for name, model, joint in (("conditional", "conditional", JointConfig()),
+                               ("mi", "joint", JointConfig(disentangle="mutual_information", gamma=1.0))):
+        cfg = RunConfig(out=str(root / name), model=model, data=data, tsm=TINY, joint=joint, train=fit)
+        train(cfg, progress=False)
+        out[name] = cfg.out
+    return out
+
+
+def test_box_bumper_experiment_counts_what_its_episodes_show(runs, tmp_path):
+    from matsm.models.train import Run
+
+    cfg = box_bumper.BoxBumperExperiment(out=str(tmp_path), starts=3, figure_start=1,
+                                         planner=PlannerConfig(restarts=2, opponent_samples=2, iterations=1))
+    models = {"conditional": Run.open(runs["conditional"]).model_and_params(),
+              "disentangled": Run.open(runs["mi"]).model_and_params()}
+    result = box_bumper.run(cfg, models, progress=False)
+    paths = box_bumper.write(result, tmp_path)
+    assert all(p.exists() for p in paths) and (tmp_path / "figure5.png").stat().st_size > 10_000
+    env = make_from_dict("box_bumper", result["env_config"])
+    assert env.config.start == "above_wall"
+    for name, r in result["models"].items():
+        predicted, executed = (np.array(r["per_start"][k]) for k in ("predicted", "executed"))
+        assert r["predicted"] == pytest.approx(predicted.mean()) and r["executed"] == pytest.approx(executed.mean())
+        assert r["optimistic"] == int(np.sum(predicted & ~executed))
+        f = result["figure5"][name]
+        assert bool(jnp.any(env.reached(jnp.asarray(f["predicted_x"])))) == predicted[1]
+        assert bool(jnp.any(env.reached(jnp.asarray(f["executed"])[1:, 0]))) == executed[1]
+        assert np.asarray(f["executed"]).shape == (51, 2, 2) and np.asarray(f["predicted_x"]).shape == (50, 2)
+    assert json.loads((tmp_path / "box_bumper.json").read_text())["claim"] == result["claim"]
+    assert "Claim" in (tmp_path / "box_bumper.md").read_text()
+
+
+def test_mcnemar_and_the_claim():
+    assert box_bumper.mcnemar_greater(5, 0) == pytest.approx(0.5 ** 5)
+    assert box_bumper.mcnemar_greater(0, 0) == 1.0 and box_bumper.mcnemar_greater(2, 6) > 0.9
+    over = {"predicted": 1.0, "executed": 0.2, "p_over_optimistic": 0.001}
+    fair = {"predicted": 0.3, "executed": 0.3, "p_over_optimistic": 0.6}
+    assert all(box_bumper.claim({"conditional": over, "disentangled": fair}).values())
+    assert not any(box_bumper.claim({"conditional": fair, "disentangled": over}).values())
+
+
+def test_experiment_config_is_checked():
+    with pytest.raises(ValueError, match="blocker"):
+        box_bumper.BoxBumperExperiment(blocker="nobody")
+    with pytest.raises(ValueError, match="figure_start"):
+        box_bumper.BoxBumperExperiment(starts=3, figure_start=3)
+    with pytest.raises(ValueError, match="best"):
+        box_bumper.BoxBumperExperiment(planner=PlannerConfig(aggregate="best"))
+    for path in ("configs/box_bumper.toml", "configs/box_bumper_small.toml"):
+        cfg = box_bumper.load(path)
+        assert cfg.planner.restarts == cfg.planner.opponent_samples == 10 and cfg.planner.segments == 5
+
+
+def test_eval_disentanglement_cli_and_the_conditional_models_structure(runs, tmp_path, capsys):
+    """The conditional model's x decodes from z_x alone: its cross term dU/dz_y and the
+    spread of x's actions and positions with z_x frozen are zero; y's are not."""
+    out = tmp_path / "dis"
+    assert main(["eval-disentanglement", runs["conditional"], runs["mi"], "--out", str(out), "--episodes", "4",
+                 "--samples", "3", "--segments", "2", "--quiet"]) == 0
+    result = json.loads((out / "disentanglement.json").read_text())
+    cond, mi = result["models"]
+    assert cond["cross_U"] == 0.0 and cond["cross_W"] > 0
+    assert cond["freeze"]["x"]["actions_x"] < 1e-12 and cond["freeze"]["x"]["positions_x"] < 1e-12  # rounding
+    assert cond["freeze"]["x"]["actions_y"] > 0 and cond["freeze"]["y"]["actions_x"] > 0
+    assert mi["cross_U"] > 0 and mi["disentangle"] == "mutual_information"
+    assert np.asarray(cond["figure"]["x"]["predicted"]).shape == (3, 20, 2, 2)
+    assert (out / "freeze.png").stat().st_size > 10_000 and "cross U" in capsys.readouterr().out
+
+    assert main(["eval-disentanglement", str(tmp_path / "missing")]) == 2
+    assert main(["reproduce", "box-bumper", "--rollouts", "3"]) == 2
+    assert "does not apply" in capsys.readouterr().err
+
+
+def test_disentanglement_measures_match_a_direct_jacobian(runs):
+    """cross_ratios of the exact JVP norms equal the ratio computed from jax.jacfwd."""
+    import jax
+
+    from matsm.data import Segments
+    from matsm.models.disentangle import cross_ratios, jacobian_norms
+    from matsm.models.train import Run
+
+    model, params, data = Run.open(runs["mi"]).model_and_params()
+    past, _ = Segments(data, model.horizon, joint=True).batch(jnp.arange(5))
+    f, blocks = disentanglement.decoded_actions(model, params, past)
+    z = jax.random.normal(jax.random.PRNGKey(0), (5, 2 * model.cfg.latent))
+    got = cross_ratios(jacobian_norms(f, z, blocks))
+    def one(zi, pi):  # one sample: [2l] -> (U [H, 2], W [H, 2])
+        u, w = disentanglement.decoded_actions(model, params, pi[None])[0](zi[None])
+        return u[0], w[0]
+
+    u, w = (np.asarray(j).reshape(5, -1, z.shape[1]) for j in jax.vmap(jax.jacfwd(one))(z, past))
+    lat = model.cfg.latent
+    norm = lambda a: np.linalg.norm(a, axis=(1, 2)).mean()  # noqa: E731
+    np.testing.assert_allclose(got["U"], norm(u[..., lat:]) / norm(u[..., :lat]), rtol=1e-4)
+    np.testing.assert_allclose(got["W"], norm(w[..., :lat]) / norm(w[..., lat:]), rtol=1e-4)
