@@ -1,4 +1,4 @@
-"""The box-bumper experiment and the disentanglement measures, end to end on tiny trained models."""
+"""The box-bumper experiment and the disentanglement measures, on the tiny models of the shared demo run."""
 
 import json
 
@@ -9,50 +9,30 @@ import pytest
 from matsm.cli import main
 from matsm.envs import make_from_dict
 from matsm.experiments import box_bumper, disentanglement
-from matsm.models.kinds import JointConfig
-from matsm.models.train import DataConfig, RunConfig, TrainConfig, train
-from matsm.models.tsm import TSMConfig
 from matsm.planning import PlannerConfig
 
-TINY = TSMConfig(latent=3, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), delta=True)
 
-
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    root = tmp_path_factory.mktemp("bb")
-    data = DataConfig("box_bumper", episodes=40, steps=50, seed=0)
-    fit = TrainConfig(epochs=1, batch_size=64, checkpoint_every=1, validation_windows=64)
-    out = {}
-    for name, model, joint in (("conditional", "conditional", JointConfig()),
-                               ("mi", "joint", JointConfig(disentangle="mutual_information", gamma=1.0))):
-        cfg = RunConfig(out=str(root / name), model=model, data=data, tsm=TINY, joint=joint, train=fit)
-        train(cfg, progress=False)
-        out[name] = cfg.out
-    return out
-
-
-def test_box_bumper_experiment_counts_what_its_episodes_show(runs, tmp_path):
-    from matsm.models.train import Run
-
-    cfg = box_bumper.BoxBumperExperiment(out=str(tmp_path), starts=3, figure_start=1,
-                                         planner=PlannerConfig(restarts=2, opponent_samples=2, iterations=1))
-    models = {"conditional": Run.open(runs["conditional"]).model_and_params(),
-              "disentangled": Run.open(runs["mi"]).model_and_params()}
-    result = box_bumper.run(cfg, models, progress=False)
-    paths = box_bumper.write(result, tmp_path)
-    assert all(p.exists() for p in paths) and (tmp_path / "figure5.png").stat().st_size > 10_000
+def test_box_bumper_experiment_counts_what_its_episodes_show(demo):
+    """The demo's box-bumper output (tiny models, 2 starts): its fractions and counts are
+    those of its per-start outcomes, which are those of the trajectories it drew."""
+    out = demo / "box_bumper"
+    result = json.loads((out / "box_bumper.json").read_text())
     env = make_from_dict("box_bumper", result["env_config"])
-    assert env.config.start == "above_wall"
+    assert env.config.start == "above_wall" and result["config"]["figure_start"] == 0
     for name, r in result["models"].items():
         predicted, executed = (np.array(r["per_start"][k]) for k in ("predicted", "executed"))
+        assert predicted.shape == executed.shape == (2,)
         assert r["predicted"] == pytest.approx(predicted.mean()) and r["executed"] == pytest.approx(executed.mean())
         assert r["optimistic"] == int(np.sum(predicted & ~executed))
+        assert r["pessimistic"] == int(np.sum(~predicted & executed))
+        assert r["p_over_optimistic"] == box_bumper.mcnemar_greater(r["optimistic"], r["pessimistic"])
         f = result["figure5"][name]
-        assert bool(jnp.any(env.reached(jnp.asarray(f["predicted_x"])))) == predicted[1]
-        assert bool(jnp.any(env.reached(jnp.asarray(f["executed"])[1:, 0]))) == executed[1]
         assert np.asarray(f["executed"]).shape == (51, 2, 2) and np.asarray(f["predicted_x"]).shape == (50, 2)
-    assert json.loads((tmp_path / "box_bumper.json").read_text())["claim"] == result["claim"]
-    assert "Claim" in (tmp_path / "box_bumper.md").read_text()
+        assert bool(jnp.any(env.reached(jnp.asarray(f["predicted_x"])))) == predicted[0]
+        assert bool(jnp.any(env.reached(jnp.asarray(f["executed"])[1:, 0]))) == executed[0]
+        assert np.all(np.asarray(f["executed"])[0, :, 1] > env.config.wall.center[1])  # started above the wall
+    assert result["claim"] == box_bumper.claim(result["models"])
+    assert "Claim" in (out / "box_bumper.md").read_text()
 
 
 def test_mcnemar_and_the_claim():
@@ -76,27 +56,29 @@ def test_experiment_config_is_checked():
         assert cfg.planner.restarts == cfg.planner.opponent_samples == 10 and cfg.planner.segments == 5
 
 
-def test_eval_disentanglement_cli_and_the_conditional_models_structure(runs, tmp_path, capsys):
+def test_eval_disentanglement_and_the_conditional_models_structure(demo, tmp_path, capsys):
     """The conditional model's x decodes from z_x alone: its cross term dU/dz_y and the
     spread of x's actions and positions with z_x frozen are zero; y's are not."""
     out = tmp_path / "dis"
-    assert main(["eval-disentanglement", runs["conditional"], runs["mi"], "--out", str(out), "--episodes", "4",
-                 "--samples", "3", "--segments", "2", "--quiet"]) == 0
-    result = json.loads((out / "disentanglement.json").read_text())
-    cond, mi = result["models"]
+    assert main(["eval-disentanglement", str(demo / "box_bumper" / "conditional"), "--out", str(out),
+                 "--episodes", "3", "--samples", "3", "--segments", "2", "--quiet"]) == 0
+    cond, = json.loads((out / "disentanglement.json").read_text())["models"]
     assert cond["cross_U"] == 0.0 and cond["cross_W"] > 0
     assert cond["freeze"]["x"]["actions_x"] < 1e-12 and cond["freeze"]["x"]["positions_x"] < 1e-12  # rounding
     assert cond["freeze"]["x"]["actions_y"] > 0 and cond["freeze"]["y"]["actions_x"] > 0
-    assert mi["cross_U"] > 0 and mi["disentangle"] == "mutual_information"
     assert np.asarray(cond["figure"]["x"]["predicted"]).shape == (3, 20, 2, 2)
     assert (out / "freeze.png").stat().st_size > 10_000 and "cross U" in capsys.readouterr().out
+    mi = json.loads((demo / "box_bumper" / "disentanglement.json").read_text())["models"][1]
+    assert mi["cross_U"] > 0 and mi["freeze"]["x"]["actions_x"] > 0  # two epochs: far from disentangled
 
     assert main(["eval-disentanglement", str(tmp_path / "missing")]) == 2
+    assert main(["eval-disentanglement", str(demo / "tsm")]) == 2
+    assert "models one agent" in capsys.readouterr().err
     assert main(["reproduce", "box-bumper", "--rollouts", "3"]) == 2
     assert "does not apply" in capsys.readouterr().err
 
 
-def test_disentanglement_measures_match_a_direct_jacobian(runs):
+def test_disentanglement_measures_match_a_direct_jacobian(demo):
     """cross_ratios of the exact JVP norms equal the ratio computed from jax.jacfwd."""
     import jax
 
@@ -104,7 +86,7 @@ def test_disentanglement_measures_match_a_direct_jacobian(runs):
     from matsm.models.disentangle import cross_ratios, jacobian_norms
     from matsm.models.train import Run
 
-    model, params, data = Run.open(runs["mi"]).model_and_params()
+    model, params, data = Run.open(demo / "box_bumper" / "disentangled").model_and_params()
     past, _ = Segments(data, model.horizon, joint=True).batch(jnp.arange(5))
     f, blocks = disentanglement.decoded_actions(model, params, past)
     z = jax.random.normal(jax.random.PRNGKey(0), (5, 2 * model.cfg.latent))

@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import DEMO
 
 from matsm.cli import main
 from matsm.data import load
@@ -59,7 +60,8 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys):
 
 
 def test_help_for_every_subcommand(capsys):
-    for cmd in ([], ["collect"], ["plot"], ["info"], ["train"], ["eval-model"], ["reproduce"], ["demo"]):
+    for cmd in ([], ["collect"], ["plot"], ["info"], ["train"], ["eval-model"], ["reproduce"],
+                ["eval-disentanglement"], ["demo"]):
         with pytest.raises(SystemExit) as e:
             main([*cmd, "--help"])
         assert e.value.code == 0 and "usage: matsm" in capsys.readouterr().out
@@ -67,19 +69,31 @@ def test_help_for_every_subcommand(capsys):
     assert r.returncode == 0 and "usage: matsm" in r.stdout  # and as a program
 
 
-def test_demo_runs_the_pipeline_and_reuses_its_runs(tmp_path, capsys):
-    demo = ["demo", "--out", str(tmp_path), "--episodes", "40", "--epochs", "2", "--held-out", "10",
-            "--rollouts", "2", "--prey", "exploration"]
-    assert main(demo) == 0
-    assert load(tmp_path / "predator_prey.npz").episodes == 40
-    assert (tmp_path / "predator_prey.png").exists()
-    for model in ("tsm", "single_step"):
-        assert len((tmp_path / model / "metrics.jsonl").read_text().splitlines()) == 2
-    table = (tmp_path / "eval" / "prediction_error.md").read_text()
+def test_demo_runs_the_whole_pipeline(demo):
+    assert load(demo / "predator_prey.npz").episodes == 40
+    assert (demo / "predator_prey.png").exists()
+    for model in ("tsm", "single_step", "box_bumper/conditional", "box_bumper/disentangled"):
+        assert len((demo / model / "metrics.jsonl").read_text().splitlines()) == 2
+    table = (demo / "eval" / "prediction_error.md").read_text()
     assert "| 50 |" in table and "single_step" in table
-    result = json.loads((tmp_path / "table1" / "table1.json").read_text())
+    result = json.loads((demo / "table1" / "table1.json").read_text())
     assert list(result["cells"]) == ["exploration"] and result["config"]["rollouts"] == 2
     for name in ("table1.md", "table1.csv", "table1.png", "figure3_chase.png", "figure3_safe_zone.png"):
-        assert (tmp_path / "table1" / name).stat().st_size > 100
-    assert main(demo) == 0  # again: reuses the runs
-    assert len((tmp_path / "tsm" / "metrics.jsonl").read_text().splitlines()) == 2
+        assert (demo / "table1" / name).stat().st_size > 100
+    bumper = json.loads((demo / "box_bumper" / "box_bumper.json").read_text())
+    assert set(bumper["models"]) == {"conditional", "disentangled"} and bumper["config"]["starts"] == 2
+    dis = json.loads((demo / "box_bumper" / "disentanglement.json").read_text())
+    assert [m["disentangle"] for m in dis["models"]] == ["conditioning", "mutual_information"]
+    for name in ("figure5.png", "freeze.png", "box_bumper.md", "disentanglement.md"):
+        assert (demo / "box_bumper" / name).stat().st_size > 100
+
+
+def test_demo_reuses_finished_runs(demo, monkeypatch):
+    """Run again, the demo trains nothing: every run is finished (stopped before its tables)."""
+    from matsm.experiments import prediction
+
+    def stop(*args, **kwargs):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(prediction, "prediction_error", stop)
+    assert main(["demo", "--out", str(demo), *DEMO]) == 130
+    assert len((demo / "tsm" / "metrics.jsonl").read_text().splitlines()) == 2

@@ -94,15 +94,18 @@ def cmd_info(args) -> None:
 def cmd_demo(args) -> None:
     from matsm.data import collect, save
     from matsm.envs import make_from_dict
-    from matsm.experiments import prediction, table1
+    from matsm.experiments import box_bumper, disentanglement, prediction, table1
     from matsm.experiments.runs import pair
-    from matsm.models.train import DataConfig, RunConfig, TrainConfig, train
+    from matsm.models.kinds import JointConfig
+    from matsm.models.train import DataConfig, Run, RunConfig, TrainConfig, train
+    from matsm.models.tsm import TSMConfig
     from matsm.plot import plot_data
 
     out = writable(Path(args.out))
     prey = {"prey": tuple(args.prey.split(","))} if args.prey else {}
     try:  # before the work
         table_cfg = table1.Table1Config(out=str(out / "table1"), rollouts=args.rollouts, seed=args.seed, **prey)
+        bumper_cfg = box_bumper.BoxBumperExperiment(out=str(out / "box_bumper"), starts=args.starts, seed=args.seed)
     except ValueError as e:
         raise UserError(str(e)) from None
     env_name = "predator_prey"
@@ -127,6 +130,22 @@ def cmd_demo(args) -> None:
     result = table1.run(table_cfg, pair(runs["tsm"], runs["single_step"]))
     paths = table1.write(result, table_cfg.out)
     print(table1.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
+
+    # box bumper: the conditional and the mutual-information model (configs/small_box_bumper_*.toml)
+    bumper = {"conditional": ("conditional", JointConfig()),
+              "disentangled": ("joint", JointConfig(disentangle="mutual_information", gamma=1.0))}
+    for name, (model, joint) in bumper.items():
+        cfg = RunConfig(out=str(out / "box_bumper" / name), model=model, tsm=TSMConfig(delta=True), joint=joint,
+                        data=DataConfig("box_bumper", args.episodes, 50, args.seed), train=fit)
+        train(cfg, resume=Path(cfg.out, "config.json").exists())
+    folders = [str(out / "box_bumper" / name) for name in bumper]
+    result = box_bumper.run(bumper_cfg, {name: Run.open(f).model_and_params() for name, f in zip(bumper, folders)})
+    paths = box_bumper.write(result, bumper_cfg.out)
+    print(box_bumper.markdown(result))
+    result = disentanglement.evaluate_runs(folders, episodes=args.held_out, seed=args.seed + 4321)
+    paths += disentanglement.write(result, out / "box_bumper")
+    print(disentanglement.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
 
 
@@ -284,7 +303,10 @@ def parser() -> argparse.ArgumentParser:
                                    "dataset and draw it, train a TSM and the single-step baseline on it, "
                                    "compare their open-loop prediction errors, and run a reduced Table 1 "
                                    "(MPC with both models and the exploration policy in safe-zone "
-                                   "predator-prey) with its Figure 3. Run again, it reuses the trained runs.")
+                                   "predator-prey) with its Figure 3; then train the conditional and the "
+                                   "mutual-information model on box-bumper data, run the box-bumper experiment "
+                                   "(Figure 5) and measure both models' disentanglement (Figure 6). Run again, "
+                                   "it reuses the trained runs.")
     c.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     c.add_argument("--episodes", type=positive, default=2000, help="episodes (default: 2000)")
     c.add_argument("--epochs", type=positive, default=15, help="training epochs of each model (default: 15)")
@@ -292,6 +314,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--rollouts", type=positive, default=10, help="Table 1 rollouts per cell (default: 10)")
     c.add_argument("--prey", help="Table 1's prey policies, comma-separated, the first the headline "
                                    "(default: evader,exploration,planner)")
+    c.add_argument("--starts", type=positive, default=10, help="box-bumper start states (default: 10)")
     c.add_argument("--seed", type=seed, default=0, help="random seed (default: 0)")
     c.set_defaults(run=cmd_demo)
     return p

@@ -89,15 +89,16 @@ def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: 
     frozen = jax.random.normal(k_frozen, (episodes, segments, lat))
     free = jax.random.normal(k_free, (episodes, samples, segments, lat))
 
-    def decode(frozen_agent):
+    @jax.jit
+    def decode(x_frozen):  # traced, so both freezes share one compilation
         def one(past, fixed, drawn):  # [H, 2, C], [k, l], [S, k, l] -> [S, k H, 2, C]
-            pair = (lambda d: (fixed, d)) if frozen_agent == 0 else (lambda d: (d, fixed))
-            return jax.vmap(lambda d: view.rollout(past, *pair(d)))(drawn)
-        return jax.jit(jax.vmap(one))(pasts, frozen, free)
+            return jax.vmap(lambda d: view.rollout(past, jnp.where(x_frozen, fixed, d),
+                                                   jnp.where(x_frozen, d, fixed)))(drawn)
+        return jax.vmap(one)(pasts, frozen, free)
 
     freeze, figure = {}, {}
     for frozen_agent, name in enumerate(("x", "y")):
-        traj = decode(frozen_agent)  # [E, S, k H, 2, C]
+        traj = decode(jnp.asarray(frozen_agent == 0))  # [E, S, k H, 2, C]
         var = jnp.var(traj, axis=1)  # over the samples
         c = traj.shape[-1]
         spread = {"actions_x": var[..., 0, c - 2:], "actions_y": var[..., 1, c - 2:],

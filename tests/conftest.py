@@ -1,0 +1,16 @@
+"""One run of the main job on a tiny budget, shared by the tests that check its outputs."""
+
+import pytest
+
+DEMO = ["--episodes", "40", "--epochs", "2", "--held-out", "10", "--rollouts", "2", "--prey", "exploration",
+        "--starts", "2"]
+
+
+@pytest.fixture(scope="session")
+def demo(tmp_path_factory):
+    """The folder of ``matsm demo`` with DEMO's arguments (its exit status checked)."""
+    from matsm.cli import main
+
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "--out", str(out), *DEMO]) == 0
+    return out
