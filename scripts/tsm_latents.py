@@ -21,7 +21,6 @@ import numpy as np
 from matsm.data import Segments
 from matsm.envs import make_from_dict
 from matsm.experiments.prediction import held_out
-from matsm.experiments.table1 import wall_depth
 from matsm.models.train import Run
 from matsm.models.tsm import TSM
 
@@ -40,14 +39,14 @@ def main() -> None:
     w = seg.windows[idx]
     origin = jnp.asarray(seg.steps)[w[:, 0], w[:, 1], w[:, 2], :2][:, None]  # each window's offset
     truth = future[:, :, :2] + origin
-    deepest = float(jnp.max(wall_depth(env, truth)))
+    deepest = float(jnp.max(env.wall_depth(truth)))
     mean, _ = model.module.apply(params, future, method=TSM.encode)
     print(f"{args.run}: {len(idx)} held-out windows (seed {args.seed}); deepest true step in the wall {deepest:.3f}")
     for name, z in (("encoder", mean), ("z = 0", jnp.zeros_like(mean)),
                     ("prior", jax.random.normal(jax.random.PRNGKey(args.seed), mean.shape))):
         pred = model.module.apply(params, past, z, method=TSM.decode)[:, :, :2] + origin
         err = np.asarray(jnp.linalg.norm(pred - truth, axis=-1))
-        through = np.mean(np.asarray(jnp.max(wall_depth(env, pred), -1)) > deepest)
+        through = np.mean(np.asarray(jnp.max(env.wall_depth(pred), -1)) > deepest)
         print(f"  {name:8s} first step error {err[:, 0].mean():.3f}  last step {err[:, -1].mean():.3f}  "
               f"segments deeper in the wall than any true one {through:.1%}")
 

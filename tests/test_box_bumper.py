@@ -31,6 +31,8 @@ def test_box_bumper_experiment_counts_what_its_episodes_show(demo):
         assert bool(jnp.any(env.reached(jnp.asarray(f["predicted_x"])))) == predicted[0]
         assert bool(jnp.any(env.reached(jnp.asarray(f["executed"])[1:, 0]))) == executed[0]
         assert np.all(np.asarray(f["executed"])[0, :, 1] > env.config.wall.center[1])  # started above the wall
+        assert r["deepest_executed"] >= float(jnp.max(env.wall_depth(jnp.asarray(f["executed"]))))
+        assert 0 <= r["through_wall_first"] <= 1 and 0 <= r["executed_vs_exploration"] <= 1
     assert result["claim"] == box_bumper.claim(result["models"])
     assert "Claim" in (out / "box_bumper.md").read_text()
 
@@ -100,3 +102,9 @@ def test_disentanglement_measures_match_a_direct_jacobian(demo):
     norm = lambda a: np.linalg.norm(a, axis=(1, 2)).mean()  # noqa: E731
     np.testing.assert_allclose(got["U"], norm(u[..., lat:]) / norm(u[..., :lat]), rtol=1e-4)
     np.testing.assert_allclose(got["W"], norm(w[..., :lat]) / norm(w[..., lat:]), rtol=1e-4)
+
+
+def test_wall_depth_is_the_depth_inside_the_wall():
+    env = make_from_dict("box_bumper", {})
+    depth = env.wall_depth(jnp.array([[0.0, -0.4], [0.45, -0.4], [0.0, 0.0], [0.0, -0.35]]))
+    np.testing.assert_allclose(depth, [0.08, 0.05, -0.32, 0.03], atol=1e-6)

@@ -88,6 +88,11 @@ class ParticleEnv(MultiAgentEnv):
     def step_physics(self, pos, vel, action):
         return physics.step(self.scene, self.physics, pos, vel, action)
 
+    def wall_depth(self, xy):
+        """How deep points [..., 2] lie inside the walls (<= 0 outside them)."""
+        d, _ = physics.rect_distance(self.scene.rects, xy.reshape(-1, 2))
+        return -jnp.min(d, axis=1).reshape(xy.shape[:-1])
+
     def clearance(self, pos):
         """How far each circle is from touching a wall, a side or another circle: [n]."""
         size = self.scene.column("size")

@@ -23,6 +23,12 @@ optimistic where it says x gets there and x does not; pessimistic, the reverse. 
 of over-optimism is exact McNemar, one-sided: optimistic against pessimistic among the
 discordant starts. The claim: the conditional model is over-optimistic (p < 0.05), the
 disentangled model is not.
+
+Two diagnostics go with it: how often x's plans go through the wall (its predicted centre
+deeper into the wall than any executed step of the experiment went: the wall is solid,
+so such a plan cannot be carried out), and, as a control, how often x reaches the goal
+when y is the exploration policy instead of the blocker (whether the blocker is what
+stops x).
 """
 
 from __future__ import annotations
@@ -116,13 +122,19 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
         for name in MODELS:
             x = Planner(views[name], cfg.planner)
             ep = jax.jit(jax.vmap(lambda k, s: episode(env, x, blocker, k, s)))(keys, states)
+            control = jax.jit(jax.vmap(lambda k, s: episode(env, x, "exploration", k, s)))(keys, states)
             plans, against = ep.predicted[0], ep.against[0]  # [R, decisions, k H, C]
             predicted = np.asarray(jnp.any(env.reached(plans[:, 0, :, :2]), -1))
             every = np.asarray(jnp.any(env.reached(plans[..., :2]), -1))  # [R, decisions]
             executed = np.asarray(jnp.any(env.reached(ep.pos[:, 1:, 0]), -1))
             optimistic, pessimistic = int(np.sum(predicted & ~executed)), int(np.sum(~predicted & executed))
+            deepest = float(max(jnp.max(env.wall_depth(e.pos)) for e in (ep, control)))
+            depth = jnp.max(env.wall_depth(plans[..., :2]), -1)  # [R, decisions]
             results[name] = {
                 "predicted": float(predicted.mean()), "executed": float(executed.mean()),
+                "executed_vs_exploration": float(jnp.mean(jnp.any(env.reached(control.pos[:, 1:, 0]), -1))),
+                "through_wall_first": float(jnp.mean(depth[:, 0] > deepest)),
+                "through_wall": float(jnp.mean(depth > deepest)), "deepest_executed": deepest,
                 "every_decision": float(every.mean()),
                 "optimistic": optimistic, "pessimistic": pessimistic,
                 "p_over_optimistic": mcnemar_greater(optimistic, pessimistic),
@@ -154,12 +166,14 @@ def markdown(result: dict) -> str:
              f"{cfg['blocker']} model). Predicted: x's first worst-case plan reaches the goal; executed: x reaches "
              "it in the episode. p: exact one-sided McNemar, optimistic against pessimistic starts.", "",
              "| x's model | predicted reach | executed reach | optimistic / pessimistic starts | p (over-optimistic) "
-             "| every plan reaches | final distance predicted / executed |",
-             "|---|---|---|---|---|---|---|"]
+             "| every plan reaches | final distance predicted / executed | plans through the wall (first / all) "
+             "| executed reach, y exploring |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, r in result["models"].items():
         lines.append(f"| {name} | {r['predicted']:.0%} | {r['executed']:.0%} | {r['optimistic']} / "
                      f"{r['pessimistic']} | {r['p_over_optimistic']:.3g} | {r['every_decision']:.0%} | "
-                     f"{r['predicted_final_distance']:.3f} / {r['executed_final_distance']:.3f} |")
+                     f"{r['predicted_final_distance']:.3f} / {r['executed_final_distance']:.3f} | "
+                     f"{r['through_wall_first']:.0%} / {r['through_wall']:.0%} | {r['executed_vs_exploration']:.0%} |")
     c = result["claim"]
     held = all(c.values())
     lines += ["", f"Claim (the conditional model is over-optimistic, the disentangled model is not): "

@@ -54,7 +54,6 @@ import numpy as np
 
 from matsm.envs import PredatorPrey, make_from_dict
 from matsm.envs.config import SAFE_ZONE
-from matsm.envs.physics import rect_distance
 from matsm.io import atomic_path
 from matsm.planning import PlannerConfig, plan
 from matsm.planning.mpc import (
@@ -129,12 +128,6 @@ def summary(values: np.ndarray) -> dict:
             "n": int(len(kept)), "never_outside": int(np.isnan(values).sum()), "values": values.tolist()}
 
 
-def wall_depth(env: PredatorPrey, xy) -> jax.Array:
-    """How deep points [..., 2] lie inside the wall (<= 0 outside it)."""
-    d, _ = rect_distance((env.config.wall,), xy.reshape(-1, 2))
-    return -d.reshape(xy.shape[:-1])
-
-
 def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
     """Table 1 and Figure 3's data. models: (tsm model, params, single-step model, params,
     their data), as ``matsm.experiments.runs.pair`` returns them."""
@@ -161,7 +154,7 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
                 cells[prey][row] = {}
                 for column in COLUMNS:
                     ep = compiled[column](keys, states)
-                    deepest = max(deepest, float(jnp.max(wall_depth(env, ep.pos))))
+                    deepest = max(deepest, float(jnp.max(env.wall_depth(ep.pos))))
                     if column in plans:
                         plans[column].append(ep)
                     metric = np.asarray(jax.vmap(lambda p: distance_outside_safe_zone(env, p))(ep.pos))
@@ -198,7 +191,7 @@ def figure3(cfg: Table1Config, env: PredatorPrey, planners: dict, plans: dict, d
     chase = {}
     for name, eps in plans.items():
         ep = eps[row]  # the headline prey comes first
-        depth = np.concatenate([np.asarray(jnp.max(wall_depth(env, e.predicted[0][..., :2]), -1)).ravel()
+        depth = np.concatenate([np.asarray(jnp.max(env.wall_depth(e.predicted[0][..., :2]), -1)).ravel()
                                 for e in eps])
         chase[name] = {"predicted": np.asarray(ep.predicted[0][0, 0, :, :2]).tolist(),
                        "predicted_prey": np.asarray(ep.against[0][0, 0, :, :2]).tolist(),
