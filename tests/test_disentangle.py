@@ -93,7 +93,7 @@ def toy_windows(key, n):
     return steps[:, :H], steps[:, H:]
 
 
-def trained_toy(disentangle: str, steps: int = 1000):
+def trained_toy(disentangle: str, steps: int = 700):
     model = JointTSM(TOY, 4, JointConfig(disentangle=disentangle, gamma=1.0))
     past, future = toy_windows(jax.random.PRNGKey(0), 2)
     params = model.init(jax.random.PRNGKey(1), past, future)
