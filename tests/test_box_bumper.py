@@ -59,19 +59,17 @@ def test_experiment_config_is_checked():
 
 
 def test_eval_disentanglement_and_the_conditional_models_structure(demo, tmp_path, capsys):
-    """The conditional model's x decodes from z_x alone: its cross term dU/dz_y and the
-    spread of x's actions and positions with z_x frozen are zero; y's are not."""
-    out = tmp_path / "dis"
-    assert main(["eval-disentanglement", str(demo / "box_bumper" / "conditional"), "--out", str(out),
-                 "--episodes", "3", "--samples", "3", "--segments", "2", "--quiet"]) == 0
-    cond, = json.loads((out / "disentanglement.json").read_text())["models"]
+    """The demo's measures: the conditional model's x decodes from z_x alone, so its cross
+    term dU/dz_y and the spread of x's actions and positions with z_x frozen are zero; y's
+    are not."""
+    out = demo / "box_bumper"
+    cond, mi = json.loads((out / "disentanglement.json").read_text())["models"]
     assert cond["cross_U"] == 0.0 and cond["cross_W"] > 0
     assert cond["freeze"]["x"]["actions_x"] < 1e-12 and cond["freeze"]["x"]["positions_x"] < 1e-12  # rounding
     assert cond["freeze"]["x"]["actions_y"] > 0 and cond["freeze"]["y"]["actions_x"] > 0
-    assert np.asarray(cond["figure"]["x"]["predicted"]).shape == (3, 20, 2, 2)
-    assert (out / "freeze.png").stat().st_size > 10_000 and "cross U" in capsys.readouterr().out
-    mi = json.loads((demo / "box_bumper" / "disentanglement.json").read_text())["models"][1]
+    assert np.asarray(cond["figure"]["x"]["predicted"]).shape == (32, 30, 2, 2)
     assert mi["cross_U"] > 0 and mi["freeze"]["x"]["actions_x"] > 0  # two epochs: far from disentangled
+    assert (out / "freeze.png").stat().st_size > 10_000 and "cross U" in (out / "disentanglement.md").read_text()
 
     assert main(["eval-disentanglement", str(tmp_path / "missing")]) == 2
     assert main(["eval-disentanglement", str(demo / "tsm")]) == 2

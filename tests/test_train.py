@@ -119,18 +119,24 @@ def test_starting_over_an_existing_run_or_resuming_a_changed_config_is_refused(t
 
 
 def test_the_shipped_configs_load():
-    from matsm.experiments import table1
+    from matsm.experiments import box_bumper, table1
 
     root = Path(__file__).parent.parent
     experiments = sorted(root.glob("configs/table1*.toml"))
-    configs = sorted(set(root.glob("configs/*.toml")) - set(experiments))
-    assert len(configs) >= 4 and len(experiments) >= 2
+    bumpers = sorted(root.glob("configs/box_bumper*.toml"))
+    configs = sorted(set(root.glob("configs/*.toml")) - set(experiments) - set(bumpers))
+    assert len(configs) >= 4 and len(experiments) >= 2 and len(bumpers) >= 2
     for path in configs:
         load_config(path)
     for path in experiments:  # and the run configs they name
         cfg = table1.load(path)
         assert load_config(root / cfg.tsm).model == "tsm"
         assert load_config(root / cfg.single_step).model == "single_step"
+    for path in bumpers:
+        cfg = box_bumper.load(path)
+        assert load_config(root / cfg.conditional).model == "conditional"
+        disentangled = load_config(root / cfg.disentangled)
+        assert disentangled.model == "joint" and disentangled.joint.disentangle == "mutual_information"
     with pytest.raises(Exception, match="unknown field"):
         load_config(configs[0], epochz=3)
     from matsm.config import ConfigError
