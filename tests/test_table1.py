@@ -46,7 +46,8 @@ def test_fidelity_compares_each_plan_with_the_steps_it_predicted():
     planned = pos[:, :-1, 0].reshape(r, s, h, 2)
     predicted = jnp.concatenate([planned, jnp.zeros((r, s, (k - 1) * h, 2))], 2)  # k segments planned
     channels = jnp.concatenate([predicted, jnp.zeros((r, s, k * h, 6))], -1)
-    exact = Episode(pos=pos, actions=actions, predicted=(channels, None), against=(channels, None))
+    exact = Episode(pos=pos, vel=jnp.zeros_like(pos), past=jnp.zeros((r, h, 2, 8)), actions=actions,
+                    predicted=(channels, None), against=(channels, None))
     f = table1.fidelity([exact])
     np.testing.assert_allclose([f["first_segment_error"], f["action_magnitude"]], [0.0, 1.0], atol=1e-6)
     shifted = exact.replace(predicted=(channels.at[:, :, :, :2].add(jnp.array([0.3, 0.4])), None))
@@ -95,9 +96,12 @@ def test_table1_cells_statistics_and_files(tmp_path):
     assert np.asarray(chase["ours"]["predicted"]).shape == (20, 2)  # k * H predicted steps
     assert np.asarray(chase["ours"]["executed"]).shape == (21, 2, 2)
     assert chase["ours"]["plans"] == 2 * 3 * 2  # rows x rollouts x decisions
-    assert 0.0 <= chase["ours"]["through_wall"] <= 1.0
     for c in chase.values():
         assert 0.0 < c["first_segment_error"] < 3.0 and 0.0 <= c["action_magnitude"] <= 2 ** 0.5
-    assert "mean magnitude of the predator's executed actions" in md
+        g = c["gauges"]
+        assert 0.0 <= g["through_wall"] <= 1.0 and g["consistency"] >= 0.0 and g["continuity"] >= 0.0
+    # The single-step planner rolls out from its own prediction of the current state, so its plans'
+    # first positions miss the true ones, by as much as its (untrained) model errs.
+    assert "| ours | 12 |" in md and "achieved cost" in md
     np.testing.assert_allclose(result["figure3"]["start"], chase["ours"]["executed"][0])
 

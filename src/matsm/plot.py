@@ -152,7 +152,7 @@ def plot_figure3(result: dict, out) -> list[Path]:
                         label="predator, first plan", ls="--")
         draw_trajectory(ax, np.asarray(c["predicted_prey"]), AGENT_COLORS[1], env.scene.circles[1].size,
                         label="prey, worst case of the plan", ls="--")
-        ax.set_title(f"{name.replace('_', ' ')}: plans through the wall {c['through_wall']:.0%}", fontsize=9)
+        ax.set_title(f"{name.replace('_', ' ')}: plans through the wall {c['gauges']['through_wall']:.0%}", fontsize=9)
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=2, fontsize=7, frameon=False)
     fig.suptitle("predicted (dashed) and executed (solid): the predator's first 5-segment plan", fontsize=10)
     paths = [save_figure(fig, out / "figure3_chase.png")]

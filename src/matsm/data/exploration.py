@@ -2,7 +2,12 @@
 
 Each agent pushes with a unit force in a random direction for ``push_steps`` steps,
 coasts on its inertia for ``coast_steps`` steps, then picks a new direction and repeats.
-Agents start at random points of that cycle so they do not turn in lockstep. With
+Agents start at random points of that cycle so they do not turn in lockstep. The paper
+says only that the agent "continues to move with inertia"; with ``random_coast`` each
+cycle coasts for a number of steps drawn uniformly from 0..coast_steps. A fixed cycle of
+5 + 5 equals the TSM's segment of H = 10, so every window's future repeats its past's
+push/coast phase and a model learns to copy it ("phase lock"); random coasts break
+that, and let a push follow a push. With
 ``toward_other > 0`` the new direction is the normalized sum of a uniformly random unit
 vector and ``toward_other`` times the unit vector to the other agent (box bumper: it
 makes the agents meet and collide more often). With ``cardinal`` the direction is then
@@ -26,6 +31,7 @@ class ExplorationPolicy:
     toward_other: float = 0.0
     force: float = 1.0  # action magnitude while pushing, in [0, 1]
     cardinal: bool = False
+    random_coast: bool = False  # coast 0..coast_steps steps per cycle, uniformly (ours; the paper: fixed)
 
     def __post_init__(self):
         if self.push_steps < 1 or self.coast_steps < 0:
@@ -33,14 +39,18 @@ class ExplorationPolicy:
         if not 0.0 <= self.force <= 1.0:
             raise ValueError(f"force must lie in [0, 1], got {self.force}")
 
-    @property
-    def cycle(self) -> int:
-        return self.push_steps + self.coast_steps
-
     def init(self, key, n_agents: int) -> PolicyState:
         k_dir, k_phase = jax.random.split(key)
+        coast = self.coast_length(jax.random.fold_in(key, 1), n_agents)
         return PolicyState(direction=self.snap(random_unit(k_dir, n_agents)),
-                           phase=jax.random.randint(k_phase, (n_agents,), 0, self.cycle))
+                           phase=jax.random.randint(k_phase, (n_agents,), 0, self.push_steps + coast),
+                           coast=coast)
+
+    def coast_length(self, key, n: int) -> jax.Array:
+        """Steps of coasting of a new cycle, per agent: [n]."""
+        if not self.random_coast:
+            return jnp.full((n,), self.coast_steps, jnp.int32)
+        return jax.random.randint(key, (n,), 0, self.coast_steps + 1)
 
     def snap(self, direction):
         """With ``cardinal``, unit directions [n, 2] rounded to the nearest axis direction."""
@@ -60,7 +70,9 @@ class ExplorationPolicy:
         direction = jnp.where((ps.phase == 0)[:, None], self.snap(fresh), ps.direction)
         pushing = (ps.phase < self.push_steps)[:, None]
         action = jnp.where(pushing, self.force * direction, 0.0)
-        return action, PolicyState(direction=direction, phase=(ps.phase + 1) % self.cycle)
+        ends = ps.phase + 1 >= self.push_steps + ps.coast
+        coast = jnp.where(ends, self.coast_length(jax.random.fold_in(key, 1), pos.shape[0]), ps.coast)
+        return action, PolicyState(direction=direction, phase=jnp.where(ends, 0, ps.phase + 1), coast=coast)
 
 
 def random_unit(key, n: int) -> jax.Array:
@@ -73,6 +85,7 @@ def random_unit(key, n: int) -> jax.Array:
 class PolicyState:
     direction: jax.Array  # [n_agents, 2] unit vectors
     phase: jax.Array  # [n_agents] step within the push-coast cycle
+    coast: jax.Array  # [n_agents] coasting steps of the current cycle
 
 
 # The paper's settings per domain: plain for predator-prey; in box bumper, biased towards
@@ -89,3 +102,11 @@ def policy_for(env) -> ExplorationPolicy:
     from matsm.envs.box_bumper import BoxBumper
 
     return POLICIES["box_bumper" if isinstance(env, BoxBumper) else "predator_prey"]
+
+
+def policy_of(meta: dict) -> ExplorationPolicy:
+    """The exploration policy that collected a dataset, from its metadata."""
+    from matsm.config import from_dict
+
+    fields = {k: v for k, v in meta["policy"].items() if k != "name"}
+    return from_dict(ExplorationPolicy, fields, where="dataset policy")

@@ -52,8 +52,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from matsm.data.exploration import policy_of
 from matsm.envs import PredatorPrey, make_from_dict
 from matsm.envs.config import SAFE_ZONE
+from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.io import atomic_path
 from matsm.planning import PlannerConfig, plan
 from matsm.planning.mpc import (
@@ -63,7 +65,6 @@ from matsm.planning.mpc import (
     agent_cost,
     distance_outside_safe_zone,
     episode,
-    initial_past,
 )
 from matsm.progress import progress_bar
 
@@ -87,6 +88,7 @@ class Table1Config:
     prey: tuple[str, ...] = PREY  # prey policies, one table each; the first is the headline
     planner: PlannerConfig = field(default_factory=PlannerConfig)  # N, m, k, iterations (both models)
     warm_start: bool = False  # MPC: start one restart from the previous plan, shifted
+    warmup: bool = True  # H steps of the data's exploration policy before the first plan (mpc.episode)
 
     def __post_init__(self):
         if self.steps < 1:
@@ -138,13 +140,14 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
                 "single_step": Planner(SingleStepPlanning(ss_model, ss_params, tsm_model.horizon), cfg.planner,
                                        cfg.warm_start)}
     predators = {"ours": planners["ours"], "single_step": planners["single_step"], "random": "exploration"}
+    explore = policy_of(data.meta)
     base = jax.random.PRNGKey(cfg.seed)
     cells, deepest, plans = {}, 0.0, {"ours": [], "single_step": []}
     with progress_bar("Table 1", total=len(cfg.prey) * len(ROWS) * len(COLUMNS), unit="cells",
                       enabled=progress) as bar:
         for prey in cfg.prey:
             prey_policy = planners["ours"] if prey == "planner" else prey  # a planner prey: its own MPC on ours
-            compiled = {c: rollouts(env, predators[c], prey_policy) for c in COLUMNS}
+            compiled = {c: rollouts(env, predators[c], prey_policy, cfg.warmup, explore) for c in COLUMNS}
             cells[prey] = {}
             for r, row in enumerate(ROWS):
                 k_start, k_run = jax.random.split(jax.random.fold_in(base, r))
@@ -154,7 +157,7 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
                 cells[prey][row] = {}
                 for column in COLUMNS:
                     ep = compiled[column](keys, states)
-                    deepest = max(deepest, float(jnp.max(env.wall_depth(ep.pos))))
+                    deepest = jnp.maximum(deepest, depth_limit(env, ep.pos))
                     if column in plans:
                         plans[column].append(ep)
                     metric = np.asarray(jax.vmap(lambda p: distance_outside_safe_zone(env, p))(ep.pos))
@@ -168,9 +171,9 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
             "figure3": figure, "claim": claim(cells[cfg.prey[0]])}
 
 
-def rollouts(env, predator, prey):
+def rollouts(env, predator, prey, warmup: bool, explore):
     """(keys [R], start states [R]) -> R ``Episode``s: one compiled function."""
-    return jax.jit(jax.vmap(lambda k, s: episode(env, predator, prey, k, s)))
+    return jax.jit(jax.vmap(lambda k, s: episode(env, predator, prey, k, s, warmup, explore)))
 
 
 def claim(cells: dict) -> dict:
@@ -179,29 +182,30 @@ def claim(cells: dict) -> dict:
                   for c in COLUMNS[1:]} for row in ROWS}
 
 
-def figure3(cfg: Table1Config, env: PredatorPrey, planners: dict, plans: dict, deepest: float) -> dict:
-    """The data of Figure 3 (drawn by ``matsm.plot.plot_figure3``) and the through-the-wall count.
+def figure3(cfg: Table1Config, env: PredatorPrey, planners: dict, plans: dict, deepest) -> dict:
+    """The data of Figure 3 (drawn by ``matsm.plot.plot_figure3``) and the gauges of every plan.
 
     (a, b): the first rollout of the headline prey's different-sides row, each model's first
-    plan against the executed episode. The count: over every plan of every cell, the fraction
-    whose predicted predator path goes deeper into the wall than any executed step did.
+    plan against the executed episode. The gauges (``matsm.experiments.gauges``), over every
+    plan of every cell, with the wall-depth limit the deepest that any executed step of the
+    experiment went, per agent: each plan's consistency, continuity, overspeed and inside
+    shares, whether it goes through the wall, and its predicted and achieved cost.
     (c): the TSM's max-min and cooperative plans from that rollout's start.
     """
     row = ROWS.index("different_sides")
     chase = {}
     for name, eps in plans.items():
         ep = eps[row]  # the headline prey comes first
-        depth = np.concatenate([np.asarray(jnp.max(env.wall_depth(e.predicted[0][..., :2]), -1)).ravel()
-                                for e in eps])
+        measured = [episode_plan_gauges(env, agent_cost(env, 0), 0, deepest, e) for e in eps]
+        gauges = summarize({k: np.concatenate([np.ravel(m[k]) for m in measured]) for k in measured[0]})
         chase[name] = {"predicted": np.asarray(ep.predicted[0][0, 0, :, :2]).tolist(),
                        "predicted_prey": np.asarray(ep.against[0][0, 0, :, :2]).tolist(),
                        "executed": np.asarray(ep.pos[0]).tolist(),
-                       "through_wall": float(np.mean(depth > deepest)), "plans": int(depth.size),
-                       **fidelity(eps)}
+                       "plans": int(sum(np.size(m["through_wall"]) for m in measured)),
+                       "gauges": gauges, **fidelity(eps)}
     ours = planners["ours"].planning
     start = plans["ours"][row].pos[0, 0]
-    state = env.reset(jax.random.PRNGKey(0))[1].replace(p_pos=start, p_vel=jnp.zeros_like(start))
-    past = initial_past(env, state, ours.horizon)
+    past = plans["ours"][row].past[0]
     cases = {}
     for case in ("worst", "best"):
         pc = dataclasses.replace(cfg.planner, aggregate=case)
@@ -209,7 +213,8 @@ def figure3(cfg: Table1Config, env: PredatorPrey, planners: dict, plans: dict, d
                                    agent_cost(env, 0), ours.shape(pc.segments), k))(jax.random.PRNGKey(cfg.seed))
         cases[case] = {"predator": np.asarray(p.x[:, :2]).tolist(), "prey": np.asarray(p.y[:, :2]).tolist(),
                        "cost": float(p.losses[p.i, p.j])}
-    return {"chase": chase, "safe_zone": cases, "start": np.asarray(start).tolist(), "deepest_executed": deepest}
+    return {"chase": chase, "safe_zone": cases, "start": np.asarray(start).tolist(),
+            "deepest_executed": np.asarray(deepest).tolist()}
 
 
 def fidelity(eps: list) -> dict:
@@ -259,13 +264,21 @@ def markdown(result: dict) -> str:
                  + "; ".join(f"{row}: " + ", ".join(f"vs {c} {'yes' if ok else 'no'}" for c, ok in v.items())
                              for row, v in verdict.items()) + ".")
     chase = result["figure3"]["chase"]
-    lines += ["", "Plans that take the predator through the wall (its predicted path deeper in than any executed "
-              f"step went, {result['figure3']['deepest_executed']:.3f}), over every plan of every cell: "
-              + ", ".join(f"{name} {v['through_wall']:.1%} of {v['plans']}" for name, v in chase.items()) + ". "
-              "Each plan's first segment against the one executed, mean distance: "
-              + ", ".join(f"{name} {v['first_segment_error']:.3f}" for name, v in chase.items())
-              + "; mean magnitude of the predator's executed actions: "
-              + ", ".join(f"{name} {v['action_magnitude']:.2f}" for name, v in chase.items()) + "."]
+    deepest = ", ".join(f"{d:.3f}" for d in result["figure3"]["deepest_executed"])
+    lines += ["", f"Gauges of every plan of every cell (`matsm.experiments.gauges`; the wall-depth limit is the "
+              f"deepest any executed step went, predator, prey: {deepest}):", "",
+              "| model | plans | through the wall | consistency | continuity | overspeed steps | inside steps | "
+              "predicted cost | achieved cost | first segment vs executed | action magnitude |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, v in chase.items():
+        g = v["gauges"]
+        lines.append(f"| {name} | {v['plans']} | {g['through_wall']:.1%} | {g['consistency']:.3f} | "
+                     f"{g['continuity']:.3f} | {g['overspeed']:.1%} | {g['inside']:.1%} | {g['predicted_cost']:.2f} | "
+                     f"{g['achieved_cost']:.2f} | {v['first_segment_error']:.3f} | {v['action_magnitude']:.2f} |")
+    lines += ["", "Consistency: mean distance between a plan's positions and those its actions reach in the true "
+              "physics from the decision's state (against the opponent's predicted actions); continuity: its "
+              "first position against the true one; costs: the plan's summed cost as predicted, and with its "
+              "replayed path, both against the opponent path it was chosen against."]
     return "\n".join(lines) + "\n"
 
 

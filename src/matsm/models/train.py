@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import Literal
@@ -28,7 +28,7 @@ import optax
 
 from matsm.baselines.single_step import SingleStepConfig
 from matsm.config import from_dict, load_toml, to_dict
-from matsm.data import Dataset, Segments, collect, load, save
+from matsm.data import POLICIES, Dataset, Segments, collect, load, save
 from matsm.data.segments import gather
 from matsm.envs import make_from_dict
 from matsm.io import atomic_path
@@ -47,6 +47,7 @@ class DataConfig:
     episodes: int = 30000
     steps: int = 50
     seed: int = 0
+    random_coast: bool = False  # the exploration policy's coasts: random lengths (ours) or fixed (the paper's)
 
     def __post_init__(self):
         from matsm.envs import ENVS
@@ -164,7 +165,8 @@ class Run:
         if path.exists():
             return load(path)
         d = self.cfg.data
-        data = collect(d.env, d.episodes, d.steps, d.seed, progress=progress)
+        policy = replace(POLICIES[d.env], random_coast=d.random_coast)
+        data = collect(d.env, d.episodes, d.steps, d.seed, policy=policy, progress=progress)
         save(path, data)
         return data
 

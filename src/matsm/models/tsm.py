@@ -16,6 +16,13 @@ past (X-, U-) and future (X+, U+) are [B, H, C]; the latent Z is [B, l].
   the state channels are changes from the last past step (the paper does not say; a step
   that the past determines, such as the first future position, is then near zero output
   rather than a copy through three gated layers).
+* With ``dynamics=True`` (ours, after Mishra et al.'s two models, which the paper merged
+  into one CVAE): the decoder predicts only the actions, P(U+ | X-, U-, Z), and a second,
+  deterministic network of the same causal stack without Z predicts the states from the
+  past and the future's actions, P(X+ | X-, U-, U+). Training feeds it the true U+;
+  decoding feeds it the decoded actions (clipped to the action space, as they are
+  executed), so decoded states follow decoded actions. The loss below is then exactly the
+  factored model's ELBO: the action term, the state term and the KL.
 * Loss: the Gaussian negative log-likelihood with unit variance,
   0.5 ||(X+, U+) - D(X-, U-, Z)||^2 summed over the segment (the constant dropped), plus
   beta times KL(Q || N(0, I)) (paper: beta = 0.005).
@@ -52,6 +59,7 @@ class TSMConfig:
     residual: bool = False
     head: int = 0  # channels of a 1x1 convolution before the output; 0 for none
     delta: bool = False  # predict the future's states as changes from the last past step (actions as they are)
+    dynamics: bool = False  # states from a dynamics network fed the actions (see the module docstring)
     beta: float = 0.005
 
     def __post_init__(self):
@@ -67,6 +75,11 @@ class TSMConfig:
         if self.receptive_field < self.horizon + 1:
             raise ValueError(f"the decoder sees {self.receptive_field} steps; predicting a segment of "
                              f"{self.horizon} from the whole past needs at least {self.horizon + 1}")
+        if self.dynamics and self.receptive_field < 2 * self.horizon - 1:
+            raise ValueError(f"the dynamics network sees {self.receptive_field} steps; its last state needs "
+                             f"the whole past and the future's actions, {2 * self.horizon - 1}")
+        if self.dynamics and self.delta:
+            raise ValueError("delta applies to decoded states; with dynamics the decoder predicts actions only")
 
     @property
     def receptive_field(self) -> int:
@@ -95,7 +108,8 @@ class CausalConv(nn.Module):
 
 
 class Gated(nn.Module):
-    """tanh(W_f * s + V_f z) * sigmoid(W_g * s + V_g z), both halves from one convolution."""
+    """tanh(W_f * s + V_f z) * sigmoid(W_g * s + V_g z), both halves from one convolution
+    (without the V z terms when z is None)."""
 
     features: int
     kernel: int
@@ -104,7 +118,8 @@ class Gated(nn.Module):
     @nn.compact
     def __call__(self, s, z):
         h = CausalConv(2 * self.features, self.kernel, self.dilation)(s)
-        h = h + nn.Dense(2 * self.features, use_bias=False)(z)[:, None, :]
+        if z is not None:
+            h = h + nn.Dense(2 * self.features, use_bias=False)(z)[:, None, :]
         f, g = jnp.split(h, 2, axis=-1)
         return jnp.tanh(f) * jax.nn.sigmoid(g)
 
@@ -155,6 +170,38 @@ class Decoder(nn.Module):
         return nn.Dense(self.channels)(h)
 
 
+class Dynamics(Decoder):
+    """P(X+ | X-, U-, U+): the decoder's causal stack without Z, over the past followed by
+    the future's actions (its states zeroed). The state at future step t is read from the
+    output at step t - 1, which sees the past and the actions before t, as physics does;
+    it is predicted as a change from the past's last state."""
+
+    def __call__(self, past, actions, context=None):
+        """past [B, H, A * (F + 2)], actions [B, H, A * 2] (context [B, 2H, Cc]) -> states [B, H, A * F]."""
+        b, h = past.shape[:2]
+        future = jnp.concatenate([jnp.zeros((b, h, self.agents, self.channels // self.agents)),
+                                  actions.reshape(b, h, self.agents, 2)], -1)
+        seq = jnp.concatenate([past, future.reshape(past.shape)], axis=1)
+        if context is not None:
+            seq = jnp.concatenate([seq, context], -1)
+        out = self.stack(seq, None)[:, h - 1:2 * h - 1]
+        last = past[:, -1].reshape(b, 1, self.agents, -1)[..., :-2].reshape(b, 1, -1)
+        return out + last
+
+
+def split_steps(steps, agents: int):
+    """Steps [..., A * (F + 2)] -> (states [..., A * F], actions [..., A * 2])."""
+    per = steps.reshape(*steps.shape[:-1], agents, -1)
+    return per[..., :-2].reshape(*steps.shape[:-1], -1), per[..., -2:].reshape(*steps.shape[:-1], -1)
+
+
+def merge_steps(states, actions, agents: int):
+    """The inverse of ``split_steps``."""
+    lead = states.shape[:-1]
+    per = jnp.concatenate([states.reshape(*lead, agents, -1), actions.reshape(*lead, agents, 2)], -1)
+    return per.reshape(*lead, -1)
+
+
 class TSM(nn.Module):
     cfg: TSMConfig
     channels: int
@@ -162,19 +209,33 @@ class TSM(nn.Module):
 
     def setup(self):
         self.encoder = Encoder(self.cfg)
-        self.decoder = Decoder(self.cfg, self.channels, self.agents)
+        if self.cfg.dynamics:
+            self.decoder = Decoder(self.cfg, 2 * self.agents, self.agents)
+            self.dynamics = Dynamics(self.cfg, self.channels - 2 * self.agents, self.agents)
+        else:
+            self.decoder = Decoder(self.cfg, self.channels, self.agents)
 
     def __call__(self, past, future, eps, context=None):
-        """Reconstruct: (prediction [B, H, C], mean, logvar) with z = mean + std * eps."""
+        """Reconstruct: (prediction [B, H, C], mean, logvar) with z = mean + std * eps. With
+        ``dynamics`` the predicted states follow the true future actions (teacher forcing)."""
         mean, logvar = self.encode(future, None if context is None else context[:, past.shape[1]:])
         z = mean + jnp.exp(0.5 * logvar) * eps
-        return self.decode(past, z, context), mean, logvar
+        if not self.cfg.dynamics:
+            return self.decode(past, z, context), mean, logvar
+        actions = self.decoder(past, z, context)
+        states = self.dynamics(past, split_steps(future, self.agents)[1], context)
+        return merge_steps(states, actions, self.agents), mean, logvar
 
     def encode(self, future, context=None):
         return self.encoder(future, context)
 
     def decode(self, past, z, context=None):
-        return self.decoder(past, z, context)
+        """The decoded future [B, H, C]; with ``dynamics``, the states that the decoded
+        actions (clipped to [-1, 1]) lead to."""
+        if not self.cfg.dynamics:
+            return self.decoder(past, z, context)
+        actions = jnp.clip(self.decoder(past, z, context), -1.0, 1.0)
+        return merge_steps(self.dynamics(past, actions, context), actions, self.agents)
 
 
 def kl_standard_normal(mean, logvar):

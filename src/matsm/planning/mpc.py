@@ -17,8 +17,13 @@ planner's and the opponent's latents is decoded together (``plan_joint``). Eithe
 the executed actions are the first H action channels of the chosen trajectory.
 
 The past segment that a model needs is the last H real steps of each agent (features and
-actions); at the start, an agent at rest has been at rest, so the first past is its
-initial state repeated with zero actions.
+actions). Before the first decision there are none. With ``warmup`` both agents first
+follow the data's exploration policy for H steps from the start, and the episode proper
+begins after them, with that real past (the warm-up is the same for every policy given
+the same key). Without it, the first past is the initial state repeated with zero
+actions: agents at rest that have been at rest, which no exploration window looks like
+(a model then tends to decode near-zero actions, and the executed segment becomes the
+next past).
 
 The scripted policies: ``"exploration"`` (the data-collection policy) and, in
 predator-prey, ``"evader"`` (flee the predator while heading for the safe zone, if any).
@@ -37,7 +42,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from matsm.baselines import single_step
-from matsm.data.exploration import policy_for
+from matsm.data.exploration import ExplorationPolicy, policy_for
 from matsm.envs.particle import ParticleEnv
 from matsm.envs.predator_prey import PredatorPrey
 from matsm.models import tsm
@@ -182,6 +187,8 @@ Policy = Union[Planner, Literal["exploration", "evader"]]
 @struct.dataclass
 class Episode:
     pos: jax.Array  # [T + 1, 2, 2] executed positions, the start included
+    vel: jax.Array  # [T + 1, 2, 2] and velocities
+    past: jax.Array  # [H, 2, C] the first decision's past (the warm-up, or agents at rest)
     actions: jax.Array  # [T, 2, 2] executed actions
     predicted: tuple  # per agent: [segments, k * H, C] its chosen plan at each decision (None if scripted)
     against: tuple  # per agent: [segments, k * H, C] the opponent trajectory it was chosen against
@@ -219,6 +226,20 @@ def initial_past(env: ParticleEnv, state, h: int) -> jax.Array:
                             jnp.zeros((h, 2, 2))], -1)
 
 
+def warm_up(env: ParticleEnv, explore: ExplorationPolicy, key, state, ps, h: int):
+    """H steps of the exploration policy for both agents: (state, policy state, the past [H, 2, C])."""
+    def step(carry, k):
+        state, ps = carry
+        k_policy, k_env = jax.random.split(k)
+        action, ps = explore.act(k_policy, ps, state.p_pos)
+        before = features(env, state)
+        _, state, _, _, _ = env.step_env(k_env, state, dict(zip(env.agents, action)))
+        return (state, ps), jnp.concatenate([before, action], -1)
+
+    (state, ps), past = jax.lax.scan(step, (state, ps), jax.random.split(key, h))
+    return state.replace(step=jnp.zeros_like(state.step)), ps, past
+
+
 def horizon_of(policies, default: int = 10) -> int:
     """The segment length H that every planner replans at (scripted policies have none)."""
     hs = {p.planning.horizon for p in policies if isinstance(p, Planner)}
@@ -227,9 +248,11 @@ def horizon_of(policies, default: int = 10) -> int:
     return hs.pop() if hs else default
 
 
-def episode(env: ParticleEnv, first: Policy, second: Policy, key, state) -> Episode:
-    """One episode from ``state`` to the env's ``max_steps``, agent 0 (predator, x) following
-    ``first`` and agent 1 (prey, y) ``second``. Pure and jittable."""
+def episode(env: ParticleEnv, first: Policy, second: Policy, key, state, warmup: bool = False,
+            explore: ExplorationPolicy | None = None) -> Episode:
+    """One episode of the env's ``max_steps`` from ``state`` (after H steps of warm-up with
+    ``warmup``), agent 0 (predator, x) following ``first`` and agent 1 (prey, y) ``second``.
+    ``explore``: the data's exploration policy (default: the env's). Pure and jittable."""
     policies = (first, second)
     for p in policies:
         if not isinstance(p, Planner) and p not in SCRIPTED:
@@ -239,7 +262,7 @@ def episode(env: ParticleEnv, first: Policy, second: Policy, key, state) -> Epis
     h, f = horizon_of(policies), env.model_features
     if env.max_steps % h:
         raise ValueError(f"episodes of {env.max_steps} steps are not whole segments of {h}")
-    explore = policy_for(env)
+    explore = explore or policy_for(env)
 
     def decide(agent, past, z_prev, key):
         """A planner's (actions [H, 2], plan, solution); None for a scripted agent."""
@@ -279,19 +302,25 @@ def episode(env: ParticleEnv, first: Policy, second: Policy, key, state) -> Epis
             action = jnp.stack(acts)
             before = features(env, state)
             _, state, _, _, _ = env.step_env(k_env, state, dict(zip(env.agents, action)))
-            return (state, ps), (jnp.concatenate([before, action], -1), state.p_pos)
+            return (state, ps), (jnp.concatenate([before, action], -1), state.p_pos, state.p_vel)
 
-        (state, ps), (steps, pos) = jax.lax.scan(step, (state, ps), (jnp.arange(h), jax.random.split(keys[2], h)))
+        (state, ps), (steps, pos, vel) = jax.lax.scan(step, (state, ps),
+                                                      (jnp.arange(h), jax.random.split(keys[2], h)))
         plans = tuple(None if r is None else (r.x, r.y) for _, r, _ in decided)
-        return (state, steps, ps, tuple(z for _, _, z in decided)), (pos, steps[:, :, f:], plans)
+        return (state, steps, ps, tuple(z for _, _, z in decided)), (pos, vel, steps[:, :, f:], plans)
 
-    past = initial_past(env, state, h)
     k_policy, k_z, k_run = jax.random.split(key, 3)
+    ps = explore.init(k_policy, 2)
+    if warmup:
+        state, ps, past = warm_up(env, explore, jax.random.fold_in(key, 1), state, ps, h)
+    else:
+        past = initial_past(env, state, h)
     z0 = tuple(jax.random.normal(k, p.shape()) if isinstance(p, Planner) else None
                for k, p in zip(jax.random.split(k_z), policies))
-    carry = (state, past, explore.init(k_policy, 2), z0)
-    _, (pos, actions, plans) = jax.lax.scan(segment, carry, jax.random.split(k_run, env.max_steps // h))
+    carry = (state, past, ps, z0)
+    _, (pos, vel, actions, plans) = jax.lax.scan(segment, carry, jax.random.split(k_run, env.max_steps // h))
     return Episode(pos=jnp.concatenate([state.p_pos[None], pos.reshape(-1, 2, 2)]),
+                   vel=jnp.concatenate([state.p_vel[None], vel.reshape(-1, 2, 2)]), past=past,
                    actions=actions.reshape(-1, 2, 2),
                    predicted=tuple(None if p is None else p[0] for p in plans),
                    against=tuple(None if p is None else p[1] for p in plans))
