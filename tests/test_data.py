@@ -31,6 +31,27 @@ def test_policy_pushes_five_steps_then_coasts_then_turns(small):
         assert np.all(np.diff(starts) % 10 == 0), "a push starts every 10 steps"
 
 
+def test_random_coasts_last_zero_to_five_steps_and_break_the_phase():
+    d = collect("predator_prey", 200, 50, seed=2, policy=ExplorationPolicy(random_coast=True), progress=False)
+    pushing = np.linalg.norm(d.actions, axis=-1) > 0.5  # [E, T, A]
+    gaps, pushes, back_to_back = [], [], 0
+    for e in range(d.episodes):
+        for a in range(2):
+            p = pushing[e, :, a]
+            edges = np.flatnonzero(np.diff(np.r_[0, p, 0]))
+            runs = np.diff(edges)  # push, coast, push, ... lengths
+            pushes += list(runs[::2][1:-1])
+            gaps += list(runs[1::2][:-1])
+            u = d.actions[e, :, a]
+            turns = np.flatnonzero(np.any(np.abs(np.diff(u, axis=0)) > 1e-6, -1) & p[1:] & p[:-1])
+            back_to_back += len(turns)
+    assert set(np.unique(gaps)) == {1, 2, 3, 4, 5}  # coasts of 0 join two pushes into one run
+    assert np.all(np.asarray(pushes) % 5 == 0)  # whole pushes, some back to back
+    assert back_to_back > 100, "a push follows a push in a new direction, with no coast"
+    phase = np.flatnonzero(np.diff(np.r_[0, pushing[0, :, 0]]) == 1)
+    assert np.any(np.diff(phase) % 10 != 0), "the push/coast cycle is not locked to 10 steps"
+
+
 def test_box_bumper_directions_lean_towards_the_other_agent():
     def mean_cos(env_name, policy):
         d = collect(env_name, 200, 50, seed=1, policy=policy, progress=False)

@@ -114,7 +114,7 @@ def trained_toy(disentangle: str, steps: int = 700):
     z = jax.random.normal(jax.random.PRNGKey(5), (512, model.latent))
 
     def decoded_actions(z):
-        return model.actions(model.module.apply(params["tsm"], past.reshape(512, H, -1), z, method=TSM.decode))
+        return model.actions(params, past.reshape(512, H, -1), z)
 
     return {k: float(v) for k, v in cross_ratios(jacobian_norms(decoded_actions, z, model.blocks)).items()}
 

@@ -163,3 +163,41 @@ def test_conditional_model_lets_y_depend_on_x_and_not_the_reverse():
     y = tsm.rollout(model.module, params["y"], past[0, :, 1], jnp.zeros((2, SMALL.latent)), (),
                     jnp.stack([context[0], context[0]]))
     assert y.shape == (2 * SMALL.horizon, seg.channels)
+
+
+@pytest.mark.parametrize("mode", ["segment", "steps"])
+@pytest.mark.parametrize("agents", [1, 2])
+def test_dynamics_states_follow_only_earlier_actions_and_states(mode, agents):
+    """With the dynamics network, a predicted state depends on the future's actions (and,
+    stepwise, states) before its step only, as physics does; actions come from z alone."""
+    import dataclasses
+
+    cfg = dataclasses.replace(SMALL, dynamics=mode)
+    model = TSM(cfg, C * agents, agents)
+    past, future = jax.random.normal(jax.random.PRNGKey(0), (2, 1, cfg.horizon, C * agents))
+    params = model.init(jax.random.PRNGKey(1), past, future, jnp.zeros((1, cfg.latent)))
+    jac = jax.jacobian(lambda f: model.apply(params, past, f, jnp.zeros((1, cfg.latent)))[0][0])(future)
+    jac = np.abs(np.asarray(jac[:, :, 0]))  # [H, C', H, C']
+    state = [a * C + i for a in range(agents) for i in range(C - 2)]
+    action = [a * C + C - 2 + i for a in range(agents) for i in range(2)]
+    on_actions, on_states = jac[:, state][:, :, :, action], jac[:, state][:, :, :, state]
+    t, s = np.indices((cfg.horizon, cfg.horizon))
+    for dep in (on_actions, on_states):
+        assert np.all(dep.sum((1, 3))[s >= t] == 0)
+    assert np.all(on_actions.sum((1, 3))[s == t - 1] > 0)
+    assert (on_states.sum() > 0) == (mode == "steps")
+
+
+def test_decoded_states_are_what_the_dynamics_makes_of_the_decoded_actions():
+    """Decoding feeds the dynamics network the decoded, clipped actions: teacher forcing on
+    the decoded segment reproduces its states exactly."""
+    import dataclasses
+
+    cfg = dataclasses.replace(SMALL, dynamics="steps")
+    model, params, past, future = init(cfg)
+    z = 3.0 * jax.random.normal(jax.random.PRNGKey(4), (3, cfg.latent))
+    out = model.apply(params, past, z, method=TSM.decode)
+    states, actions = tsm.split_steps(out, 1)
+    assert float(jnp.max(jnp.abs(actions))) <= 1.0
+    again = model.apply(params, past, tsm.merge_steps(states, actions, 1), jnp.zeros((3, cfg.latent)))[0]
+    np.testing.assert_allclose(tsm.split_steps(again, 1)[0], states, atol=1e-5)

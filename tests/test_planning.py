@@ -175,6 +175,37 @@ def test_mpc_executes_the_first_segment_of_each_plan(predator, prey):
     assert np.isnan(float(d)) or 0 < float(d) < 3
 
 
+def test_warm_up_gives_the_first_plan_a_real_past_and_the_same_start_to_every_policy():
+    """With ``warmup`` the first past is H real steps of the data's policy from the start,
+    the same for every policy given the same key, and the episode proper starts where they
+    end (at rest and zero actions without it)."""
+    from matsm.data import ExplorationPolicy
+    from matsm.envs import make
+    from matsm.planning.mpc import Planner, episode
+
+    env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
+    explore = ExplorationPolicy(random_coast=True)
+    planner = Planner(small_planning("tsm"), PlannerConfig(restarts=2, opponent_samples=2, segments=2, iterations=1))
+    state = env.reset(jax.random.PRNGKey(1))[1]
+    key = jax.random.PRNGKey(3)
+    eps = [jax.jit(lambda k, s, p=p: episode(env, p, "evader", k, s, True, explore))(key, state)
+           for p in (planner, "exploration")]
+    np.testing.assert_array_equal(eps[0].past, eps[1].past)
+    np.testing.assert_array_equal(eps[0].pos[0], eps[1].pos[0])
+    past = eps[0].past  # [H, 2, C]: features (position first) and actions
+    np.testing.assert_allclose(past[0, :, :2], state.p_pos)
+    assert set(np.round(np.linalg.norm(np.asarray(past[..., -2:]), axis=-1).ravel(), 5)) <= {0.0, 1.0}
+    pos, vel = state.p_pos, state.p_vel
+    for t in range(10):
+        np.testing.assert_allclose(past[t, :, :2], pos, atol=1e-5)
+        pos, vel = env.step_physics(pos, vel, past[t, :, -2:])
+    np.testing.assert_allclose(eps[0].pos[0], pos, atol=1e-5)
+    np.testing.assert_allclose(eps[0].vel[0], vel, atol=1e-5)
+    cold = jax.jit(lambda k, s: episode(env, planner, "evader", k, s))(key, state)
+    np.testing.assert_array_equal(cold.pos[0], state.p_pos)
+    assert float(jnp.abs(cold.past[..., -2:]).max()) == 0.0
+
+
 def both_agents_planning(model):
     """An untrained joint or conditional model of box bumper (C = 10 channels per agent)."""
     from matsm.models.kinds import ConditionalTSM, JointConfig, JointTSM

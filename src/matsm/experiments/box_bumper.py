@@ -24,9 +24,10 @@ of over-optimism is exact McNemar, one-sided: optimistic against pessimistic amo
 discordant starts. The claim: the conditional model is over-optimistic (p < 0.05), the
 disentangled model is not.
 
-Two diagnostics go with it: how often x's plans go through the wall (its predicted centre
-deeper into the wall than any executed step of the experiment went: the wall is solid,
-so such a plan cannot be carried out), and, as a control, how often x reaches the goal
+Diagnostics go with it: the gauges of x's plans (``matsm.experiments.gauges``: how often
+they go through the wall, i.e. x's predicted centre deeper into the wall than any
+executed step of the experiment went, which the solid wall does not allow; whether their
+positions follow their actions; their predicted against achieved cost), and, as a control, how often x reaches the goal
 when y is the exploration policy instead of the blocker (whether the blocker is what
 stops x).
 """
@@ -44,10 +45,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from matsm.config import to_dict
+from matsm.data.exploration import policy_of
 from matsm.envs import BoxBumper, make_from_dict
+from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.io import atomic_path
 from matsm.planning import PlannerConfig
-from matsm.planning.mpc import Planner, episode, planning_for
+from matsm.planning.mpc import Planner, agent_cost, episode, planning_for
 from matsm.progress import progress_bar
 
 MODELS = ("conditional", "disentangled")
@@ -65,6 +68,7 @@ class BoxBumperExperiment:
     steps: int = 50
     seed: int = 0
     figure_start: int = 0  # which start Figure 5 draws
+    warmup: bool = True  # H steps of the data's exploration policy before the first plan (mpc.episode)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
 
     def __post_init__(self):
@@ -114,6 +118,8 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
     env = experiment_env(data.meta, cfg.steps)
     views = {name: planning_for(m, p, tuple(env.offset_features)) for name, (m, p, _) in models.items()}
     blocker = Planner(views[cfg.blocker], cfg.planner)
+    explore = policy_of(data.meta)
+    in_data = depth_limit(env, jnp.asarray(data.obs[..., :2]))
     k_start, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
     states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, cfg.starts))
     keys = jax.random.split(k_run, cfg.starts)
@@ -121,20 +127,22 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
     with progress_bar("box bumper", total=len(MODELS), unit="models", enabled=progress) as bar:
         for name in MODELS:
             x = Planner(views[name], cfg.planner)
-            ep = jax.jit(jax.vmap(lambda k, s: episode(env, x, blocker, k, s)))(keys, states)
-            control = jax.jit(jax.vmap(lambda k, s: episode(env, x, "exploration", k, s)))(keys, states)
+            ep = jax.jit(jax.vmap(lambda k, s: episode(env, x, blocker, k, s, cfg.warmup, explore)))(keys, states)
+            control = jax.jit(jax.vmap(lambda k, s: episode(env, x, "exploration", k, s, cfg.warmup, explore)))(
+                keys, states)
             plans, against = ep.predicted[0], ep.against[0]  # [R, decisions, k H, C]
             predicted = np.asarray(jnp.any(env.reached(plans[:, 0, :, :2]), -1))
             every = np.asarray(jnp.any(env.reached(plans[..., :2]), -1))  # [R, decisions]
             executed = np.asarray(jnp.any(env.reached(ep.pos[:, 1:, 0]), -1))
             optimistic, pessimistic = int(np.sum(predicted & ~executed)), int(np.sum(~predicted & executed))
-            deepest = float(max(jnp.max(env.wall_depth(e.pos)) for e in (ep, control)))
-            depth = jnp.max(env.wall_depth(plans[..., :2]), -1)  # [R, decisions]
+            deepest = jnp.maximum(jnp.maximum(depth_limit(env, ep.pos), depth_limit(env, control.pos)), in_data)
+            g = episode_plan_gauges(env, agent_cost(env, 0), 0, deepest, ep)  # [R, decisions] each
             results[name] = {
                 "predicted": float(predicted.mean()), "executed": float(executed.mean()),
                 "executed_vs_exploration": float(jnp.mean(jnp.any(env.reached(control.pos[:, 1:, 0]), -1))),
-                "through_wall_first": float(jnp.mean(depth[:, 0] > deepest)),
-                "through_wall": float(jnp.mean(depth > deepest)), "deepest_executed": deepest,
+                "through_wall_first": float(jnp.mean(g["through_wall"][:, 0])),
+                "through_wall": float(jnp.mean(g["through_wall"])), "deepest_executed": np.asarray(deepest).tolist(),
+                "gauges": summarize(g),
                 "every_decision": float(every.mean()),
                 "optimistic": optimistic, "pessimistic": pessimistic,
                 "p_over_optimistic": mcnemar_greater(optimistic, pessimistic),
@@ -154,7 +162,8 @@ def claim(results: dict) -> dict:
     cond, dis = results["conditional"], results["disentangled"]
     return {"conditional_over_optimistic": cond["p_over_optimistic"] < 0.05,
             "disentangled_not_over_optimistic": dis["p_over_optimistic"] >= 0.05,
-            "conditional_more_optimistic": cond["predicted"] - cond["executed"] > dis["predicted"] - dis["executed"]}
+            "conditional_more_optimistic": cond["predicted"] - cond["executed"] > dis["predicted"] - dis["executed"],
+            "disentangled_reaches_more": dis["executed"] > cond["executed"]}
 
 
 def markdown(result: dict) -> str:
@@ -174,13 +183,23 @@ def markdown(result: dict) -> str:
                      f"{r['pessimistic']} | {r['p_over_optimistic']:.3g} | {r['every_decision']:.0%} | "
                      f"{r['predicted_final_distance']:.3f} / {r['executed_final_distance']:.3f} | "
                      f"{r['through_wall_first']:.0%} / {r['through_wall']:.0%} | {r['executed_vs_exploration']:.0%} |")
+    lines += ["", "Gauges of all of x's plans (consistency: distance of its planned positions from where its "
+              "planned actions take it in the true physics, against y's predicted actions; continuity: its first "
+              "position against the true one; costs against the y path each plan was chosen against):", "",
+              "| x's model | consistency | continuity | overspeed steps | inside steps | predicted cost | "
+              "achieved cost |", "|---|---|---|---|---|---|---|"]
+    for name, r in result["models"].items():
+        g = r["gauges"]
+        lines.append(f"| {name} | {g['consistency']:.3f} | {g['continuity']:.3f} | {g['overspeed']:.1%} | "
+                     f"{g['inside']:.1%} | {g['predicted_cost']:.2f} | {g['achieved_cost']:.2f} |")
     c = result["claim"]
     held = all(c.values())
     lines += ["", f"Claim (the conditional model is over-optimistic, the disentangled model is not): "
               f"{'reproduced' if held else 'not reproduced'}: conditional over-optimistic "
               f"{'yes' if c['conditional_over_optimistic'] else 'no'}; disentangled not over-optimistic "
               f"{'yes' if c['disentangled_not_over_optimistic'] else 'no'}; conditional more optimistic "
-              f"{'yes' if c['conditional_more_optimistic'] else 'no'}."]
+              f"{'yes' if c['conditional_more_optimistic'] else 'no'}; x reaches the goal more often on the "
+              f"disentangled model {'yes' if c['disentangled_reaches_more'] else 'no'}."]
     return "\n".join(lines) + "\n"
 
 

@@ -27,7 +27,9 @@ import numpy as np
 
 from matsm.baselines import single_step
 from matsm.data import Segments, collect
+from matsm.data.exploration import policy_of
 from matsm.envs import make_from_dict
+from matsm.experiments.gauges import GAUGES, depth_limit, gauges, summarize
 from matsm.experiments.runs import pair
 from matsm.io import atomic_path
 from matsm.models import tsm
@@ -39,11 +41,11 @@ TABLE_STEPS = (1, 5, 10, 20, 30, 40, 50)
 
 
 def held_out(data_meta: dict, episodes: int, steps: int, seed: int):
-    """Fresh exploration episodes in the training data's environment and config."""
+    """Fresh exploration episodes in the training data's environment and config, by its policy."""
     name = data_meta["env"]
     cfg = make_from_dict(name, data_meta["env_config"]).config
     overrides = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name != "max_steps"}
-    return collect(name, episodes, steps, seed, progress=False, **overrides)
+    return collect(name, episodes, steps, seed, policy=policy_of(data_meta), progress=False, **overrides)
 
 
 def tsm_predictions(model: TSMModel, params, seqs, offset, samples: int, key):
@@ -79,6 +81,46 @@ def tsm_predictions(model: TSMModel, params, seqs, offset, samples: int, key):
     return enc, prior
 
 
+def decoding_gauges(model: TSMModel, params, test, env, samples: int, key) -> dict:
+    """The physical-consistency gauges (``matsm.experiments.gauges``) of the TSM's decoded
+    segments on held-out episodes: from every window of non-overlapping segments of each
+    episode and agent, the future decoded from its encoder's mean latent and from
+    ``samples`` prior draws, the other agent following its true steps. -> {"encoder":
+    gauges, "prior": gauges}, each averaged over agents and windows."""
+    h, f, offset = model.horizon, env.model_features, env.offset_features
+    obs, actions = jnp.asarray(test.obs), jnp.asarray(test.actions)
+    steps = jnp.concatenate([obs[:, :-1, :, :f], actions], -1)  # [E, T, A, C]
+    limit = depth_limit(env, obs[..., :2])
+    module = model.module
+
+    def decode(past, z):  # past [H, C] in the env's frame, z [l] -> [H, C]
+        frame = tsm.offset_frame(past[0], offset)
+        return module.apply(params, (past - frame)[None], z[None], method=tsm.TSM.decode)[0] + frame
+
+    def window(e, t0, agent, z):
+        def at(x, t, n):  # x[e, t:t + n]
+            return jax.lax.dynamic_slice_in_dim(x[e], t, n)
+        past, future, truth = at(steps, t0, h)[:, agent], at(steps, t0 + h, h), at(obs, t0 + h, h)
+        if z is None:
+            frame = tsm.offset_frame(past[0], offset)
+            z = module.apply(params, (future[:, agent] - frame)[None], method=tsm.TSM.encode)[0][0]
+        pred = decode(past, z)
+        positions = truth[..., :2].at[:, agent].set(pred[:, :2])
+        acts = future[..., -2:].at[:, agent].set(pred[:, -2:])
+        g = gauges(env, truth[0, :, :2], truth[0, :, 2:4], positions, acts, limit)
+        return {k: v[agent] for k, v in g.items()}
+
+    starts = np.arange(0, test.steps - 2 * h + 1, h)
+    grid = np.stack(np.meshgrid(np.arange(test.episodes), starts, np.arange(len(test.agents)), indexing="ij"),
+                    -1).reshape(-1, 3)
+    e, t0, a = (jnp.asarray(grid[:, i]) for i in range(3))
+    encoder = jax.jit(jax.vmap(lambda e, t, a: window(e, t, a, None)))(e, t0, a)
+    z = jax.random.normal(key, (samples, len(grid), model.cfg.latent))
+    prior = jax.jit(jax.vmap(jax.vmap(window, (0, 0, 0, 0)), (None, None, None, 0)))(e, t0, a, z)
+    return {"encoder": summarize(encoder), "prior": summarize(prior), "windows": len(grid),
+            "depth_limit": np.asarray(limit).tolist()}
+
+
 def single_step_predictions(model: SingleStepModel, params, seqs, h: int):
     """From the state at step h - 1 under the true actions -> positions [S, 50, 2]."""
     f = model.channels - 2
@@ -106,6 +148,7 @@ def prediction_error(tsm_run: str, single_step_run: str, episodes: int = 200, sa
     errors = {name: np.asarray(jnp.linalg.norm(p - truth, axis=-1)) for name, p in
               (("single_step", ss), ("tsm_encoder", enc), (f"tsm_prior_best_of_{samples}_per_segment", prior))}
 
+    decoded = decoding_gauges(tsm_model, tsm_params, test, env, samples, jax.random.PRNGKey(seed + 1))
     seg = Segments(test, h)
     elbo = evaluate(tsm_model, tsm_params, seg.steps, seg.windows, h, seg.offset, False, jax.random.PRNGKey(seed))
     seg1 = Segments(test, 1)
@@ -117,7 +160,7 @@ def prediction_error(tsm_run: str, single_step_run: str, episodes: int = 200, sa
                      for name, e in errors.items()},
         "held_out": {"tsm_recon": float(elbo["recon"]), "tsm_kl": float(elbo["kl"]),
                      "tsm_elbo": -float(elbo["recon"] + elbo["kl"]), "single_step_mse": float(mse["mse"])},
-        "tsm_run": str(tsm_run), "single_step_run": str(single_step_run),
+        "gauges": decoded, "tsm_run": str(tsm_run), "single_step_run": str(single_step_run),
     }
 
 
@@ -133,6 +176,16 @@ def markdown(result: dict) -> str:
         cells = [f"{result['per_step'][n]['mean'][s - 1]:.4f} ({result['per_step'][n]['sem'][s - 1]:.4f})"
                  for n in names]
         lines.append(f"| {s} | " + " | ".join(cells) + " |")
+    g = result["gauges"]
+    lines += ["", f"Physical consistency of the TSM's decoded segments ({g['windows']} held-out windows; "
+              f"`matsm.experiments.gauges`): consistency is the mean distance of the decoded positions from "
+              f"where the decoded actions take the agent in the true physics, continuity the first decoded "
+              f"position's distance from the true one, then the shares of steps faster than the agent's top "
+              f"speed and of positions deeper in the wall than the held-out episodes ever go.", "",
+              "| latents | " + " | ".join(GAUGES) + " |", "|---" * (len(GAUGES) + 1) + "|"]
+    for name in ("encoder", "prior"):
+        lines.append(f"| {name} | " + " | ".join(
+            f"{g[name][k]:.1%}" if k in ("overspeed", "inside") else f"{g[name][k]:.4f}" for k in GAUGES) + " |")
     ho = result["held_out"]
     lines += ["", f"Held-out ELBO terms of the TSM (per window, unit-variance Gaussian, constant dropped): "
               f"recon {ho['tsm_recon']:.4f}, KL {ho['tsm_kl']:.4f}; single-step MSE (0.5 sum of squares per "

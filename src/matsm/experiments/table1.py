@@ -142,7 +142,8 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
     predators = {"ours": planners["ours"], "single_step": planners["single_step"], "random": "exploration"}
     explore = policy_of(data.meta)
     base = jax.random.PRNGKey(cfg.seed)
-    cells, deepest, plans = {}, 0.0, {"ours": [], "single_step": []}
+    deepest = depth_limit(env, jnp.asarray(data.obs[..., :2]))  # grown by every executed step below
+    cells, plans = {}, {"ours": [], "single_step": []}
     with progress_bar("Table 1", total=len(cfg.prey) * len(ROWS) * len(COLUMNS), unit="cells",
                       enabled=progress) as bar:
         for prey in cfg.prey:
@@ -187,8 +188,8 @@ def figure3(cfg: Table1Config, env: PredatorPrey, planners: dict, plans: dict, d
 
     (a, b): the first rollout of the headline prey's different-sides row, each model's first
     plan against the executed episode. The gauges (``matsm.experiments.gauges``), over every
-    plan of every cell, with the wall-depth limit the deepest that any executed step of the
-    experiment went, per agent: each plan's consistency, continuity, overspeed and inside
+    plan of every cell, with the wall-depth limit the deepest that the training data or any
+    executed step of the experiment went, per agent: each plan's consistency, continuity, overspeed and inside
     shares, whether it goes through the wall, and its predicted and achieved cost.
     (c): the TSM's max-min and cooperative plans from that rollout's start.
     """
@@ -266,7 +267,7 @@ def markdown(result: dict) -> str:
     chase = result["figure3"]["chase"]
     deepest = ", ".join(f"{d:.3f}" for d in result["figure3"]["deepest_executed"])
     lines += ["", f"Gauges of every plan of every cell (`matsm.experiments.gauges`; the wall-depth limit is the "
-              f"deepest any executed step went, predator, prey: {deepest}):", "",
+              f"deepest the training data or any executed step went, predator, prey: {deepest}):", "",
               "| model | plans | through the wall | consistency | continuity | overspeed steps | inside steps | "
               "predicted cost | achieved cost | first segment vs executed | action magnitude |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]

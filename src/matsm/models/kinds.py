@@ -141,10 +141,10 @@ class JointTSM(TSMBased):
         lat = self.cfg.latent
         return slice(0, lat), slice(lat, 2 * lat)
 
-    def actions(self, out):
-        """Decoded [B, H, 2C] -> (U, W), each [B, H, 2]."""
-        c = self.channels
-        return out[..., c - 2:c], out[..., 2 * c - 2:]
+    def actions(self, params, past, z):
+        """(U, W), each [B, H, 2], decoded from flat pasts [B, H, 2C] and z [B, latent]."""
+        uw = self.module.apply(params["tsm"], past, z, method=TSM.decode_actions)
+        return uw[..., :2], uw[..., 2:]
 
     def decode(self, params, past, z):
         """past [B, H, 2, C], z [B, latent] -> the decoded future [B, H, 2, C]."""
@@ -175,7 +175,7 @@ class JointTSM(TSMBased):
         bx, by = self.blocks
         if self.joint.disentangle == "mutual_information":
             z = jax.random.normal(k_extra, (b, self.latent))  # InfoGAN: codes from the prior
-            u, w = self.actions(self.module.apply(params["tsm"], flat_past, z, method=TSM.decode))
+            u, w = self.actions(params, flat_past, z)
             mi_x = jnp.mean(mi_lower_bound(z[:, bx], *self.aux.apply(params["aux_x"], u)))
             mi_y = jnp.mean(mi_lower_bound(z[:, by], *self.aux.apply(params["aux_y"], w)))
             terms |= {"mi_x": mi_x, "mi_y": mi_y}
@@ -184,7 +184,7 @@ class JointTSM(TSMBased):
             z = mean + jnp.exp(0.5 * logvar) * eps
 
             def f(z):
-                return self.actions(self.module.apply(params["tsm"], flat_past, z, method=TSM.decode))
+                return self.actions(params, flat_past, z)
 
             j = self.joint
             kx, ky = jax.random.split(k_extra)

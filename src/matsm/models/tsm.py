@@ -16,7 +16,7 @@ past (X-, U-) and future (X+, U+) are [B, H, C]; the latent Z is [B, l].
   the state channels are changes from the last past step (the paper does not say; a step
   that the past determines, such as the first future position, is then near zero output
   rather than a copy through three gated layers).
-* With ``dynamics=True`` (ours, after Mishra et al.'s two models, which the paper merged
+* With ``dynamics`` "segment" or "steps" (ours, after Mishra et al.'s two models, which the paper merged
   into one CVAE): the decoder predicts only the actions, P(U+ | X-, U-, Z), and a second,
   deterministic network of the same causal stack without Z predicts the states from the
   past and the future's actions, P(X+ | X-, U-, U+). Training feeds it the true U+;
@@ -41,6 +41,7 @@ P(Y+ | X+) could: y reacts to what x has done, as a physical agent would.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import flax.linen as nn
 import jax
@@ -59,7 +60,7 @@ class TSMConfig:
     residual: bool = False
     head: int = 0  # channels of a 1x1 convolution before the output; 0 for none
     delta: bool = False  # predict the future's states as changes from the last past step (actions as they are)
-    dynamics: bool = False  # states from a dynamics network fed the actions (see the module docstring)
+    dynamics: Literal["none", "segment", "steps"] = "none"  # states from a dynamics network fed the actions
     beta: float = 0.005
 
     def __post_init__(self):
@@ -75,10 +76,12 @@ class TSMConfig:
         if self.receptive_field < self.horizon + 1:
             raise ValueError(f"the decoder sees {self.receptive_field} steps; predicting a segment of "
                              f"{self.horizon} from the whole past needs at least {self.horizon + 1}")
-        if self.dynamics and self.receptive_field < 2 * self.horizon - 1:
+        if self.dynamics not in ("none", "segment", "steps"):
+            raise ValueError(f"unknown dynamics {self.dynamics!r}: use none, segment or steps")
+        if self.dynamics != "none" and self.receptive_field < 2 * self.horizon - 1:
             raise ValueError(f"the dynamics network sees {self.receptive_field} steps; its last state needs "
                              f"the whole past and the future's actions, {2 * self.horizon - 1}")
-        if self.dynamics and self.delta:
+        if self.dynamics != "none" and self.delta:
             raise ValueError("delta applies to decoded states; with dynamics the decoder predicts actions only")
 
     @property
@@ -172,21 +175,44 @@ class Decoder(nn.Module):
 
 class Dynamics(Decoder):
     """P(X+ | X-, U-, U+): the decoder's causal stack without Z, over the past followed by
-    the future's actions (its states zeroed). The state at future step t is read from the
-    output at step t - 1, which sees the past and the actions before t, as physics does;
-    it is predicted as a change from the past's last state."""
+    the future's steps. The output at step t - 1, which sees the past and the steps before
+    t, as physics does, is the change of state from step t - 1 to t. Two ways to see the
+    future (``TSMConfig.dynamics``):
 
-    def __call__(self, past, actions, context=None):
-        """past [B, H, A * (F + 2)], actions [B, H, A * 2] (context [B, 2H, Cc]) -> states [B, H, A * F]."""
+    * ``"segment"``: its states zeroed, only its actions given; all H states in one pass,
+      the past's last state plus the running sum of the changes. (Predicting each state's
+      change from the past's last one instead, on 2,000 episodes for 10 epochs: steps
+      faster than the top speed 15% against 3.9%, first-step error 0.044 against 0.029.)
+    * ``"steps"``: its states too, each predicted state fed back before the next (H passes
+      when decoding; training feeds the true states, teacher forcing). A state then sees
+      where the agent is relative to the wall at every step, as the single-step model
+      does; the segment form must infer it from the past and the actions.
+    """
+
+    mode: str = "segment"
+
+    def __call__(self, past, actions, context=None, states=None):
+        """past [B, H, A * (F + 2)], actions [B, H, A * 2] (context [B, 2H, Cc]; states: the
+        true future states [B, H, A * F], for teacher forcing) -> states [B, H, A * F]."""
         b, h = past.shape[:2]
-        future = jnp.concatenate([jnp.zeros((b, h, self.agents, self.channels // self.agents)),
-                                  actions.reshape(b, h, self.agents, 2)], -1)
-        seq = jnp.concatenate([past, future.reshape(past.shape)], axis=1)
-        if context is not None:
-            seq = jnp.concatenate([seq, context], -1)
-        out = self.stack(seq, None)[:, h - 1:2 * h - 1]
-        last = past[:, -1].reshape(b, 1, self.agents, -1)[..., :-2].reshape(b, 1, -1)
-        return out + last
+        last = split_steps(past[:, -1:], self.agents)[0]
+
+        def run(future_states):
+            seq = jnp.concatenate([past, merge_steps(future_states, actions, self.agents)], axis=1)
+            if context is not None:
+                seq = jnp.concatenate([seq, context], -1)
+            return self.stack(seq, None)[:, h - 1:2 * h - 1]
+
+        if self.mode == "segment":
+            return last + jnp.cumsum(run(jnp.zeros((b, h, self.channels))), axis=1)
+        if states is not None:
+            return jnp.concatenate([last, states[:, :-1]], 1) + run(states)
+        states = jnp.zeros((b, h, self.channels))
+        prev = last[:, 0]
+        for t in range(h):  # the stack is causal: outputs before t are final once step t - 1 is set
+            prev = prev + run(states)[:, t]
+            states = states.at[:, t].set(prev)
+        return states
 
 
 def split_steps(steps, agents: int):
@@ -209,9 +235,9 @@ class TSM(nn.Module):
 
     def setup(self):
         self.encoder = Encoder(self.cfg)
-        if self.cfg.dynamics:
+        if self.cfg.dynamics != "none":
             self.decoder = Decoder(self.cfg, 2 * self.agents, self.agents)
-            self.dynamics = Dynamics(self.cfg, self.channels - 2 * self.agents, self.agents)
+            self.dynamics = Dynamics(self.cfg, self.channels - 2 * self.agents, self.agents, self.cfg.dynamics)
         else:
             self.decoder = Decoder(self.cfg, self.channels, self.agents)
 
@@ -220,11 +246,11 @@ class TSM(nn.Module):
         ``dynamics`` the predicted states follow the true future actions (teacher forcing)."""
         mean, logvar = self.encode(future, None if context is None else context[:, past.shape[1]:])
         z = mean + jnp.exp(0.5 * logvar) * eps
-        if not self.cfg.dynamics:
+        if self.cfg.dynamics == "none":
             return self.decode(past, z, context), mean, logvar
         actions = self.decoder(past, z, context)
-        states = self.dynamics(past, split_steps(future, self.agents)[1], context)
-        return merge_steps(states, actions, self.agents), mean, logvar
+        states, true_actions = split_steps(future, self.agents)
+        return merge_steps(self.dynamics(past, true_actions, context, states), actions, self.agents), mean, logvar
 
     def encode(self, future, context=None):
         return self.encoder(future, context)
@@ -232,10 +258,16 @@ class TSM(nn.Module):
     def decode(self, past, z, context=None):
         """The decoded future [B, H, C]; with ``dynamics``, the states that the decoded
         actions (clipped to [-1, 1]) lead to."""
-        if not self.cfg.dynamics:
+        if self.cfg.dynamics == "none":
             return self.decoder(past, z, context)
-        actions = jnp.clip(self.decoder(past, z, context), -1.0, 1.0)
+        actions = self.decode_actions(past, z, context)
         return merge_steps(self.dynamics(past, actions, context), actions, self.agents)
+
+    def decode_actions(self, past, z, context=None):
+        """The decoded future's actions only, every agent's side by side: [B, H, A * 2]."""
+        if self.cfg.dynamics == "none":
+            return split_steps(self.decoder(past, z, context), self.agents)[1]
+        return jnp.clip(self.decoder(past, z, context), -1.0, 1.0)
 
 
 def kl_standard_normal(mean, logvar):
