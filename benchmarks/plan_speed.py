@@ -5,7 +5,8 @@
 One decision is one call of Algorithm 1 (``matsm.planning.plan``) with N = 10 restarts,
 m = 10 opponent samples, k = 5 segments and 30 Adam iterations, on the paper-sized
 predator-prey TSM (``configs/predator_prey_tsm.toml``, random weights: speed does not
-depend on them) and on the paper's single-step MLP over the same 50 steps. Compilation is
+depend on them), on the same TSM with each dynamics network (``tsm.dynamics`` "segment"
+and "steps", ours) and on the paper's single-step MLP over the same 50 steps. Compilation is
 timed separately; the latencies are the median and 90th percentile of ``--decisions``
 calls from different pasts and keys. FLOPs per decision are the matrix products' (2 M N K
 each, elementwise work not counted), counted on the decision's jaxpr with every loop body
@@ -16,6 +17,7 @@ times its trip count (XLA's cost analysis counts a loop body once); the matmul r
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import jax
@@ -94,6 +96,10 @@ def main() -> None:
           f"{'of matmul':>9}")
     measure("tsm", TSMPlanning(tsm_model, tsm_model.init(jax.random.PRNGKey(0), zeros, zeros), (0, 1)),
             cfg, env, args.decisions, mm)
+    for mode in ("segment", "steps"):
+        m = TSMModel(dataclasses.replace(run.tsm, dynamics=mode), 8)
+        measure(f"tsm_{mode}", TSMPlanning(m, m.init(jax.random.PRNGKey(0), zeros, zeros), (0, 1)),
+                cfg, env, args.decisions, mm)
     measure("single_step", SingleStepPlanning(ss_model, ss_model.init(jax.random.PRNGKey(0), zeros, zeros),
                                               run.tsm.horizon), cfg, env, args.decisions, mm)
 

@@ -8,7 +8,7 @@ import pytest
 
 from matsm.models.disentangle import block_tangents, cross_ratios, jacobian_norms, jacobian_sq_norms, mi_lower_bound
 from matsm.models.kinds import JointConfig, JointTSM
-from matsm.models.tsm import TSM, TSMConfig
+from matsm.models.tsm import TSMConfig
 
 
 def linear_gaussian(key, a, sigma, n):

@@ -92,7 +92,7 @@ def cmd_info(args) -> None:
 
 
 def cmd_demo(args) -> None:
-    from matsm.data import collect, save
+    from matsm.data import ExplorationPolicy, collect, save
     from matsm.envs import make_from_dict
     from matsm.experiments import box_bumper, disentanglement, prediction, table1
     from matsm.experiments.runs import pair
@@ -102,24 +102,25 @@ def cmd_demo(args) -> None:
     from matsm.plot import plot_data
 
     out = writable(Path(args.out))
-    prey = {"prey": tuple(args.prey.split(","))} if args.prey else {}
+    prey = {"prey": tuple(args.prey.split(","))}
     try:  # before the work
         table_cfg = table1.Table1Config(out=str(out / "table1"), rollouts=args.rollouts, seed=args.seed, **prey)
         bumper_cfg = box_bumper.BoxBumperExperiment(out=str(out / "box_bumper"), starts=args.starts, seed=args.seed)
     except ValueError as e:
         raise UserError(str(e)) from None
     env_name = "predator_prey"
-    data = collect(env_name, args.episodes, 50, args.seed)
+    data = collect(env_name, args.episodes, 50, args.seed, policy=ExplorationPolicy(random_coast=True))
     path = save(out / f"{env_name}.npz", data)
     env = make_from_dict(env_name, data.meta["env_config"])
     png = plot_data(env, data.obs, f"{env_name}: {args.episodes} exploration episodes, seed {args.seed}",
                     out / f"{env_name}.png")
     print(f"wrote {path} and {png}")
     fit = TrainConfig(epochs=args.epochs, batch_size=256, checkpoint_every=5, seed=args.seed)
+    ours = TSMConfig(dynamics="steps")  # the recipe of configs/table1_medium.toml, on random-coast data
     runs = {}
     for model in ("tsm", "single_step"):
-        cfg = RunConfig(out=str(out / model), model=model, data=DataConfig(env_name, args.episodes, 50, args.seed),
-                        train=fit)
+        cfg = RunConfig(out=str(out / model), model=model, tsm=ours, train=fit,
+                        data=DataConfig(env_name, args.episodes, 50, args.seed, random_coast=True))
         train(cfg, resume=(out / model / "config.json").exists())
         runs[model] = cfg.out
     result = prediction.prediction_error(runs["tsm"], runs["single_step"], episodes=args.held_out,
@@ -132,12 +133,13 @@ def cmd_demo(args) -> None:
     print(table1.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
 
-    # box bumper: the conditional and the mutual-information model (configs/small_box_bumper_*.toml)
+    # box bumper: the conditional and the mutual-information model (configs/medium_box_bumper_rc_*.toml, smaller)
     bumper = {"conditional": ("conditional", JointConfig()),
               "disentangled": ("joint", JointConfig(disentangle="mutual_information", gamma=1.0))}
     for name, (model, joint) in bumper.items():
-        cfg = RunConfig(out=str(out / "box_bumper" / name), model=model, tsm=TSMConfig(delta=True), joint=joint,
-                        data=DataConfig("box_bumper", args.episodes, 50, args.seed), train=fit)
+        cfg = RunConfig(out=str(out / "box_bumper" / name), model=model, tsm=TSMConfig(dynamics="segment"),
+                        joint=joint, train=fit,
+                        data=DataConfig("box_bumper", args.episodes, 50, args.seed, random_coast=True))
         train(cfg, resume=Path(cfg.out, "config.json").exists())
     folders = [str(out / "box_bumper" / name) for name in bumper]
     result = box_bumper.run(bumper_cfg, {name: Run.open(f).model_and_params() for name, f in zip(bumper, folders)})
@@ -312,8 +314,8 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--epochs", type=positive, default=15, help="training epochs of each model (default: 15)")
     c.add_argument("--held-out", type=positive, default=200, help="held-out episodes to evaluate (default: 200)")
     c.add_argument("--rollouts", type=positive, default=10, help="Table 1 rollouts per cell (default: 10)")
-    c.add_argument("--prey", help="Table 1's prey policies, comma-separated, the first the headline "
-                                   "(default: evader,exploration,planner)")
+    c.add_argument("--prey", default="evader", help="Table 1's prey policies, comma-separated, the first the "
+                                                     "headline (default: evader; also exploration, planner)")
     c.add_argument("--starts", type=positive, default=10, help="box-bumper start states (default: 10)")
     c.add_argument("--seed", type=seed, default=0, help="random seed (default: 0)")
     c.set_defaults(run=cmd_demo)

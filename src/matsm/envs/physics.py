@@ -142,12 +142,13 @@ def rect_distance(rects: tuple[Rect, ...], pos):
     sign = jnp.where(d >= 0, 1.0, -1.0).astype(pos.dtype)
     q = jnp.abs(d) - half  # per-axis distance outside the box faces
     out = jnp.maximum(q, 0.0)
-    out_norm = jnp.sqrt(jnp.sum(jnp.square(out), -1, keepdims=True))
-    outside = out_norm > 0
+    squared = jnp.sum(jnp.square(out), -1, keepdims=True)
+    outside = squared > 0
+    out_norm = jnp.sqrt(jnp.where(outside, squared, 1.0))  # 1 where unused: finite gradients inside
     # Inside, the nearest face is the one with the largest (least negative) q.
     x_face = q[..., :1] >= q[..., 1:]
     face = jnp.concatenate([x_face, ~x_face], -1).astype(pos.dtype)
-    normal = sign * jnp.where(outside, out / jnp.where(outside, out_norm, 1.0), face)
+    normal = sign * jnp.where(outside, out / out_norm, face)
     dist = jnp.where(outside, out_norm, jnp.max(q, -1, keepdims=True))
     return dist[..., 0], normal
 
@@ -214,6 +215,6 @@ def step(scene: Scene, physics: Physics, pos, vel, action):
 
 def clip_speed(vel, max_speed):
     """Rescale velocities faster than max_speed [n] to exactly max_speed."""
-    speed = jnp.sqrt(jnp.sum(jnp.square(vel), -1, keepdims=True))
+    speed = jnp.sqrt(jnp.maximum(jnp.sum(jnp.square(vel), -1, keepdims=True), 1e-30))  # finite gradients at rest
     over = speed > max_speed[:, None]
     return jnp.where(over, vel * (max_speed[:, None] / jnp.where(over, speed, 1.0)), vel)

@@ -40,7 +40,7 @@ P(Y+ | X+) could: y reacts to what x has done, as a physical agent would.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import flax.linen as nn
@@ -61,6 +61,7 @@ class TSMConfig:
     head: int = 0  # channels of a 1x1 convolution before the output; 0 for none
     delta: bool = False  # predict the future's states as changes from the last past step (actions as they are)
     dynamics: Literal["none", "segment", "steps"] = "none"  # states from a dynamics network fed the actions
+    dynamics_channels: tuple[int, ...] = ()  # its layers' widths (default: decoder_channels); same dilations
     beta: float = 0.005
 
     def __post_init__(self):
@@ -69,7 +70,7 @@ class TSMConfig:
         if len(self.decoder_channels) != len(self.decoder_dilations):
             raise ValueError("decoder_channels and decoder_dilations must have the same length")
         if min(self.horizon, self.latent, self.kernel, *self.encoder_dilations, *self.decoder_dilations,
-               *self.encoder_channels, *self.decoder_channels) < 1 or self.head < 0:
+               *self.encoder_channels, *self.decoder_channels, *self.dynamics_channels) < 1 or self.head < 0:
             raise ValueError("horizon, latent, kernel, channels and dilations must be positive")
         if not 0 <= self.beta < float("inf"):
             raise ValueError(f"beta must be a finite number >= 0, got {self.beta}")
@@ -81,6 +82,8 @@ class TSMConfig:
         if self.dynamics != "none" and self.receptive_field < 2 * self.horizon - 1:
             raise ValueError(f"the dynamics network sees {self.receptive_field} steps; its last state needs "
                              f"the whole past and the future's actions, {2 * self.horizon - 1}")
+        if self.dynamics_channels and len(self.dynamics_channels) != len(self.decoder_dilations):
+            raise ValueError("dynamics_channels and decoder_dilations must have the same length")
         if self.dynamics != "none" and self.delta:
             raise ValueError("delta applies to decoded states; with dynamics the decoder predicts actions only")
 
@@ -237,7 +240,8 @@ class TSM(nn.Module):
         self.encoder = Encoder(self.cfg)
         if self.cfg.dynamics != "none":
             self.decoder = Decoder(self.cfg, 2 * self.agents, self.agents)
-            self.dynamics = Dynamics(self.cfg, self.channels - 2 * self.agents, self.agents, self.cfg.dynamics)
+            wide = replace(self.cfg, decoder_channels=self.cfg.dynamics_channels or self.cfg.decoder_channels)
+            self.dynamics = Dynamics(wide, self.channels - 2 * self.agents, self.agents, self.cfg.dynamics)
         else:
             self.decoder = Decoder(self.cfg, self.channels, self.agents)
 
