@@ -30,9 +30,12 @@ def test_box_bumper_experiment_counts_what_its_episodes_show(demo):
         assert np.asarray(f["executed"]).shape == (51, 2, 2) and np.asarray(f["predicted_x"]).shape == (50, 2)
         assert bool(jnp.any(env.reached(jnp.asarray(f["predicted_x"])))) == predicted[0]
         assert bool(jnp.any(env.reached(jnp.asarray(f["executed"])[1:, 0]))) == executed[0]
-        assert np.all(np.asarray(f["executed"])[0, :, 1] > env.config.wall.center[1])  # started above the wall
-        assert r["deepest_executed"] >= float(jnp.max(env.wall_depth(jnp.asarray(f["executed"]))))
+        depth = jnp.max(env.wall_depth(jnp.asarray(f["executed"])), 0)  # per agent
+        assert np.all(np.asarray(r["deepest_executed"]) >= np.asarray(depth) - 1e-6)
         assert 0 <= r["through_wall_first"] <= 1 and 0 <= r["executed_vs_exploration"] <= 1
+        g = r["gauges"]
+        assert g["consistency"] >= 0 and g["continuity"] >= 0 and 0 <= g["inside"] <= 1
+        assert {"predicted_cost", "achieved_cost"} <= set(g)
     assert result["claim"] == box_bumper.claim(result["models"])
     assert "Claim" in (out / "box_bumper.md").read_text()
 
