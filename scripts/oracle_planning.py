@@ -61,8 +61,8 @@ class Oracle:
         if self.model is None:
             u = jnp.tanh(z)
             ps, vs = self.simulate(circle, p1[0], v1[0], u[:-1])
-            pos_all = jnp.concatenate([p1, ps]), jnp.concatenate([v1, vs])
-            return jnp.concatenate([self.features(*pos_all), u], -1)
+            states = jnp.concatenate([p1, ps]), jnp.concatenate([v1, vs])
+            return jnp.concatenate([self.features(*states), u], -1)
 
         def segment(carry, z_i):
             past, = carry
