@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import types
+from pathlib import Path
 from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
 
@@ -43,17 +44,42 @@ def from_dict(cls, data: dict, where: str = ""):
 
 
 def load_toml(cls, path, **overrides):
-    """Dataclass ``cls`` from a TOML file; keyword arguments replace top-level fields."""
+    """Dataclass ``cls`` from a TOML file; keyword arguments replace top-level fields.
+
+    A top-level ``base = "other.toml"`` (relative to the file's folder) names a config to
+    start from: the base, resolved the same way, is deep-merged under this file (tables merge
+    key by key; any other value, lists included, replaces the base's).
+    """
+    return from_dict(cls, _read_toml(Path(path)) | overrides, where=str(path))
+
+
+def _read_toml(path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    """The table of ``path`` with its bases merged in; ``chain`` holds the files that led here."""
     import tomllib
 
+    if path.resolve() in {p.resolve() for p in chain}:
+        raise ConfigError(f"{path}: base files form a cycle: {' -> '.join(map(str, (*chain, path)))}")
     try:
         with open(path, "rb") as f:
             raw = tomllib.load(f)
     except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
+        referrer = f" (the base of {chain[-1]})" if chain else ""
+        raise ConfigError(f"{path}: no such config file{referrer}") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML ({e})") from None
-    return from_dict(cls, raw | overrides, where=str(path))
+    base = raw.pop("base", None)
+    if base is None:
+        return raw
+    if not isinstance(base, str):
+        raise ConfigError(f"{path}.base: expected a file name, got {base!r}")
+    return _merge(_read_toml(path.parent / base, (*chain, path)), raw)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def _coerce(tp, value: Any, where: str):
@@ -79,10 +105,13 @@ def _coerce(tp, value: Any, where: str):
             raise ConfigError(f"{where}: expected {len(items)} items, got {len(value)}")
         return tuple(_coerce(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(items, value)))
     if tp is float:
-        try:
+        if isinstance(value, str) and value in ("inf", "-inf"):  # how to_dict writes infinities
             return float(value)
-        except (TypeError, ValueError):
-            raise ConfigError(f"{where}: expected a number, got {value!r}") from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if tp is str and not isinstance(value, str):
+        raise ConfigError(f"{where}: expected a string, got {value!r}")
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected an integer, got {value!r}")

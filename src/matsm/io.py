@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import os
 import tempfile
-from contextlib import contextmanager
+import time
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 
@@ -15,6 +16,19 @@ def _umask() -> int:
 
 
 UMASK = _umask()  # read once, at import: os.umask can only be read by setting it
+STALE_S = 3600  # a partial file unmodified this long is taken to be a dead writer's
+
+
+def _remove_stale_partials(path: Path) -> None:
+    prefix, suffix = f".{path.name}.", ".partial"
+    cutoff = time.time() - STALE_S
+    for entry in os.scandir(path.parent):
+        name = entry.name
+        # mkstemp's random part has no dots, so ".a.json.*.partial" is not taken for "a"'s
+        if name.startswith(prefix) and name.endswith(suffix) and "." not in name[len(prefix):-len(suffix)]:
+            with suppress(OSError):  # removed meanwhile by another writer, or not ours to remove
+                if entry.is_file(follow_symlinks=False) and entry.stat(follow_symlinks=False).st_mtime < cutoff:
+                    os.unlink(entry.path)
 
 
 @contextmanager
@@ -24,11 +38,17 @@ def atomic_path(path: str | os.PathLike):
     On any error (or interruption) the temporary file is removed and ``path`` is left as it
     was, so nothing under the final name is ever half written. The file gets the usual
     permissions (0666 less the umask), not mkstemp's 0600.
+
+    A process killed outright (SIGKILL, power loss) leaves its temporary file behind, so each
+    call first removes the leftover temporary files of the same target that are not in use,
+    by this rule: unmodified for over an hour (``STALE_S``, by mtime). A writer that holds its
+    temporary file that long without writing to it may lose it (the rename then fails).
     """
     path = Path(path)
     if path.is_dir():
         raise IsADirectoryError(f"{path} is a folder; give a file name inside it")
     path.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_partials(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
     os.close(fd)
     try:
