@@ -21,7 +21,8 @@ import optax
 
 from matsm.data import Segments, collect
 from matsm.models.kinds import ConditionalTSM, JointTSM
-from matsm.models.train import load_config, make_epoch
+from matsm.models.train import make_epoch
+from matsm.runs import load_config
 
 
 def main() -> None:
@@ -36,13 +37,13 @@ def main() -> None:
     seg = Segments(data, cfg.tsm.horizon, joint=True)
     base = dataclasses.replace(cfg.joint, disentangle="none")
     models = {
-        "joint (none)": JointTSM(cfg.tsm, seg.channels, base),
-        "mutual information": JointTSM(cfg.tsm, seg.channels, cfg.joint),
-        "gradient, random, 1 direction": JointTSM(cfg.tsm, seg.channels, dataclasses.replace(
+        "joint (none)": JointTSM(cfg.tsm, seg.channels, joint=base),
+        "mutual information": JointTSM(cfg.tsm, seg.channels, joint=cfg.joint),
+        "gradient, random, 1 direction": JointTSM(cfg.tsm, seg.channels, joint=dataclasses.replace(
             base, disentangle="gradient", jacobian="random", directions=1)),
-        "gradient, random, 4 directions": JointTSM(cfg.tsm, seg.channels, dataclasses.replace(
+        "gradient, random, 4 directions": JointTSM(cfg.tsm, seg.channels, joint=dataclasses.replace(
             base, disentangle="gradient", jacobian="random", directions=4)),
-        "gradient, exact": JointTSM(cfg.tsm, seg.channels, dataclasses.replace(
+        "gradient, exact": JointTSM(cfg.tsm, seg.channels, joint=dataclasses.replace(
             base, disentangle="gradient", jacobian="exact")),
         "conditional": ConditionalTSM(cfg.tsm, seg.channels),
     }

@@ -27,9 +27,9 @@ import numpy as np
 from matsm.baselines.single_step import SingleStepConfig
 from matsm.envs import make
 from matsm.models.kinds import SingleStepModel, TSMModel
-from matsm.models.train import load_config
 from matsm.planning import PlannerConfig, plan
-from matsm.planning.mpc import SingleStepPlanning, TSMPlanning, agent_cost
+from matsm.planning.mpc import Planner, zero_sum
+from matsm.runs import load_config
 
 
 def matmul_rate() -> float:
@@ -56,13 +56,13 @@ def matmul_flops(jaxpr) -> float:
     return float(total)
 
 
-def measure(name, planning, cfg: PlannerConfig, env, decisions: int, mm: float):
+def measure(name, planner: Planner, cfg: PlannerConfig, env, decisions: int, mm: float):
     def decide(past, key, iterations=cfg.iterations):
         c = PlannerConfig(**{**cfg.__dict__, "iterations": iterations})
-        roll = lambda who: (lambda z: planning.rollout(past[:, who], z))  # noqa: E731
-        return plan(c, roll(0), roll(1), agent_cost(env, 0), planning.shape(cfg.segments), key).z_x
+        roll = lambda who: (lambda z: planner.rollout(past[:, who], z))  # noqa: E731
+        return plan(c, roll(0), roll(1), zero_sum(env.cost, 0), planner.shape(), key).z_x
 
-    h = planning.horizon
+    h = planner.steps
     pasts = jax.random.normal(jax.random.PRNGKey(1), (decisions, h, 2, 8)) * 0.3
     keys = jax.random.split(jax.random.PRNGKey(2), decisions)
     started = time.perf_counter()
@@ -88,20 +88,20 @@ def main() -> None:
     cfg = PlannerConfig(restarts=10, opponent_samples=10, segments=5, iterations=30)
     run = load_config("configs/predator_prey_tsm.toml")
     zeros = jnp.zeros((1, run.tsm.horizon, 8))
-    tsm_model = TSMModel(run.tsm, 8)
+    tsm_model = TSMModel(run.tsm, 8, (0, 1))
     ss_model = SingleStepModel(SingleStepConfig(), 8, (0, 1))
     mm = matmul_rate()
     print(f"jax {jax.__version__}; matmul 2048^2 float32: {mm:.1f} GFLOP/s; N=10 m=10 k=5, 30 iterations")
     print(f"{'planner':>12} {'median ms':>8} {'p90 ms':>8} {'compile s':>9} {'GFLOP':>9} {'GFLOP/s':>8} "
           f"{'of matmul':>9}")
-    measure("tsm", TSMPlanning(tsm_model, tsm_model.init(jax.random.PRNGKey(0), zeros, zeros), (0, 1)),
-            cfg, env, args.decisions, mm)
+    def planner(model, horizon=None):
+        return Planner(model, model.init(jax.random.PRNGKey(0), zeros, zeros), env.cost, cfg, horizon)
+
+    measure("tsm", planner(tsm_model), cfg, env, args.decisions, mm)
     for mode in ("segment", "steps"):
-        m = TSMModel(dataclasses.replace(run.tsm, dynamics=mode), 8)
-        measure(f"tsm_{mode}", TSMPlanning(m, m.init(jax.random.PRNGKey(0), zeros, zeros), (0, 1)),
-                cfg, env, args.decisions, mm)
-    measure("single_step", SingleStepPlanning(ss_model, ss_model.init(jax.random.PRNGKey(0), zeros, zeros),
-                                              run.tsm.horizon), cfg, env, args.decisions, mm)
+        m = TSMModel(dataclasses.replace(run.tsm, dynamics=mode), 8, (0, 1))
+        measure(f"tsm_{mode}", planner(m), cfg, env, args.decisions, mm)
+    measure("single_step", planner(ss_model, run.tsm.horizon), cfg, env, args.decisions, mm)
 
 
 if __name__ == "__main__":

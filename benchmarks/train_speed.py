@@ -24,7 +24,8 @@ import optax
 from matsm.data import Segments, collect
 from matsm.data.segments import gather
 from matsm.models.kinds import TSMModel
-from matsm.models.train import load_config, make_epoch
+from matsm.models.train import make_epoch
+from matsm.runs import load_config
 
 
 def timed(fn, repeats):
@@ -52,7 +53,7 @@ def main() -> None:
     cfg = load_config("configs/predator_prey_tsm.toml")
     data = collect("predator_prey", 2000, 50, seed=0, progress=False)
     seg = Segments(data, cfg.tsm.horizon)
-    model = TSMModel(cfg.tsm, seg.channels)
+    model = TSMModel(cfg.tsm, seg.channels, seg.offset)
     optimizer = optax.adam(cfg.train.learning_rate)
     epoch = make_epoch(model, optimizer, seg)
     paper_windows = 30000 * 0.95 * (50 - 2 * cfg.tsm.horizon + 1) * 2

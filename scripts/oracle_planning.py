@@ -25,10 +25,11 @@ import numpy as np
 from matsm.data.exploration import policy_of
 from matsm.envs import physics
 from matsm.envs.physics import Scene
+from matsm.envs.predator_prey import Evader
 from matsm.experiments import table1
 from matsm.models import tsm
-from matsm.models.train import Run
-from matsm.planning.mpc import Planner, distance_outside_safe_zone, episode
+from matsm.planning.mpc import Planner, episode
+from matsm.runs import Run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,10 +38,10 @@ class Oracle:
     model: object  # a TSMModel, or None for raw actions
     params: object
     horizon: int = 10
-    joint = False
+    both_agents = False
 
-    def shape(self, segments):
-        return (segments, self.model.cfg.latent) if self.model else (segments * self.horizon, 2)
+    def plan_shape(self, segments, replan):
+        return (segments, self.model.cfg.latent) if self.model else (segments * replan, 2)
 
     def features(self, pos, vel):
         return jnp.concatenate([pos, vel, jnp.asarray(self.env.config.wall.center) - pos], -1)
@@ -53,7 +54,7 @@ class Oracle:
             return (p[0], v[0]), (p[0], v[0])
         return jax.lax.scan(body, (pos, vel), actions)[1]
 
-    def rollout(self, past, z):
+    def rollout(self, params, past, z):
         """past [H, C] (features then action) -> [k H, C], states from the true physics."""
         circle = self.env.scene.circles[0]  # the predator's; the prey's samples move as it would
         pos, vel = past[-1, :2], past[-1, 2:4]
@@ -67,7 +68,7 @@ class Oracle:
         def segment(carry, z_i):
             past, = carry
             frame = tsm.offset_frame(past[0], (0, 1))
-            u = self.model.module.apply(self.params, (past - frame)[None], z_i[None],
+            u = self.model.module.apply(params, (past - frame)[None], z_i[None],
                                         method=tsm.TSM.decode_actions)[0]
             ps, vs = self.simulate(circle, past[-1, :2], past[-1, 2:4], jnp.concatenate([past[-1:, -2:], u[:-1]]))
             seg = jnp.concatenate([self.features(ps, vs), u], -1)
@@ -90,14 +91,14 @@ def main():
 
     base = jax.random.PRNGKey(cfg.seed)
     for name, oracle in (("oracle_actions", Oracle(env, None, None)), ("oracle_prior", Oracle(env, model, params))):
-        predator = Planner(oracle, cfg.planner)
-        run = jax.jit(jax.vmap(lambda k, s: episode(env, predator, "evader", k, s, cfg.warmup, explore)))
+        predator = Planner(oracle, oracle.params, env.cost, cfg.planner)
+        run = jax.jit(jax.vmap(lambda k, s: episode(env, (predator, Evader(env)), k, s, cfg.warmup, explore)))
         for r, row in enumerate(table1.ROWS):
             k_start, k_run = jax.random.split(jax.random.fold_in(base, r))
             starts = table1.table_env(data.meta, row, cfg.steps)
             states = jax.vmap(lambda k: starts.reset(k)[1])(jax.random.split(k_start, cfg.rollouts))
             ep = run(jax.random.split(k_run, cfg.rollouts), states)
-            metric = np.asarray(jax.vmap(lambda q: distance_outside_safe_zone(env, q))(ep.pos))
+            metric = np.asarray(jax.vmap(lambda q: table1.distance_outside_safe_zone(env, q))(ep.pos))
             kept = metric[~np.isnan(metric)]
             mag = float(jnp.mean(jnp.linalg.norm(ep.actions[:, :, 0], axis=-1)))
             print(f"{name} {row}: {kept.mean():.4f} ({kept.std(ddof=1):.4f}), n = {len(kept)}, "

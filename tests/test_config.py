@@ -17,7 +17,7 @@ from matsm.envs.physics import Circle
 from matsm.experiments.box_bumper import BoxBumperExperiment
 from matsm.experiments.table1 import Table1Config
 from matsm.io import atomic_path
-from matsm.models.train import RunConfig
+from matsm.runs import RunConfig
 
 ROOT = Path(__file__).parent.parent
 

@@ -8,6 +8,7 @@ import pytest
 
 from matsm.data import DatasetError, ExplorationPolicy, Segments, collect, load, save
 from matsm.data import dataset as dataset_module
+from matsm.envs import make
 
 
 @pytest.fixture(scope="module")
@@ -100,12 +101,14 @@ def test_collected_data_replays_in_the_environment(small):
 def test_dataset_round_trip_and_metadata(small, tmp_path):
     path = save(tmp_path / "sub" / "d.npz", small)
     back = load(path)
-    for key in ("obs", "actions", "rewards", "dones"):
+    for key in ("obs", "actions", "rewards", "dones", "lengths"):
         np.testing.assert_array_equal(getattr(back, key), getattr(small, key))
     assert back.meta == json.loads(json.dumps(small.meta))
-    assert back.meta["env"] == "predator_prey" and back.meta["seed"] == 5
+    assert back.meta["env"] == "predator_prey" and back.source["seed"] == 5
     assert back.meta["env_config"]["wall"]["half"] == [0.2, 0.5]
-    assert back.meta["policy"]["push_steps"] == 5
+    assert back.source == {"kind": "exploration", "seed": 5, "policy": back.source["policy"]}
+    assert back.source["policy"]["push_steps"] == 5
+    assert back.spec == make("predator_prey").spec and back.spec.offset_features == (0, 1)
     assert [p.name for p in path.parent.iterdir()] == ["d.npz"], "no temporary file left"
 
 
@@ -133,17 +136,20 @@ def test_interrupted_write_leaves_nothing_that_looks_complete(small, tmp_path, m
     (lambda d: setattr(d, "actions", d.actions[:, :-1]), "actions has shape"),
     (lambda d: setattr(d, "rewards", d.rewards.astype(np.float64)), "rewards should be a float32 array"),
     (lambda d: d.meta.__setitem__("schema_version", 99), "schema version 99"),
-    (lambda d: d.meta.pop("seed"), "metadata lacks seed"),
+    (lambda d: d.meta.pop("source"), "metadata lacks source"),
     (lambda d: d.meta.__setitem__("env", "tag"), "unknown environment 'tag'"),
-    (lambda d: d.meta.__setitem__("agents", 2), "agents should be a list of names"),
-    (lambda d: setattr(d, "obs", d.obs[..., :5].copy()), "obs has 5 features"),
+    (lambda d: d.meta["spec"].__setitem__("agents", 2), "spec does not load"),
+    (lambda d: d.meta["spec"].__setitem__("max_step", [0.1]), "spec does not load.*max_step"),
+    (lambda d: d.meta["source"].__setitem__("kind", "dream"), "kind is one of"),
+    (lambda d: setattr(d, "obs", d.obs[..., :5].copy()), "5 observation features"),
+    (lambda d: d.lengths.__setitem__(0, 31), r"lengths must lie in \[1, 30\]"),
 ])
 def test_loading_names_the_problem(small, tmp_path, damage, message):
     import copy
     bad = copy.deepcopy(small)
     damage(bad)
     path = tmp_path / "bad.npz"
-    arrays = {k: getattr(bad, k) for k in ("obs", "actions", "rewards", "dones")}
+    arrays = {k: getattr(bad, k) for k in ("obs", "actions", "rewards", "dones", "lengths")}
     np.savez(path, meta=np.array(json.dumps(bad.meta)), **arrays)  # bypass save()'s own check
     with pytest.raises(DatasetError, match=message):
         load(path)
@@ -151,7 +157,7 @@ def test_loading_names_the_problem(small, tmp_path, damage, message):
 
 def test_loading_junk_or_missing_files(tmp_path):
     (tmp_path / "junk.npz").write_bytes(b"not a zip at all")
-    with pytest.raises(DatasetError, match="not a readable matsm dataset"):
+    with pytest.raises(DatasetError, match="not an .npz archive"):
         load(tmp_path / "junk.npz")
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(DatasetError, match="missing obs"):
@@ -166,6 +172,22 @@ def naive_window(data, e, t0, agent, horizon, features=6):
                             data.actions[e, t0:t0 + 2 * horizon, agent]], -1).copy()
     steps[:, :2] -= steps[0, :2]
     return steps[:horizon], steps[horizon:]
+
+
+def test_windows_never_cross_an_episodes_end(small):
+    """Episodes that end early (as MADDPG's do) give windows only inside themselves."""
+    import copy
+
+    short = copy.deepcopy(small)
+    short.lengths[:] = 30
+    short.lengths[[1, 4]] = [25, 19]  # 19 < 2H: no window at all
+    seg = Segments(short, horizon=10, episodes=np.arange(6))
+    w = np.asarray(seg.windows)
+    per_episode = np.bincount(w[:, 0], minlength=6) // 2
+    np.testing.assert_array_equal(per_episode, [11, 6, 11, 11, 0, 11])
+    assert np.all(w[:, 1] + 20 <= short.lengths[w[:, 0]])
+    full = np.asarray(Segments(small, horizon=10, episodes=np.arange(6)).windows)
+    np.testing.assert_array_equal(w[w[:, 0] == 0], full[full[:, 0] == 0])  # same order as before
 
 
 def test_segment_batches_match_the_definition(small):

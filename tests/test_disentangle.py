@@ -94,7 +94,7 @@ def toy_windows(key, n):
 
 
 def trained_toy(disentangle: str, steps: int = 700):
-    model = JointTSM(TOY, 4, JointConfig(disentangle=disentangle, gamma=1.0))
+    model = JointTSM(TOY, 4, joint=JointConfig(disentangle=disentangle, gamma=1.0))
     past, future = toy_windows(jax.random.PRNGKey(0), 2)
     params = model.init(jax.random.PRNGKey(1), past, future)
     opt = optax.adam(3e-3)

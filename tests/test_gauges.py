@@ -8,7 +8,7 @@ import pytest
 from matsm.data import collect
 from matsm.envs import make
 from matsm.experiments.gauges import depth_limit, gauges, plan_gauges, replay
-from matsm.planning.mpc import agent_cost
+from matsm.planning.mpc import zero_sum
 
 T0, H = 10, 10
 
@@ -72,7 +72,7 @@ def test_a_true_plan_achieves_its_predicted_cost(episodes):
     limit = depth_limit(env, obs[..., :2])
     steps = jnp.concatenate([obs[:, :-1, :, :6], actions], -1)  # [E, T, A, 8]
     own, other = steps[2, T0:T0 + 2 * H, 0], steps[2, T0:T0 + 2 * H, 1]
-    cost = agent_cost(env, 0)
+    cost = zero_sum(env.cost, 0)
     g = plan_gauges(env, cost, 0, limit, obs[2, T0, :, :2], obs[2, T0, :, 2:4], own, other)
     np.testing.assert_allclose(g["achieved_cost"], g["predicted_cost"], rtol=1e-5)
     assert not bool(g["through_wall"]) and float(g["consistency"]) < 1e-6
@@ -81,6 +81,6 @@ def test_a_true_plan_achieves_its_predicted_cost(episodes):
     g = plan_gauges(env, cost, 0, limit, obs[2, T0, :, :2], obs[2, T0, :, 2:4], liar, other)
     assert float(g["predicted_cost"]) == 0.0 and float(g["achieved_cost"]) > 1.0
     for agent in (0, 1):  # the prey's plans are scored with its own (negated) cost
-        g = plan_gauges(env, agent_cost(env, agent), agent, limit, obs[2, T0, :, :2], obs[2, T0, :, 2:4],
+        g = plan_gauges(env, zero_sum(env.cost, agent), agent, limit, obs[2, T0, :, :2], obs[2, T0, :, 2:4],
                         *((own, other) if agent == 0 else (other, own)))
         np.testing.assert_allclose(g["achieved_cost"], g["predicted_cost"], rtol=1e-5)

@@ -119,28 +119,37 @@ def test_warm_start_replaces_the_first_restart():
 
 
 def test_warm_start_shifts_the_previous_solution_by_one_segment():
-    from matsm.planning.mpc import Planner
-
-    for planning, rows in ((small_planning("tsm"), 1), (small_planning("single_step"), 10)):  # rows per segment
-        p = Planner(planning, PlannerConfig(segments=3))
+    for planner, rows in ((small_planner("tsm"), 1), (small_planner("single_step"), 10)):  # rows per segment
+        p = dataclasses.replace(planner, cfg=PlannerConfig(segments=3))
         z = jnp.arange(np.prod(p.shape()), dtype=jnp.float32).reshape(p.shape())
         shifted = p.shifted(z, jax.random.PRNGKey(0))
         np.testing.assert_array_equal(shifted[:-rows], z[rows:])
         assert shifted.shape == z.shape and not np.any(np.isin(np.asarray(shifted[-rows:]), np.asarray(z)))
 
 
-def small_planning(model):
+def small_planner(model, cfg=PlannerConfig(), warm_start=False, env=None):
+    """An untrained predator-prey TSM or single-step model's planner (C = 8 channels)."""
     from matsm.baselines.single_step import SingleStepConfig
+    from matsm.envs import make
     from matsm.models.kinds import SingleStepModel, TSMModel
     from matsm.models.tsm import TSMConfig
-    from matsm.planning.mpc import SingleStepPlanning, TSMPlanning
+    from matsm.planning.mpc import Planner
 
+    env = env or make("predator_prey_safe_zone")
     zeros = jnp.zeros((1, 10, 8))
     if model == "tsm":
-        m = TSMModel(TSMConfig(latent=4, encoder_channels=(8, 8), decoder_channels=(8, 8, 8)), 8)
-        return TSMPlanning(m, m.init(jax.random.PRNGKey(0), zeros, zeros), (0, 1))
+        m = TSMModel(TSMConfig(latent=4, encoder_channels=(8, 8), decoder_channels=(8, 8, 8)), 8, (0, 1))
+        return Planner(m, m.init(jax.random.PRNGKey(0), zeros, zeros), env.cost, cfg, warm_start=warm_start)
     m = SingleStepModel(SingleStepConfig(hidden=(16, 16)), 8, (0, 1))
-    return SingleStepPlanning(m, m.init(jax.random.PRNGKey(0), zeros, zeros), horizon=10)
+    return Planner(m, m.init(jax.random.PRNGKey(0), zeros, zeros), env.cost, cfg, 10, warm_start)
+
+
+def scripted(name, env):
+    from matsm.data import POLICIES
+    from matsm.envs.predator_prey import Evader
+    from matsm.planning.mpc import Explore
+
+    return Evader(env) if name == "evader" else Explore(POLICIES["predator_prey"])
 
 
 @pytest.mark.parametrize(("predator", "prey"), [("tsm", "tsm"), ("single_step", "exploration"),
@@ -149,14 +158,15 @@ def test_mpc_executes_the_first_segment_of_each_plan(predator, prey):
     """Either agent may plan (here with a warm start when both do); each executes its plan's
     first segment, and replaying the executed actions through the physics gives the path."""
     from matsm.envs import make
-    from matsm.planning.mpc import Planner, distance_outside_safe_zone, episode
+    from matsm.experiments.table1 import distance_outside_safe_zone
+    from matsm.planning.mpc import Planner, episode
 
     env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
     cfg = PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=2)
-    policies = [Planner(small_planning(name), cfg, warm_start=(predator == prey)) if name in ("tsm", "single_step")
-                else name for name in (predator, prey)]
+    policies = tuple(small_planner(name, cfg, predator == prey, env) if name in ("tsm", "single_step")
+                     else scripted(name, env) for name in (predator, prey))
     state = env.reset(jax.random.PRNGKey(1))[1]
-    ep = jax.jit(lambda k, s: episode(env, *policies, k, s))(jax.random.PRNGKey(2), state)
+    ep = jax.jit(lambda k, s: episode(env, policies, k, s))(jax.random.PRNGKey(2), state)
     assert ep.pos.shape == (21, 2, 2)
     np.testing.assert_allclose(ep.pos[0], state.p_pos)
     for a, p in enumerate(policies):
@@ -175,21 +185,46 @@ def test_mpc_executes_the_first_segment_of_each_plan(predator, prey):
     assert np.isnan(float(d)) or 0 < float(d) < 3
 
 
+@pytest.mark.parametrize("warmup", [False, True])
+def test_the_host_runner_plays_the_compiled_runners_episode(warmup):
+    """The same policies and key give the same episode whether the env is stepped inside
+    the compiled function or from a Python loop around jitted decisions."""
+    from matsm.data import ExplorationPolicy
+    from matsm.envs import make
+    from matsm.planning.mpc import HostParticles, episode, host_episode
+
+    env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
+    cfg = PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=2)
+    explore = ExplorationPolicy(random_coast=True)
+    state = env.reset(jax.random.PRNGKey(1))[1]
+    for policies in ((small_planner("tsm", cfg, True, env), scripted("evader", env)),
+                     (scripted("exploration", env), scripted("exploration", env))):
+        compiled = jax.jit(lambda k, s: episode(env, policies, k, s, warmup, explore))(jax.random.PRNGKey(2), state)
+        host = host_episode(HostParticles(env, state), policies, jax.random.PRNGKey(2), warmup, explore)
+        np.testing.assert_allclose(host.features, compiled.features, atol=1e-5)
+        np.testing.assert_allclose(host.actions, compiled.actions, atol=1e-5)
+        np.testing.assert_allclose(host.past, compiled.past, atol=1e-5)
+        for a in (0, 1):
+            if compiled.predicted[a] is not None:
+                np.testing.assert_allclose(host.predicted[a], compiled.predicted[a], atol=1e-4)
+
+
 def test_warm_up_gives_the_first_plan_a_real_past_and_the_same_start_to_every_policy():
     """With ``warmup`` the first past is H real steps of the data's policy from the start,
     the same for every policy given the same key, and the episode proper starts where they
     end (at rest and zero actions without it)."""
     from matsm.data import ExplorationPolicy
     from matsm.envs import make
-    from matsm.planning.mpc import Planner, episode
+    from matsm.planning.mpc import Explore, episode
 
     env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
     explore = ExplorationPolicy(random_coast=True)
-    planner = Planner(small_planning("tsm"), PlannerConfig(restarts=2, opponent_samples=2, segments=2, iterations=1))
+    planner = small_planner("tsm", PlannerConfig(restarts=2, opponent_samples=2, segments=2, iterations=1), env=env)
+    evader = scripted("evader", env)
     state = env.reset(jax.random.PRNGKey(1))[1]
     key = jax.random.PRNGKey(3)
-    eps = [jax.jit(lambda k, s, p=p: episode(env, p, "evader", k, s, True, explore))(key, state)
-           for p in (planner, "exploration")]
+    eps = [jax.jit(lambda k, s, p=p: episode(env, (p, evader), k, s, True, explore))(key, state)
+           for p in (planner, Explore(explore))]
     np.testing.assert_array_equal(eps[0].past, eps[1].past)
     np.testing.assert_array_equal(eps[0].pos[0], eps[1].pos[0])
     past = eps[0].past  # [H, 2, C]: features (position first) and actions
@@ -201,21 +236,21 @@ def test_warm_up_gives_the_first_plan_a_real_past_and_the_same_start_to_every_po
         pos, vel = env.step_physics(pos, vel, past[t, :, -2:])
     np.testing.assert_allclose(eps[0].pos[0], pos, atol=1e-5)
     np.testing.assert_allclose(eps[0].vel[0], vel, atol=1e-5)
-    cold = jax.jit(lambda k, s: episode(env, planner, "evader", k, s))(key, state)
+    cold = jax.jit(lambda k, s: episode(env, (planner, evader), k, s))(key, state)
     np.testing.assert_array_equal(cold.pos[0], state.p_pos)
     assert float(jnp.abs(cold.past[..., -2:]).max()) == 0.0
 
 
-def both_agents_planning(model):
+def both_agents_planner(model, cfg, env):
     """An untrained joint or conditional model of box bumper (C = 10 channels per agent)."""
     from matsm.models.kinds import ConditionalTSM, JointConfig, JointTSM
     from matsm.models.tsm import TSMConfig
-    from matsm.planning.mpc import planning_for
+    from matsm.planning.mpc import Planner
 
-    cfg = TSMConfig(latent=3, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), delta=True)
-    m = JointTSM(cfg, 10, JointConfig(noise=1)) if model == "joint" else ConditionalTSM(cfg, 10)
+    tc = TSMConfig(latent=3, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), delta=True)
+    m = JointTSM(tc, 10, (), JointConfig(noise=1)) if model == "joint" else ConditionalTSM(tc, 10)
     zeros = jnp.zeros((1, 10, 2, 10))
-    return planning_for(m, m.init(jax.random.PRNGKey(0), zeros, zeros), ())
+    return Planner(m, m.init(jax.random.PRNGKey(0), zeros, zeros), env.cost, cfg)
 
 
 def test_mpc_plans_on_models_of_both_agents_in_box_bumper():
@@ -223,14 +258,13 @@ def test_mpc_plans_on_models_of_both_agents_in_box_bumper():
     executes the first segment of its plan; the conditional model's x path ignores z_y,
     the joint model's does not."""
     from matsm.envs import make
-    from matsm.planning.mpc import Planner, episode
+    from matsm.planning.mpc import episode
 
     env = make("box_bumper", start="above_wall", max_steps=20)
     cfg = PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=2)
-    joint, conditional = both_agents_planning("joint"), both_agents_planning("conditional")
+    joint, conditional = both_agents_planner("joint", cfg, env), both_agents_planner("conditional", cfg, env)
     state = env.reset(jax.random.PRNGKey(1))[1]
-    ep = jax.jit(lambda k, s: episode(env, Planner(joint, cfg), Planner(conditional, cfg), k, s))(
-        jax.random.PRNGKey(2), state)
+    ep = jax.jit(lambda k, s: episode(env, (joint, conditional), k, s))(jax.random.PRNGKey(2), state)
     for a in (0, 1):
         assert ep.predicted[a].shape == (2, 20, 10)
         np.testing.assert_array_equal(ep.actions[:, a], np.clip(np.asarray(ep.predicted[a][:, :10, -2:]), -1, 1)
@@ -242,14 +276,11 @@ def test_mpc_plans_on_models_of_both_agents_in_box_bumper():
 
     past = jax.random.normal(jax.random.PRNGKey(3), (10, 2, 10))
     z_x, z_y, z_y2 = jax.random.normal(jax.random.PRNGKey(4), (3, 2, 3))
-    for view, x_moves in ((conditional, False), (joint, True)):
-        a, b = view.rollout(past, z_x, z_y), view.rollout(past, z_x, z_y2)
+    for planner, x_moves in ((conditional, False), (joint, True)):
+        a, b = planner.rollout(past, z_x, z_y), planner.rollout(past, z_x, z_y2)
         assert a.shape == (20, 2, 10)
         assert bool(jnp.any(a[:, 0] != b[:, 0])) == x_moves
         assert bool(jnp.any(a[:, 1] != b[:, 1]))
-        mine, other = view.pair(past, 1, z_y, z_x)  # y planning: its own latents first
-        np.testing.assert_array_equal(mine, a[:, 1])
-        np.testing.assert_array_equal(other, a[:, 0])
 
 
 def test_the_evader_flees_the_predator_towards_the_safe_zone():
@@ -258,7 +289,8 @@ def test_the_evader_flees_the_predator_towards_the_safe_zone():
 
     env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
     state = env.reset(jax.random.PRNGKey(1))[1]
-    ep = jax.jit(lambda k, s: episode(env, "exploration", "evader", k, s))(jax.random.PRNGKey(2), state)
+    policies = (scripted("exploration", env), scripted("evader", env))
+    ep = jax.jit(lambda k, s: episode(env, policies, k, s))(jax.random.PRNGKey(2), state)
     away = np.asarray(ep.pos[1, 1] - ep.pos[0, 1]) @ np.asarray(state.p_pos[1] - state.p_pos[0])
     assert away > 0, "away from the predator at first"
     zone = np.asarray(env.config.safe_zone.center)
@@ -267,7 +299,7 @@ def test_the_evader_flees_the_predator_towards_the_safe_zone():
 
 def test_table1_metric_counts_only_steps_outside_the_safe_zone():
     from matsm.envs import make
-    from matsm.planning.mpc import distance_outside_safe_zone
+    from matsm.experiments.table1 import distance_outside_safe_zone
 
     env = make("predator_prey_safe_zone")
     pred = jnp.zeros((4, 2))

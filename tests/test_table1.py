@@ -20,7 +20,7 @@ from matsm.planning import PlannerConfig
 def tiny_models():
     data = collect("predator_prey", 2, 20, 0, progress=False)
     zeros = jnp.zeros((1, 10, 8))
-    tsm_model = TSMModel(TSMConfig(latent=2, encoder_channels=(4, 4), decoder_channels=(4, 4, 4)), 8)
+    tsm_model = TSMModel(TSMConfig(latent=2, encoder_channels=(4, 4), decoder_channels=(4, 4, 4)), 8, (0, 1))
     ss_model = SingleStepModel(SingleStepConfig(hidden=(8, 8)), 8, (0, 1))
     return (tsm_model, tsm_model.init(jax.random.PRNGKey(0), zeros, zeros),
             ss_model, ss_model.init(jax.random.PRNGKey(1), zeros, zeros), data)
@@ -46,7 +46,8 @@ def test_fidelity_compares_each_plan_with_the_steps_it_predicted():
     planned = pos[:, :-1, 0].reshape(r, s, h, 2)
     predicted = jnp.concatenate([planned, jnp.zeros((r, s, (k - 1) * h, 2))], 2)  # k segments planned
     channels = jnp.concatenate([predicted, jnp.zeros((r, s, k * h, 6))], -1)
-    exact = Episode(pos=pos, vel=jnp.zeros_like(pos), past=jnp.zeros((r, h, 2, 8)), actions=actions,
+    features = jnp.concatenate([pos, jnp.zeros_like(pos)], -1)
+    exact = Episode(features=features, past=jnp.zeros((r, h, 2, 8)), actions=actions,
                     predicted=(channels, None), against=(channels, None))
     f = table1.fidelity([exact])
     np.testing.assert_allclose([f["first_segment_error"], f["action_magnitude"]], [0.0, 1.0], atol=1e-6)

@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 
 from matsm.models import train as train_module
-from matsm.models.train import DataConfig, RunConfig, TrainConfig, TrainError, load_config, train
+from matsm.models.train import train
 from matsm.models.tsm import TSMConfig
+from matsm.runs import DataConfig, Run, RunConfig, TrainConfig, TrainError, load_config
 
 TINY_TSM = TSMConfig(latent=4, encoder_channels=(16, 16), decoder_channels=(16, 16, 16))
 
@@ -70,7 +71,7 @@ def test_killed_process_resumes_to_the_same_parameters(tmp_path):
     assert done and max(done) < 6, "killed mid-run"
     assert subprocess.run(cmd + ["--resume"], capture_output=True).returncode == 0
     _, straight = train(tiny(tmp_path / "straight", epochs=6), progress=False)
-    _, resumed, _ = train_module.Run.open(tmp_path / "killed").model_and_params()
+    _, resumed, _ = Run.open(tmp_path / "killed").model_and_params()
     for x, y in zip(leaves(straight), leaves(resumed)):
         np.testing.assert_array_equal(x, y)
 
@@ -105,7 +106,7 @@ def test_a_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp
     monkeypatch.setattr(train_module, "make_epoch", failing)
     with pytest.raises(TrainError, match=r"epoch 3: train/kl not finite.*last good checkpoint is epoch 2"):
         train(tiny(tmp_path / "run"), progress=False)
-    run = train_module.Run.open(tmp_path / "run")
+    run = Run.open(tmp_path / "run")
     assert run.latest_epoch() == 2
 
 

@@ -11,11 +11,18 @@ from pathlib import Path
 from matsm.config import ConfigError
 from matsm.data.dataset import DatasetError
 from matsm.envs import ENVS
-from matsm.models.train import TrainError
+from matsm.runs import TrainError
 
 
 class UserError(Exception):
     """A mistake in the command line: printed as one line, exit status 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, with its errors as one line (``matsm COMMAND: error: ...``) and no usage block."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def positive(text: str) -> int:
@@ -54,6 +61,8 @@ def writable(path: Path) -> Path:
 def cmd_collect(args) -> None:
     from matsm.data import collect, save
 
+    if Path(args.out).is_dir():
+        raise UserError(f"{args.out} is a folder; give a file name such as {Path(args.out) / 'data.npz'}")
     writable(Path(args.out))
     started = time.perf_counter()
     data = collect(args.env, args.episodes, args.steps, args.seed, progress=not args.quiet)
@@ -72,12 +81,17 @@ def cmd_plot(args) -> None:
         title = f"{args.target}: {args.episodes} exploration episodes, seed {args.seed}"
     elif Path(args.target).exists():
         data = load(args.target)
-        title = f"{Path(args.target).name}: {data.meta['env']}, {data.episodes} episodes, seed {data.meta['seed']}"
+        title = f"{Path(args.target).name}: {data.meta['env']}, {data.episodes} episodes, {describe(data.source)}"
     else:
         raise UserError(f"{args.target!r} is neither an environment ({', '.join(ENVS)}) nor a dataset file")
     env = make_from_dict(data.meta["env"], data.meta["env_config"])
     out = args.out or (Path(args.target).with_suffix(".png") if args.target not in ENVS else Path(f"{args.target}.png"))
     print(f"wrote {plot_data(env, data.obs, title, out, shown=args.show)}")
+
+
+def describe(source: dict) -> str:
+    """A dataset's source in words: its kind and the rest of its fields."""
+    return f"{source['kind']} " + ", ".join(f"{k} {v}" for k, v in source.items() if k != "kind")
 
 
 def cmd_info(args) -> None:
@@ -86,7 +100,7 @@ def cmd_info(args) -> None:
     data = load(args.dataset)
     m = data.meta
     print(f"{args.dataset}: {m['env']}, {data.episodes} episodes x {data.steps} steps, agents {', '.join(data.agents)}")
-    print(f"  policy {m['policy']}, seed {m['seed']}, matsm {m['matsm_version']}, schema {m['schema_version']}")
+    print(f"  {describe(data.source)}, matsm {m['matsm_version']}, schema {m['schema_version']}")
     for i, agent in enumerate(data.agents):
         print(f"  {agent}: mean reward per step {data.rewards[..., i].mean():+.4f}")
 
@@ -97,9 +111,10 @@ def cmd_demo(args) -> None:
     from matsm.experiments import box_bumper, disentanglement, prediction, table1
     from matsm.experiments.runs import pair
     from matsm.models.kinds import JointConfig
-    from matsm.models.train import DataConfig, Run, RunConfig, TrainConfig, train
+    from matsm.models.train import train
     from matsm.models.tsm import TSMConfig
     from matsm.plot import plot_data
+    from matsm.runs import DataConfig, Run, RunConfig, TrainConfig
 
     out = writable(Path(args.out))
     prey = {"prey": tuple(args.prey.split(","))}
@@ -152,7 +167,8 @@ def cmd_demo(args) -> None:
 
 
 def cmd_train(args) -> None:
-    from matsm.models.train import load_config, train
+    from matsm.models.train import train
+    from matsm.runs import load_config
 
     overrides = {"out": args.out} if args.out else {}
     cfg = load_config(args.config, **overrides)
@@ -209,7 +225,7 @@ CONFIGS = {"table1": "configs/table1.toml", "box-bumper": "configs/box_bumper.to
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="matsm", description="Multi-agent model-based RL with Temporal Segment Models.")
+    p = Parser(prog="matsm", description="Multi-agent model-based RL with Temporal Segment Models.")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     c = sub.add_parser("collect", help="collect an exploration dataset",

@@ -71,10 +71,10 @@ def collect(env_name: str, episodes: int, steps: int, seed: int, policy: Explora
         "matsm_version": matsm.__version__,
         "env": env_name,
         "env_config": to_dict(env.config),
-        "agents": env.agents,
-        "policy": {"name": "exploration", **to_dict(policy)},
-        "seed": seed,
+        "spec": to_dict(env.spec),
+        "source": {"kind": "exploration", "policy": {"name": "exploration", **to_dict(policy)}, "seed": seed},
         "episodes": episodes,
         "steps": steps,
     }
-    return Dataset(obs=obs, actions=actions, rewards=rewards, dones=dones, meta=meta).validate()
+    lengths = np.full(episodes, steps, np.int32)
+    return Dataset(obs=obs, actions=actions, rewards=rewards, dones=dones, lengths=lengths, meta=meta).validate()

@@ -108,5 +108,7 @@ def policy_of(meta: dict) -> ExplorationPolicy:
     """The exploration policy that collected a dataset, from its metadata."""
     from matsm.config import from_dict
 
-    fields = {k: v for k, v in meta["policy"].items() if k != "name"}
+    if meta["source"]["kind"] != "exploration":
+        raise ValueError(f"this dataset comes from {meta['source']['kind']}, not from an exploration policy")
+    fields = {k: v for k, v in meta["source"]["policy"].items() if k != "name"}
     return from_dict(ExplorationPolicy, fields, where="dataset policy")

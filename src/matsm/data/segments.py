@@ -3,13 +3,15 @@
 A window starting at step t of an episode covers steps t .. t + 2H - 1: the past segment
 (X-, U-) is its first H steps and the future (X+, U+) the next H. A step is the
 environment's model features of obs_t followed by the action taken there, u_t. As in the
-paper's appendix, position features (``env.offset_features``) are offset by their value
+paper's appendix, position features (the spec's ``offset_features``) are offset by their value
 at the window's first step, so one model serves every place in the arena (and, in
 predator-prey, both agents); the vector to the wall is left as it is.
 
 Windows are per agent (``joint=False``: one window per episode, start and agent) or joint
-(``joint=True``: both agents' steps side by side, for the two-agent models). Batches are
-gathered by index arithmetic inside jit: no Python loop per sample.
+(``joint=True``: both agents' steps side by side, for the two-agent models). A window lies
+inside its episode: it starts at 0 .. length - 2H (``Dataset.lengths``). Batches are
+gathered by index arithmetic inside jit: no Python loop per sample. Only the dataset's
+spec is read; the env is not built.
 """
 
 from __future__ import annotations
@@ -21,34 +23,37 @@ import jax.numpy as jnp
 import numpy as np
 
 from matsm.data.dataset import Dataset
-from matsm.envs import make_from_dict
 
 
 class Segments:
     def __init__(self, data: Dataset, horizon: int, joint: bool = False, episodes=None):
         """episodes: indices of the episodes to draw windows from (default: all)."""
-        if horizon < 1 or 2 * horizon > data.steps:
+        if horizon < 1 or 2 * horizon > data.lengths.max():
             raise ValueError(f"segments of {horizon} steps need episodes of at least {2 * horizon} steps; "
-                             f"this dataset has {data.steps}")
-        env = make_from_dict(data.meta["env"], data.meta["env_config"])
+                             f"this dataset's longest has {data.lengths.max()}")
+        spec = data.spec
         self.horizon, self.joint = horizon, joint
-        self.offset = tuple(env.offset_features)
-        self.features = env.model_features
-        # steps: [E, T, A, features + 2]
+        self.offset = spec.offset_features
+        self.features = spec.model_features
+        self.action_dim = spec.action_dim
+        # steps: [E, T, A, features + action_dim]
         self.steps = jnp.asarray(np.concatenate([data.obs[:, :-1, :, :self.features], data.actions], -1))
         e = np.arange(data.episodes) if episodes is None else np.asarray(episodes)
         in_range = e.size == 0 or (e.min() >= 0 and e.max() < data.episodes)
         if e.ndim != 1 or not np.issubdtype(e.dtype, np.integer) or not in_range:
             raise ValueError(f"episodes must be indices in [0, {data.episodes}), got {episodes!r}")
-        s = np.arange(data.steps - 2 * horizon + 1)
-        a = np.zeros(1, int) if joint else np.arange(len(data.agents))
-        grid = np.stack(np.meshgrid(e, s, a, indexing="ij"), -1).reshape(-1, 3)
-        self.windows = jnp.asarray(grid, jnp.int32)  # [N, 3]: episode, start, agent
+        a = np.zeros(1, int) if joint else np.arange(spec.num_agents)
+        starts = np.maximum(data.lengths[e] - 2 * horizon + 1, 0)  # windows per episode and agent
+        ep = np.repeat(e, starts * len(a))
+        first = np.repeat(np.cumsum(starts) - starts, starts)  # where each episode's starts begin
+        s = np.repeat(np.arange(starts.sum()) - first, len(a))
+        grid = np.stack([ep, s, np.tile(a, starts.sum())], -1)  # episode-major, then start, then agent
+        self.windows = jnp.asarray(grid, jnp.int32).reshape(-1, 3)  # [N, 3]: episode, start, agent
 
     @property
     def channels(self) -> int:
-        """Features per step (per agent): model features then the 2 action components."""
-        return self.features + 2
+        """Features per step (per agent): model features then the action components."""
+        return self.features + self.action_dim
 
     def __len__(self) -> int:
         return self.windows.shape[0]

@@ -43,9 +43,10 @@ class BoxBumper(ParticleEnv):
     def goal_distance(self, x_pos):
         return jnp.linalg.norm(x_pos - jnp.asarray(self.config.goal), axis=-1)
 
-    def cost(self, x_pos, y_pos):
-        """Agent x's cost per step, its distance to the goal (y's is the negation): what planners optimise."""
-        return self.goal_distance(x_pos)
+    def cost(self, x, y):
+        """Agent x's cost per step from both agents' model features [..., F], its distance to
+        the goal (y's is the negation): what planners optimise."""
+        return self.goal_distance(x[..., :2])
 
     def reached(self, x_pos):
         return self.goal_distance(x_pos) < self.config.goal_radius

@@ -39,6 +39,11 @@ class PredatorPreyConfig:
     same_side: tuple[tuple[float, float], tuple[float, float]] = ((-0.7, 0.6), (-0.4, -0.6))
     different_sides: tuple[tuple[float, float], tuple[float, float]] = ((-0.6, 0.0), (0.6, 0.0))
 
+    def __post_init__(self):
+        check_arena(self.arena, self.max_steps)
+        if self.start_jitter < 0:
+            raise ValueError(f"start_jitter must be >= 0, got {self.start_jitter}")
+
 
 SAFE_ZONE = Rect(center=(0.75, -0.75), half=(0.25, 0.25))  # the bottom-right corner
 
@@ -62,3 +67,13 @@ class BoxBumperConfig:
     goal_radius: float = 0.15
     max_steps: int = 50
     start: Literal["random", "above_wall"] = "random"
+
+    def __post_init__(self):
+        check_arena(self.arena, self.max_steps)
+        if self.goal_radius <= 0:
+            raise ValueError(f"goal_radius must be positive, got {self.goal_radius}")
+
+
+def check_arena(arena: float, max_steps: int) -> None:
+    if not (arena > 0 and max_steps >= 1):
+        raise ValueError(f"the arena's half size must be positive and max_steps >= 1, got {arena} and {max_steps}")

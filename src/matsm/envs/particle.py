@@ -12,6 +12,7 @@ from flax import struct
 from matsm.envs import physics
 from matsm.envs.base import Box, MultiAgentEnv
 from matsm.envs.physics import Circle, Physics, Rect, Scene
+from matsm.envs.spec import EnvSpec
 
 
 @struct.dataclass
@@ -62,6 +63,13 @@ class ParticleEnv(MultiAgentEnv):
         self.scene = Scene(circles=circles, rects=obstacles, arena=arena)
         self.observation_spaces = {a: Box(-jnp.inf, jnp.inf, (self.obs_dim,)) for a in self.agents}
         self.action_spaces = {a: Box(-1.0, 1.0, (2,)) for a in self.agents}
+
+    @property
+    def spec(self) -> EnvSpec:
+        dt = self.physics.dt
+        return EnvSpec(agents=tuple(self.agents), obs_dim=self.obs_dim, action_dim=2,
+                       model_features=self.model_features, offset_features=tuple(self.offset_features),
+                       position=(0, 1), max_step=tuple(float(c.max_speed * dt) for c in self.scene.circles))
 
     # -- the interface -------------------------------------------------------------
     @partial(jax.jit, static_argnums=(0,))

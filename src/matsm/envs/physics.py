@@ -59,6 +59,8 @@ class Physics:
     def __post_init__(self):
         if self.integration not in ("velocity_first", "position_first"):
             raise ValueError(f"unknown integration order {self.integration!r}")
+        if not (self.dt > 0 and 0 <= self.damping <= 1 and self.contact_force >= 0 and self.contact_margin > 0):
+            raise ValueError("physics needs dt > 0, damping in [0, 1], contact_force >= 0 and contact_margin > 0")
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,10 @@ class Rect:
 
     center: tuple[float, float]
     half: tuple[float, float]
+
+    def __post_init__(self):
+        if not all(h > 0 for h in self.half):
+            raise ValueError(f"a box's half extents must be positive, got {self.half}")
 
 
 @dataclass(frozen=True)
@@ -79,6 +85,10 @@ class Circle:
     max_speed: float = math.inf
     movable: bool = True
     collide: bool = True
+
+    def __post_init__(self):
+        if not (self.size > 0 and self.mass > 0 and self.accel >= 0 and self.max_speed > 0):
+            raise ValueError(f"a circle needs size, mass and max_speed > 0 and accel >= 0, got {self}")
 
 
 @dataclass(frozen=True)

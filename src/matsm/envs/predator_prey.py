@@ -10,6 +10,8 @@ the prey is inside the safe zone.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import jax
 import jax.numpy as jnp
 
@@ -60,10 +62,33 @@ class PredatorPrey(ParticleEnv):
         dist = jnp.linalg.norm(predator_pos - prey_pos, axis=-1)
         return jnp.where(self.prey_safe(prey_pos), 0.0, dist)
 
-    def cost(self, predator_pos, prey_pos):
-        """Agent 0's cost per step (the prey's is its negation): what planners optimise."""
-        return self.predator_cost(predator_pos, prey_pos)
+    def cost(self, predator, prey):
+        """Agent 0's cost per step from both agents' model features [..., F] (the prey's is
+        its negation): what planners optimise."""
+        return self.predator_cost(predator[..., :2], prey[..., :2])
 
     def rewards(self, state):
         cost = self.predator_cost(state.p_pos[0], state.p_pos[1])
         return {"predator": -cost, "prey": cost}
+
+
+@dataclass(frozen=True)
+class Evader:
+    """The prey's scripted policy (``matsm.planning.mpc``'s interface, every step): away
+    from the predator, plus towards the safe zone's centre if there is one."""
+
+    env: PredatorPrey
+    steps = 1
+
+    def init(self, key):
+        return None
+
+    def act(self, key, state, agent: int, past, now):
+        pos = now[:, :2]
+
+        def unit(v):
+            return v / jnp.maximum(jnp.linalg.norm(v), 1e-6)
+        d = unit(pos[1] - pos[0])
+        if self.env.config.safe_zone is not None:
+            d = d + unit(jnp.asarray(self.env.config.safe_zone.center) - pos[1])
+        return unit(d)[None], state, None

@@ -50,7 +50,7 @@ from matsm.envs import BoxBumper, make_from_dict
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.io import atomic_path
 from matsm.planning import PlannerConfig
-from matsm.planning.mpc import Planner, agent_cost, episode, planning_for
+from matsm.planning.mpc import Explore, Planner, episode, zero_sum
 from matsm.progress import progress_bar
 
 MODELS = ("conditional", "disentangled")
@@ -92,7 +92,7 @@ def load(path: str | Path, **overrides) -> BoxBumperExperiment:
 def experiment_env(data_meta: dict, steps: int) -> BoxBumper:
     """The training data's box bumper with both agents starting above the wall."""
     if data_meta["env"] != "box_bumper":
-        from matsm.models.train import TrainError
+        from matsm.runs import TrainError
         raise TrainError(f"the box-bumper experiment needs models of box_bumper, not {data_meta['env']}")
     env = make_from_dict("box_bumper", data_meta["env_config"])
     return BoxBumper(dataclasses.replace(env.config, start="above_wall", max_steps=steps))
@@ -109,15 +109,14 @@ def mcnemar_greater(optimistic: int, pessimistic: int) -> float:
 def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
     """models: {"conditional": (model, params, data), "disentangled": (...)}."""
     for name, (model, _, _) in models.items():
-        kind = type(model).__name__
-        if (name == "conditional") != (kind == "ConditionalTSM") or (name == "disentangled" and kind != "JointTSM"):
-            from matsm.models.train import TrainError
-            raise TrainError(f"{name}: expected a {'conditional' if name == 'conditional' else 'joint'} model, "
-                             f"got {kind}")
+        expected = "conditional" if name == "conditional" else "joint"
+        if model.name != expected:
+            from matsm.runs import TrainError
+            raise TrainError(f"{name}: expected a {expected} model, got {model.name}")
     data = models["conditional"][2]
     env = experiment_env(data.meta, cfg.steps)
-    views = {name: planning_for(m, p, tuple(env.offset_features)) for name, (m, p, _) in models.items()}
-    blocker = Planner(views[cfg.blocker], cfg.planner)
+    planners = {name: Planner(m, p, env.cost, cfg.planner) for name, (m, p, _) in models.items()}
+    blocker = planners[cfg.blocker]
     explore = policy_of(data.meta)
     in_data = depth_limit(env, jnp.asarray(data.obs[..., :2]))
     k_start, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
@@ -126,17 +125,17 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
     results, figure = {}, {}
     with progress_bar("box bumper", total=len(MODELS), unit="models", enabled=progress) as bar:
         for name in MODELS:
-            x = Planner(views[name], cfg.planner)
-            ep = jax.jit(jax.vmap(lambda k, s: episode(env, x, blocker, k, s, cfg.warmup, explore)))(keys, states)
-            control = jax.jit(jax.vmap(lambda k, s: episode(env, x, "exploration", k, s, cfg.warmup, explore)))(
-                keys, states)
+            x = planners[name]
+            ep = jax.jit(jax.vmap(lambda k, s: episode(env, (x, blocker), k, s, cfg.warmup, explore)))(keys, states)
+            control = jax.jit(jax.vmap(lambda k, s: episode(env, (x, Explore(explore)), k, s, cfg.warmup,
+                                                            explore)))(keys, states)
             plans, against = ep.predicted[0], ep.against[0]  # [R, decisions, k H, C]
             predicted = np.asarray(jnp.any(env.reached(plans[:, 0, :, :2]), -1))
             every = np.asarray(jnp.any(env.reached(plans[..., :2]), -1))  # [R, decisions]
             executed = np.asarray(jnp.any(env.reached(ep.pos[:, 1:, 0]), -1))
             optimistic, pessimistic = int(np.sum(predicted & ~executed)), int(np.sum(~predicted & executed))
             deepest = jnp.maximum(jnp.maximum(depth_limit(env, ep.pos), depth_limit(env, control.pos)), in_data)
-            g = episode_plan_gauges(env, agent_cost(env, 0), 0, deepest, ep)  # [R, decisions] each
+            g = episode_plan_gauges(env, zero_sum(env.cost, 0), 0, deepest, ep)  # [R, decisions] each
             results[name] = {
                 "predicted": float(predicted.mean()), "executed": float(executed.mean()),
                 "executed_vs_exploration": float(jnp.mean(jnp.any(env.reached(control.pos[:, 1:, 0]), -1))),
@@ -155,7 +154,7 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
                             "executed": np.asarray(ep.pos[s]).tolist()}
             bar.advance(1, model=name, predicted=results[name]["predicted"], executed=results[name]["executed"])
     return {"config": dataclasses.asdict(cfg), "env_config": to_dict(env.config), "models": results, "figure5": figure,
-            "horizon": int(views["conditional"].horizon), "claim": claim(results)}
+            "horizon": int(planners["conditional"].steps), "claim": claim(results)}
 
 
 def claim(results: dict) -> dict:

@@ -27,40 +27,22 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from matsm.config import to_dict
 from matsm.data import Segments
-from matsm.envs import make_from_dict
 from matsm.experiments.prediction import held_out
 from matsm.io import atomic_path
 from matsm.models.disentangle import cross_ratios, jacobian_norms
-from matsm.models.kinds import ConditionalTSM, JointTSM
-from matsm.models.train import Run, TrainError, evaluate
-from matsm.models.tsm import TSM
-from matsm.planning.mpc import planning_for
+from matsm.models.train import evaluate
+from matsm.runs import Run, TrainError
 
 SPREADS = ("actions_x", "actions_y", "positions_x", "positions_y")
 
 
 def decoded_actions(model, params, past):
-    """f(z [B, 2l]) -> (U, W) [B, H, 2] each, from past [B, H, 2, C], and Z_x's and Z_y's blocks.
-    The joint model's noise part Z_n is held at its prior mean."""
+    """f(z [B, 2l]) -> (U, W) [B, H, 2] each, from past [B, H, 2, C], and Z_x's and Z_y's blocks."""
+    if not model.both_agents:
+        raise TypeError(f"a {model.name} model models one agent: no (U, W) to decode")
     lat = model.cfg.latent
-    if isinstance(model, JointTSM):
-        def f(z):
-            z = jnp.concatenate([z, jnp.zeros((z.shape[0], model.joint.noise))], -1)
-            out = model.decode(params, past, z)
-            return out[:, :, 0, -2:], out[:, :, 1, -2:]
-    elif isinstance(model, ConditionalTSM):
-        module = model.module
-
-        def f(z):
-            x = module.apply(params["x"], past[:, :, 0], z[:, :lat], method=TSM.decode)
-            context = jnp.concatenate([past[:, :, 0], x], 1)
-            y = module.apply(params["y"], past[:, :, 1], z[:, lat:], context, method=TSM.decode)
-            return x[..., -2:], y[..., -2:]
-    else:
-        raise TypeError(f"{type(model).__name__} models one agent: no (U, W) to decode")
-    return f, (slice(0, lat), slice(lat, 2 * lat))
+    return (lambda z: model.actions(params, past, z)), (slice(0, lat), slice(lat, 2 * lat))
 
 
 def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: int = 32, segments: int = 3,
@@ -71,7 +53,6 @@ def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: 
     h, lat = model.horizon, model.cfg.latent
     steps = max(2 * h, (segments + 1) * h)
     test = held_out(data.meta, episodes, steps, seed)
-    env = make_from_dict(data.meta["env"], data.meta["env_config"])
     seg = Segments(test, h, joint=True)
     rows = jnp.asarray(seg.order(seed)[:windows])
     past, future = seg.batch(rows)
@@ -83,7 +64,6 @@ def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: 
     terms = evaluate(model, params, seg.steps, seg.windows[rows], h, seg.offset, True, key)
     recon = float(sum(v for k, v in terms.items() if k.startswith("recon")))
 
-    view = planning_for(model, params, tuple(env.offset_features))
     steps_np = np.asarray(seg.steps)  # [E, T, 2, C], positions absolute
     pasts = jnp.asarray(steps_np[:, :h])
     frozen = jax.random.normal(k_frozen, (episodes, segments, lat))
@@ -92,8 +72,8 @@ def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: 
     @jax.jit
     def decode(x_frozen):  # traced, so both freezes share one compilation
         def one(past, fixed, drawn):  # [H, 2, C], [k, l], [S, k, l] -> [S, k H, 2, C]
-            return jax.vmap(lambda d: view.rollout(past, jnp.where(x_frozen, fixed, d),
-                                                   jnp.where(x_frozen, d, fixed)))(drawn)
+            return jax.vmap(lambda d: model.rollout(params, past, jnp.where(x_frozen, fixed, d),
+                                                    jnp.where(x_frozen, d, fixed)))(drawn)
         return jax.vmap(one)(pasts, frozen, free)
 
     freeze, figure = {}, {}
@@ -109,7 +89,7 @@ def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: 
     cfg = opened.cfg
     return {"run": str(run), "model": cfg.model,
             "disentangle": cfg.joint.disentangle if cfg.model == "joint" else "conditioning",
-            "env": data.meta["env"], "env_config": to_dict(env.config), "horizon": h,
+            "env": data.meta["env"], "env_config": data.meta["env_config"], "horizon": h,
             "heldout_recon": recon, "cross_U": float(ratios["U"]), "cross_W": float(ratios["W"]),
             "norms": {k: float(jnp.mean(v)) for k, v in norms.items()}, "freeze": freeze, "figure": figure}
 

@@ -34,7 +34,8 @@ from matsm.experiments.runs import pair
 from matsm.io import atomic_path
 from matsm.models import tsm
 from matsm.models.kinds import SingleStepModel, TSMModel
-from matsm.models.train import TrainError, evaluate
+from matsm.models.train import evaluate
+from matsm.runs import Run, TrainError
 
 STEPS = 50
 TABLE_STEPS = (1, 5, 10, 20, 30, 40, 50)
@@ -61,14 +62,13 @@ def tsm_predictions(model: TSMModel, params, seqs, offset, samples: int, key):
         return mean  # [k, l]
 
     def roll(seq, z):
-        return tsm.rollout(module, params, seq[:h], z, offset)[:STEPS, :2]
+        return model.rollout(params, seq[:h], z)[:STEPS, :2]
 
     def best_of_prior(seq, key):
         def segment(past, xs):
             z, truth = xs  # [N, l], [H, C]
-            frame = tsm.offset_frame(past[0], offset)
-            preds = module.apply(params, jnp.broadcast_to(past - frame, (samples, *past.shape)), z,
-                                 method=tsm.TSM.decode) + frame
+            preds = tsm.in_frame(lambda p: module.apply(params, jnp.broadcast_to(p, (samples, *p.shape)), z,
+                                                        method=tsm.TSM.decode), past, offset)
             best = preds[jnp.argmin(jnp.linalg.norm(preds[..., :2] - truth[:, :2], axis=-1).mean(-1))]
             return best, best
 
@@ -94,8 +94,7 @@ def decoding_gauges(model: TSMModel, params, test, env, samples: int, key) -> di
     module = model.module
 
     def decode(past, z):  # past [H, C] in the env's frame, z [l] -> [H, C]
-        frame = tsm.offset_frame(past[0], offset)
-        return module.apply(params, (past - frame)[None], z[None], method=tsm.TSM.decode)[0] + frame
+        return tsm.in_frame(lambda p: module.apply(params, p[None], z[None], method=tsm.TSM.decode)[0], past, offset)
 
     def window(e, t0, agent, z):
         def at(x, t, n):  # x[e, t:t + n]
@@ -131,9 +130,11 @@ def single_step_predictions(model: SingleStepModel, params, seqs, h: int):
 def prediction_error(tsm_run: str, single_step_run: str, episodes: int = 200, samples: int = 32,
                      seed: int = 12345) -> dict:
     """Per-step position errors of both models on held-out episodes, and held-out ELBO terms."""
+    trained_on = {Run.open(r).cfg.data.seed for r in (tsm_run, single_step_run)}
+    if seed in trained_on:
+        raise TrainError(f"seed {seed} is a training data seed of these runs ({sorted(trained_on)}); "
+                         f"held-out episodes need another")
     tsm_model, tsm_params, ss_model, ss_params, data = pair(tsm_run, single_step_run)
-    if seed == data.meta["seed"]:
-        raise TrainError(f"seed {seed} is a training data seed; held-out episodes need another")
     h = tsm_model.horizon
     k = math.ceil(STEPS / h)
     test = held_out(data.meta, episodes, (k + 1) * h, seed)

@@ -1,20 +1,19 @@
-"""The trained models an experiment compares: a TSM and the single-step baseline on the same data."""
+"""The trained models an experiment compares, each trained first unless its run is finished."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from matsm.models.kinds import SingleStepModel, TSMModel
-from matsm.models.train import Run, TrainError, load_config, train
+from matsm.models.train import train
+from matsm.runs import Run, TrainError, load_config
 
 
 def pair(tsm_run: str | Path, single_step_run: str | Path):
     """(tsm model, params, single-step model, params, the TSM's data) from two finished run folders."""
     tsm_model, tsm_params, data = Run.open(tsm_run).model_and_params()
     ss_model, ss_params, ss_data = Run.open(single_step_run).model_and_params()
-    if not isinstance(tsm_model, TSMModel) or not isinstance(ss_model, SingleStepModel):
-        raise TrainError(f"expected a tsm run and a single_step run, got {type(tsm_model).__name__} "
-                         f"and {type(ss_model).__name__}")
+    if (tsm_model.name, ss_model.name) != ("tsm", "single_step"):
+        raise TrainError(f"expected a tsm run and a single_step run, got {tsm_model.name} and {ss_model.name}")
     if data.meta["env"] != ss_data.meta["env"] or data.meta["env_config"] != ss_data.meta["env_config"]:
         raise TrainError("the two runs were trained on different environments")
     return tsm_model, tsm_params, ss_model, ss_params, data
@@ -24,8 +23,8 @@ def trained(config: str | Path, progress: bool = True) -> str:
     """The run folder of a run config, trained (or its training resumed) unless it is finished."""
     cfg = load_config(config)
     run = Run(cfg)
-    if not ((run.out / "config.json").exists() and run.latest_epoch() == cfg.train.epochs):
-        train(cfg, resume=(run.out / "config.json").exists(), progress=progress)
+    if not (run.config_path.exists() and run.latest_epoch() == cfg.train.epochs):
+        train(cfg, resume=run.config_path.exists(), progress=progress)
     return cfg.out
 
 

@@ -55,17 +55,11 @@ import numpy as np
 from matsm.data.exploration import policy_of
 from matsm.envs import PredatorPrey, make_from_dict
 from matsm.envs.config import SAFE_ZONE
+from matsm.envs.predator_prey import Evader
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.io import atomic_path
 from matsm.planning import PlannerConfig, plan
-from matsm.planning.mpc import (
-    Planner,
-    SingleStepPlanning,
-    TSMPlanning,
-    agent_cost,
-    distance_outside_safe_zone,
-    episode,
-)
+from matsm.planning.mpc import Explore, Planner, episode, zero_sum
 from matsm.progress import progress_bar
 
 ROWS = ("same_side", "different_sides")
@@ -111,10 +105,19 @@ def load(path: str | Path, **overrides) -> Table1Config:
 def table_env(data_meta: dict, start: str, steps: int) -> PredatorPrey:
     """The training data's predator-prey physics with the safe zone, a named start and episodes of ``steps``."""
     if data_meta["env"] not in ("predator_prey", "predator_prey_safe_zone"):
-        from matsm.models.train import TrainError
+        from matsm.runs import TrainError
         raise TrainError(f"Table 1 needs models of predator-prey, these were trained on {data_meta['env']}")
     env = make_from_dict(data_meta["env"], data_meta["env_config"])
     return PredatorPrey(dataclasses.replace(env.config, safe_zone=SAFE_ZONE, start=start, max_steps=steps))
+
+
+def distance_outside_safe_zone(env: PredatorPrey, pos) -> jax.Array:
+    """Table 1's metric: the predator's mean distance to the prey over the steps 1..T at
+    which the prey is outside the safe zone (NaN if it never is). pos: [T + 1, 2, 2]."""
+    pos = pos[1:]
+    outside = ~env.prey_safe(pos[:, 1])
+    dist = jnp.linalg.norm(pos[:, 0] - pos[:, 1], axis=-1)
+    return jnp.sum(jnp.where(outside, dist, 0.0)) / jnp.where(jnp.any(outside), jnp.sum(outside), jnp.nan)
 
 
 def welch(a: np.ndarray, b: np.ndarray) -> float:
@@ -135,20 +138,19 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
     their data), as ``matsm.experiments.runs.pair`` returns them."""
     tsm_model, tsm_params, ss_model, ss_params, data = models
     env = table_env(data.meta, "random", cfg.steps)  # the episodes' physics and reward; each row draws its own starts
-    planners = {"ours": Planner(TSMPlanning(tsm_model, tsm_params, tuple(env.offset_features)), cfg.planner,
-                                cfg.warm_start),
-                "single_step": Planner(SingleStepPlanning(ss_model, ss_params, tsm_model.horizon), cfg.planner,
+    planners = {"ours": Planner(tsm_model, tsm_params, env.cost, cfg.planner, warm_start=cfg.warm_start),
+                "single_step": Planner(ss_model, ss_params, env.cost, cfg.planner, tsm_model.horizon,
                                        cfg.warm_start)}
-    predators = {"ours": planners["ours"], "single_step": planners["single_step"], "random": "exploration"}
     explore = policy_of(data.meta)
+    predators = {"ours": planners["ours"], "single_step": planners["single_step"], "random": Explore(explore)}
+    preys = {"evader": Evader(env), "exploration": Explore(explore), "planner": planners["ours"]}  # its own MPC
     base = jax.random.PRNGKey(cfg.seed)
     deepest = depth_limit(env, jnp.asarray(data.obs[..., :2]))  # grown by every executed step below
     cells, plans = {}, {"ours": [], "single_step": []}
     with progress_bar("Table 1", total=len(cfg.prey) * len(ROWS) * len(COLUMNS), unit="cells",
                       enabled=progress) as bar:
         for prey in cfg.prey:
-            prey_policy = planners["ours"] if prey == "planner" else prey  # a planner prey: its own MPC on ours
-            compiled = {c: rollouts(env, predators[c], prey_policy, cfg.warmup, explore) for c in COLUMNS}
+            compiled = {c: rollouts(env, (predators[c], preys[prey]), cfg.warmup, explore) for c in COLUMNS}
             cells[prey] = {}
             for r, row in enumerate(ROWS):
                 k_start, k_run = jax.random.split(jax.random.fold_in(base, r))
@@ -172,9 +174,9 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
             "figure3": figure, "claim": claim(cells[cfg.prey[0]])}
 
 
-def rollouts(env, predator, prey, warmup: bool, explore):
+def rollouts(env, policies: tuple, warmup: bool, explore):
     """(keys [R], start states [R]) -> R ``Episode``s: one compiled function."""
-    return jax.jit(jax.vmap(lambda k, s: episode(env, predator, prey, k, s, warmup, explore)))
+    return jax.jit(jax.vmap(lambda k, s: episode(env, policies, k, s, warmup, explore)))
 
 
 def claim(cells: dict) -> dict:
@@ -197,21 +199,21 @@ def figure3(cfg: Table1Config, env: PredatorPrey, planners: dict, plans: dict, d
     chase = {}
     for name, eps in plans.items():
         ep = eps[row]  # the headline prey comes first
-        measured = [episode_plan_gauges(env, agent_cost(env, 0), 0, deepest, e) for e in eps]
+        measured = [episode_plan_gauges(env, zero_sum(env.cost, 0), 0, deepest, e) for e in eps]
         gauges = summarize({k: np.concatenate([np.ravel(m[k]) for m in measured]) for k in measured[0]})
         chase[name] = {"predicted": np.asarray(ep.predicted[0][0, 0, :, :2]).tolist(),
                        "predicted_prey": np.asarray(ep.against[0][0, 0, :, :2]).tolist(),
                        "executed": np.asarray(ep.pos[0]).tolist(),
                        "plans": int(sum(np.size(m["through_wall"]) for m in measured)),
                        "gauges": gauges, **fidelity(eps)}
-    ours = planners["ours"].planning
+    ours = planners["ours"]
     start = plans["ours"][row].pos[0, 0]
     past = plans["ours"][row].past[0]
     cases = {}
     for case in ("worst", "best"):
         pc = dataclasses.replace(cfg.planner, aggregate=case)
         p = jax.jit(lambda k: plan(pc, lambda z: ours.rollout(past[:, 0], z), lambda z: ours.rollout(past[:, 1], z),
-                                   agent_cost(env, 0), ours.shape(pc.segments), k))(jax.random.PRNGKey(cfg.seed))
+                                   zero_sum(env.cost, 0), ours.shape(), k))(jax.random.PRNGKey(cfg.seed))
         cases[case] = {"predator": np.asarray(p.x[:, :2]).tolist(), "prey": np.asarray(p.y[:, :2]).tolist(),
                        "cost": float(p.losses[p.i, p.j])}
     return {"chase": chase, "safe_zone": cases, "start": np.asarray(start).tolist(),

@@ -1,22 +1,29 @@
-"""The trainable models, each as: which windows it learns from, how to initialise it, its loss.
+"""The model kinds, one registry (``KINDS``, keyed by a run config's ``model``). Each kind
+owns how it is built from a run config and an env spec, its windows (``horizon``,
+``joint_windows``), ``init`` and its one ``loss``, and its planning view: the planner's
+variables (``plan_shape``) and ``rollout(params, past, *z)``, decoding each segment in
+its past's frame (``tsm.chain``).
 
-* ``TSMModel``: one TSM for every agent, trained on all agents' windows (the paper's
-  predator-prey model: with independent dynamics the conditional model P(X+, U+)
+* ``TSMModel`` ("tsm"): one TSM for every agent, trained on all agents' windows (the
+  paper's predator-prey model: with independent dynamics the conditional model P(X+, U+)
   P(Y+, W+ | X+, U+) factorizes and one set of weights serves predator and prey).
-* ``ConditionalTSM``: the conditional model for agents that interact: a TSM for agent x
-  and one for agent y that also sees x's past and future steps (joint windows).
-* ``JointTSM``: one TSM over both agents' steps side by side, P(X+, U+, Y+, W+ | Z_x, Z_y,
-  Z_n), optionally disentangled (``matsm.models.disentangle``).
-* ``SingleStepModel``: the single-step MLP baseline (``matsm.baselines.single_step``).
+  rollout(past [H, C], z [k, l]) -> [k H, C].
+* ``ConditionalTSM`` ("conditional"): the conditional model for agents that interact: a
+  TSM for agent x and one for agent y that also sees x's past and future steps (joint
+  windows).
+* ``JointTSM`` ("joint"): one TSM over both agents' steps side by side, P(X+, U+, Y+, W+ |
+  Z_x, Z_y, Z_n), optionally disentangled (``matsm.models.disentangle``).
+* ``SingleStepModel`` ("single_step"): the single-step MLP baseline
+  (``matsm.baselines.single_step``); its planner's variables are the actions themselves.
 
-All share the interface the trainer uses: ``horizon`` and ``joint_windows`` (the windows),
-``init(key, past, future) -> params`` and ``loss(params, past, future, key) -> (loss, terms)``.
+Models of both agents (``both_agents``) roll out rollout(past [H, 2, C], z_x, z_y [k, l])
+-> [k H, 2, C] and have ``actions(params, past, z) -> (U, W)``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import jax
 import jax.numpy as jnp
@@ -26,11 +33,44 @@ from matsm.models import tsm
 from matsm.models.disentangle import block_tangents, jacobian_sq_norms, mi_lower_bound
 from matsm.models.tsm import TSM, Encoder, TSMConfig
 
+if TYPE_CHECKING:
+    from matsm.envs.spec import EnvSpec
+    from matsm.runs import RunConfig
+
+KINDS: dict[str, type] = {}
+
+
+def kind(name: str):
+    """Register a model class under ``name`` (a run config's ``model``)."""
+    def register(cls):
+        cls.name = name
+        KINDS[name] = cls
+        return cls
+    return register
+
+
+def build(cfg: RunConfig, spec: EnvSpec):
+    """The model of a run config, for data of this spec."""
+    if spec.action_dim != 2:
+        raise ValueError(f"the models take 2-D actions; this env's have {spec.action_dim} components")
+    return KINDS[cfg.model].build(cfg, spec)
+
 
 @dataclass(frozen=True)
 class TSMBased:
     cfg: TSMConfig
     channels: int
+    offset: tuple[int, ...] = ()  # the position features a segment is offset by (the spec's)
+    both_agents = True
+
+    @classmethod
+    def build(cls, cfg: RunConfig, spec: EnvSpec):
+        return cls(cfg.tsm, spec.channels, spec.offset_features)
+
+    @classmethod
+    def windows(cls, cfg: RunConfig) -> tuple[int, bool]:
+        """(horizon, joint_windows) of a run config's model, before any data."""
+        return cfg.tsm.horizon, cls.joint_windows
 
     @property
     def horizon(self) -> int:
@@ -40,10 +80,20 @@ class TSMBased:
     def module(self) -> TSM:
         return TSM(self.cfg, self.channels)
 
+    def plan_shape(self, segments: int, replan: int) -> tuple[int, int]:
+        """The planner's variables for ``segments`` segments: one latent each."""
+        return (segments, self.cfg.latent)
 
+
+@kind("tsm")
 @dataclass(frozen=True)
 class TSMModel(TSMBased):
     joint_windows = False
+    both_agents = False
+
+    def rollout(self, params, past, z):
+        """past [H, C], z [k, l] -> [k H, C]."""
+        return tsm.rollout(self.module, params, past, z, self.offset)
 
     def init(self, key, past, future):
         eps = jax.numpy.zeros((past.shape[0], self.cfg.latent))
@@ -53,6 +103,7 @@ class TSMModel(TSMBased):
         return tsm.loss(self.module, params, past, future, key)
 
 
+@kind("conditional")
 @dataclass(frozen=True)
 class ConditionalTSM(TSMBased):
     """params: {"x": TSM params, "y": TSM params}; y's inputs carry x's steps as context."""
@@ -80,6 +131,24 @@ class ConditionalTSM(TSMBased):
         loss_x, tx = tsm.loss(self.module, params["x"], x_past, x_future, kx)
         loss_y, ty = tsm.loss(self.module, params["y"], y_past, y_future, ky, context)
         return loss_x + loss_y, {"recon_x": tx["recon"], "kl_x": tx["kl"], "recon_y": ty["recon"], "kl_y": ty["kl"]}
+
+    def rollout(self, params, past, z_x, z_y):
+        """x's segments from z_x alone, then y's from z_y and x's steps."""
+        module, h = self.module, self.horizon
+        x = tsm.rollout(module, params["x"], past[:, 0], z_x, self.offset)
+        seq = jnp.concatenate([past[:, 0], x])
+        windows = jnp.stack([seq[i * h:(i + 2) * h] for i in range(z_x.shape[0])])  # [k, 2H, C]
+        context = windows - tsm.offset_frame(windows[:, :1], self.offset)  # in x's frame, as in training
+        y = tsm.rollout(module, params["y"], past[:, 1], z_y, self.offset, context)
+        return jnp.stack([x, y], 1)
+
+    def actions(self, params, past, z):
+        """(U, W) [B, H, 2] each, from pasts [B, H, 2, C] in their frames and z = [z_x, z_y] [B, 2l]."""
+        module, lat = self.module, self.cfg.latent
+        x = module.apply(params["x"], past[:, :, 0], z[:, :lat], method=TSM.decode)
+        context = jnp.concatenate([past[:, :, 0], x], 1)
+        y = module.apply(params["y"], past[:, :, 1], z[:, lat:], context, method=TSM.decode)
+        return x[..., -2:], y[..., -2:]
 
 
 @dataclass(frozen=True)
@@ -113,6 +182,7 @@ class JointConfig:
             raise ValueError(f"gamma must be a finite number >= 0, got {self.gamma}")
 
 
+@kind("joint")
 @dataclass(frozen=True)
 class JointTSM(TSMBased):
     """params: {"tsm": the TSM over [B, H, 2C] steps, and with mutual information "aux_x",
@@ -121,6 +191,10 @@ class JointTSM(TSMBased):
 
     joint: JointConfig = JointConfig()  # channels: C, per agent
     joint_windows = True
+
+    @classmethod
+    def build(cls, cfg: RunConfig, spec: EnvSpec):
+        return cls(cfg.tsm, spec.channels, spec.offset_features, cfg.joint)
 
     @property
     def latent(self) -> int:
@@ -141,10 +215,22 @@ class JointTSM(TSMBased):
         lat = self.cfg.latent
         return slice(0, lat), slice(lat, 2 * lat)
 
-    def actions(self, params, past, z):
+    def flat_actions(self, params, past, z):
         """(U, W), each [B, H, 2], decoded from flat pasts [B, H, 2C] and z [B, latent]."""
         uw = self.module.apply(params["tsm"], past, z, method=TSM.decode_actions)
         return uw[..., :2], uw[..., 2:]
+
+    def actions(self, params, past, z):
+        """(U, W) [B, H, 2] each, from pasts [B, H, 2, C] in their frames and z = [z_x, z_y] [B, 2l]
+        (Z_n held at its prior mean, 0)."""
+        z = jnp.concatenate([z, jnp.zeros((z.shape[0], self.joint.noise))], -1)
+        out = self.decode(params, past, z)
+        return out[:, :, 0, -2:], out[:, :, 1, -2:]
+
+    def rollout(self, params, past, z_x, z_y):
+        """Segment i decodes [z_x_i, z_y_i, Z_n = 0 (its prior mean)] for both agents at once."""
+        z = jnp.concatenate([z_x, z_y, jnp.zeros((z_x.shape[0], self.joint.noise))], -1)
+        return tsm.chain(lambda p, z_i: self.decode(params, p[None], z_i[None])[0], past, z, self.offset)
 
     def decode(self, params, past, z):
         """past [B, H, 2, C], z [B, latent] -> the decoded future [B, H, 2, C]."""
@@ -167,24 +253,19 @@ class JointTSM(TSMBased):
         k_eps, k_extra = jax.random.split(key)
         flat_past, flat_future = past.reshape(b, h, -1), future.reshape(b, h, -1)
         eps = jax.random.normal(k_eps, (b, self.latent))
-        pred, mean, logvar = self.module.apply(params["tsm"], flat_past, flat_future, eps)
-        recon = jnp.mean(0.5 * jnp.sum(jnp.square(pred - flat_future), axis=(1, 2)))
-        kl = jnp.mean(tsm.kl_standard_normal(mean, logvar))
-        terms = {"recon": recon, "kl": kl}
-        total = recon + self.cfg.beta * kl
+        terms, z = tsm.elbo_terms(self.module, params["tsm"], flat_past, flat_future, eps)
+        total = terms["recon"] + self.cfg.beta * terms["kl"]
         bx, by = self.blocks
         if self.joint.disentangle == "mutual_information":
             z = jax.random.normal(k_extra, (b, self.latent))  # InfoGAN: codes from the prior
-            u, w = self.actions(params, flat_past, z)
+            u, w = self.flat_actions(params, flat_past, z)
             mi_x = jnp.mean(mi_lower_bound(z[:, bx], *self.aux.apply(params["aux_x"], u)))
             mi_y = jnp.mean(mi_lower_bound(z[:, by], *self.aux.apply(params["aux_y"], w)))
             terms |= {"mi_x": mi_x, "mi_y": mi_y}
             total = total - self.joint.gamma * (mi_x + mi_y)
-        elif self.joint.disentangle == "gradient":
-            z = mean + jnp.exp(0.5 * logvar) * eps
-
+        elif self.joint.disentangle == "gradient":  # at the posterior sample z
             def f(z):
-                return self.actions(params, flat_past, z)
+                return self.flat_actions(params, flat_past, z)
 
             j = self.joint
             kx, ky = jax.random.split(k_extra)
@@ -197,6 +278,7 @@ class JointTSM(TSMBased):
         return total, terms
 
 
+@kind("single_step")
 @dataclass(frozen=True)
 class SingleStepModel:
     cfg: single_step.SingleStepConfig
@@ -204,6 +286,29 @@ class SingleStepModel:
     offset: tuple[int, ...]
     horizon = 1
     joint_windows = False
+    both_agents = False
+
+    @classmethod
+    def build(cls, cfg: RunConfig, spec: EnvSpec):
+        return cls(cfg.single_step, spec.channels, spec.offset_features)
+
+    @classmethod
+    def windows(cls, cfg: RunConfig) -> tuple[int, bool]:
+        return 1, False
+
+    def plan_shape(self, segments: int, replan: int) -> tuple[int, int]:
+        """The planner's variables: the segments' replan * segments actions (through tanh)."""
+        return (segments * replan, 2)
+
+    def rollout(self, params, past, z):
+        """past [H, C], z [k H, 2] -> [k H, C]: as a TSM's, step h is the state before action
+        h, and action h, with actions tanh(z) (in [-1, 1]). Like the TSM it sees only the
+        past, so the current state is predicted too: the past's last step, then its action,
+        then the planned ones."""
+        f = self.channels - 2
+        u = jnp.tanh(z)
+        x = single_step.rollout(self.module, params, past[-1, :f], jnp.concatenate([past[-1:, f:], u]), self.offset)
+        return jnp.concatenate([x[:-1], u], -1)
 
     @property
     def module(self) -> single_step.MLP:

@@ -279,18 +279,19 @@ def kl_standard_normal(mean, logvar):
     return 0.5 * jnp.sum(jnp.square(mean) + jnp.exp(logvar) - 1.0 - logvar, axis=-1)
 
 
-def elbo_terms(model: TSM, params, past, future, key, context=None):
-    """Batch means of the two ELBO terms: recon = 0.5 ||future - D(past, z)||^2 with
-    z ~ Q(Z | future) (reparameterized), and kl = KL(Q || N(0, I))."""
-    eps = jax.random.normal(key, (past.shape[0], model.cfg.latent), past.dtype)
+def elbo_terms(model: TSM, params, past, future, eps, context=None):
+    """Batch means of the two ELBO terms, recon = 0.5 ||future - D(past, z)||^2 with
+    z = mean + std * eps ~ Q(Z | future) (reparameterized) and kl = KL(Q || N(0, I)); and z."""
     pred, mean, logvar = model.apply(params, past, future, eps, context)
     recon = 0.5 * jnp.sum(jnp.square(pred - future), axis=(1, 2))
-    return {"recon": jnp.mean(recon), "kl": jnp.mean(kl_standard_normal(mean, logvar))}
+    z = mean + jnp.exp(0.5 * logvar) * eps
+    return {"recon": jnp.mean(recon), "kl": jnp.mean(kl_standard_normal(mean, logvar))}, z
 
 
 def loss(model: TSM, params, past, future, key, context=None):
     """recon + beta * kl, and the terms."""
-    terms = elbo_terms(model, params, past, future, key, context)
+    eps = jax.random.normal(key, (past.shape[0], model.cfg.latent), past.dtype)
+    terms, _ = elbo_terms(model, params, past, future, eps, context)
     return terms["recon"] + model.cfg.beta * terms["kl"], terms
 
 
@@ -303,22 +304,36 @@ def offset_frame(step, offset: tuple[int, ...]):
     return jnp.zeros_like(step).at[..., idx].set(step[..., idx])
 
 
+def in_frame(decode, past, offset: tuple[int, ...]):
+    """Decode in the frame of ``past`` [H, ...] (positions offset by its first step's, as
+    in training) and move the prediction back: decode(past in its frame) + the frame."""
+    frame = offset_frame(past[0], offset)
+    return decode(past - frame) + frame
+
+
+def chain(decode, past, xs, offset: tuple[int, ...]):
+    """k segments, each decoded in its own past's frame and becoming the next past:
+    decode(past in its frame, x_i) -> [H, ...] for each x_i of xs (leading axis k).
+    Returns [k * H, ...]; one ``lax.scan``."""
+    def body(past, x):
+        pred = in_frame(lambda p: decode(p, x), past, offset)
+        return pred, pred
+
+    _, segments = jax.lax.scan(body, past, xs)
+    return segments.reshape(-1, *past.shape[1:])
+
+
 def rollout(model: TSM, params, past, z, offset: tuple[int, ...] = (), context=None):
-    """k segments from k latents, each prediction becoming the next past segment.
+    """k segments of a TSM from k latents (``chain``), differentiable in z.
 
     past: [H, C] in the environment's coordinates; z: [k, l]; context (conditional model):
     [k, 2H, Cc], the other agent's (past, future) windows, each already in the frame the
     training windows used (its own positions offset by its first step: ``offset_frame``).
-    Each segment is decoded in the
-    frame of its own past (positions offset by the past's first position, as in training)
-    and moved back. Returns [k * H, C]; one ``lax.scan``, differentiable in z.
+    Returns [k * H, C].
     """
-    def body(past, xs):
+    def decode(past, xs):
         z_i, ctx = xs
-        frame = offset_frame(past[0], offset)
-        pred = model.apply(params, (past - frame)[None], z_i[None], None if ctx is None else ctx[None],
-                           method=TSM.decode)[0] + frame
-        return pred, pred
+        return model.apply(params, past[None], z_i[None], None if ctx is None else ctx[None],
+                           method=TSM.decode)[0]
 
-    _, segments = jax.lax.scan(body, past, (z, context))
-    return segments.reshape(-1, past.shape[-1])
+    return chain(decode, past, (z, context), offset)

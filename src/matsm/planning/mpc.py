@@ -1,335 +1,344 @@
-"""Model-predictive control with the latent planner, in the real particle environments.
+"""Policies and the episodes they play: model-predictive control with the latent planner.
 
-Each agent follows a policy. A ``Planner`` plans before each segment: the next k segments
-with Algorithm 1 (``matsm.planning.latent``) on its model and its own objective (the
-predator's distance cost, or its negation for the prey), executes the first segment's
-actions for H steps, and plans again, to the end of the episode. With ``warm_start`` its
-first restart starts from the previous solution shifted by one segment (the last segment
-drawn from the prior); the other restarts start from the prior as always.
+One interface serves every policy (planners, scripted policies, later MADDPG):
 
-On a TSM (``TSMPlanning``) the variables are the segment latents and the actions executed
-are the decoder's predicted ones, clipped to the action space; on the single-step
-baseline (``SingleStepPlanning``, the paper's comparison) the variables are the k * H
-actions themselves (through tanh, so that they stay in [-1, 1]), optimised with the same
-optimiser and budget, and the opponent's samples are random action sequences. On a
-model of both agents (``JointPlanning``, ``ConditionalPlanning``) each pair of the
-planner's and the opponent's latents is decoded together (``plan_joint``). Either way
-the executed actions are the first H action channels of the chosen trajectory.
+* ``steps``: how many actions one decision gives (a planner's segment H; a scripted
+  policy's 1, acting on every step);
+* ``init(key) -> state`` and ``act(key, state, agent, past, now) -> (actions [steps, U],
+  state, info)``: ``agent`` is the acting agent's index, ``past`` [H, A, C] the last H
+  real steps of every agent (model features, then actions), ``now`` [A, F] every agent's
+  model features at this step; ``info`` is what the episode keeps of the decision (a
+  planner's plan, or None).
 
-The past segment that a model needs is the last H real steps of each agent (features and
-actions). Before the first decision there are none. With ``warmup`` both agents first
-follow the data's exploration policy for H steps from the start, and the episode proper
-begins after them, with that real past (the warm-up is the same for every policy given
-the same key). Without it, the first past is the initial state repeated with zero
-actions: agents at rest that have been at rest, which no exploration window looks like
-(a model then tends to decode near-zero actions, and the executed segment becomes the
-next past).
+A ``Planner`` plans before each segment: the next k segments with Algorithm 1
+(``matsm.planning.latent``) on its model (``matsm.models.kinds``) and its objective (the
+task's cost of agent 0, ``cost(features_0 [T, F], features_1 [T, F]) -> [T]``, zero-sum:
+agent 1 minimises its negation), executes the first segment's actions for H steps, and
+plans again. With ``warm_start`` its first restart starts from the previous solution
+shifted by one segment (the last drawn from the prior). On a TSM the variables are the
+segment latents and the actions executed are the decoder's, clipped to the action space;
+on the single-step baseline (the paper's comparison) they are the k H actions themselves
+(through tanh), optimised with the same optimiser and budget; on a model of both agents
+each pair of the planner's and the opponent's latents is decoded together (``plan_joint``).
+``Explore`` is the data's exploration policy for one agent.
 
-The scripted policies: ``"exploration"`` (the data-collection policy) and, in
-predator-prey, ``"evader"`` (flee the predator while heading for the safe zone, if any).
-Each planner's objective is the env's ``cost`` (agent 0's, zero-sum: agent 1 minimises
-its negation). One episode is one compiled
-function: an outer ``lax.scan`` over segments (planning) around an inner one over steps.
+Two runners play an episode: ``episode`` for JAX envs, one compiled function (an outer
+``lax.scan`` over segments around an inner one over steps), and ``host_episode`` for envs
+stepped outside JAX, a Python loop around the jitted decisions. Both lay keys out the same
+way, so the same key gives the same episode.
+
+The past that a model needs before the first decision: with ``warmup`` every agent first
+follows the data's exploration policy for H steps from the start, and the episode proper
+begins after them, with that real past (the same for every policy given the same key; an
+agent that explores afterwards too goes on with its warm-up state). Without it, the first
+past is the initial state repeated with zero actions, which no exploration window looks
+like (a model then tends to decode near-zero actions, and the executed segment becomes
+the next past).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, Union
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
-from matsm.baselines import single_step
-from matsm.data.exploration import ExplorationPolicy, policy_for
-from matsm.envs.particle import ParticleEnv
-from matsm.envs.predator_prey import PredatorPrey
-from matsm.models import tsm
-from matsm.models.kinds import ConditionalTSM, JointTSM, SingleStepModel, TSMModel
+from matsm.data.exploration import ExplorationPolicy
 from matsm.planning.latent import PlannerConfig, plan, plan_joint
 
-SCRIPTED = ("exploration", "evader")
 
-
-@dataclass(frozen=True)
-class TSMPlanning:
-    """Planning on a TSM: z [k, l] -> the decoded trajectory [k * H, C]."""
-
-    model: TSMModel
-    params: dict
-    offset: tuple[int, ...]
-    joint = False
-
-    @property
-    def horizon(self) -> int:
-        return self.model.horizon
-
-    def shape(self, segments: int) -> tuple[int, int]:
-        return (segments, self.model.cfg.latent)
-
-    def rollout(self, past, z):
-        """past [H, C] -> [k * H, C]."""
-        return tsm.rollout(self.model.module, self.params, past, z, self.offset)
-
-
-@dataclass(frozen=True)
-class SingleStepPlanning:
-    """Planning on the single-step MLP: z [k * H, 2] -> actions tanh(z) rolled out from the
-    last state of the past. ``horizon`` is the MPC's replanning interval."""
-
-    model: SingleStepModel
-    params: dict
-    horizon: int
-    joint = False
-
-    def shape(self, segments: int) -> tuple[int, int]:
-        return (segments * self.horizon, 2)
-
-    def rollout(self, past, z):
-        """past [H, C] -> [k * H, C]: as a TSM's, step h is the state before action h, and
-        action h. Like the TSM it sees only the past, so the current state is predicted too:
-        the past's last step, then its action, then the planned ones."""
-        f = self.model.channels - 2
-        u = jnp.tanh(z)
-        x = single_step.rollout(self.model.module, self.params, past[-1, :f], jnp.concatenate([past[-1:, f:], u]),
-                                self.model.offset)
-        return jnp.concatenate([x[:-1], u], -1)
-
-
-class BothAgents:
-    """Planning on a model of both agents: rollout(past [H, 2, C], z_x, z_y [k, l]) -> [k * H, 2, C]."""
-
-    joint = True
-
-    @property
-    def horizon(self) -> int:
-        return self.model.horizon
-
-    def shape(self, segments: int) -> tuple[int, int]:
-        return (segments, self.model.cfg.latent)
-
-    def pair(self, past, agent: int, mine, other):
-        """The planner ``agent``'s latents and its opponent's -> (its trajectory, the opponent's), [k * H, C] each."""
-        traj = self.rollout(past, *((mine, other) if agent == 0 else (other, mine)))
-        return traj[:, agent], traj[:, 1 - agent]
-
-
-@dataclass(frozen=True)
-class JointPlanning(BothAgents):
-    """The joint model: segment i decodes [z_x_i, z_y_i, Z_n = 0 (its prior mean)] for both agents at once."""
-
-    model: JointTSM
-    params: dict
-    offset: tuple[int, ...]
-
-    def rollout(self, past, z_x, z_y):
-        z = jnp.concatenate([z_x, z_y, jnp.zeros((z_x.shape[0], self.model.joint.noise))], -1)
-
-        def body(past, z_i):
-            frame = tsm.offset_frame(past[0], self.offset)  # each agent's own first position
-            pred = self.model.decode(self.params, (past - frame)[None], z_i[None])[0] + frame
-            return pred, pred
-
-        _, segments = jax.lax.scan(body, past, z)
-        return segments.reshape(-1, *past.shape[1:])
-
-
-@dataclass(frozen=True)
-class ConditionalPlanning(BothAgents):
-    """The conditional model: x's segments from z_x alone, then y's from z_y and x's steps."""
-
-    model: ConditionalTSM
-    params: dict
-    offset: tuple[int, ...]
-
-    def rollout(self, past, z_x, z_y):
-        module, h = self.model.module, self.model.horizon
-        x = tsm.rollout(module, self.params["x"], past[:, 0], z_x, self.offset)
-        seq = jnp.concatenate([past[:, 0], x])
-        windows = jnp.stack([seq[i * h:(i + 2) * h] for i in range(z_x.shape[0])])  # [k, 2H, C]
-        context = windows - tsm.offset_frame(windows[:, :1], self.offset)  # in x's frame, as in training
-        y = tsm.rollout(module, self.params["y"], past[:, 1], z_y, self.offset, context)
-        return jnp.stack([x, y], 1)
-
-
-def planning_for(model, params, offset: tuple[int, ...], horizon: int = 10):
-    """The planning view of a trained model (``horizon``: the single-step model's replanning interval)."""
-    if isinstance(model, JointTSM):
-        return JointPlanning(model, params, offset)
-    if isinstance(model, ConditionalTSM):
-        return ConditionalPlanning(model, params, offset)
-    if isinstance(model, SingleStepModel):
-        return SingleStepPlanning(model, params, horizon)
-    return TSMPlanning(model, params, offset)
+def zero_sum(cost: Callable, agent: int) -> Callable:
+    """The planner's objective: cost(own [T, C], other [T, C]) summed over the steps, agent 0's
+    task cost or its negation for agent 1 (``cost`` takes agent 0's and agent 1's features)."""
+    def objective(own, other):
+        first, second = (own, other) if agent == 0 else (other, own)
+        c = jnp.sum(cost(first, second))
+        return c if agent == 0 else -c
+    return objective
 
 
 @dataclass(frozen=True)
 class Planner:
-    """An agent that plans on its model before every segment (MPC)."""
+    """MPC on a trained model: before every segment of ``horizon`` steps (default: the
+    model's; the single-step model needs one), k segments planned with Algorithm 1."""
 
-    planning: TSMPlanning | SingleStepPlanning | JointPlanning | ConditionalPlanning
+    model: object  # a kind of matsm.models.kinds
+    params: dict
+    cost: Callable  # the task's cost of agent 0 per step, from both agents' features
     cfg: PlannerConfig = field(default_factory=PlannerConfig)
+    horizon: int | None = None
     warm_start: bool = False
 
+    @property
+    def steps(self) -> int:
+        return self.horizon or self.model.horizon
+
     def shape(self) -> tuple[int, int]:
-        return self.planning.shape(self.cfg.segments)
+        return self.model.plan_shape(self.cfg.segments, self.steps)
+
+    def rollout(self, past, *z):
+        return self.model.rollout(self.params, past, *z)
+
+    def init(self, key):
+        return jax.random.normal(key, self.shape())
 
     def shifted(self, z, key):
         """The previous solution one segment on: its segments 2..k, then a prior sample."""
         n = z.shape[0] // self.cfg.segments
         return jnp.concatenate([z[n:], jax.random.normal(key, z[:n].shape)])
 
+    def plan(self, key, z_prev, agent: int, past):
+        """The plan of ``agent`` from ``past`` [H, A, C] (``latent.Plan``)."""
+        k_warm, k_plan = jax.random.split(key)
+        init = self.shifted(z_prev, k_warm) if self.warm_start else None
+        objective = zero_sum(self.cost, agent)
+        if self.model.both_agents:
+            def pair(mine, other):
+                traj = self.rollout(past, *((mine, other) if agent == 0 else (other, mine)))
+                return traj[:, agent], traj[:, 1 - agent]
+            return plan_joint(self.cfg, pair, objective, self.shape(), k_plan, init)
+        return plan(self.cfg, lambda z: self.rollout(past[:, agent], z),
+                    lambda z: self.rollout(past[:, 1 - agent], z), objective, self.shape(), k_plan, init)
 
-Policy = Union[Planner, Literal["exploration", "evader"]]
+    def act(self, key, z_prev, agent: int, past, now):
+        """The first planned segment's actions [H, 2] (clipped to the action space), the
+        solution, and (the plan, the opponent trajectory it was chosen against)."""
+        result = self.plan(key, z_prev, agent, past)
+        return jnp.clip(result.x[:self.steps, -2:], -1.0, 1.0), result.z_x, (result.x, result.y)
+
+
+@dataclass(frozen=True)
+class Explore:
+    """The data's exploration policy for one agent. Its state is the joint policy state of
+    all ``agents`` (of which this agent's row acts), so that agents exploring together with
+    the same keys move exactly as one joint exploration policy does."""
+
+    policy: ExplorationPolicy
+    agents: int = 2
+    steps = 1
+
+    def init(self, key):
+        return self.policy.init(key, self.agents)
+
+    def act(self, key, ps, agent: int, past, now):
+        actions, ps = self.policy.act(key, ps, now[:, :2])
+        return actions[agent][None], ps, None
 
 
 @struct.dataclass
 class Episode:
-    pos: jax.Array  # [T + 1, 2, 2] executed positions, the start included
-    vel: jax.Array  # [T + 1, 2, 2] and velocities
-    past: jax.Array  # [H, 2, C] the first decision's past (the warm-up, or agents at rest)
-    actions: jax.Array  # [T, 2, 2] executed actions
+    features: jax.Array  # [T + 1, A, F] every agent's model features, the start included
+    past: jax.Array  # [H, A, C] the first decision's past (the warm-up, or agents at rest)
+    actions: jax.Array  # [T, A, U] executed actions
     predicted: tuple  # per agent: [segments, k * H, C] its chosen plan at each decision (None if scripted)
     against: tuple  # per agent: [segments, k * H, C] the opponent trajectory it was chosen against
 
+    @property
+    def pos(self):
+        """[..., T + 1, A, 2]: the particle domains' features start with position, then velocity."""
+        return self.features[..., :2]
 
-def evader(env: PredatorPrey, pos) -> jax.Array:
-    """The prey's scripted action: away from the predator, plus towards the safe zone's centre."""
-    def unit(v):
-        return v / jnp.maximum(jnp.linalg.norm(v), 1e-6)
-    d = unit(pos[1] - pos[0])
-    if env.config.safe_zone is not None:
-        d = d + unit(jnp.asarray(env.config.safe_zone.center) - pos[1])
-    return unit(d)
-
-
-def agent_cost(env: ParticleEnv, agent: int):
-    """cost(own [T, C], other [T, C]): agent 0's summed cost (``env.cost`` of the positions,
-    the first two features), or its negation for agent 1."""
-    def cost(own, other):
-        first, second = (own, other) if agent == 0 else (other, own)
-        c = jnp.sum(env.cost(first[:, :2], second[:, :2]))
-        return c if agent == 0 else -c
-    return cost
+    @property
+    def vel(self):
+        return self.features[..., 2:4]
 
 
-def features(env: ParticleEnv, state) -> jax.Array:
-    """Both agents' model features [2, F]."""
-    obs = env.get_obs(state)
-    return jnp.stack([obs[a][:env.model_features] for a in env.agents])
-
-
-def initial_past(env: ParticleEnv, state, h: int) -> jax.Array:
-    """The past segment [H, 2, C] of agents at rest: their state repeated, zero actions."""
-    return jnp.concatenate([jnp.broadcast_to(features(env, state), (h, 2, env.model_features)),
-                            jnp.zeros((h, 2, 2))], -1)
-
-
-def warm_up(env: ParticleEnv, explore: ExplorationPolicy, key, state, ps, h: int):
-    """H steps of the exploration policy for both agents: (state, policy state, the past [H, 2, C])."""
-    def step(carry, k):
-        state, ps = carry
-        k_policy, k_env = jax.random.split(k)
-        action, ps = explore.act(k_policy, ps, state.p_pos)
-        before = features(env, state)
-        _, state, _, _, _ = env.step_env(k_env, state, dict(zip(env.agents, action)))
-        return (state, ps), jnp.concatenate([before, action], -1)
-
-    (state, ps), past = jax.lax.scan(step, (state, ps), jax.random.split(key, h))
-    return state.replace(step=jnp.zeros_like(state.step)), ps, past
-
-
-def horizon_of(policies, default: int = 10) -> int:
-    """The segment length H that every planner replans at (scripted policies have none)."""
-    hs = {p.planning.horizon for p in policies if isinstance(p, Planner)}
+def segment_length(policies) -> int:
+    """The H that every multi-step policy decides at (1 if none does)."""
+    hs = {p.steps for p in policies if p.steps > 1}
     if len(hs) > 1:
-        raise ValueError(f"the planners' segment lengths differ: {sorted(hs)}")
-    return hs.pop() if hs else default
+        raise ValueError(f"the policies' segment lengths differ: {sorted(hs)}")
+    return hs.pop() if hs else 1
 
 
-def episode(env: ParticleEnv, first: Policy, second: Policy, key, state, warmup: bool = False,
-            explore: ExplorationPolicy | None = None) -> Episode:
-    """One episode of the env's ``max_steps`` from ``state`` (after H steps of warm-up with
-    ``warmup``), agent 0 (predator, x) following ``first`` and agent 1 (prey, y) ``second``.
-    ``explore``: the data's exploration policy (default: the env's). Pure and jittable."""
-    policies = (first, second)
-    for p in policies:
-        if not isinstance(p, Planner) and p not in SCRIPTED:
-            raise ValueError(f"unknown policy {p!r}: a Planner or one of {', '.join(SCRIPTED)}")
-        if p == "evader" and not isinstance(env, PredatorPrey):
-            raise ValueError(f"the evader is a predator-prey policy; {env.name} has none")
-    h, f = horizon_of(policies), env.model_features
-    if env.max_steps % h:
-        raise ValueError(f"episodes of {env.max_steps} steps are not whole segments of {h}")
-    explore = explore or policy_for(env)
+def check(policies, horizon: int | None, max_steps: int) -> int:
+    """H (the planners', or ``horizon`` when every policy is scripted) after checks."""
+    h = segment_length(policies)
+    h = (horizon or 10) if h == 1 else h
+    if horizon not in (None, h):
+        raise ValueError(f"the planners decide every {h} steps, not {horizon}")
+    if max_steps % h:
+        raise ValueError(f"episodes of {max_steps} steps are not whole segments of {h}")
+    return h
 
-    def decide(agent, past, z_prev, key):
-        """A planner's (actions [H, 2], plan, solution); None for a scripted agent."""
-        p = policies[agent]
-        if not isinstance(p, Planner):
-            return None, None, z_prev
 
-        def roll(who):
-            return lambda z: p.planning.rollout(past[:, who], z)
-        k_warm, k_plan = jax.random.split(key)
-        init = p.shifted(z_prev, k_warm) if p.warm_start else None
-        cost = agent_cost(env, agent)
-        if p.planning.joint:
-            result = plan_joint(p.cfg, lambda a, b: p.planning.pair(past, agent, a, b), cost, p.shape(), k_plan, init)
-        else:
-            result = plan(p.cfg, roll(agent), roll(1 - agent), cost, p.shape(), k_plan, init)
-        return jnp.clip(result.x[:h, -2:], -1.0, 1.0), result, result.z_x
+def keys(key, n: int):
+    """An episode's keys: (the scripted policies' init, each agent's init [n], the segments'
+    root, the warm-up)."""
+    k_policy, k_z, k_run = jax.random.split(key, 3)
+    return k_policy, jax.random.split(k_z, n), k_run, jax.random.fold_in(key, 1)
+
+
+def initial_states(policies, k_policy, k_agents):
+    """Per agent: scripted (per-step) policies start from the shared key, so that agents
+    exploring together draw as one joint policy; planners from their own."""
+    return [p.init(k_policy if p.steps == 1 else k) for p, k in zip(policies, k_agents)]
+
+
+def at_rest(now, h: int):
+    """The past segment [H, A, C] of agents at rest: their features repeated, zero actions."""
+    return jnp.concatenate([jnp.broadcast_to(now, (h, *now.shape)), jnp.zeros((h, now.shape[0], 2))], -1)
+
+
+def episode(env, policies: tuple, key, state, warmup: bool = False, explore: ExplorationPolicy | None = None,
+            horizon: int | None = None) -> Episode:
+    """One episode of a JAX env's ``max_steps`` from ``state`` (after H steps of warm-up
+    with ``warmup``), agent a following ``policies[a]``. ``explore``: the data's exploration
+    policy (needed for the warm-up). ``horizon``: H where every policy is scripted. Pure
+    and jittable."""
+    n, f = env.num_agents, env.spec.model_features
+    h = check(policies, horizon, env.max_steps)
+
+    def features(state):
+        obs = env.get_obs(state)
+        return jnp.stack([obs[a][:f] for a in env.agents])
+
+    def step(state, action, k_env):
+        _, state, _, _, _ = env.step_env(k_env, state, dict(zip(env.agents, action)))
+        return state
+
+    k_policy, k_agents, k_run, k_warm = keys(key, n)
+    states = initial_states(policies, k_policy, k_agents)
+    if warmup:
+        guide = Explore(explore, n)
+        (state, ps), past = jax.lax.scan(
+            lambda carry, k: warm_step(guide, features, step, *carry, k), (state, guide.init(k_policy)),
+            jax.random.split(k_warm, h))
+        state = state.replace(step=jnp.zeros_like(state.step))
+        states = [ps if p == guide else s for p, s in zip(policies, states)]
+    else:
+        past = at_rest(features(state), h)
 
     def segment(carry, key):
-        state, past, ps, z_prev = carry
-        keys = jax.random.split(key, 3)
-        decided = [decide(a, past, z_prev[a], keys[a]) for a in (0, 1)]
+        state, past, states = carry
+        ks = jax.random.split(key, n + 1)
+        decided = [p.act(ks[a], states[a], a, past, None) if p.steps > 1 else None for a, p in enumerate(policies)]
+        states = [s if d is None else d[1] for s, d in zip(states, decided)]
 
-        def step(carry, xs):
-            state, ps = carry
+        def inner(carry, xs):
+            state, states = carry
             t, k = xs
             k_policy, k_env = jax.random.split(k)
-            scripted, ps = explore.act(k_policy, ps, state.p_pos)
-            acts = []
-            for a, (mine, _, _) in enumerate(decided):
-                if mine is not None:
-                    acts.append(mine[t])
-                elif policies[a] == "exploration":
-                    acts.append(scripted[a])
+            now = features(state)
+            acts, new = [], []
+            for a, p in enumerate(policies):
+                if decided[a] is None:
+                    u, s, _ = p.act(k_policy, states[a], a, past, now)
+                    acts.append(u[0])
+                    new.append(s)
                 else:
-                    acts.append(evader(env, state.p_pos))
+                    acts.append(decided[a][0][t])
+                    new.append(states[a])
             action = jnp.stack(acts)
-            before = features(env, state)
-            _, state, _, _, _ = env.step_env(k_env, state, dict(zip(env.agents, action)))
-            return (state, ps), (jnp.concatenate([before, action], -1), state.p_pos, state.p_vel)
+            state = step(state, action, k_env)
+            return (state, new), (jnp.concatenate([now, action], -1), features(state))
 
-        (state, ps), (steps, pos, vel) = jax.lax.scan(step, (state, ps),
-                                                      (jnp.arange(h), jax.random.split(keys[2], h)))
-        plans = tuple(None if r is None else (r.x, r.y) for _, r, _ in decided)
-        return (state, steps, ps, tuple(z for _, _, z in decided)), (pos, vel, steps[:, :, f:], plans)
+        (state, states), (steps, after) = jax.lax.scan(inner, (state, states),
+                                                       (jnp.arange(h), jax.random.split(ks[n], h)))
+        plans = tuple(None if d is None else d[2] for d in decided)
+        return (state, steps, states), (after, steps[:, :, f:], plans)
 
-    k_policy, k_z, k_run = jax.random.split(key, 3)
-    ps = explore.init(k_policy, 2)
-    if warmup:
-        state, ps, past = warm_up(env, explore, jax.random.fold_in(key, 1), state, ps, h)
-    else:
-        past = initial_past(env, state, h)
-    z0 = tuple(jax.random.normal(k, p.shape()) if isinstance(p, Planner) else None
-               for k, p in zip(jax.random.split(k_z), policies))
-    carry = (state, past, ps, z0)
-    _, (pos, vel, actions, plans) = jax.lax.scan(segment, carry, jax.random.split(k_run, env.max_steps // h))
-    return Episode(pos=jnp.concatenate([state.p_pos[None], pos.reshape(-1, 2, 2)]),
-                   vel=jnp.concatenate([state.p_vel[None], vel.reshape(-1, 2, 2)]), past=past,
-                   actions=actions.reshape(-1, 2, 2),
+    start = features(state)
+    _, (after, actions, plans) = jax.lax.scan(segment, (state, past, states),
+                                              jax.random.split(k_run, env.max_steps // h))
+    return Episode(features=jnp.concatenate([start[None], after.reshape(-1, n, f)]), past=past,
+                   actions=actions.reshape(-1, n, actions.shape[-1]),
                    predicted=tuple(None if p is None else p[0] for p in plans),
                    against=tuple(None if p is None else p[1] for p in plans))
 
 
-def distance_outside_safe_zone(env: PredatorPrey, pos) -> jax.Array:
-    """Table 1's metric: the predator's mean distance to the prey over the steps 1..T at
-    which the prey is outside the safe zone (NaN if it never is). pos: [T + 1, 2, 2]."""
-    pos = pos[1:]
-    outside = ~env.prey_safe(pos[:, 1])
-    dist = jnp.linalg.norm(pos[:, 0] - pos[:, 1], axis=-1)
-    return jnp.sum(jnp.where(outside, dist, 0.0)) / jnp.where(jnp.any(outside), jnp.sum(outside), jnp.nan)
+def warm_step(guide: Explore, features, step, state, ps, k):
+    """One warm-up step: every agent follows the exploration policy. -> ((state, ps), the step [A, C])."""
+    k_policy, k_env = jax.random.split(k)
+    now = features(state)
+    action, ps = guide.policy.act(k_policy, ps, now[:, :2])
+    return (step(state, action, k_env), ps), jnp.concatenate([now, action], -1)
+
+
+class HostEnv:
+    """An env stepped outside JAX, for ``host_episode``: ``num_agents``, ``max_steps``,
+    ``spec``, ``features() -> [A, F]`` (numpy, the current model features),
+    ``step(actions [A, U], key)``, which moves it on one step, and ``restart_clock()``,
+    which makes the current state the episode's first (after a warm-up)."""
+
+
+def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
+                 explore: ExplorationPolicy | None = None, horizon: int | None = None) -> Episode:
+    """``episode`` for an env stepped on the host from its current state: the same keys and
+    decisions, each policy's ``act`` jitted, the env stepped in Python between them."""
+    n = env.num_agents
+    h = check(policies, horizon, env.max_steps)
+    acts = [jax.jit(p.act, static_argnums=2) for p in policies]
+    k_policy, k_agents, k_run, k_warm = keys(key, n)
+    states = initial_states(policies, k_policy, k_agents)
+    history = []
+    if warmup:
+        guide = Explore(explore, n)
+        ps = guide.init(k_policy)
+        explore_act = jax.jit(guide.policy.act)
+        for k in jax.random.split(k_warm, h):
+            k_policy_t, k_env = jax.random.split(k)
+            now = env.features()
+            action, ps = explore_act(k_policy_t, ps, now[:, :2])
+            history.append(np.concatenate([now, action], -1))
+            env.step(np.asarray(action), k_env)
+        past = jnp.asarray(np.stack(history))
+        env.restart_clock()
+        states = [ps if p == guide else s for p, s in zip(policies, states)]
+    else:
+        past = at_rest(jnp.asarray(env.features()), h)
+    first_past, features, actions, plans = past, [env.features()], [], []
+    for seg_key in jax.random.split(k_run, env.max_steps // h):
+        ks = jax.random.split(seg_key, n + 1)
+        decided = [acts[a](ks[a], states[a], a, past, None) if p.steps > 1 else None for a, p in enumerate(policies)]
+        states = [s if d is None else d[1] for s, d in zip(states, decided)]
+        plans.append(tuple(None if d is None else d[2] for d in decided))
+        steps = []
+        for t, k in enumerate(jax.random.split(ks[n], h)):
+            k_policy_t, k_env = jax.random.split(k)
+            now = env.features()
+            action = []
+            for a, p in enumerate(policies):
+                if decided[a] is None:
+                    u, states[a], _ = acts[a](k_policy_t, states[a], a, past, jnp.asarray(now))
+                    action.append(np.asarray(u[0]))
+                else:
+                    action.append(np.asarray(decided[a][0][t]))
+            action = np.stack(action)
+            steps.append(np.concatenate([now, action], -1))
+            env.step(action, k_env)
+            features.append(env.features())
+            actions.append(action)
+        past = jnp.asarray(np.stack(steps))
+    stacked = [jax.tree.map(lambda *x: jnp.stack(x), *(p[a] for p in plans)) if plans[0][a] is not None else None
+               for a in range(n)]
+    return Episode(features=jnp.asarray(np.stack(features)), past=first_past, actions=jnp.asarray(np.stack(actions)),
+                   predicted=tuple(None if s is None else s[0] for s in stacked),
+                   against=tuple(None if s is None else s[1] for s in stacked))
+
+
+@dataclass
+class HostParticles(HostEnv):
+    """A particle env stepped from the host, one jitted step at a time: for tests of
+    ``host_episode`` against ``episode``, and the pattern for envs outside JAX."""
+
+    env: object
+    state: object
+
+    def __post_init__(self):
+        self.num_agents, self.max_steps, self.spec = self.env.num_agents, self.env.max_steps, self.env.spec
+        f, agents = self.spec.model_features, self.env.agents
+        self._features = jax.jit(lambda s: jnp.stack([self.env.get_obs(s)[a][:f] for a in agents]))
+        self._step = jax.jit(lambda k, s, u: self.env.step_env(k, s, dict(zip(agents, u)))[1])
+
+    def features(self) -> np.ndarray:
+        return np.asarray(self._features(self.state))
+
+    def step(self, actions, key) -> None:
+        self.state = self._step(key, self.state, jnp.asarray(actions))
+
+    def restart_clock(self) -> None:
+        self.state = self.state.replace(step=jnp.zeros_like(self.state.step))

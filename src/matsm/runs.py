@@ -1,0 +1,189 @@
+"""Runs: a run is a config (TOML) and a folder.
+
+A run folder holds ``config.json`` (the resolved config), ``data.npz`` (the data, collected
+on the first start), ``checkpoints/`` (Orbax: parameters and optimizer state after every
+``checkpoint_every`` epochs and at the end), ``metrics.jsonl`` (one line per epoch) and
+``tb/`` (TensorBoard events). Training itself is ``matsm.models.train``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from matsm.baselines.single_step import SingleStepConfig
+from matsm.config import from_dict, load_toml, to_dict
+from matsm.data import POLICIES, Dataset, Segments, collect, load, save
+from matsm.io import atomic_path
+from matsm.models.kinds import KINDS, JointConfig, build
+from matsm.models.tsm import TSMConfig
+
+
+class TrainError(Exception):
+    """A run that cannot start or go on; the message says why and what to do."""
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    env: str = "predator_prey"
+    episodes: int = 30000
+    steps: int = 50
+    seed: int = 0
+    random_coast: bool = False  # the exploration policy's coasts: random lengths (ours) or fixed (the paper's)
+
+    def __post_init__(self):
+        from matsm.envs import ENVS
+
+        if self.env not in ENVS:
+            raise ValueError(f"unknown environment {self.env!r}; choose one of {', '.join(ENVS)}")
+        if self.episodes < 1 or self.steps < 1 or not 0 <= self.seed < 2 ** 32:
+            raise ValueError("episodes and steps must be positive and the seed in [0, 2**32)")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 2000
+    batch_size: int = 256
+    learning_rate: float = 1e-3  # Adam, otherwise its standard hyperparameters
+    validation: float = 0.05  # fraction of episodes held out
+    validation_windows: int = 8192  # of which this many windows are scored each epoch
+    checkpoint_every: int = 50
+    seed: int = 0
+
+    def __post_init__(self):
+        if min(self.epochs, self.batch_size, self.validation_windows, self.checkpoint_every) < 1:
+            raise ValueError("epochs, batch_size, validation_windows and checkpoint_every must be positive")
+        if not self.learning_rate > 0 or not 0 <= self.validation < 1:
+            raise ValueError("learning_rate must be positive and validation in [0, 1)")
+        if not 0 <= self.seed < 2 ** 32:
+            raise ValueError("the seed must lie in [0, 2**32)")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One model, its data and its training. ``model`` picks the kind (``matsm.models.kinds.KINDS``)
+    and which of the model tables applies."""
+
+    out: str = "runs/tsm"
+    model: Literal["tsm", "conditional", "joint", "single_step"] = "tsm"
+    data: DataConfig = field(default_factory=DataConfig)
+    tsm: TSMConfig = field(default_factory=TSMConfig)
+    joint: JointConfig = field(default_factory=JointConfig)
+    single_step: SingleStepConfig = field(default_factory=SingleStepConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+def load_config(path: str | Path, **overrides) -> RunConfig:
+    """A RunConfig from a TOML file; keyword arguments replace top-level fields."""
+    return load_toml(RunConfig, path, **overrides)
+
+
+def split_episodes(episodes: int, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(train, validation) episode indices: a seeded shuffle, the first part held out."""
+    order = np.random.default_rng([seed, 1]).permutation(episodes)
+    n_val = max(1, math.ceil(fraction * episodes)) if fraction > 0 else 0
+    return np.sort(order[n_val:]), np.sort(order[:n_val])
+
+
+def preflight(cfg: RunConfig) -> None:
+    """Refuse, before any data is collected, a config whose windows cannot be formed."""
+    from matsm.envs import make
+
+    horizon, joint = KINDS[cfg.model].windows(cfg)
+    d, t = cfg.data, cfg.train
+    if d.steps < 2 * horizon:
+        raise TrainError(f"segments of {horizon} steps need episodes of at least {2 * horizon} steps; "
+                         f"data.steps is {d.steps}")
+    n_train = d.episodes - (max(1, math.ceil(t.validation * d.episodes)) if t.validation > 0 else 0)
+    windows = n_train * (d.steps - 2 * horizon + 1) * (1 if joint else make(d.env).num_agents)
+    if n_train < 1 or windows < t.batch_size:
+        raise TrainError(f"{n_train} training episodes give {windows} windows, fewer than batch_size "
+                         f"{t.batch_size}: collect more episodes, hold out fewer or use smaller batches")
+
+
+class Run:
+    """A run folder: its config, data, model and checkpoints."""
+
+    def __init__(self, cfg: RunConfig):
+        self.cfg = cfg
+        self.out = Path(cfg.out)
+        self.ckpt_dir = (self.out / "checkpoints").absolute()
+        self.config_path = self.out / "config.json"
+
+    @classmethod
+    def open(cls, out: str | Path) -> Run:
+        """An existing run folder (for evaluation or resuming)."""
+        path = Path(out) / "config.json"
+        if not path.is_file():
+            raise TrainError(f"{out}: not a training run (no config.json)")
+        cfg = from_dict(RunConfig, json.loads(path.read_text()), where=str(path))
+        return cls(replace(cfg, out=str(out)))
+
+    @classmethod
+    def start(cls, cfg: RunConfig, resume: bool) -> Run:
+        """The run folder of ``cfg``: a new one (refused where a run exists), or with
+        ``resume`` the existing one, refused unless it was started with the same config."""
+        run = cls(cfg)
+        saved = run.config_path
+        if resume:
+            if not saved.exists():
+                raise TrainError(f"{run.out}: nothing to resume (no config.json); start without --resume")
+            if json.loads(saved.read_text()) != json.loads(json.dumps(to_dict(cfg))):
+                raise TrainError(f"{run.out}: the config differs from the one this run started with ({saved}); "
+                                 f"resume with that config, or start the new one in another out folder")
+        elif saved.exists() or run.ckpt_dir.exists():
+            raise TrainError(f"{run.out} already holds a run; pass --resume to continue it, choose another out, "
+                             f"or delete the folder to start over")
+        else:
+            run.out.mkdir(parents=True, exist_ok=True)
+            with atomic_path(saved) as tmp:
+                tmp.write_text(json.dumps(to_dict(cfg), indent=2))
+        return run
+
+    def data(self, progress: bool = True) -> Dataset:
+        path = self.out / "data.npz"
+        if path.exists():
+            return load(path)
+        d = self.cfg.data
+        policy = replace(POLICIES[d.env], random_coast=d.random_coast)
+        data = collect(d.env, d.episodes, d.steps, d.seed, policy=policy, progress=progress)
+        save(path, data)
+        return data
+
+    def manager(self):
+        import orbax.checkpoint as ocp
+
+        return ocp.CheckpointManager(self.ckpt_dir, options=ocp.CheckpointManagerOptions(
+            max_to_keep=2, enable_async_checkpointing=False))
+
+    def latest_epoch(self) -> int | None:
+        return self.manager().latest_step() if self.ckpt_dir.exists() else None
+
+    def restore(self, target: dict, epoch: int | None = None) -> dict:
+        import orbax.checkpoint as ocp
+
+        epoch = self.latest_epoch() if epoch is None else epoch
+        if epoch is None:  # checked before a manager would create the folder
+            raise TrainError(f"{self.out}: no checkpoint to restore; train the run first")
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
+        return self.manager().restore(epoch, args=ocp.args.StandardRestore(abstract))
+
+    def model_and_params(self):
+        """The trained model, its latest parameters and its data."""
+        if self.latest_epoch() is None:
+            raise TrainError(f"{self.out}: no checkpoint to restore; train the run first")
+        data = self.data(progress=False)
+        model = build(self.cfg, data.spec)
+        seg = Segments(data, model.horizon, joint=model.joint_windows, episodes=np.arange(1))
+        past, future = seg.batch(jnp.arange(1))
+        params = model.init(jax.random.PRNGKey(0), past, future)
+        target = {"params": params, "opt_state": optax.adam(self.cfg.train.learning_rate).init(params)}
+        return model, self.restore(target)["params"], data

@@ -1,0 +1,101 @@
+"""Ways found to break the tool, each kept broken-proof: the command line and its files."""
+
+import json
+
+import numpy as np
+import pytest
+
+from matsm.cli import main
+from matsm.data import DatasetError, collect, load, save
+from matsm.data.dataset import Dataset
+
+
+def test_argument_errors_are_one_line(capsys):
+    for argv in (["collect", "predator_prey", "--episodes", "0", "--out", "x.npz"], ["nope"], ["train"]):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and err.count("\n") == 1 and ": error: " in err and "usage" not in err
+
+
+def test_a_config_field_of_the_wrong_type_is_one_line(tmp_path, capsys):
+    (tmp_path / "c.toml").write_text("out = 5\n")
+    assert main(["train", str(tmp_path / "c.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "out: expected a string" in err and err.count("\n") == 1
+
+
+def test_collect_into_a_folder_fails_before_collecting(tmp_path, capsys, monkeypatch):
+    import matsm.data
+
+    monkeypatch.setattr(matsm.data, "collect", lambda *a, **k: pytest.fail("collected"))
+    assert main(["collect", "predator_prey", "--out", str(tmp_path), "--quiet"]) == 2
+    assert "is a folder" in capsys.readouterr().err
+
+
+def test_a_dataset_without_episodes_is_refused(tmp_path, capsys):
+    d = collect("predator_prey", 2, 20, 0, progress=False)
+    empty = Dataset(obs=d.obs[:0], actions=d.actions[:0], rewards=d.rewards[:0], dones=d.dones[:0],
+                    lengths=d.lengths[:0], meta=d.meta | {"episodes": 0})
+    path = tmp_path / "empty.npz"
+    np.savez(path, meta=np.array(json.dumps(empty.meta)), **{k: getattr(empty, k) for k in
+                                                             ("obs", "actions", "rewards", "dones", "lengths")})
+    assert main(["info", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "no data" in err and "nan" not in err.lower()
+
+
+def test_a_text_file_is_not_a_dataset_and_not_called_pickled(tmp_path):
+    (tmp_path / "notes.txt").write_text("some notes\n")
+    with pytest.raises(DatasetError, match="not an .npz archive") as e:
+        load(tmp_path / "notes.txt")
+    assert "pickle" not in str(e.value)
+
+
+def test_a_nonsensical_env_config_in_a_dataset_is_refused(tmp_path):
+    d = collect("predator_prey", 2, 20, 0, progress=False)
+    d.meta["env_config"]["predator"]["size"] = -0.1
+    path = tmp_path / "bad.npz"
+    np.savez(path, meta=np.array(json.dumps(d.meta)), **{k: getattr(d, k) for k in
+                                                         ("obs", "actions", "rewards", "dones", "lengths")})
+    with pytest.raises(DatasetError, match="environment config does not load.*size"):
+        load(path)
+
+
+def test_eval_model_on_an_untrained_run_leaves_it_as_it_was(tmp_path, capsys):
+    from matsm.runs import Run, RunConfig
+
+    run = Run.start(RunConfig(out=str(tmp_path / "r")), resume=False)
+    before = sorted(p.name for p in run.out.iterdir())
+    assert main(["eval-model", str(run.out), str(run.out), "--out", str(tmp_path / "e")]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+    assert sorted(p.name for p in run.out.iterdir()) == before and not run.ckpt_dir.exists()
+
+
+def test_eval_model_refuses_either_runs_training_seed(tmp_path, capsys):
+    from dataclasses import replace
+
+    from matsm.runs import DataConfig, Run, RunConfig
+
+    tsm = Run.start(RunConfig(out=str(tmp_path / "tsm"), data=DataConfig(seed=1)), resume=False)
+    ss = Run.start(RunConfig(out=str(tmp_path / "ss"), model="single_step", data=replace(DataConfig(), seed=7)),
+                   resume=False)
+    assert main(["eval-model", str(tsm.out), str(ss.out), "--seed", "7"]) == 2
+    assert "seed 7 is a training data seed" in capsys.readouterr().err
+
+
+def test_schema_1_files_still_read(tmp_path):
+    """A file as matsm wrote it before schema 2: fixed-length episodes, no spec, no source."""
+    d = collect("predator_prey", 3, 20, 4, progress=False)
+    meta = {k: d.meta[k] for k in ("matsm_version", "env", "env_config", "episodes", "steps")}
+    meta |= {"schema_version": 1, "agents": d.agents, "seed": 4,
+             "policy": d.meta["source"]["policy"]}
+    path = tmp_path / "old.npz"
+    np.savez(path, meta=np.array(json.dumps(meta)), **{k: getattr(d, k) for k in ("obs", "actions", "rewards",
+                                                                                  "dones")})
+    old = load(path)
+    np.testing.assert_array_equal(old.obs, d.obs)
+    np.testing.assert_array_equal(old.lengths, [20, 20, 20])
+    assert old.meta["spec"] == d.meta["spec"] and old.source == d.source
+    save(tmp_path / "new.npz", old)  # and it is written as schema 2
+    assert load(tmp_path / "new.npz").meta["schema_version"] == 2
