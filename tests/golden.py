@@ -16,6 +16,15 @@ import numpy as np
 ARRAYS = ("obs", "actions", "rewards", "dones")
 
 
+def machine() -> dict:
+    """What the floats depend on: XLA compiles for the host's CPU features, so another CPU
+    may round differently; the results are checked bit for bit only where this matches."""
+    import jax
+
+    flags = next((ln for ln in open("/proc/cpuinfo") if ln.startswith("flags")), "").split()
+    return {"jax": jax.__version__, "cpu_features": sorted(f for f in flags if f.startswith(("avx", "fma", "sse")))}
+
+
 def digest(path: Path) -> str:
     """sha256 of a dataset's arrays (not its metadata, which may gain fields)."""
     h = hashlib.sha256()
@@ -33,6 +42,7 @@ def results(folder: str | Path) -> dict:
     bumper = read("box_bumper", "box_bumper.json")
     dis = read("box_bumper", "disentanglement.json")
     return {
+        "machine": machine(),
         "data": {"predator_prey": digest(folder / "predator_prey.npz"),
                  "box_bumper": digest(folder / "box_bumper" / "conditional" / "data.npz")},
         "eval": {k: eval_[k] for k in ("per_step", "held_out", "gauges")},

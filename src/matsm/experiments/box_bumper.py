@@ -35,7 +35,6 @@ stops x).
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -47,8 +46,8 @@ import numpy as np
 from matsm.config import to_dict
 from matsm.data.exploration import policy_of
 from matsm.envs import BoxBumper, make_from_dict
+from matsm.experiments import report
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
-from matsm.io import atomic_path
 from matsm.planning import PlannerConfig
 from matsm.planning.mpc import Explore, Planner, episode, zero_sum
 from matsm.progress import progress_bar
@@ -204,11 +203,42 @@ def markdown(result: dict) -> str:
 
 def write(result: dict, out: str | Path) -> list[Path]:
     """box_bumper.{json,md} and figure5.png in out."""
-    from matsm.plot import plot_figure5
+    return report.write(out, "box_bumper", result, markdown(result),
+                        figures=(lambda r, o: plot_figure5(r, o / "figure5.png"),))
 
-    out = Path(out)
-    with atomic_path(out / "box_bumper.json") as tmp:
-        tmp.write_text(json.dumps(result, indent=2))
-    with atomic_path(out / "box_bumper.md") as tmp:
-        tmp.write_text(markdown(result))
-    return [out / "box_bumper.json", out / "box_bumper.md", plot_figure5(result, out / "figure5.png")]
+
+def number_segments(ax, xy: np.ndarray, horizon: int, color) -> None:
+    """Label the end of each segment of a path [T, 2] with its order in time (1, 2, ...)."""
+    for i, point in enumerate(xy[horizon - 1::horizon], start=1):
+        ax.annotate(str(i), point, color=color, fontsize=7, ha="center", va="center", weight="bold",
+                    xytext=(0, 7), textcoords="offset points")
+
+
+def plot_figure5(result: dict, out) -> Path:
+    """Figure 5: per x-model, its first worst-case prediction (segments numbered) and the
+    episode executed against the blocker, from the same start."""
+    from matsm.plot import AGENT_COLORS, draw_arena, draw_trajectory, plt, save_figure  # matplotlib only when drawing
+    env = make_from_dict("box_bumper", result["env_config"])
+    h, size = result["horizon"], env.config.agent.size
+    models = result["figure5"]
+    fig, axes = plt.subplots(len(models), 2, figsize=(8.6, 4.9 * len(models)), squeeze=False)
+    for row, (name, f) in zip(axes, models.items()):
+        r = result["models"][name]
+        draw_arena(row[0], env)
+        for i, key in enumerate(("predicted_x", "predicted_y")):
+            xy = np.asarray(f[key])
+            draw_trajectory(row[0], xy, AGENT_COLORS[i], size, label=f"{env.agents[i]}, predicted", ls="--")
+            number_segments(row[0], xy, h, AGENT_COLORS[i])
+        row[0].set_title(f"{name}: x's worst case at step 0 (reach predicted in {r['predicted']:.0%} of starts)",
+                         fontsize=9)
+        draw_arena(row[1], env)
+        executed = np.asarray(f["executed"])
+        for i, agent in enumerate(env.agents):
+            draw_trajectory(row[1], executed[:, i], AGENT_COLORS[i], size, label=f"{agent}, executed")
+            number_segments(row[1], executed[1:, i], h, AGENT_COLORS[i])
+        row[1].set_title(f"{name}: executed against the blocker (reached in {r['executed']:.0%})", fontsize=9)
+        for ax in row:
+            ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=3, fontsize=7, frameon=False)
+    fig.suptitle(f"Box bumper: x (blue) to the goal, y (red) blocking; start {result['config']['figure_start']}",
+                 fontsize=10)
+    return save_figure(fig, out)

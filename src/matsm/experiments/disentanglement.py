@@ -20,7 +20,6 @@ held-out exploration episodes (a seed the models were not trained on):
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import jax
@@ -28,8 +27,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from matsm.data import Segments
+from matsm.envs import make_from_dict
+from matsm.experiments import report
 from matsm.experiments.prediction import held_out
-from matsm.io import atomic_path
 from matsm.models.disentangle import cross_ratios, jacobian_norms
 from matsm.models.train import evaluate
 from matsm.runs import Run, TrainError
@@ -133,11 +133,37 @@ def markdown(result: dict) -> str:
 
 def write(result: dict, out: str | Path) -> list[Path]:
     """disentanglement.{json,md} and freeze.png in out."""
-    from matsm.plot import plot_freeze
+    return report.write(out, "disentanglement", result, markdown(result),
+                        figures=(lambda r, o: plot_freeze(r, o / "freeze.png"),))
 
-    out = Path(out)
-    with atomic_path(out / "disentanglement.json") as tmp:
-        tmp.write_text(json.dumps(result, indent=2))
-    with atomic_path(out / "disentanglement.md") as tmp:
-        tmp.write_text(markdown(result))
-    return [out / "disentanglement.json", out / "disentanglement.md", plot_freeze(result, out / "freeze.png")]
+
+def plot_freeze(result: dict, out) -> Path:
+    """Figure 6: per model, one held-out past with x's latents frozen (left) and y's (right):
+    the frozen agent's predictions in blue, the sampled agent's in red, the episode's true
+    paths (x magenta, y cyan) for reference."""
+    from matsm.plot import draw_arena, plt, save_figure  # matplotlib only when drawing
+    models = result["models"]
+    fig, axes = plt.subplots(len(models), 2, figsize=(8.6, 4.9 * len(models)), squeeze=False)
+    for row, m in zip(axes, models):
+        env = make_from_dict(m["env"], m["env_config"])
+        for ax, frozen in zip(row, ("x", "y")):
+            f = m["figure"][frozen]
+            draw_arena(ax, env)
+            original = np.asarray(f["original"])  # [(k + 1) H, 2, 2]
+            start = original[m["horizon"] - 1]  # the last past step: where the predictions start
+            for i, color in enumerate(("magenta", "cyan")):
+                ax.plot(original[:, i, 0], original[:, i, 1], color=color, lw=1.5, label=f"{env.agents[i]}, true")
+            predicted = np.asarray(f["predicted"])  # [S, k H, 2, 2]
+            frozen_i = 0 if frozen == "x" else 1
+            for s, traj in enumerate(predicted):
+                for i in (0, 1):
+                    xy = np.concatenate([start[None, i], traj[:, i]])
+                    color = "tab:blue" if i == frozen_i else "tab:red"
+                    label = (f"{env.agents[i]}, {'frozen' if i == frozen_i else 'sampled'}") if s == 0 else None
+                    ax.plot(xy[:, 0], xy[:, 1], color=color, lw=0.8, alpha=0.5, label=label)
+            spread = m["freeze"][frozen]
+            ax.set_title(f"{Path(m['run']).name}: {frozen} frozen; action spread x {spread['actions_x']:.2g}, "
+                         f"y {spread['actions_y']:.2g}", fontsize=8)
+            ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=2, fontsize=7, frameon=False)
+    fig.suptitle("Freeze experiment: one agent's latents fixed, the other's drawn from the prior", fontsize=10)
+    return save_figure(fig, out)

@@ -15,9 +15,7 @@ averaged over episodes and agents.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import json
 import math
 from pathlib import Path
 
@@ -29,9 +27,9 @@ from matsm.baselines import single_step
 from matsm.data import Segments, collect
 from matsm.data.exploration import policy_of
 from matsm.envs import make_from_dict
+from matsm.experiments import report
 from matsm.experiments.gauges import GAUGES, depth_limit, gauges, summarize
 from matsm.experiments.runs import pair
-from matsm.io import atomic_path
 from matsm.models import tsm
 from matsm.models.kinds import SingleStepModel, TSMModel
 from matsm.models.train import evaluate
@@ -196,25 +194,33 @@ def markdown(result: dict) -> str:
 
 def write(result: dict, out: str | Path) -> list[Path]:
     """prediction_error.{json,csv,md,png} in out."""
-    from matsm.plot import plot_errors
-
-    out = Path(out)
-    paths = []
-    with atomic_path(out / "prediction_error.json") as tmp:
-        tmp.write_text(json.dumps(result, indent=2))
-    paths.append(out / "prediction_error.json")
-    with atomic_path(out / "prediction_error.csv") as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        names = list(result["per_step"])
-        w.writerow(["step"] + [f"{n}_{s}" for n in names for s in ("mean", "sem")])
-        for i in range(STEPS):
-            w.writerow([i + 1] + [f"{result['per_step'][n][s][i]:.6f}" for n in names for s in ("mean", "sem")])
-    paths.append(out / "prediction_error.csv")
-    with atomic_path(out / "prediction_error.md") as tmp:
-        tmp.write_text(markdown(result))
-    paths.append(out / "prediction_error.md")
-    paths.append(plot_errors(result, out / "prediction_error.png"))
-    return paths
+    names = list(result["per_step"])
+    rows = [["step"] + [f"{n}_{s}" for n in names for s in ("mean", "sem")]]
+    rows += [[i + 1] + [f"{result['per_step'][n][s][i]:.6f}" for n in names for s in ("mean", "sem")]
+             for i in range(STEPS)]
+    return report.write(out, "prediction_error", result, markdown(result), rows,
+                        (lambda r, o: plot_errors(r, o / "prediction_error.png"),))
 
 
 __all__ = ["markdown", "prediction_error", "write"]
+
+
+def plot_errors(result: dict, out) -> Path:
+    """Open-loop position error against prediction step, one line per model (+- 1 s.e.)."""
+    from matsm.plot import plt, save_figure  # matplotlib only when drawing
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    colors = {"single_step": "tab:orange", "tsm_encoder": "tab:blue"}  # other columns: the TSM's prior
+    labels = {"single_step": "single-step MLP (true actions)", "tsm_encoder": "TSM, latents from its encoder"}
+    for name, series in result["per_step"].items():
+        mean, sem = np.asarray(series["mean"]), np.asarray(series["sem"])
+        color, label = colors.get(name, "tab:green"), labels.get(name, name.replace("_", " "))
+        steps = np.arange(1, len(mean) + 1)
+        line, = ax.plot(steps, mean, color=color, label=label)
+        ax.fill_between(steps, mean - sem, mean + sem, color=line.get_color(), alpha=0.2, lw=0)
+    for s in range(result["horizon"], len(mean) + 1, result["horizon"]):
+        ax.axvline(s + 0.5, color="0.85", lw=0.8, zorder=0)
+    ax.set_xlabel("steps predicted open loop")
+    ax.set_ylabel("position error")
+    ax.set_title(f"{result['env']}: {result['episodes']} held-out episodes x {result['agents']} agents", fontsize=10)
+    ax.legend(fontsize=8)
+    return save_figure(fig, out)

@@ -41,9 +41,7 @@ safe-zone episodes, whose physics is the same.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,11 +51,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from matsm.data.exploration import policy_of
-from matsm.envs import PredatorPrey, make_from_dict
+from matsm.envs import PredatorPrey, make, make_from_dict
 from matsm.envs.config import SAFE_ZONE
 from matsm.envs.predator_prey import Evader
+from matsm.experiments import report
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
-from matsm.io import atomic_path
 from matsm.planning import PlannerConfig, plan
 from matsm.planning.mpc import Explore, Planner, episode, zero_sum
 from matsm.progress import progress_bar
@@ -287,21 +285,68 @@ def markdown(result: dict) -> str:
 
 def write(result: dict, out: str | Path) -> list[Path]:
     """table1.{json,csv,md,png} and figure3_{chase,safe_zone}.png in out."""
-    from matsm.plot import plot_figure3, plot_table1
+    rows = [["prey", "start", "column", "mean", "std", "n", "never_outside", "p_ours_vs", "paper"]]
+    for prey, cells in result["cells"].items():
+        for row in ROWS:
+            for col in COLUMNS:
+                c = cells[row][col]
+                rows.append([prey, row, col, f"{c['mean']:.6f}", f"{c['std']:.6f}", c["n"], c["never_outside"],
+                             f"{c['p_ours_vs']:.6g}" if "p_ours_vs" in c else "", PAPER[row][col]])
+    return report.write(out, "table1", result, markdown(result), rows,
+                        (lambda r, o: plot_table1(r, o / "table1.png"), plot_figure3))
 
-    out = Path(out)
-    with atomic_path(out / "table1.json") as tmp:
-        tmp.write_text(json.dumps(result, indent=2))
-    with atomic_path(out / "table1.csv") as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["prey", "start", "column", "mean", "std", "n", "never_outside", "p_ours_vs", "paper"])
-        for prey, rows in result["cells"].items():
-            for row in ROWS:
-                for col in COLUMNS:
-                    c = rows[row][col]
-                    w.writerow([prey, row, col, f"{c['mean']:.6f}", f"{c['std']:.6f}", c["n"], c["never_outside"],
-                                f"{c['p_ours_vs']:.6g}" if "p_ours_vs" in c else "", PAPER[row][col]])
-    with atomic_path(out / "table1.md") as tmp:
-        tmp.write_text(markdown(result))
-    return [out / "table1.json", out / "table1.csv", out / "table1.md", plot_table1(result, out / "table1.png"),
-            *plot_figure3(result, out)]
+
+def plot_table1(result: dict, out) -> Path:
+    """Table 1 as bars: mean +- standard deviation per start and predator, one panel per prey
+    policy, the paper's numbers as black ticks."""
+    from matsm.plot import plt, save_figure  # matplotlib only when drawing
+    colors = {"ours": "tab:blue", "single_step": "tab:orange", "random": "0.6"}
+    preys = list(result["cells"])
+    fig, axes = plt.subplots(1, len(preys), figsize=(4.2 * len(preys), 3.8), sharey=True, squeeze=False)
+    width = 0.26
+    for ax, prey in zip(axes[0], preys):
+        for c, col in enumerate(COLUMNS):
+            x = np.arange(len(ROWS)) + (c - 1) * width
+            cells = [result["cells"][prey][row][col] for row in ROWS]
+            ax.bar(x, [v["mean"] for v in cells], width, yerr=[v["std"] for v in cells], capsize=3,
+                   color=colors[col], label=col.replace("_", " "))
+            ax.plot(x, [PAPER[row][col] for row in ROWS], "_", color="black", ms=14, mew=2,
+                    label="paper" if c == 0 else None)
+        ax.set_xticks(np.arange(len(ROWS)), [r.replace("_", " ") for r in ROWS])
+        ax.set_title(f"prey: {prey}" + (" (headline)" if prey == result["headline_prey"] else ""), fontsize=10)
+    axes[0, 0].set_ylabel("mean distance to the prey outside the safe zone")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"Table 1: {result['config']['rollouts']} rollouts per bar, lower is better", fontsize=10)
+    return save_figure(fig, out)
+
+
+def plot_figure3(result: dict, out) -> list[Path]:
+    """figure3_chase.png (each model's first plan, predicted against executed) and
+    figure3_safe_zone.png (the TSM's worst- and best-case predictions)."""
+    from matsm.plot import AGENT_COLORS, draw_arena, draw_trajectory, plt, save_figure  # matplotlib only when drawing
+    fig3, out = result["figure3"], Path(out)
+    env = make("predator_prey_safe_zone")
+    fig, axes = plt.subplots(1, len(fig3["chase"]), figsize=(4.6 * len(fig3["chase"]), 4.9), squeeze=False)
+    for ax, (name, c) in zip(axes[0], fig3["chase"].items()):
+        draw_arena(ax, env)
+        executed = np.asarray(c["executed"])
+        for i, agent in enumerate(env.agents):
+            draw_trajectory(ax, executed[:, i], AGENT_COLORS[i], env.scene.circles[i].size, label=f"{agent}, executed")
+        draw_trajectory(ax, np.asarray(c["predicted"]), AGENT_COLORS[0], env.scene.circles[0].size,
+                        label="predator, first plan", ls="--")
+        draw_trajectory(ax, np.asarray(c["predicted_prey"]), AGENT_COLORS[1], env.scene.circles[1].size,
+                        label="prey, worst case of the plan", ls="--")
+        ax.set_title(f"{name.replace('_', ' ')}: plans through the wall {c['gauges']['through_wall']:.0%}", fontsize=9)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=2, fontsize=7, frameon=False)
+    fig.suptitle("predicted (dashed) and executed (solid): the predator's first 5-segment plan", fontsize=10)
+    paths = [save_figure(fig, out / "figure3_chase.png")]
+    fig, axes = plt.subplots(1, 2, figsize=(9.2, 4.9))
+    for ax, (case, p) in zip(axes, fig3["safe_zone"].items()):
+        draw_arena(ax, env)
+        for i, who in enumerate(("predator", "prey")):
+            draw_trajectory(ax, np.asarray(p[who]), AGENT_COLORS[i], env.scene.circles[i].size, label=who)
+        ax.set_title(f"{case} case for the predator (predicted cost {p['cost']:.1f})", fontsize=9)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=2, fontsize=8, frameon=False)
+    fig.suptitle("TSM predictions in the safe-zone domain: max-min (left) and cooperative (right)", fontsize=10)
+    paths.append(save_figure(fig, out / "figure3_safe_zone.png"))
+    return paths

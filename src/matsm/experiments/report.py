@@ -1,0 +1,31 @@
+"""One writer for every experiment's outputs: NAME.json, NAME.md, NAME.csv and figures,
+each written atomically (``matsm.io.atomic_path``)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Callable, Iterable
+
+from matsm.io import atomic_path
+
+
+def write(out: str | Path, name: str, result: dict, markdown: str, rows: list[list] | None = None,
+          figures: Iterable[Callable] = ()) -> list[Path]:
+    """The result as JSON, its markdown, ``rows`` (a header, then one list per line) as CSV,
+    and each figure(result, out) -> a PNG path or a list of them. Returns every path written."""
+    out = Path(out)
+    paths = [out / f"{name}.json", out / f"{name}.md"]
+    with atomic_path(paths[0]) as tmp:
+        tmp.write_text(json.dumps(result, indent=2))
+    with atomic_path(paths[1]) as tmp:
+        tmp.write_text(markdown)
+    if rows is not None:
+        paths.append(out / f"{name}.csv")
+        with atomic_path(paths[-1]) as tmp, open(tmp, "w", newline="") as fh:
+            csv.writer(fh).writerows(rows)
+    for figure in figures:
+        drawn = figure(result, out)
+        paths += drawn if isinstance(drawn, list) else [drawn]
+    return paths
