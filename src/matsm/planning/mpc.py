@@ -183,6 +183,37 @@ def at_rest(now, h: int):
     return jnp.concatenate([jnp.broadcast_to(now, (h, *now.shape)), jnp.zeros((h, now.shape[0], 2))], -1)
 
 
+def decide(policies, states, past, key):
+    """The decisions of the multi-step policies before a segment: (per agent (actions
+    [H, U], info) or None for a per-step policy, the new states, the key of the segment's steps)."""
+    ks = jax.random.split(key, len(policies) + 1)
+    out = [p.act(ks[a], states[a], a, past, None) if p.steps > 1 else None for a, p in enumerate(policies)]
+    states = [s if d is None else d[1] for s, d in zip(states, out)]
+    return [None if d is None else (d[0], d[2]) for d in out], states, ks[-1]
+
+
+def step_actions(policies, decided, states, t, key, past, now):
+    """Every agent's action at step t of a segment: (actions [A, U], the new states, the env's key)."""
+    k_policy, k_env = jax.random.split(key)
+    acts, new = [], []
+    for a, p in enumerate(policies):
+        if decided[a] is None:
+            u, s, _ = p.act(k_policy, states[a], a, past, now)
+            acts.append(u[0])
+            new.append(s)
+        else:
+            acts.append(decided[a][0][t])
+            new.append(states[a])
+    return jnp.stack(acts), new, k_env
+
+
+def warm_action(guide: Explore, ps, key, now):
+    """A warm-up step's actions: every agent follows the exploration policy. -> (actions, ps, the env's key)."""
+    k_policy, k_env = jax.random.split(key)
+    action, ps = guide.policy.act(k_policy, ps, now[:, :2])
+    return action, ps, k_env
+
+
 def episode(env, policies: tuple, key, state, warmup: bool = False, explore: ExplorationPolicy | None = None,
             horizon: int | None = None) -> Episode:
     """One episode of a JAX env's ``max_steps`` from ``state`` (after H steps of warm-up
@@ -204,9 +235,14 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
     states = initial_states(policies, k_policy, k_agents)
     if warmup:
         guide = Explore(explore, n)
-        (state, ps), past = jax.lax.scan(
-            lambda carry, k: warm_step(guide, features, step, *carry, k), (state, guide.init(k_policy)),
-            jax.random.split(k_warm, h))
+
+        def warm(carry, k):
+            state, ps = carry
+            now = features(state)
+            action, ps, k_env = warm_action(guide, ps, k, now)
+            return (step(state, action, k_env), ps), jnp.concatenate([now, action], -1)
+
+        (state, ps), past = jax.lax.scan(warm, (state, guide.init(k_policy)), jax.random.split(k_warm, h))
         state = state.replace(step=jnp.zeros_like(state.step))
         states = [ps if p == guide else s for p, s in zip(policies, states)]
     else:
@@ -214,31 +250,19 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
 
     def segment(carry, key):
         state, past, states = carry
-        ks = jax.random.split(key, n + 1)
-        decided = [p.act(ks[a], states[a], a, past, None) if p.steps > 1 else None for a, p in enumerate(policies)]
-        states = [s if d is None else d[1] for s, d in zip(states, decided)]
+        decided, states, k_steps = decide(policies, states, past, key)
 
         def inner(carry, xs):
             state, states = carry
             t, k = xs
-            k_policy, k_env = jax.random.split(k)
             now = features(state)
-            acts, new = [], []
-            for a, p in enumerate(policies):
-                if decided[a] is None:
-                    u, s, _ = p.act(k_policy, states[a], a, past, now)
-                    acts.append(u[0])
-                    new.append(s)
-                else:
-                    acts.append(decided[a][0][t])
-                    new.append(states[a])
-            action = jnp.stack(acts)
+            action, states, k_env = step_actions(policies, decided, states, t, k, past, now)
             state = step(state, action, k_env)
-            return (state, new), (jnp.concatenate([now, action], -1), features(state))
+            return (state, states), (jnp.concatenate([now, action], -1), features(state))
 
         (state, states), (steps, after) = jax.lax.scan(inner, (state, states),
-                                                       (jnp.arange(h), jax.random.split(ks[n], h)))
-        plans = tuple(None if d is None else d[2] for d in decided)
+                                                       (jnp.arange(h), jax.random.split(k_steps, h)))
+        plans = tuple(None if d is None else d[1] for d in decided)
         return (state, steps, states), (after, steps[:, :, f:], plans)
 
     start = features(state)
@@ -248,14 +272,6 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
                    actions=actions.reshape(-1, n, actions.shape[-1]),
                    predicted=tuple(None if p is None else p[0] for p in plans),
                    against=tuple(None if p is None else p[1] for p in plans))
-
-
-def warm_step(guide: Explore, features, step, state, ps, k):
-    """One warm-up step: every agent follows the exploration policy. -> ((state, ps), the step [A, C])."""
-    k_policy, k_env = jax.random.split(k)
-    now = features(state)
-    action, ps = guide.policy.act(k_policy, ps, now[:, :2])
-    return (step(state, action, k_env), ps), jnp.concatenate([now, action], -1)
 
 
 class HostEnv:
@@ -268,51 +284,41 @@ class HostEnv:
 def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
                  explore: ExplorationPolicy | None = None, horizon: int | None = None) -> Episode:
     """``episode`` for an env stepped on the host from its current state: the same keys and
-    decisions, each policy's ``act`` jitted, the env stepped in Python between them."""
+    the same decision and action functions, jitted, the env stepped in Python between them."""
     n = env.num_agents
     h = check(policies, horizon, env.max_steps)
-    acts = [jax.jit(p.act, static_argnums=2) for p in policies]
+    decide_j = jax.jit(lambda states, past, key: decide(policies, states, past, key))
+    act_j = jax.jit(lambda *args: step_actions(policies, *args))
     k_policy, k_agents, k_run, k_warm = keys(key, n)
     states = initial_states(policies, k_policy, k_agents)
-    history = []
     if warmup:
         guide = Explore(explore, n)
-        ps = guide.init(k_policy)
-        explore_act = jax.jit(guide.policy.act)
+        warm_j = jax.jit(lambda ps, k, now: warm_action(guide, ps, k, now))
+        ps, rows = guide.init(k_policy), []
         for k in jax.random.split(k_warm, h):
-            k_policy_t, k_env = jax.random.split(k)
             now = env.features()
-            action, ps = explore_act(k_policy_t, ps, now[:, :2])
-            history.append(np.concatenate([now, action], -1))
+            action, ps, k_env = warm_j(ps, k, now)
+            rows.append(np.concatenate([now, action], -1))
             env.step(np.asarray(action), k_env)
-        past = jnp.asarray(np.stack(history))
+        past = jnp.asarray(np.stack(rows))
         env.restart_clock()
         states = [ps if p == guide else s for p, s in zip(policies, states)]
     else:
         past = at_rest(jnp.asarray(env.features()), h)
     first_past, features, actions, plans = past, [env.features()], [], []
     for seg_key in jax.random.split(k_run, env.max_steps // h):
-        ks = jax.random.split(seg_key, n + 1)
-        decided = [acts[a](ks[a], states[a], a, past, None) if p.steps > 1 else None for a, p in enumerate(policies)]
-        states = [s if d is None else d[1] for s, d in zip(states, decided)]
-        plans.append(tuple(None if d is None else d[2] for d in decided))
-        steps = []
-        for t, k in enumerate(jax.random.split(ks[n], h)):
-            k_policy_t, k_env = jax.random.split(k)
+        decided, states, k_steps = decide_j(states, past, seg_key)
+        plans.append(tuple(None if d is None else d[1] for d in decided))
+        rows = []
+        for t, k in enumerate(jax.random.split(k_steps, h)):
             now = env.features()
-            action = []
-            for a, p in enumerate(policies):
-                if decided[a] is None:
-                    u, states[a], _ = acts[a](k_policy_t, states[a], a, past, jnp.asarray(now))
-                    action.append(np.asarray(u[0]))
-                else:
-                    action.append(np.asarray(decided[a][0][t]))
-            action = np.stack(action)
-            steps.append(np.concatenate([now, action], -1))
+            action, states, k_env = act_j(decided, states, t, k, past, now)
+            action = np.asarray(action)
+            rows.append(np.concatenate([now, action], -1))
             env.step(action, k_env)
             features.append(env.features())
             actions.append(action)
-        past = jnp.asarray(np.stack(steps))
+        past = jnp.asarray(np.stack(rows))
     stacked = [jax.tree.map(lambda *x: jnp.stack(x), *(p[a] for p in plans)) if plans[0][a] is not None else None
                for a in range(n)]
     return Episode(features=jnp.asarray(np.stack(features)), past=first_past, actions=jnp.asarray(np.stack(actions)),
