@@ -97,13 +97,6 @@ POLICIES = {
 }
 
 
-def policy_for(env) -> ExplorationPolicy:
-    """The exploration policy of an environment object (``POLICIES`` is keyed by registry name)."""
-    from matsm.envs.box_bumper import BoxBumper
-
-    return POLICIES["box_bumper" if isinstance(env, BoxBumper) else "predator_prey"]
-
-
 def policy_of(meta: dict) -> ExplorationPolicy:
     """The exploration policy that collected a dataset, from its metadata."""
     from matsm.config import from_dict

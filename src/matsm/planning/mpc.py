@@ -154,8 +154,10 @@ def segment_length(policies) -> int:
     return hs.pop() if hs else 1
 
 
-def check(policies, horizon: int | None, max_steps: int) -> int:
+def check(policies, horizon: int | None, max_steps: int, warmup: bool, explore) -> int:
     """H (the planners', or ``horizon`` when every policy is scripted) after checks."""
+    if warmup and explore is None:
+        raise ValueError("a warm-up follows the data's exploration policy: pass explore")
     h = segment_length(policies)
     h = (horizon or 10) if h == 1 else h
     if horizon not in (None, h):
@@ -221,7 +223,7 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
     policy (needed for the warm-up). ``horizon``: H where every policy is scripted. Pure
     and jittable."""
     n, f = env.num_agents, env.spec.model_features
-    h = check(policies, horizon, env.max_steps)
+    h = check(policies, horizon, env.max_steps, warmup, explore)
 
     def features(state):
         obs = env.get_obs(state)
@@ -286,7 +288,7 @@ def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
     """``episode`` for an env stepped on the host from its current state: the same keys and
     the same decision and action functions, jitted, the env stepped in Python between them."""
     n = env.num_agents
-    h = check(policies, horizon, env.max_steps)
+    h = check(policies, horizon, env.max_steps, warmup, explore)
     decide_j = jax.jit(lambda states, past, key: decide(policies, states, past, key))
     act_j = jax.jit(lambda *args: step_actions(policies, *args))
     k_policy, k_agents, k_run, k_warm = keys(key, n)
