@@ -110,3 +110,10 @@ class MultiAgentEnv:
     @property
     def agent_classes(self) -> dict:
         return {a: [a] for a in self.agents}
+
+
+class HostEnv:
+    """An env stepped outside JAX, for ``matsm.planning.mpc.host_episode``: ``num_agents``, ``max_steps``,
+    ``spec``, ``features() -> [A, F]`` (numpy, the current model features),
+    ``step(actions [A, U], key)``, which moves it on one step, and ``restart_clock()``,
+    which makes the current state the episode's first (after a warm-up)."""

@@ -47,6 +47,7 @@ import numpy as np
 from flax import struct
 
 from matsm.data.exploration import ExplorationPolicy
+from matsm.envs.base import HostEnv
 from matsm.planning.latent import PlannerConfig, plan, plan_joint
 
 
@@ -274,13 +275,6 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
                    actions=actions.reshape(-1, n, actions.shape[-1]),
                    predicted=tuple(None if p is None else p[0] for p in plans),
                    against=tuple(None if p is None else p[1] for p in plans))
-
-
-class HostEnv:
-    """An env stepped outside JAX, for ``host_episode``: ``num_agents``, ``max_steps``,
-    ``spec``, ``features() -> [A, F]`` (numpy, the current model features),
-    ``step(actions [A, U], key)``, which moves it on one step, and ``restart_clock()``,
-    which makes the current state the episode's first (after a warm-up)."""
 
 
 def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
