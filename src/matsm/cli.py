@@ -10,7 +10,7 @@ from pathlib import Path
 
 from matsm.config import ConfigError
 from matsm.data.dataset import DatasetError
-from matsm.envs import ENVS
+from matsm.envs import ENVS, HOST_ENVS
 from matsm.runs import TrainError
 
 
@@ -59,13 +59,16 @@ def writable(path: Path) -> Path:
 
 
 def cmd_collect(args) -> None:
-    from matsm.data import collect, save
+    from matsm.data import collect, collect_host, save
 
     if Path(args.out).is_dir():
         raise UserError(f"{args.out} is a folder; give a file name such as {Path(args.out) / 'data.npz'}")
     writable(Path(args.out))
     started = time.perf_counter()
-    data = collect(args.env, args.episodes, args.steps, args.seed, progress=not args.quiet)
+    if args.env in HOST_ENVS:
+        data = collect_host(args.env, args.episodes, args.steps or 2000, args.seed, progress=not args.quiet)
+    else:
+        data = collect(args.env, args.episodes, args.steps or 50, args.seed, progress=not args.quiet)
     path = save(args.out, data)
     print(f"wrote {path}: {data.episodes} episodes x {data.steps} steps x {len(data.agents)} agents "
           f"({path.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - started:.1f} s")
@@ -230,9 +233,10 @@ def parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("collect", help="collect an exploration dataset",
                        description="Run the paper's exploration policy and write a dataset file (.npz).")
-    c.add_argument("env", choices=list(ENVS), metavar="ENV", help=f"one of: {', '.join(ENVS)}")
+    c.add_argument("env", choices=[*ENVS, *HOST_ENVS], metavar="ENV", help=f"one of: {', '.join([*ENVS, *HOST_ENVS])}")
     c.add_argument("--episodes", type=positive, default=30000, help="number of episodes (default: 30000, the paper's)")
-    c.add_argument("--steps", type=positive, default=50, help="steps per episode (default: 50)")
+    c.add_argument("--steps", type=positive, help="steps per episode, at most for the two-robot tasks (default: 50; "
+                                                  "two-robot: 2000, the paper's)")
     c.add_argument("--seed", type=seed, default=0, help="random seed (default: 0)")
     c.add_argument("--out", required=True, help="dataset file to write, e.g. data/predator_prey.npz")
     c.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -1,9 +1,9 @@
 """Exploration data: the paper's semi-random policy, datasets on disk, segment windows."""
 
-from matsm.data.collect import collect, rollout
+from matsm.data.collect import collect, collect_host, rollout
 from matsm.data.dataset import Dataset, DatasetError, load, save
 from matsm.data.exploration import POLICIES, ExplorationPolicy
 from matsm.data.segments import Segments
 
-__all__ = ["POLICIES", "Dataset", "DatasetError", "ExplorationPolicy", "Segments", "collect", "load",
+__all__ = ["POLICIES", "Dataset", "DatasetError", "ExplorationPolicy", "Segments", "collect", "collect_host", "load",
            "rollout", "save"]

@@ -3,10 +3,16 @@
 Episode ``i`` of seed ``s`` uses the key ``fold_in(PRNGKey(s), i)``, so a dataset does
 not depend on how it was chunked, and its first episodes are those of any larger
 dataset with the same seed.
+
+Host envs (the two-robot tasks, ``collect_host``) run B scenes at once on the host, in
+rounds: every scene starts an episode, all run until each has ended (the object fell) or
+reached ``steps``; episode r B + j is scene j's in round r. Its data depend on the seed
+and on B, which the source records.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
 
 import jax
@@ -78,3 +84,50 @@ def collect(env_name: str, episodes: int, steps: int, seed: int, policy: Explora
     }
     lengths = np.full(episodes, steps, np.int32)
     return Dataset(obs=obs, actions=actions, rewards=rewards, dones=dones, lengths=lengths, meta=meta).validate()
+
+
+def collect_host(env_name: str, episodes: int, steps: int, seed: int, scenes: int = 64, hold: int = 5,
+                 progress: bool = True) -> Dataset:
+    """Exploration data of a two-robot task: random torques held ``hold`` steps
+    (``two_robot.explore``); an episode ends when the object falls off, or after ``steps``."""
+    from matsm.envs import host_config
+    from matsm.envs.two_robot import TwoRobot, explore
+
+    if episodes < 1 or steps < 1 or scenes < 1:
+        raise ValueError(f"episodes, steps and scenes must be positive, got {episodes}, {steps} and {scenes}")
+    cfg = dataclasses.replace(host_config(env_name), max_steps=steps)
+    b = min(scenes, episodes)
+    env = TwoRobot(cfg, scenes=b, seed=seed)
+    a, d = env.spec.num_agents, env.spec.obs_dim
+    rounds = -(-episodes // b)
+    obs = np.zeros((rounds * b, steps + 1, a, d), np.float32)
+    actions = np.zeros((rounds * b, steps, a, 2), np.float32)
+    rewards = np.zeros((rounds * b, steps, a), np.float32)
+    dones = np.zeros((rounds * b, steps, a), bool)
+    lengths = np.full(rounds * b, steps, np.int32)
+    with progress_bar(f"collecting {env_name}", total=episodes, unit="episodes", enabled=progress) as bar:
+        for r in range(rounds):
+            rows = slice(r * b, (r + 1) * b)
+            obs[rows, 0] = env.reset()
+            torques = explore(np.random.default_rng([seed, r]), steps, b, hold)
+            live = np.ones(b, bool)
+            for t in range(steps):
+                o, rew, done = env.step(torques[t])
+                ended = live & done
+                obs[rows][live, t + 1] = o[live]  # a masked write into a view of the round's rows
+                for key, value in ((actions, torques[t]), (rewards, rew)):
+                    key[rows][live, t] = value[live]
+                dones[rows][ended, t] = True
+                lengths[rows][ended] = t + 1
+                live &= ~done
+                if not live.any():
+                    break
+            bar.advance(min(b, episodes - r * b))
+    meta = {"schema_version": SCHEMA_VERSION, "matsm_version": matsm.__version__, "env": env_name,
+            "env_config": to_dict(cfg), "spec": to_dict(env.spec),
+            "source": {"kind": "exploration", "policy": {"name": "held_random_torques", "hold": hold},
+                       "seed": seed, "scenes": b},
+            "episodes": episodes, "steps": steps}
+    keep = slice(0, episodes)
+    return Dataset(obs=obs[keep], actions=actions[keep], rewards=rewards[keep], dones=dones[keep],
+                   lengths=lengths[keep], meta=meta).validate()

@@ -136,18 +136,24 @@ class Dataset:
 def check_env(meta: dict, spec: EnvSpec, source: str) -> None:
     """A registered env's config must load (its checks refuse a negative size, say) and
     agree with the spec; an env that is not registered here is described by its spec alone."""
-    from matsm.envs import ENVS, make_from_dict
+    from matsm.envs import ENVS, HOST_ENVS, host_config, make_from_dict
 
-    if meta["env"] not in ENVS:
+    known = {**ENVS, **HOST_ENVS}
+    if meta["env"] not in known:
         if meta["source"].get("kind") == "file":
             return
-        raise DatasetError(f"{source}: unknown environment {meta['env']!r} (known: {', '.join(ENVS)})")
+        raise DatasetError(f"{source}: unknown environment {meta['env']!r} (known: {', '.join(known)})")
     try:
-        env = make_from_dict(meta["env"], meta["env_config"])
+        if meta["env"] in HOST_ENVS:
+            from matsm.envs.two_robot import spec as two_robot_spec
+
+            expected = two_robot_spec(host_config(meta["env"], meta["env_config"]))
+        else:
+            expected = make_from_dict(meta["env"], meta["env_config"]).spec
     except (ValueError, TypeError) as err:
         raise DatasetError(f"{source}: its environment config does not load ({err})") from None
-    if env.spec != spec:
-        raise DatasetError(f"{source}: its spec {spec} is not {meta['env']}'s, {env.spec}")
+    if expected != spec:
+        raise DatasetError(f"{source}: its spec {spec} is not {meta['env']}'s, {expected}")
 
 
 def upgrade(meta: dict, arrays: dict) -> tuple[dict, dict]:

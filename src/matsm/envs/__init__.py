@@ -19,6 +19,24 @@ ENVS = {
 }
 
 
+# name -> the two-robot task (MuJoCo, stepped on the host: matsm.envs.two_robot, imported when used)
+HOST_ENVS = {"two_robot_coop": "coop", "two_robot_push_keep": "push_keep"}
+
+
+def host_config(name: str, config: dict | None = None):
+    """The ``TwoRobotConfig`` of a host env by name, from a config dict (dataset metadata) if given."""
+    from matsm.envs.two_robot import TwoRobotConfig
+
+    if name not in HOST_ENVS:
+        raise KeyError(f"unknown host environment {name!r}; choose one of {', '.join(HOST_ENVS)}")
+    if config is None:
+        return TwoRobotConfig(task=HOST_ENVS[name])
+    cfg = from_dict(TwoRobotConfig, config, where=f"{name} config")
+    if cfg.task != HOST_ENVS[name]:
+        raise ValueError(f"{name} config has task {cfg.task!r}, not {HOST_ENVS[name]!r}")
+    return cfg
+
+
 def check_name(name: str) -> None:
     if name not in ENVS:
         raise KeyError(f"unknown environment {name!r}; choose one of {', '.join(ENVS)}")
@@ -38,5 +56,5 @@ def make_from_dict(name: str, config: dict) -> ParticleEnv:
     return cls(from_dict(type(default), config, where=f"{name} config"))
 
 
-__all__ = ["ENVS", "Box", "BoxBumper", "MultiAgentEnv", "ParticleEnv", "ParticleState", "PredatorPrey",
-           "make", "make_from_dict"]
+__all__ = ["ENVS", "HOST_ENVS", "Box", "BoxBumper", "MultiAgentEnv", "ParticleEnv", "ParticleState", "PredatorPrey",
+           "host_config", "make", "make_from_dict"]

@@ -165,6 +165,14 @@ def hand_speed_bound(model: mujoco.MjModel, config: TwoRobotConfig) -> float:
     return float(np.sqrt(2 * energy * mobility))
 
 
+def spec(config: TwoRobotConfig, model: mujoco.MjModel | None = None) -> EnvSpec:
+    """The domain's spec: 21 model features per agent, none offset (the platform's edges are
+    fixed in the world), the own hand as the position, and ``hand_speed_bound`` per step."""
+    step = hand_speed_bound(model or build_model(config), config) * config.dt
+    return EnvSpec(agents=AGENTS[config.task], obs_dim=21, action_dim=2, model_features=21, offset_features=(),
+                   position=(12, 13), max_step=(step, step))
+
+
 def fell_off(object_pos, config: TwoRobotConfig = TwoRobotConfig()) -> np.ndarray:
     """Whether the object is off the platform, from its centre [..., 3]: below the
     platform's top, or outside its rectangle in x or y."""
@@ -205,7 +213,7 @@ class TwoRobot:
         self.arm_adr = np.array([m.joint(f"{a}_{j}").qposadr[0] for a in ARMS for j in ("shoulder", "elbow")])
         self.layout = self.sensor_layout()
         self.object_pos_idx = m.sensor_adr[m.sensor("object_pos").id] + np.arange(3)
-        self.max_hand_step = hand_speed_bound(m, config) * config.dt  # m per env step
+        self.spec = spec(config, m)
         self.t = np.zeros(scenes, np.int64)  # env steps into each scene's episode
         self.episodes = np.zeros(scenes, np.int64)  # episodes each scene has started
         self.reset()
@@ -213,12 +221,6 @@ class TwoRobot:
     @property
     def agents(self) -> tuple[str, str]:
         return AGENTS[self.config.task]
-
-    @property
-    def spec(self) -> EnvSpec:
-        s = self.max_hand_step
-        return EnvSpec(agents=self.agents, obs_dim=21, action_dim=2, model_features=21, offset_features=(),
-                       position=(12, 13), max_step=(s, s))
 
     def sensor_layout(self) -> np.ndarray:
         """[2, 21] indices into sensordata of each agent's observation; the angles (0, 6)
