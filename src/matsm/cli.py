@@ -213,6 +213,27 @@ def cmd_reproduce(args) -> None:
     print("wrote " + ", ".join(str(p) for p in paths))
 
 
+def cmd_render(args) -> None:
+    import dataclasses
+
+    import jax
+
+    from matsm.envs import host_config
+    from matsm.envs.render import frames, write_strip, write_video
+    from matsm.envs.two_robot import HeldTorques, TwoRobotHost
+    from matsm.planning.mpc import host_episode
+
+    policy = HeldTorques(scale=1.0 if args.policy == "explore" else 0.0)
+    if args.steps % policy.hold:
+        raise UserError(f"--steps must be a multiple of the policy's {policy.hold}-step holds, got {args.steps}")
+    out = writable(Path(args.out or f"runs/render/{args.env}.mp4"))
+    host = TwoRobotHost(dataclasses.replace(host_config(args.env), max_steps=args.steps), seed=args.seed)
+    host_episode(host, (policy, policy), jax.random.PRNGKey(args.seed))
+    images = frames(host.env.model, host.trace, camera=args.camera)
+    paths = [*write_video(images, out), write_strip(images, out)]
+    print(f"wrote {', '.join(map(str, paths))}: {len(images)} frames of {args.env}, policy {args.policy}")
+
+
 def cmd_eval_disentanglement(args) -> None:
     from matsm.experiments import disentanglement
 
@@ -303,6 +324,19 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=seed, help="seed of the starts and episodes (default: the config's)")
     c.add_argument("--quiet", action="store_true", help="no progress bars")
     c.set_defaults(run=cmd_reproduce)
+
+    c = sub.add_parser("render", help="an MP4, GIF and PNG strip of a two-robot episode",
+                       description="Play an episode of a two-robot task with a policy and render it headless "
+                                   "(MuJoCo with EGL): OUT.mp4 at the env's real time, OUT.gif, and OUT.png, six "
+                                   "frames side by side.")
+    c.add_argument("env", choices=list(HOST_ENVS), metavar="ENV", help=f"one of: {', '.join(HOST_ENVS)}")
+    c.add_argument("--policy", choices=["explore", "rest"], default="explore",
+                   help="explore: random torques held 5 steps (the data's policy); rest: zero torques")
+    c.add_argument("--steps", type=positive, default=500, help="env steps (default: 500, 10 s)")
+    c.add_argument("--seed", type=seed, default=0, help="seed of the start and the policy (default: 0)")
+    c.add_argument("--camera", choices=["view", "top"], default="view", help="oblique (view) or from above (top)")
+    c.add_argument("--out", help="the MP4 to write; the GIF and PNG go beside it (default: runs/render/ENV.mp4)")
+    c.set_defaults(run=cmd_render)
 
     c = sub.add_parser("eval-disentanglement", help="measure how disentangled two-agent models are",
                        description="For each run of a joint or conditional model, on held-out exploration "

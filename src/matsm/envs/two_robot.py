@@ -34,17 +34,19 @@ gets it and the keeper its negation.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, fields
 from importlib.resources import files
 from string import Template
 from typing import Literal
 
-import mujoco
-import numpy as np
-from mujoco.batch import Batch
+os.environ.setdefault("MUJOCO_GL", "egl")  # read once, when mujoco is imported: headless rendering (envs.render)
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from mujoco.batch import Batch  # noqa: E402
 
-from matsm.envs.base import HostEnv
-from matsm.envs.spec import EnvSpec
+from matsm.envs.base import HostEnv  # noqa: E402
+from matsm.envs.spec import EnvSpec  # noqa: E402
 
 AGENTS = {"coop": ("left", "right"), "push_keep": ("pusher", "keeper")}
 ARMS = ("left", "right")
@@ -286,13 +288,15 @@ class TwoRobot:
 class TwoRobotHost(HostEnv):
     """One scene as a ``matsm.envs.base.HostEnv``: ``host_episode`` runs planners in it.
     The physics is deterministic, so ``step`` ignores its key; the last rewards and done
-    are kept in ``rewards`` and ``done``. Nothing resets it: an object that fell lies on
-    the floor for the rest of the run."""
+    are kept in ``rewards`` and ``done``, and every state's qpos in ``trace`` (for
+    ``matsm.envs.render``). Nothing resets it: an object that fell lies on the floor for
+    the rest of the run."""
 
     def __init__(self, config: TwoRobotConfig = TwoRobotConfig(), seed: int = 0):
         self.env = TwoRobot(config, scenes=1, seed=seed, nthread=1)
         self.num_agents, self.max_steps, self.spec = 2, config.max_steps, self.env.spec
         self._obs, self.rewards, self.done = self.env.obs(), np.zeros(2), False
+        self.trace = [self.env.qpos[0].copy()]
 
     def features(self) -> np.ndarray:
         return self._obs[0]
@@ -300,9 +304,32 @@ class TwoRobotHost(HostEnv):
     def step(self, actions, key=None) -> None:
         obs, rewards, dones = self.env.step(np.asarray(actions)[None])
         self._obs, self.rewards, self.done = obs, rewards[0], bool(dones[0])
+        self.trace.append(self.env.qpos[0].copy())
 
     def restart_clock(self) -> None:
         self.env.t[:] = 0
+
+
+@dataclass(frozen=True)
+class HeldTorques:
+    """``explore``'s torques as a policy of ``matsm.planning.mpc`` (one decision per hold):
+    uniform in [-scale, scale]^2, held ``hold`` steps. ``scale = 0`` holds the arms still."""
+
+    hold: int = 5
+    scale: float = 1.0
+
+    @property
+    def steps(self) -> int:
+        return self.hold
+
+    def init(self, key):
+        return None
+
+    def act(self, key, state, agent: int, past, now):
+        import jax
+
+        u = jax.random.uniform(key, (1, 2), minval=-self.scale, maxval=self.scale)
+        return jax.numpy.repeat(u, self.hold, 0), state, None
 
 
 def explore(rng: np.random.Generator, steps: int, scenes: int, hold: int = 5) -> np.ndarray:

@@ -25,6 +25,8 @@
 
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1" directional="true"/>
+    <camera name="view" pos="0 -1.6 1.7" xyaxes="1 0 0 0 0.7 0.7" fovy="45"/>
+    <camera name="top" pos="0 0 2.2" xyaxes="1 0 0 0 1 0" fovy="40"/>
     <geom name="floor" type="plane" size="3 3 0.1" rgba="0.8 0.8 0.8 1"/>
     <geom name="platform" type="box" pos="0 0 $platform_z" size="$table_hx $table_hy $platform_hz"
           rgba="0.6 0.5 0.4 1"/>
