@@ -1,6 +1,10 @@
 """One run of the main job on a tiny budget, shared by the tests that check its outputs."""
 
+import os
+
 import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before any test module imports mujoco: headless rendering
 
 DEMO = ["--episodes", "40", "--epochs", "2", "--held-out", "10", "--rollouts", "2", "--prey", "exploration",
         "--starts", "2"]

@@ -214,6 +214,14 @@ def test_max_step_holds_on_random_episodes():
     assert 0.5 * env.spec.max_step[0] < largest <= env.spec.max_step[0]
 
 
+def test_the_model_keeps_to_what_mjx_supports():
+    """MJX (mujoco-mjx 4.0.1 is not published, so it cannot be installed beside our pin) lacks
+    cylinder collisions and PGS and takes condim 1, 3, 4 or 6: checked on the compiled model."""
+    m = build_model()
+    assert mujoco.mjtGeom.mjGEOM_CYLINDER not in set(m.geom_type)
+    assert set(m.geom_condim) <= {1, 3, 4, 6} and m.opt.solver != mujoco.mjtSolver.mjSOL_PGS
+
+
 def test_mjx_accepts_the_model():
     mjx = pytest.importorskip("mujoco.mjx")
     mjx.put_model(build_model())
