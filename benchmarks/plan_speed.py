@@ -1,17 +1,25 @@
-"""Planning latency per MPC decision at the paper's settings, TSM and single-step planners.
+"""Planning latency per MPC decision at the paper's settings, in both domains.
 
-    .venv/bin/python benchmarks/plan_speed.py [--decisions 30]
+    .venv/bin/python benchmarks/plan_speed.py [--decisions 30] [--two-robot-decisions 3]
 
-One decision is one call of Algorithm 1 (``matsm.planning.plan``) with N = 10 restarts,
-m = 10 opponent samples, k = 5 segments and 30 Adam iterations, on the paper-sized
-predator-prey TSM (``configs/predator_prey_tsm.toml``, random weights: speed does not
-depend on them), on the same TSM with each dynamics network (``tsm.dynamics`` "segment"
-and "steps", ours) and on the paper's single-step MLP over the same 50 steps. Compilation is
-timed separately; the latencies are the median and 90th percentile of ``--decisions``
-calls from different pasts and keys. FLOPs per decision are the matrix products' (2 M N K
-each, elementwise work not counted), counted on the decision's jaxpr with every loop body
-times its trip count (XLA's cost analysis counts a loop body once); the matmul rate is a
-2048 x 2048 float32 product in the same process.
+One decision is one call of Algorithm 1 (``Planner.plan``), random weights (speed does not
+depend on them):
+
+* predator-prey, N = 10 restarts, m = 10 opponent samples, k = 5 segments, 30 Adam
+  iterations, on the paper-sized TSM (``configs/predator_prey_tsm.toml``), on the same
+  TSM with each dynamics network (``tsm.dynamics`` "segment" and "steps", ours; "steps"
+  is the Table 1 recipe's) and on the paper's single-step MLP over the same 50 steps;
+* two-robot, N = m = 10, k = 20 segments of 20 steps, 30 iterations, cooperative (best
+  case), on the paper's two-robot architecture (``configs/two_robot_mi.toml``: the joint
+  model, whose decoding is the same with either disentanglement term, and
+  ``two_robot_conditional.toml``), against a stand-in objective (the cube's distance from
+  the platform's centre); then the joint model with one setting changed at a time.
+
+Compilation is timed separately; the latencies are the median and 90th percentile of
+``--decisions`` calls from different pasts and keys. FLOPs per decision are the matrix
+products' (2 M N K each, elementwise work not counted), counted on the decision's jaxpr
+with every loop body times its trip count (XLA's cost analysis counts a loop body once);
+"roof" is those FLOPs at the rate of a 2048 x 2048 float32 product in the same process.
 """
 
 from __future__ import annotations
@@ -26,9 +34,10 @@ import numpy as np
 
 from matsm.baselines.single_step import SingleStepConfig
 from matsm.envs import make
-from matsm.models.kinds import SingleStepModel, TSMModel
-from matsm.planning import PlannerConfig, plan
-from matsm.planning.mpc import Planner, zero_sum
+from matsm.envs.two_robot import TwoRobotConfig, spec
+from matsm.models.kinds import SingleStepModel, TSMModel, build
+from matsm.planning import PlannerConfig
+from matsm.planning.mpc import Planner
 from matsm.runs import load_config
 
 
@@ -56,15 +65,13 @@ def matmul_flops(jaxpr) -> float:
     return float(total)
 
 
-def measure(name, planner: Planner, cfg: PlannerConfig, env, decisions: int, mm: float):
-    def decide(past, key, iterations=cfg.iterations):
-        c = PlannerConfig(**{**cfg.__dict__, "iterations": iterations})
-        roll = lambda who: (lambda z: planner.rollout(past[:, who], z))  # noqa: E731
-        return plan(c, roll(0), roll(1), zero_sum(env.cost, 0), planner.shape(), key).z_x
-
-    h = planner.steps
-    pasts = jax.random.normal(jax.random.PRNGKey(1), (decisions, h, 2, 8)) * 0.3
+def measure(name, planner: Planner, decisions: int, mm: float):
+    h, c = planner.steps, planner.model.channels
+    pasts = jax.random.normal(jax.random.PRNGKey(1), (decisions, h, 2, c)) * 0.3
     keys = jax.random.split(jax.random.PRNGKey(2), decisions)
+
+    def decide(past, key):
+        return planner.plan(key, None, 0, past).z_x
     started = time.perf_counter()
     compiled = jax.jit(decide).lower(pasts[0], keys[0]).compile()
     compile_s = time.perf_counter() - started
@@ -76,32 +83,60 @@ def measure(name, planner: Planner, cfg: PlannerConfig, env, decisions: int, mm:
         jax.block_until_ready(compiled(p, k))
         times.append(time.perf_counter() - start)
     med, p90 = np.median(times), np.percentile(times, 90)
-    print(f"{name:>12} {med * 1e3:>8.1f} {p90 * 1e3:>8.1f} {compile_s:>9.1f} {flops / 1e9:>9.2f} "
-          f"{flops / med / 1e9:>8.1f} {flops / med / 1e9 / mm:>9.0%}")
+    print(f"{name:>28} {med * 1e3:>9.1f} {p90 * 1e3:>9.1f} {compile_s:>9.1f} {flops / 1e9:>8.2f} "
+          f"{flops / mm / 1e6:>8.1f} {flops / med / 1e9:>8.1f} {flops / med / 1e9 / mm:>9.0%}", flush=True)
+
+
+def header(title: str, mm: float) -> None:
+    print(f"{title}; matmul 2048^2 float32: {mm:.1f} GFLOP/s")
+    print(f"{'planner':>28} {'median ms':>9} {'p90 ms':>9} {'compile s':>9} {'GFLOP':>8} {'roof ms':>8} "
+          f"{'GFLOP/s':>8} {'of matmul':>9}")
+
+
+def stand_in(own, other):
+    """The cube's distance from the platform's centre (features 16-17), to maximise."""
+    return -jnp.linalg.norm(own[..., 16:18], axis=-1)
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--decisions", type=int, default=30)
+    p.add_argument("--two-robot-decisions", type=int, default=3)
     args = p.parse_args()
+    print(f"jax {jax.__version__}")
+
     env = make("predator_prey_safe_zone")
     cfg = PlannerConfig(restarts=10, opponent_samples=10, segments=5, iterations=30)
     run = load_config("configs/predator_prey_tsm.toml")
     zeros = jnp.zeros((1, run.tsm.horizon, 8))
-    tsm_model = TSMModel(run.tsm, 8, (0, 1))
-    ss_model = SingleStepModel(SingleStepConfig(), 8, (0, 1))
-    mm = matmul_rate()
-    print(f"jax {jax.__version__}; matmul 2048^2 float32: {mm:.1f} GFLOP/s; N=10 m=10 k=5, 30 iterations")
-    print(f"{'planner':>12} {'median ms':>8} {'p90 ms':>8} {'compile s':>9} {'GFLOP':>9} {'GFLOP/s':>8} "
-          f"{'of matmul':>9}")
-    def planner(model, horizon=None):
-        return Planner(model, model.init(jax.random.PRNGKey(0), zeros, zeros), env.cost, cfg, horizon)
 
-    measure("tsm", planner(tsm_model), cfg, env, args.decisions, mm)
-    for mode in ("segment", "steps"):
+    def planner(model, horizon=None, plan_cfg=cfg, cost=env.cost, past=zeros):
+        return Planner(model, model.init(jax.random.PRNGKey(0), past, past), cost, plan_cfg, horizon)
+
+    header("predator-prey: N=10 m=10 k=5, 30 iterations", matmul_rate())
+    for mode in ("none", "segment", "steps"):
         m = TSMModel(dataclasses.replace(run.tsm, dynamics=mode), 8, (0, 1))
-        measure(f"tsm_{mode}", planner(m), cfg, env, args.decisions, mm)
-    measure("single_step", planner(ss_model, run.tsm.horizon), cfg, env, args.decisions, mm)
+        measure("tsm" if mode == "none" else f"tsm_{mode}", planner(m), args.decisions, matmul_rate())
+    measure("single_step", planner(SingleStepModel(SingleStepConfig(), 8, (0, 1)), run.tsm.horizon),
+            args.decisions, matmul_rate())
+
+    robot = spec(TwoRobotConfig())
+    paper = PlannerConfig(restarts=10, opponent_samples=10, segments=20, iterations=30, aggregate="best")
+    past = jnp.zeros((1, 20, 2, robot.channels))
+    header("two-robot: N=10 m=10 k=20 (H=20), 30 iterations, best case", matmul_rate())
+    joint = build(load_config("configs/two_robot_mi.toml"), robot)
+    for name, model in (("joint (mi, gradient)", joint),
+                        ("conditional", build(load_config("configs/two_robot_conditional.toml"), robot))):
+        measure(name, planner(model, plan_cfg=paper, cost=stand_in, past=past), args.two_robot_decisions,
+                matmul_rate())
+    changes = {"k=10": {"segments": 10}, "k=5": {"segments": 5}, "N=m=5": {"restarts": 5, "opponent_samples": 5},
+               "10 iterations": {"iterations": 10}, "worst case": {"aggregate": "worst"},
+               "mean over samples": {"aggregate": "mean"},
+               "no optimisation (N=20, 0 it.)": {"restarts": 20, "iterations": 0},
+               "no restarts (N=1)": {"restarts": 1}}
+    for name, change in changes.items():
+        measure(f"joint, {name}", planner(joint, plan_cfg=dataclasses.replace(paper, **change), cost=stand_in,
+                                          past=past), args.two_robot_decisions, matmul_rate())
 
 
 if __name__ == "__main__":

@@ -47,6 +47,55 @@ def test_decoder_is_causal(residual):
     assert float(jnp.abs(jac).sum()) > 0  # only through the encoder's z
 
 
+@pytest.mark.parametrize("residual, head", [(False, 0), (True, 16)])
+def test_the_stack_computes_only_the_steps_asked_for_and_the_same_numbers(residual, head):
+    """stack(seq, z, first) is the whole sequence's stack from step ``first`` on, for every
+    first (each layer computes only the steps that those outputs see), to float rounding."""
+    cfg = TSMConfig(latent=4, decoder_channels=(8, 12, 8), decoder_dilations=(1, 3, 9), residual=residual, head=head)
+    dec = tsm.Decoder(cfg, C)
+    seq = jax.random.normal(jax.random.PRNGKey(0), (3, 20, C))
+    z = jax.random.normal(jax.random.PRNGKey(1), (3, cfg.latent))
+    params = dec.init(jax.random.PRNGKey(2), seq, z, method=tsm.Decoder.stack)
+    stack = jax.jit(lambda first: dec.apply(params, seq, z, first, method=tsm.Decoder.stack), static_argnums=0)
+    for first in (1, 4, 10, 19):  # no layer pruned; some; the last layers; all but the last step
+        np.testing.assert_allclose(stack(first), stack(0)[:, first:], rtol=1e-5, atol=1e-6)
+
+
+def dynamics_by_whole_passes(dyn, params, past, actions, context=None):
+    """The "steps" dynamics as its definition: H passes of the stack over the whole
+    sequence, the t-th pass's output at step H - 1 + t giving state t."""
+    b, h = past.shape[:2]
+    states, prev = jnp.zeros((b, h, dyn.channels)), tsm.split_steps(past[:, -1], dyn.agents)[0]
+    for t in range(h):
+        seq = jnp.concatenate([past, tsm.merge_steps(states, actions, dyn.agents)], 1)
+        seq = seq if context is None else jnp.concatenate([seq, context], -1)
+        prev = prev + dyn.apply(params, seq, None, method=tsm.Decoder.stack)[:, h - 1 + t]
+        states = states.at[:, t].set(prev)
+    return states
+
+
+@pytest.mark.parametrize("residual, head, agents, context", [(True, 16, 1, 0), (False, 8, 2, 5)])
+def test_step_by_step_generation_equals_whole_passes(residual, head, agents, context):
+    """The "steps" dynamics decodes from the layers' cache (WaveNet's fast generation): the
+    same states as H whole passes, and the same gradients in the actions."""
+    h = 6
+    cfg = TSMConfig(horizon=h, decoder_channels=(8, 12, 8), residual=residual, head=head, dynamics="steps")
+    width = 6 * agents
+    dyn = tsm.Dynamics(cfg, width - 2 * agents, agents, "steps")
+    past = jax.random.normal(jax.random.PRNGKey(0), (3, h, width))
+    actions = jax.random.uniform(jax.random.PRNGKey(1), (3, h, 2 * agents), minval=-1, maxval=1)
+    ctx = jax.random.normal(jax.random.PRNGKey(3), (3, 2 * h, context)) if context else None
+    params = dyn.init(jax.random.PRNGKey(2), past, actions, ctx, jnp.zeros((3, h, width - 2 * agents)))
+    params = jax.tree.map(lambda w: 0.3 * w, params)  # states of the data's scale, not growing tenfold per step
+    fast = jax.jit(lambda a: dyn.apply(params, past, a, ctx))
+    slow = jax.jit(lambda a: dynamics_by_whole_passes(dyn, params, past, a, ctx))
+    np.testing.assert_allclose(fast(actions), slow(actions), rtol=1e-5, atol=1e-5)
+
+    def grads(f):
+        return jax.jit(jax.grad(lambda a: jnp.sum(jnp.sin(f(a)))))(actions)
+    np.testing.assert_allclose(grads(fast), grads(slow), rtol=1e-4, atol=1e-5)
+
+
 def test_decoder_prediction_ignores_future_slots_given_z():
     model, params, past, future = init()
     z = jax.random.normal(jax.random.PRNGKey(5), (3, SMALL.latent))

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from matsm.planning import PlannerConfig, aggregate, plan, plan_joint
+from matsm.planning import PlannerConfig, aggregate, latent, plan, plan_joint
 
 L = 2  # latent size of the toys: a latent is a 2-D velocity for one segment
 
@@ -106,6 +106,69 @@ def test_joint_planning_decodes_every_pair_together():
     np.testing.assert_allclose(p.x, x, rtol=1e-5)
     np.testing.assert_allclose(p.y, y, rtol=1e-5)
     assert int(p.j) == int(np.argmax(p.losses[p.i])) and int(p.i) == int(np.argmin(np.max(p.losses, 1)))
+
+
+def test_joint_planning_differentiates_only_the_chosen_pairs_to_the_same_plan():
+    """With the worst or best case, each iteration differentiates through restart i's
+    chosen pair (i, j_i) alone (``search``'s ``chosen``): the plan of differentiating
+    through every pair, on a rollout that couples the agents."""
+    def coupled(a, b):
+        x = path(a)
+        return x, x + jnp.tanh(path(b) * x)
+    z_x, z_y = jax.random.normal(jax.random.PRNGKey(6), (2, 5, 3, L))
+    for aggregate in ("worst", "best"):
+        cfg = PlannerConfig(restarts=5, opponent_samples=5, segments=3, iterations=25, aggregate=aggregate)
+
+        def pairs(z):
+            return jax.vmap(lambda a: jax.vmap(lambda b: coupled(a, b))(z_y))(z)
+        every = latent.search(cfg, pairs, chase_cost, z_x)
+        chosen = latent.search(cfg, pairs, chase_cost, z_x, lambda z, j: jax.vmap(coupled)(z, z_y[j]))
+        assert int(every.i) == int(chosen.i) and int(every.j) == int(chosen.j)
+        for field in ("z_x", "losses", "x", "y"):
+            np.testing.assert_allclose(getattr(chosen, field), getattr(every, field), rtol=1e-5, atol=1e-6)
+        assert not np.allclose(every.z_x, z_x[every.i]), "the optimisation moved the plan"
+
+
+@pytest.mark.parametrize("dynamics", ["none", "steps"])
+def test_fast_decoding_plans_as_the_models_definition(dynamics):
+    """The planner's rollouts decode with the pruned stack and, for "steps", generate from
+    the layers' cache: the plan (restart, opponent sample, latents, trajectories) of the
+    TSM decoded by its definition, whole passes of the stack over every sequence."""
+    from test_models import dynamics_by_whole_passes
+
+    from matsm.models import tsm
+    from matsm.models.kinds import TSMModel
+
+    cfg = tsm.TSMConfig(horizon=6, latent=4, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), dynamics=dynamics)
+    model, h, c = TSMModel(cfg, 8, (0, 1)), cfg.horizon, 8
+    params = model.init(jax.random.PRNGKey(0), jnp.zeros((1, h, c)), jnp.zeros((1, h, c)))
+    decoder = tsm.Decoder(cfg, c if dynamics == "none" else 2)
+    whole = {"params": params["params"]["decoder"]}
+
+    def decode(past, z):  # past [H, C] in its frame, z [l] -> [H, C]
+        seq = jnp.concatenate([past, jnp.zeros_like(past)])[None]
+        out = decoder.apply(whole, seq, z[None], method=tsm.Decoder.stack)[0, h:]
+        if dynamics == "none":
+            return out
+        actions = jnp.clip(out, -1.0, 1.0)
+        dyn = tsm.Dynamics(cfg, c - 2, 1, "steps")
+        states = dynamics_by_whole_passes(dyn, {"params": params["params"]["dynamics"]}, past[None], actions[None])
+        return tsm.merge_steps(states[0], actions, 1)
+
+    past = jax.random.normal(jax.random.PRNGKey(1), (h, 2, c)) * 0.3
+    cfg_plan = PlannerConfig(restarts=4, opponent_samples=3, segments=2, iterations=10)
+
+    def cost(x, y):
+        return jnp.sum(jnp.linalg.norm(x[:, :2] - y[:, :2], axis=-1))
+
+    def decide(rollout):
+        return jax.jit(lambda k: plan(cfg_plan, lambda z: rollout(past[:, 0], z), lambda z: rollout(past[:, 1], z),
+                                      cost, (2, cfg.latent), k))(jax.random.PRNGKey(2))
+    fast = decide(lambda p, z: model.rollout(params, p, z))
+    slow = decide(lambda p, z: tsm.chain(decode, p, z, (0, 1)))
+    assert int(fast.i) == int(slow.i) and int(fast.j) == int(slow.j)
+    for field in ("z_x", "losses", "x", "y"):
+        np.testing.assert_allclose(getattr(fast, field), getattr(slow, field), rtol=1e-4, atol=1e-5)
 
 
 def test_warm_start_replaces_the_first_restart():

@@ -46,6 +46,7 @@ from typing import Literal
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -98,7 +99,8 @@ class CausalConv(nn.Module):
     """1-D convolution over time [B, T, C] whose output at t sees inputs t - (k-1)d .. t.
 
     Computed as one matrix product over the k shifted copies of the input side by side
-    (XLA's CPU convolution is tens of times slower at these sizes).
+    (XLA's CPU convolution is tens of times slower at these sizes). With ``first`` only
+    the outputs at steps first .. T - 1 are computed: [B, T - first, features].
     """
 
     features: int
@@ -106,24 +108,24 @@ class CausalConv(nn.Module):
     dilation: int
 
     @nn.compact
-    def __call__(self, x):
-        t = x.shape[1]
-        padded = jnp.pad(x, ((0, 0), ((self.kernel - 1) * self.dilation, 0), (0, 0)))
-        taps = [padded[:, j * self.dilation: j * self.dilation + t] for j in range(self.kernel)]
+    def __call__(self, x, first: int = 0):
+        t, d = x.shape[1], self.dilation
+        padded = jnp.pad(x, ((0, 0), ((self.kernel - 1) * d, 0), (0, 0)))
+        taps = [padded[:, first + j * d: j * d + t] for j in range(self.kernel)]
         return nn.Dense(self.features)(jnp.concatenate(taps, -1))
 
 
 class Gated(nn.Module):
     """tanh(W_f * s + V_f z) * sigmoid(W_g * s + V_g z), both halves from one convolution
-    (without the V z terms when z is None)."""
+    (without the V z terms when z is None); outputs from step ``first`` on."""
 
     features: int
     kernel: int
     dilation: int
 
     @nn.compact
-    def __call__(self, s, z):
-        h = CausalConv(2 * self.features, self.kernel, self.dilation)(s)
+    def __call__(self, s, z, first: int = 0):
+        h = CausalConv(2 * self.features, self.kernel, self.dilation)(s, first)
         if z is not None:
             h = h + nn.Dense(2 * self.features, use_bias=False)(z)[:, None, :]
         f, g = jnp.split(h, 2, axis=-1)
@@ -154,26 +156,82 @@ class Decoder(nn.Module):
         seq = jnp.concatenate([past, jnp.zeros_like(past)], axis=1)
         if context is not None:
             seq = jnp.concatenate([seq, context], -1)
-        pred = self.stack(seq, z)[:, past.shape[1]:]
+        pred = self.stack(seq, z, past.shape[1])
         if self.cfg.delta:  # the last two channels of each agent's block are its action
             last = past[:, -1:].reshape(*past.shape[:1], 1, self.agents, -1).at[..., -2:].set(0.0)
             pred = pred + last.reshape(past[:, -1:].shape)
         return pred
 
     @nn.compact
-    def stack(self, seq, z):
-        """The causal stack over a whole sequence [B, T, C (+ Cc)] -> [B, T, C]: the output
-        at step t depends on the inputs at steps t - receptive_field + 1 .. t only."""
-        h = seq
+    def stack(self, seq, z, first: int = 0, feed=None, steps: int = 0):
+        """The causal stack over a sequence [B, T, C (+ Cc)] -> its outputs at steps first ..
+        T - 1, [B, T - first, C]: the output at step t depends on the inputs at steps
+        t - receptive_field + 1 .. t only. Every layer computes only the steps that those
+        outputs see (``needs``).
+
+        With ``feed`` (generation, WaveNet's fast form): ``seq`` holds the known first T
+        steps, and the outputs are those at steps T - 1 .. T + steps - 2, [B, steps, C]; after
+        each, feed(output [B, C]) -> the input at its next step [B, C (+ Cc)]. Each layer
+        then computes one new step per output from its cached inputs, where rerunning the
+        stack over the whole sequence for every output would compute all of them."""
+        k, width, blocks = self.cfg.kernel, seq.shape[-1], []
         for ch, d in zip(self.cfg.decoder_channels, self.cfg.decoder_dilations):
-            if self.cfg.residual:
-                skip = h if h.shape[-1] == ch else nn.Dense(ch, use_bias=False)(h)
-                h = skip + Gated(ch, self.cfg.kernel, d)(Gated(ch, self.cfg.kernel, d)(h, z), z)
+            if self.cfg.residual:  # (outer, inner) in the modules' order of creation, which names them
+                skip = None if width == ch else nn.Dense(ch, use_bias=False)
+                blocks.append((d, skip, Gated(ch, k, d), Gated(ch, k, d)))
             else:
-                h = Gated(ch, self.cfg.kernel, d)(h, z)
-        if self.cfg.head:
-            h = nn.relu(nn.Dense(self.cfg.head)(h))
-        return nn.Dense(self.channels)(h)
+                blocks.append((d, None, Gated(ch, k, d), None))
+            width = ch
+        head, out = nn.Dense(self.cfg.head) if self.cfg.head else None, nn.Dense(self.channels)
+
+        def output(h):
+            return out(nn.relu(head(h)) if head else h)
+        if feed is None:
+            return output(self.layers(blocks, seq, z, first))
+        cache: list = []  # every convolution's inputs so far
+        self.layers(blocks, seq[:, :-1], z, 0, cache)
+        outs, h_new = [], seq[:, -1:]
+        for i in range(steps):
+            h, convs = h_new, iter(range(len(cache)))
+            for d, skip, outer, inner in blocks:
+                def conv(module, x):  # the new step's output from the steps its kernel sees
+                    c = next(convs)
+                    cache[c] = jnp.concatenate([cache[c], x], 1)
+                    window = cache[c][:, -(k - 1) * module.dilation - 1:]
+                    return module(window, z, window.shape[1] - 1)
+                if inner is None:
+                    h = conv(outer, h)
+                else:
+                    mid = conv(inner, h)
+                    h = (h if skip is None else skip(h)) + conv(outer, mid)
+            outs.append(output(h)[:, 0])
+            h_new = feed(outs[-1])[:, None]
+        return jnp.stack(outs, 1)
+
+    def layers(self, blocks, seq, z, first: int, cache: list | None = None):
+        """The gated layers over seq (outputs from step ``first`` on); ``cache`` collects each
+        convolution's input."""
+        k, at, h = self.cfg.kernel, 0, seq  # h: the current layer's input at steps at .. T - 1
+        conv_inputs = [] if cache is None else cache
+        for (d, skip, outer, inner), start in zip(blocks, self.needs(first)):
+            if inner is None:
+                conv_inputs.append(h)
+                h = outer(h, z, start - at)
+            else:
+                mid = max(0, start - (k - 1) * d)  # the inner convolution's first step
+                s = h[:, start - at:]
+                inner_out = inner(h, z, mid - at)
+                conv_inputs += [h, inner_out]
+                h = (s if skip is None else skip(s)) + outer(inner_out, z, start - mid)
+            at = start
+        return h
+
+    def needs(self, first: int) -> list[int]:
+        """The first step each layer's output must have for the stack's outputs from ``first`` on."""
+        starts, k = [first], self.cfg.kernel
+        for d in reversed(self.cfg.decoder_dilations[1:]):
+            starts.insert(0, max(0, starts[0] - (2 if self.cfg.residual else 1) * (k - 1) * d))
+        return starts
 
 
 class Dynamics(Decoder):
@@ -186,8 +244,9 @@ class Dynamics(Decoder):
       the past's last state plus the running sum of the changes. (Predicting each state's
       change from the past's last one instead, on 2,000 episodes for 10 epochs: steps
       faster than the top speed 15% against 3.9%, first-step error 0.044 against 0.029.)
-    * ``"steps"``: its states too, each predicted state fed back before the next (H passes
-      when decoding; training feeds the true states, teacher forcing). A state then sees
+    * ``"steps"``: its states too, each predicted state fed back before the next (decoding
+      generates step by step from the layers' cache; training feeds the true states,
+      teacher forcing). A state then sees
       where the agent is relative to the wall at every step, as the single-step model
       does; the segment form must infer it from the past and the actions.
     """
@@ -204,18 +263,23 @@ class Dynamics(Decoder):
             seq = jnp.concatenate([past, merge_steps(future_states, actions, self.agents)], axis=1)
             if context is not None:
                 seq = jnp.concatenate([seq, context], -1)
-            return self.stack(seq, None)[:, h - 1:2 * h - 1]
+            return self.stack(seq, None, h - 1)[:, :h]
 
         if self.mode == "segment":
             return last + jnp.cumsum(run(jnp.zeros((b, h, self.channels))), axis=1)
         if states is not None:
             return jnp.concatenate([last, states[:, :-1]], 1) + run(states)
-        states = jnp.zeros((b, h, self.channels))
-        prev = last[:, 0]
-        for t in range(h):  # the stack is causal: outputs before t are final once step t - 1 is set
-            prev = prev + run(states)[:, t]
-            states = states.at[:, t].set(prev)
-        return states
+        states = [last[:, 0]]
+
+        def feed(change):  # the output at step h - 1 + t is state t's change; state t enters at h + t
+            states.append(states[-1] + change)
+            t = len(states) - 2
+            step = merge_steps(states[-1], actions[:, t], self.agents)
+            return step if context is None else jnp.concatenate([step, context[:, h + t]], -1)
+
+        seq = past if context is None else jnp.concatenate([past, context[:, :h]], -1)
+        self.stack(seq, None, feed=feed, steps=h)
+        return jnp.stack(states[1:], 1)
 
 
 def split_steps(steps, agents: int):
@@ -298,10 +362,8 @@ def loss(model: TSM, params, past, future, key, context=None):
 def offset_frame(step, offset: tuple[int, ...]):
     """The segment frame of a window starting at ``step`` [..., C]: its position features
     (``offset``), zeros elsewhere. Subtract it to enter the frame, add it to leave."""
-    if not offset:
-        return jnp.zeros_like(step)
-    idx = jnp.asarray(offset, int)
-    return jnp.zeros_like(step).at[..., idx].set(step[..., idx])
+    kept = np.isin(np.arange(step.shape[-1]), offset)  # a select, not a scatter: one fused kernel
+    return jnp.where(kept, step, 0.0)
 
 
 def in_frame(decode, past, offset: tuple[int, ...]):
@@ -319,7 +381,7 @@ def chain(decode, past, xs, offset: tuple[int, ...]):
         pred = in_frame(lambda p: decode(p, x), past, offset)
         return pred, pred
 
-    _, segments = jax.lax.scan(body, past, xs)
+    _, segments = jax.lax.scan(body, past, xs, unroll=True)  # unrolled: 1.4x faster planning, exact
     return segments.reshape(-1, *past.shape[1:])
 
 

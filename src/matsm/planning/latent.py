@@ -116,7 +116,7 @@ def plan_joint(cfg: PlannerConfig, rollout: Callable, cost: Callable, shape: tup
     def pairs(z_x):
         return jax.vmap(lambda a: jax.vmap(lambda b: rollout(a, b))(z_y))(z_x)
 
-    return search(cfg, pairs, cost, z_x)
+    return search(cfg, pairs, cost, z_x, lambda z_x, j: jax.vmap(rollout)(z_x, z_y[j]))
 
 
 def initial(cfg: PlannerConfig, shape, key, init):
@@ -128,17 +128,32 @@ def initial(cfg: PlannerConfig, shape, key, init):
     return z_x, jax.random.normal(ky, (cfg.opponent_samples, *shape))
 
 
-def search(cfg: PlannerConfig, pairs: Callable, cost: Callable, z_x) -> Plan:
-    """Adam on z_x [N, ...] against pairs(z_x) -> (xs, ys), each [N, m, T, C]; then the choice."""
+def search(cfg: PlannerConfig, pairs: Callable, cost: Callable, z_x, chosen: Callable | None = None) -> Plan:
+    """Adam on z_x [N, ...] against pairs(z_x) -> (xs, ys), each [N, m, T, C]; then the choice.
+
+    With the worst or best case the gradient of restart i is that of its selected pair
+    (i, j_i) alone. So given ``chosen(z_x, j [N]) -> (xs, ys)`` [N, T, C] each, the pairs
+    (i, j_i) rolled out by themselves (``plan_joint``), each iteration rolls out all N x m
+    pairs forward only, to select, and differentiates through the N chosen ones: the same
+    gradients (a tie between two samples, of probability zero, would have split them)
+    for about a third of differentiating through every pair."""
     def loss_matrix(z_x):
         xs, ys = pairs(z_x)
         return jax.vmap(jax.vmap(cost))(xs, ys), xs, ys  # [N, m]
 
+    def prior(z_x):  # [N]
+        return cfg.prior_weight * 0.5 * jnp.sum(jnp.square(z_x).reshape(z_x.shape[0], -1), -1)
+
     def penalized(losses, z_x):  # [N]
-        prior = 0.5 * jnp.sum(jnp.square(z_x).reshape(z_x.shape[0], -1), -1)
-        return aggregate(cfg, losses) + cfg.prior_weight * prior
+        return aggregate(cfg, losses) + prior(z_x)
+
+    def select(losses):  # [N, m] -> each restart's worst or best sample
+        return jnp.argmin(losses, -1) if cfg.cooperative else jnp.argmax(losses, -1)
 
     def objective(z_x):  # restarts are independent: the sum gives each its own gradient
+        if chosen is not None and cfg.aggregate in ("worst", "best"):
+            j = select(jax.lax.stop_gradient(loss_matrix(z_x)[0]))
+            return jnp.sum(jax.vmap(cost)(*chosen(z_x, j)) + prior(z_x))
         return jnp.sum(penalized(loss_matrix(z_x)[0], z_x))
 
     optimizer = optax.adam(cfg.learning_rate)
@@ -151,5 +166,5 @@ def search(cfg: PlannerConfig, pairs: Callable, cost: Callable, z_x) -> Plan:
     (z_x, _), _ = jax.lax.scan(step, (z_x, optimizer.init(z_x)), None, length=cfg.iterations)
     losses, xs, ys = loss_matrix(z_x)
     i = jnp.argmin(penalized(losses, z_x))
-    j = jnp.argmin(losses[i]) if cfg.cooperative else jnp.argmax(losses[i])
+    j = select(losses[i])
     return Plan(z_x=z_x[i], x=xs[i, j], y=ys[i, j], losses=losses, i=i, j=j)
