@@ -36,22 +36,22 @@ def test_decoder_is_causal(residual):
     model, params, past, future = init(cfg, batch=1)
     z = jax.random.normal(jax.random.PRNGKey(2), (1, cfg.latent))
     seq = jnp.concatenate([past, future], 1)  # [1, 2H, C]
-    jac = jax.jacobian(lambda s: model.apply(params, s, z, method=lambda m, s, z: m.decoder.stack(s, z)))(seq)
+    jac = jax.jit(jax.jacobian(lambda s: model.apply(params, s, z, method=lambda m, s, z: m.decoder.stack(s, z))))(seq)
     dep = np.asarray(jnp.abs(jac[0, :, :, 0]).sum((1, 3)))  # [2H outputs, 2H inputs]
     t, s = np.indices(dep.shape)
     assert np.all(dep[s > t] == 0), "no output depends on a later input"
     assert np.all(dep[(s <= t) & (s > t - cfg.receptive_field)] > 0)
     assert np.all(dep[s <= t - cfg.receptive_field] == 0)
     # and the prediction of the future segment never reads the future slots
-    jac = jax.jacobian(lambda f: model.apply(params, past, f, jnp.zeros((1, cfg.latent)))[0])(future)
+    jac = jax.jit(jax.jacobian(lambda f: model.apply(params, past, f, jnp.zeros((1, cfg.latent)))[0]))(future)
     assert float(jnp.abs(jac).sum()) > 0  # only through the encoder's z
 
 
-@pytest.mark.parametrize("residual, head", [(False, 0), (True, 16)])
-def test_the_stack_computes_only_the_steps_asked_for_and_the_same_numbers(residual, head):
-    """stack(seq, z, first) is the whole sequence's stack from step ``first`` on, for every
-    first (each layer computes only the steps that those outputs see), to float rounding."""
-    cfg = TSMConfig(latent=4, decoder_channels=(8, 12, 8), decoder_dilations=(1, 3, 9), residual=residual, head=head)
+def test_the_stack_computes_only_the_steps_asked_for_and_the_same_numbers():
+    """stack(seq, z, first) is the whole sequence's stack from step ``first`` on (each layer
+    computes only the steps that those outputs see), to float rounding; residual blocks
+    whose widths change, and a head (the plain stack: test_planning's plans)."""
+    cfg = TSMConfig(latent=4, decoder_channels=(8, 12, 8), decoder_dilations=(1, 3, 9), residual=True, head=16)
     dec = tsm.Decoder(cfg, C)
     seq = jax.random.normal(jax.random.PRNGKey(0), (3, 20, C))
     z = jax.random.normal(jax.random.PRNGKey(1), (3, cfg.latent))
@@ -74,12 +74,13 @@ def dynamics_by_whole_passes(dyn, params, past, actions, context=None):
     return states
 
 
-@pytest.mark.parametrize("residual, head, agents, context", [(True, 16, 1, 0), (False, 8, 2, 5)])
-def test_step_by_step_generation_equals_whole_passes(residual, head, agents, context):
+def test_step_by_step_generation_equals_whole_passes():
     """The "steps" dynamics decodes from the layers' cache (WaveNet's fast generation): the
-    same states as H whole passes, and the same gradients in the actions."""
-    h = 6
-    cfg = TSMConfig(horizon=h, decoder_channels=(8, 12, 8), residual=residual, head=head, dynamics="steps")
+    same states as H whole passes, and the same gradients in the actions; with residual
+    blocks, a head, two agents and another agent's steps as context (the plain one-agent
+    stack: test_planning's plans)."""
+    h, agents, context = 6, 2, 5
+    cfg = TSMConfig(horizon=h, decoder_channels=(8, 12, 8), residual=True, head=16, dynamics="steps")
     width = 6 * agents
     dyn = tsm.Dynamics(cfg, width - 2 * agents, agents, "steps")
     past = jax.random.normal(jax.random.PRNGKey(0), (3, h, width))
@@ -148,7 +149,7 @@ def test_reparameterized_gradient_matches_finite_differences():
         params = jax.tree.map(lambda x: x.astype(jnp.float64), params)
         past, future = past.astype(jnp.float64), future.astype(jnp.float64)
         key = jax.random.PRNGKey(7)
-        f = lambda p: tsm.loss(model, p, past, future, key)[0]  # noqa: E731
+        f = jax.jit(lambda p: tsm.loss(model, p, past, future, key)[0])  # compiled once for the 40 differences
         grads = jax.grad(f)(params)
         leaves, tree = jax.tree.flatten(params)
         rng = np.random.default_rng(0)
@@ -204,7 +205,7 @@ def test_conditional_model_lets_y_depend_on_x_and_not_the_reverse():
         return model.module.apply(params["y"], past[:, :, 1], z, context, method=TSM.decode)
 
     context = jnp.concatenate([past[:, :, 0], future[:, :, 0]], 1)
-    assert float(jnp.abs(jax.jacobian(y_pred)(context)).sum()) > 0, "y reacts to x"
+    assert float(jnp.abs(jax.jit(jax.jacobian(y_pred))(context)).sum()) > 0, "y reacts to x"
     first = lambda p: p["params"]["decoder"]["Gated_0"]["CausalConv_0"]["Dense_0"]["kernel"].shape[0]  # noqa: E731
     assert first(params["x"]) == SMALL.kernel * seg.channels, "x's decoder reads only x's own steps"
     assert first(params["y"]) == SMALL.kernel * 2 * seg.channels, "y's reads its own and x's"
@@ -225,7 +226,7 @@ def test_dynamics_states_follow_only_earlier_actions_and_states(mode, agents):
     model = TSM(cfg, C * agents, agents)
     past, future = jax.random.normal(jax.random.PRNGKey(0), (2, 1, cfg.horizon, C * agents))
     params = model.init(jax.random.PRNGKey(1), past, future, jnp.zeros((1, cfg.latent)))
-    jac = jax.jacobian(lambda f: model.apply(params, past, f, jnp.zeros((1, cfg.latent)))[0][0])(future)
+    jac = jax.jit(jax.jacobian(lambda f: model.apply(params, past, f, jnp.zeros((1, cfg.latent)))[0][0]))(future)
     jac = np.abs(np.asarray(jac[:, :, 0]))  # [H, C', H, C']
     state = [a * C + i for a in range(agents) for i in range(C - 2)]
     action = [a * C + C - 2 + i for a in range(agents) for i in range(2)]

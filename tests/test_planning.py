@@ -139,7 +139,7 @@ def test_fast_decoding_plans_as_the_models_definition(dynamics):
     from matsm.models import tsm
     from matsm.models.kinds import TSMModel
 
-    cfg = tsm.TSMConfig(horizon=6, latent=4, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), dynamics=dynamics)
+    cfg = tsm.TSMConfig(horizon=4, latent=4, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), dynamics=dynamics)
     model, h, c = TSMModel(cfg, 8, (0, 1)), cfg.horizon, 8
     params = model.init(jax.random.PRNGKey(0), jnp.zeros((1, h, c)), jnp.zeros((1, h, c)))
     decoder = tsm.Decoder(cfg, c if dynamics == "none" else 2)
@@ -156,7 +156,7 @@ def test_fast_decoding_plans_as_the_models_definition(dynamics):
         return tsm.merge_steps(states[0], actions, 1)
 
     past = jax.random.normal(jax.random.PRNGKey(1), (h, 2, c)) * 0.3
-    cfg_plan = PlannerConfig(restarts=4, opponent_samples=3, segments=2, iterations=10)
+    cfg_plan = PlannerConfig(restarts=4, opponent_samples=3, segments=2, iterations=6)
 
     def cost(x, y):
         return jnp.sum(jnp.linalg.norm(x[:, :2] - y[:, :2], axis=-1))

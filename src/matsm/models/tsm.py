@@ -89,6 +89,13 @@ class TSMConfig:
             raise ValueError("delta applies to decoded states; with dynamics the decoder predicts actions only")
 
     @property
+    def unroll(self) -> bool:
+        """Whether rollouts unroll their chain of segments: 1.4x faster planning, except for
+        the "steps" dynamics, whose segments are already H steps of generation each (its
+        unrolled chain compiled in 15 s against 9.5 s, for 130 against 187 ms per decision)."""
+        return self.dynamics != "steps"
+
+    @property
     def receptive_field(self) -> int:
         """Steps of input that one decoder output sees (itself included)."""
         per_layer = 2 if self.residual else 1
@@ -373,15 +380,16 @@ def in_frame(decode, past, offset: tuple[int, ...]):
     return decode(past - frame) + frame
 
 
-def chain(decode, past, xs, offset: tuple[int, ...]):
+def chain(decode, past, xs, offset: tuple[int, ...], unroll: bool = True):
     """k segments, each decoded in its own past's frame and becoming the next past:
     decode(past in its frame, x_i) -> [H, ...] for each x_i of xs (leading axis k).
-    Returns [k * H, ...]; one ``lax.scan``."""
+    Returns [k * H, ...]; one ``lax.scan``, unrolled if ``unroll`` (planning 1.4x faster;
+    ``TSMConfig.unroll``)."""
     def body(past, x):
         pred = in_frame(lambda p: decode(p, x), past, offset)
         return pred, pred
 
-    _, segments = jax.lax.scan(body, past, xs, unroll=True)  # unrolled: 1.4x faster planning, exact
+    _, segments = jax.lax.scan(body, past, xs, unroll=unroll)
     return segments.reshape(-1, *past.shape[1:])
 
 
@@ -398,4 +406,4 @@ def rollout(model: TSM, params, past, z, offset: tuple[int, ...] = (), context=N
         return model.apply(params, past[None], z_i[None], None if ctx is None else ctx[None],
                            method=TSM.decode)[0]
 
-    return chain(decode, past, (z, context), offset)
+    return chain(decode, past, (z, context), offset, model.cfg.unroll)
