@@ -197,22 +197,22 @@ class Decoder(nn.Module):
             return output(self.layers(blocks, seq, z, first))
         cache: list = []  # every convolution's inputs so far
         self.layers(blocks, seq[:, :-1], z, 0, cache)
-        outs, h_new = [], seq[:, -1:]
-        for i in range(steps):
-            h, convs = h_new, iter(range(len(cache)))
-            for d, skip, outer, inner in blocks:
-                def conv(module, x):  # the new step's output from the steps its kernel sees
-                    c = next(convs)
-                    cache[c] = jnp.concatenate([cache[c], x], 1)
-                    window = cache[c][:, -(k - 1) * module.dilation - 1:]
-                    return module(window, z, window.shape[1] - 1)
+
+        def conv(c, module, x):  # convolution c's output at the new step x, from the steps its kernel sees
+            cache[c] = jnp.concatenate([cache[c], x], 1)
+            window = cache[c][:, -(k - 1) * module.dilation - 1:]
+            return module(window, z, window.shape[1] - 1)
+        outs, h = [], seq[:, -1:]
+        for _ in range(steps):
+            c = 0
+            for _, skip, outer, inner in blocks:
                 if inner is None:
-                    h = conv(outer, h)
+                    h, c = conv(c, outer, h), c + 1
                 else:
-                    mid = conv(inner, h)
-                    h = (h if skip is None else skip(h)) + conv(outer, mid)
+                    mid = conv(c, inner, h)
+                    h, c = (h if skip is None else skip(h)) + conv(c + 1, outer, mid), c + 2
             outs.append(output(h)[:, 0])
-            h_new = feed(outs[-1])[:, None]
+            h = feed(outs[-1])[:, None]
         return jnp.stack(outs, 1)
 
     def layers(self, blocks, seq, z, first: int, cache: list | None = None):
