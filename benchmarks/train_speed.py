@@ -76,13 +76,13 @@ def main() -> None:
         cfg = load_config(f"configs/two_robot_{kind}.toml")
         model = build(cfg, robot.spec)
         seg = Segments(robot, cfg.tsm.horizon, model.joint_windows)
-        rate, _ = throughput(kind, model, cfg, seg, cfg.train.batch_size, args, windows["short"])
+        rate = throughput(kind, model, cfg, seg, cfg.train.batch_size, args, windows["short"])
         print(f"{'':>12} {'':>6} 2000 epochs: short {windows['short'] / rate * 2000 / 3600:.1f} h, "
               f"long {windows['long'] / rate * 2000 / 3600:.1f} h", flush=True)
 
 
 def throughput(name, model, cfg, seg, batch, args, windows):
-    """Print one row: a jitted epoch of ``args.batches`` steps at this batch; -> (segments/s, s/epoch)."""
+    """Print one row: a jitted epoch of ``args.batches`` steps at this batch; -> segments/s."""
     optimizer = optax.adam(cfg.train.learning_rate)
     epoch = make_epoch(model, optimizer, seg)
     past, future = seg.batch(jnp.arange(batch))
@@ -107,7 +107,7 @@ def throughput(name, model, cfg, seg, batch, args, windows):
     per_epoch = windows / rate
     print(f"{name:>12} {batch:>6} {rate:>11,.0f} {flops / 1e9:>11.3f} {gflops:>8.1f} {gflops / mm:>8.0%} "
           f"{per_epoch:>8.0f} {per_epoch * 2000 / 3600:>10.1f} h", flush=True)
-    return rate, per_epoch
+    return rate
 
 
 if __name__ == "__main__":

@@ -116,8 +116,8 @@ def test_joint_planning_differentiates_only_the_chosen_pairs_to_the_same_plan():
         x = path(a)
         return x, x + jnp.tanh(path(b) * x)
     z_x, z_y = jax.random.normal(jax.random.PRNGKey(6), (2, 5, 3, L))
-    for aggregate in ("worst", "best"):
-        cfg = PlannerConfig(restarts=5, opponent_samples=5, segments=3, iterations=25, aggregate=aggregate)
+    for case in ("worst", "best"):
+        cfg = PlannerConfig(restarts=5, opponent_samples=5, segments=3, iterations=25, aggregate=case)
 
         def pairs(z):
             return jax.vmap(lambda a: jax.vmap(lambda b: coupled(a, b))(z_y))(z)
