@@ -212,7 +212,7 @@ def cmd_reproduce(args) -> None:
     from matsm.experiments import box_bumper, table1
     from matsm.experiments.runs import trained_model, trained_pair
 
-    applies = {"table1": "rollouts", "box-bumper": "starts", "maddpg": None}[args.experiment]
+    applies = {"table1": "rollouts", "box-bumper": "starts"}.get(args.experiment)
     for option in ("rollouts", "starts"):
         if option != applies and getattr(args, option) is not None:
             raise UserError(f"--{option} does not apply to {args.experiment}")
@@ -225,6 +225,16 @@ def cmd_reproduce(args) -> None:
         result = maddpg.run(cfg, progress=not args.quiet)
         paths = maddpg.write(result, cfg.out)
         print(maddpg.markdown(result))
+        print("wrote " + ", ".join(str(p) for p in paths))
+        return
+    if args.experiment in ("table2", "table3", "table4"):
+        from matsm.experiments import two_robot
+
+        cfg = two_robot.load(config, out=args.out, seed=args.seed)
+        writable(Path(cfg.out))
+        result = two_robot.run(cfg, args.experiment, progress=not args.quiet)
+        paths = two_robot.write(result, cfg.out)
+        print(two_robot.markdown(result))
         print("wrote " + ", ".join(str(p) for p in paths))
         return
     if args.experiment == "table1":
@@ -276,7 +286,8 @@ def cmd_eval_disentanglement(args) -> None:
 
 
 CONFIGS = {"table1": "configs/table1.toml", "box-bumper": "configs/box_bumper.toml",
-           "maddpg": "configs/maddpg_checks.toml"}
+           "maddpg": "configs/maddpg_checks.toml", **{t: "configs/two_robot_tables.toml"
+                                                      for t in ("table2", "table3", "table4")}}
 
 
 def parser() -> argparse.ArgumentParser:
@@ -366,12 +377,16 @@ def parser() -> argparse.ArgumentParser:
                                    "maddpg: MADDPG checked on simple spread (JaxMARL), in predator-prey (its "
                                    "predator against the random one) and over the two-robot budget (its learning "
                                    "curve beside the paper's figures); writes maddpg_checks.{md,csv,json} and "
-                                   "maddpg_two_robot_curve.png. The config names the run configs; each is trained "
-                                   "first unless its run is finished.")
+                                   "maddpg_two_robot_curve.png. table2, table3, table4: the two-robot tables "
+                                   "(cooperative: MADDPG against ours at the short and long budgets; push/keep; "
+                                   "the ablations) with t-tests and the planner's gauges; writes TABLE.{md,csv,json}. "
+                                   "The config names the run configs; each is trained first unless its run is "
+                                   "finished.")
     c.add_argument("experiment", choices=list(CONFIGS), help="which one")
     c.add_argument("--config", help="experiment config (default: configs/table1.toml, the paper's models, "
-                                    "configs/box_bumper.toml or configs/maddpg_checks.toml; "
-                                    "configs/table1_medium.toml trains in ~30 min on 2 cores)")
+                                    "configs/box_bumper.toml, configs/maddpg_checks.toml or configs/two_robot_tables.toml; "
+                                    "configs/table1_medium.toml trains in ~30 min on 2 cores, "
+                                    "configs/two_robot_tables_medium.toml in a few hours)")
     c.add_argument("--out", help="output folder (default: the config's out)")
     c.add_argument("--rollouts", type=positive, help="table1: rollouts per cell (default: the config's, 20)")
     c.add_argument("--starts", type=positive, help="box-bumper: start states (default: the config's, 40)")

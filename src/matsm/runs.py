@@ -63,10 +63,15 @@ class TrainConfig:
     validation_windows: int = 8192  # of which this many windows are scored each epoch
     checkpoint_every: int = 50
     seed: int = 0
+    # 0: an epoch passes over every window once; n: an epoch is the first n batches of its shuffle
+    # (budgets smaller than one pass over large replay data)
+    batches: int = 0
 
     def __post_init__(self):
         if min(self.epochs, self.batch_size, self.validation_windows, self.checkpoint_every) < 1:
             raise ValueError("epochs, batch_size, validation_windows and checkpoint_every must be positive")
+        if self.batches < 0:
+            raise ValueError("batches must be >= 0")
         if not self.learning_rate > 0 or not 0 <= self.validation < 1:
             raise ValueError("learning_rate must be positive and validation in [0, 1)")
         if not 0 <= self.seed < 2 ** 32:

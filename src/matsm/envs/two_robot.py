@@ -183,6 +183,37 @@ def fell_off(object_pos, config: TwoRobotConfig = TwoRobotConfig()) -> np.ndarra
     return (p[..., 2] < config.table_height) | (np.abs(p[..., 0]) > hx) | (np.abs(p[..., 1]) > hy)
 
 
+@dataclass(frozen=True)
+class PushCost:
+    """The planning cost of both tasks per step, from agent 0's and agent 1's features
+    [T, 21] (ours: the paper's reward, -0.005 per step and +1 at the fall, has no gradient
+    before the fall). The object's distance from falling off: its centre's distance to the
+    platform's nearest edge, 0 once past it (the mean of both agents' predictions of it);
+    plus ``reach`` times the mean distance from the pushers' hands to it, so that a plan
+    that does not yet move the object still has a gradient towards it. Summed over a plan,
+    a sooner fall costs less. ``pushers``: the agents whose hands count (both in ``coop``,
+    the pusher in ``push_keep``, where the keeper plays against this cost)."""
+
+    table_half: tuple[float, float] = (0.5, 0.3)
+    reach: float = 0.0
+    pushers: tuple[int, ...] = (0, 1)
+
+    @classmethod
+    def of(cls, config: TwoRobotConfig, reach: float = 0.0) -> PushCost:
+        return cls(config.table_half, reach, (0, 1) if config.task == "coop" else (0,))
+
+    def __call__(self, first, second):
+        import jax.numpy as jnp
+
+        both = (first, second)
+        obj = (first[:, 16:18] + second[:, 16:18]) / 2
+        cost = jnp.maximum(jnp.min(jnp.asarray(self.table_half) - jnp.abs(obj), -1), 0.0)
+        if self.reach:
+            gap = [jnp.sqrt(jnp.sum(jnp.square(both[a][:, 12:14] - obj), -1) + 1e-8) for a in self.pushers]
+            cost = cost + self.reach * sum(gap) / len(gap)
+        return cost
+
+
 def yaw(quat) -> np.ndarray:
     """Heading about z of unit quaternions [..., 4] (w, x, y, z), in (-pi, pi]."""
     w, x, y, z = np.moveaxis(np.asarray(quat), -1, 0)
@@ -304,14 +335,14 @@ class TwoRobot:
 class TwoRobotHost(HostEnv):
     """One scene as a ``matsm.envs.base.HostEnv``: ``host_episode`` runs planners in it.
     The physics is deterministic, so ``step`` ignores its key; the last rewards and done
-    are kept in ``rewards`` and ``done``, and every state's qpos in ``trace`` (for
-    ``matsm.envs.render``). Nothing resets it: an object that fell lies on the floor for
-    the rest of the run."""
+    are kept in ``rewards`` and ``done`` (which ends ``host_episode``), the episode's
+    returns in ``returns``, and every state's qpos in ``trace`` (for ``matsm.envs.render``).
+    Nothing resets it: an object that fell lies on the floor for the rest of the run."""
 
     def __init__(self, config: TwoRobotConfig = TwoRobotConfig(), seed: int = 0):
         self.env = TwoRobot(config, scenes=1, seed=seed, nthread=1)
         self.num_agents, self.max_steps, self.spec = 2, config.max_steps, self.env.spec
-        self._obs, self.rewards, self.done = self.env.obs(), np.zeros(2), False
+        self._obs, self.rewards, self.returns, self.done = self.env.obs(), np.zeros(2), np.zeros(2), False
         self.trace = [self.env.qpos[0].copy()]
 
     def observe(self) -> np.ndarray:
@@ -320,10 +351,12 @@ class TwoRobotHost(HostEnv):
     def step(self, actions, key=None) -> None:
         obs, rewards, dones = self.env.step(np.asarray(actions)[None])
         self._obs, self.rewards, self.done = obs, rewards[0], bool(dones[0])
+        self.returns = self.returns + self.rewards
         self.trace.append(self.env.qpos[0].copy())
 
     def restart_clock(self) -> None:
         self.env.t[:] = 0
+        self.returns = np.zeros(2)
 
 
 @dataclass(frozen=True)

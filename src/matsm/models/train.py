@@ -97,6 +97,7 @@ def train(cfg: RunConfig, resume: bool = False, progress: bool = True, stop_afte
             for epoch in range(start + 1, end + 1):
                 began = time.perf_counter()
                 idx = train_seg.epoch(t.batch_size, seed=t.seed * 1_000_003 + epoch)
+                idx = idx[:t.batches] if t.batches else idx
                 key = jax.random.fold_in(jax.random.PRNGKey(t.seed), epoch)
                 params, opt_state, terms = epoch_fn(state["params"], state["opt_state"], train_seg.steps,
                                                     train_seg.windows, idx, key)

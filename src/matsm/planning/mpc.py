@@ -12,9 +12,9 @@ One interface serves every policy (planners, scripted policies, later MADDPG):
 
 A ``Planner`` plans before each segment: the next k segments with Algorithm 1
 (``matsm.planning.latent``) on its model (``matsm.models.kinds``) and its objective (the
-task's cost of agent 0, ``cost(features_0 [T, F], features_1 [T, F]) -> [T]``, zero-sum:
-agent 1 minimises its negation), executes the first segment's actions for H steps, and
-plans again. With ``warm_start`` its first restart starts from the previous solution
+task's cost of agent 0, ``cost(features_0 [T, F], features_1 [T, F]) -> [T]``: zero-sum,
+agent 1 minimising its negation, or shared, both minimising it), executes the first
+segment's actions for H steps, and plans again. With ``warm_start`` its first restart starts from the previous solution
 shifted by one segment (the last drawn from the prior). On a TSM the variables are the
 segment latents and the actions executed are the decoder's, clipped to the action space;
 on the single-step baseline (the paper's comparison) they are the k H actions themselves
@@ -23,8 +23,8 @@ each pair of the planner's and the opponent's latents is decoded together (``pla
 ``Explore`` is the data's exploration policy for one agent.
 
 Two runners play an episode: ``episode`` for JAX envs, one compiled function (an outer
-``lax.scan`` over segments around an inner one over steps), and ``host_episode`` for envs
-stepped outside JAX, a Python loop around the jitted decisions. Both lay keys out the same
+``lax.scan`` over segments around an inner one over steps), and ``HostPlay`` (or
+``host_episode``, for one episode) for envs stepped outside JAX, a Python loop around the jitted decisions. Both lay keys out the same
 way, so the same key gives the same episode.
 
 The past that a model needs before the first decision: with ``warmup`` every agent first
@@ -61,6 +61,18 @@ def zero_sum(cost: Callable, agent: int) -> Callable:
     return objective
 
 
+def shared(cost: Callable, agent: int) -> Callable:
+    """The planner's objective in a cooperative task: agent 0's task cost summed over the
+    steps, for either agent (``cost`` takes agent 0's and agent 1's features)."""
+    def objective(own, other):
+        return jnp.sum(cost(*((own, other) if agent == 0 else (other, own))))
+    return objective
+
+
+
+OBJECTIVES = {"zero_sum": zero_sum, "shared": shared}
+
+
 @dataclass(frozen=True)
 class Planner:
     """MPC on a trained model: before every segment of ``horizon`` steps (default: the
@@ -72,6 +84,11 @@ class Planner:
     cfg: PlannerConfig = field(default_factory=PlannerConfig)
     horizon: int | None = None
     warm_start: bool = False
+    objective: str = "zero_sum"  # of OBJECTIVES: "shared" where both agents minimise the cost
+
+    def __post_init__(self):
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"unknown objective {self.objective!r}; choose one of {', '.join(OBJECTIVES)}")
 
     @property
     def steps(self) -> int:
@@ -95,7 +112,7 @@ class Planner:
         """The plan of ``agent`` from ``past`` [H, A, C] (``latent.Plan``)."""
         k_warm, k_plan = jax.random.split(key)
         init = self.shifted(z_prev, k_warm) if self.warm_start else None
-        objective = zero_sum(self.cost, agent)
+        objective = OBJECTIVES[self.objective](self.cost, agent)
         if self.model.both_agents:
             def pair(mine, other):
                 traj = self.rollout(past, *((mine, other) if agent == 0 else (other, mine)))
@@ -280,49 +297,69 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
                    against=tuple(None if p is None else p[1] for p in plans))
 
 
+class HostPlay:
+    """``episode`` for envs stepped on the host: the same keys and the same decision and
+    action functions, jitted once here (so many episodes compile once), the env stepped in
+    Python between them. An episode starts at the env's current state and ends early where
+    the env says ``done`` (then with fewer steps than ``max_steps``)."""
+
+    def __init__(self, policies: tuple):
+        self.policies = policies
+        self.decide = jax.jit(lambda states, past, key: decide(policies, states, past, key))
+        self.act = jax.jit(lambda *args: step_actions(policies, *args))
+
+    def __call__(self, env: HostEnv, key, warmup: bool = False, explore: ExplorationPolicy | None = None,
+                 horizon: int | None = None) -> Episode:
+        policies = self.policies
+        n, f = env.num_agents, env.spec.model_features
+        h = check(policies, horizon, env.max_steps, warmup, explore)
+        k_policy, k_agents, k_run, k_warm = keys(key, n)
+        states = initial_states(policies, k_policy, k_agents)
+        if warmup:
+            guide = Explore(explore, n)
+            warm_j = jax.jit(lambda ps, k, now: warm_action(guide, ps, k, now))
+            ps, rows = guide.init(k_policy), []
+            for k in jax.random.split(k_warm, h):
+                now = env.observe()
+                action, ps, k_env = warm_j(ps, k, now)
+                rows.append(np.concatenate([now[:, :f], action], -1))
+                env.step(np.asarray(action), k_env)
+            past = jnp.asarray(np.stack(rows))
+            env.restart_clock()
+            states = [ps if p == guide else s for p, s in zip(policies, states)]
+        else:
+            past = at_rest(jnp.asarray(env.observe()[:, :f]), h)
+        first_past, features, actions, plans = past, [env.observe()[:, :f]], [], []
+        for seg_key in jax.random.split(k_run, env.max_steps // h):
+            if env.done:
+                break
+            decided, states, k_steps = self.decide(states, past, seg_key)
+            plans.append(tuple(None if d is None else d[1] for d in decided))
+            rows = []
+            for t, k in enumerate(jax.random.split(k_steps, h)):
+                now = env.observe()
+                action, states, k_env = self.act(decided, states, t, k, past, now)
+                action = np.asarray(action)
+                rows.append(np.concatenate([now[:, :f], action], -1))
+                env.step(action, k_env)
+                features.append(env.observe()[:, :f])
+                actions.append(action)
+                if env.done:
+                    break
+            past = jnp.asarray(np.stack(rows))
+        stacked = [jax.tree.map(lambda *x: jnp.stack(x), *(p[a] for p in plans)) if plans and plans[0][a] is not None
+                   else None
+                   for a in range(n)]
+        return Episode(features=jnp.asarray(np.stack(features)), past=first_past,
+                       actions=jnp.asarray(np.stack(actions)),
+                       predicted=tuple(None if s is None else s[0] for s in stacked),
+                       against=tuple(None if s is None else s[1] for s in stacked))
+
+
 def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
                  explore: ExplorationPolicy | None = None, horizon: int | None = None) -> Episode:
-    """``episode`` for an env stepped on the host from its current state: the same keys and
-    the same decision and action functions, jitted, the env stepped in Python between them."""
-    n, f = env.num_agents, env.spec.model_features
-    h = check(policies, horizon, env.max_steps, warmup, explore)
-    decide_j = jax.jit(lambda states, past, key: decide(policies, states, past, key))
-    act_j = jax.jit(lambda *args: step_actions(policies, *args))
-    k_policy, k_agents, k_run, k_warm = keys(key, n)
-    states = initial_states(policies, k_policy, k_agents)
-    if warmup:
-        guide = Explore(explore, n)
-        warm_j = jax.jit(lambda ps, k, now: warm_action(guide, ps, k, now))
-        ps, rows = guide.init(k_policy), []
-        for k in jax.random.split(k_warm, h):
-            now = env.observe()
-            action, ps, k_env = warm_j(ps, k, now)
-            rows.append(np.concatenate([now[:, :f], action], -1))
-            env.step(np.asarray(action), k_env)
-        past = jnp.asarray(np.stack(rows))
-        env.restart_clock()
-        states = [ps if p == guide else s for p, s in zip(policies, states)]
-    else:
-        past = at_rest(jnp.asarray(env.observe()[:, :f]), h)
-    first_past, features, actions, plans = past, [env.observe()[:, :f]], [], []
-    for seg_key in jax.random.split(k_run, env.max_steps // h):
-        decided, states, k_steps = decide_j(states, past, seg_key)
-        plans.append(tuple(None if d is None else d[1] for d in decided))
-        rows = []
-        for t, k in enumerate(jax.random.split(k_steps, h)):
-            now = env.observe()
-            action, states, k_env = act_j(decided, states, t, k, past, now)
-            action = np.asarray(action)
-            rows.append(np.concatenate([now[:, :f], action], -1))
-            env.step(action, k_env)
-            features.append(env.observe()[:, :f])
-            actions.append(action)
-        past = jnp.asarray(np.stack(rows))
-    stacked = [jax.tree.map(lambda *x: jnp.stack(x), *(p[a] for p in plans)) if plans[0][a] is not None else None
-               for a in range(n)]
-    return Episode(features=jnp.asarray(np.stack(features)), past=first_past, actions=jnp.asarray(np.stack(actions)),
-                   predicted=tuple(None if s is None else s[0] for s in stacked),
-                   against=tuple(None if s is None else s[1] for s in stacked))
+    """One host episode (``HostPlay``), compiling its policies' functions for it alone."""
+    return HostPlay(policies)(env, key, warmup, explore, horizon)
 
 
 @dataclass

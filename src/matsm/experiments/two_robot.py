@@ -1,0 +1,341 @@
+"""Tables 2, 3 and 4 (Sec. 5.2-5.3 and the appendix): latent MPC against MADDPG in the two-robot domain.
+
+Every cell plays ``episodes`` episodes from the same starts: episode e is the scene of seed
+``seed + e`` (``two_robot.TwoRobot``'s starts) with the key ``PRNGKey(seed + e)``, each agent
+following its policy, until the object falls or ``max_steps``. A policy is MADDPG's saved
+actor (an action per step, no noise) or ours: MPC with Algorithm 1 on a trained model of
+both agents, the plan over k segments, the first executed. The first past of our planners
+is the arms at rest (``mpc.at_rest``; the scene starts at rest, so it is a past the physics
+can produce). The score is the paper's: the return of the scored agent (the paper's reward,
+``two_robot``), agent 0 in the cooperative task, the pusher or the keeper in push/keep.
+
+* **Table 2** (cooperative): MADDPG at a budget (its policy named ``short`` or ``long``)
+  playing both arms, against both arms ours, on the mutual-information model trained on the
+  replay data up to the same step. In the cooperative task each of our arms plans for itself
+  with the shared cost and the best case over the other's samples (the paper's max-max).
+* **Table 3** (push/keep): MADDPG trained on push/keep against itself; ours as the pusher
+  against MADDPG's keeper and as the keeper against MADDPG's pusher, max-min against the
+  zero-sum cost; "co-op" is the cooperative short model, "comp" the model of push/keep's data.
+* **Table 4** (cooperative ablations): the conditional and gradient-penalty models, and
+  each kind without optimisation (``no_optimisation_restarts`` restarts, 0 iterations, the
+  best case chosen) and without restarts (N = 1).
+
+Ours, since the paper leaves them open: the planning cost (``two_robot.PushCost``: the
+object's distance from the nearest edge, plus ``reach`` times the pushers' hands' distance
+to it), the Adam step on the latents, and each arm planning for itself in the cooperative task.
+
+Statistics: mean, sample standard deviation, Welch's and Student's two-sided t-test of each
+cell against the MADDPG cell it is compared with. Gauges of every planned decision: the cost
+its first segment predicts against the cost the executed segment achieves (the real steps,
+both arms as they moved), and the mean distance between the predicted and the real object
+and own hand over that segment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from matsm.config import to_dict
+from matsm.experiments import report
+from matsm.planning import PlannerConfig
+from matsm.planning.mpc import OBJECTIVES, HostPlay, Planner
+from matsm.progress import progress_bar
+
+TABLES = ("table2", "table3", "table4")
+BUDGETS = ("short", "long")
+KINDS = ("mi", "conditional", "gradient")
+H = 20  # the paper's two-robot segments (mpc checks each model's against max_steps)
+# the paper's numbers (mean, std): Tables 2 and 4 by budget and row, Table 3 by task and agent
+PAPER = {
+    "table2": {"short": {"maddpg": (-1.79, 0.76), "mi": (-0.72, 0.44)},
+               "long": {"maddpg": (-0.79, 0.12), "mi": (-0.68, 0.42)}},
+    "table3": {"push": {"maddpg": (-6.43, 3.97), "coop": (-5.52, 3.41), "comp": (-3.03, 3.54)},
+               "keep": {"maddpg": (6.43, 3.97), "coop": (7.77, 3.12), "comp": (8.26, 2.81)}},
+    "table4": {"short": {"maddpg": (-1.79, 0.76), "mi": (-0.72, 0.44), "conditional": (-0.73, 0.44),
+                         "gradient": (-0.85, 0.33), "mi_no_opt": (-0.71, 0.42), "conditional_no_opt": (-0.83, 0.62),
+                         "gradient_no_opt": (-0.94, 0.44), "mi_no_restarts": (-2.25, 3.29),
+                         "conditional_no_restarts": (-1.24, 2.05)},
+               # the paper prints MADDPG's long score as 0.79 here and -0.79 in Table 2
+               "long": {"maddpg": (-0.79, 0.12), "mi": (-0.68, 0.42), "conditional": (-1.35, 2.07),
+                        "gradient": (-1.11, 0.55), "mi_no_opt": (-0.97, 0.89), "conditional_no_opt": (-1.75, 2.79),
+                        "gradient_no_opt": (-1.06, 2.10), "mi_no_restarts": (-1.10, 0.76),
+                        "conditional_no_restarts": (-1.14, 2.17)}},
+}
+
+
+@dataclass(frozen=True)
+class TwoRobotTablesConfig:
+    """Tables 2-4. Model configs are per budget (``budgets``' order); each is trained first
+    unless its run is finished, on its ``data.file``, written first from the MADDPG run's replay
+    data up to the budget's policy unless it exists; a MADDPG run is trained as far as needed."""
+
+    out: str = "runs/two_robot_tables"
+    maddpg: str = "configs/maddpg_two_robot_coop.toml"  # the cooperative run (its replay data: our models')
+    maddpg_push_keep: str = "configs/maddpg_two_robot_push_keep.toml"
+    push_keep_policy: str = "long"  # Table 3's MADDPG policy, and the "comp" model's data
+    budgets: tuple[str, ...] = BUDGETS
+    mi: tuple[str, ...] = ("configs/two_robot_mi.toml", "configs/two_robot_mi_long.toml")
+    conditional: tuple[str, ...] = ("configs/two_robot_conditional.toml", "configs/two_robot_conditional_long.toml")
+    gradient: tuple[str, ...] = ("configs/two_robot_gradient.toml", "configs/two_robot_gradient_long.toml")
+    comp: str = "configs/two_robot_comp.toml"  # the mutual-information model of push/keep's data
+    planner: PlannerConfig = field(default_factory=lambda: PlannerConfig(segments=20))  # paper: N = m = 10, 30 it.
+    no_optimisation_restarts: int = 20  # Table 4 (paper: 20)
+    reach: float = 0.0  # PushCost's weight of the hands' distance to the object
+    episodes: int = 20  # per cell (paper: 20)
+    seed: int = 1000  # of the starts and keys: not the MADDPG or model seeds, and not tuned on
+    max_steps: int = 2000  # per episode (paper: 2000)
+
+    def __post_init__(self):
+        if not self.budgets or any(b not in BUDGETS for b in self.budgets):
+            raise ValueError(f"budgets must be among {', '.join(BUDGETS)}, got {list(self.budgets)}")
+        for kind in KINDS:
+            if len(getattr(self, kind)) < len(self.budgets):
+                raise ValueError(f"{kind} needs a model config for each budget {list(self.budgets)}")
+        if self.episodes < 2:
+            raise ValueError("episodes must be at least 2 (a standard deviation needs two)")
+        if self.max_steps < H or self.max_steps % H:
+            raise ValueError(f"max_steps ({self.max_steps}) must be whole segments of {H} steps")
+        if self.reach < 0 or self.no_optimisation_restarts < 1:
+            raise ValueError("reach must be >= 0 and no_optimisation_restarts >= 1")
+
+
+def load(path: str | Path, **overrides) -> TwoRobotTablesConfig:
+    """A TwoRobotTablesConfig from a TOML file; keyword arguments that are not None replace its fields."""
+    from matsm.config import load_toml
+
+    return load_toml(TwoRobotTablesConfig, path, **{k: v for k, v in overrides.items() if v is not None})
+
+
+# -- what the cells need: MADDPG's runs, replay data, models -----------------------------------
+
+
+def maddpg_run(config: str, policy: str, progress: bool = True):
+    """The MADDPG run of ``config`` with ``policy`` saved and its replay data flushed past it:
+    trained (or resumed) up to the first checkpoint at or after the policy's step, if needed."""
+    from matsm.baselines.maddpg_run import MADDPGRun, load_config, train
+
+    cfg = load_config(config)
+    started = (Path(cfg.out) / "config.json").exists()
+    need = cfg.named[cfg.names.index(policy)] if policy in cfg.names else None
+    if need is None:
+        raise ValueError(f"{config}: no policy named {policy!r} (named: {', '.join(cfg.names)})")
+    upto = min(cfg.steps, -(-need // cfg.checkpoint_every) * cfg.checkpoint_every)
+    done = MADDPGRun.open(cfg.out).latest() if started else None
+    if done is None or done < upto:
+        train(cfg, resume=started, progress=progress, stop_after=upto - (done or 0))
+    return MADDPGRun.open(cfg.out)
+
+
+def model(config: str, maddpg: str, policy: str, progress: bool = True):
+    """(model, params, data) of a model config, its data file first written from the MADDPG
+    run's replay data up to ``policy`` if missing, then trained unless its run is finished."""
+    from matsm.baselines.maddpg_run import replay_dataset
+    from matsm.data import save
+    from matsm.experiments.runs import trained_model
+    from matsm.runs import load_config
+
+    file = Path(load_config(config).data.file)
+    if not file.exists():
+        save(file, replay_dataset(maddpg_run(maddpg, policy, progress), policy))
+    return trained_model(config, progress)
+
+
+def maddpg_actor(config: str, policy: str, progress: bool = True):
+    from matsm.baselines.maddpg import Actor
+    from matsm.baselines.maddpg_run import load_policy
+
+    return Actor(*load_policy(maddpg_run(config, policy, progress), policy))
+
+
+# -- the cells ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One row of a table: the task, each agent's policy, the scored agent and the MADDPG cell it is tested against."""
+
+    table: str
+    group: str  # Tables 2 and 4: the budget; Table 3: "push" or "keep"
+    row: str
+    task: str  # "coop" or "push_keep"
+    scored: int
+    baseline: str = "maddpg"  # the row of the same group that the t-tests compare with
+
+
+def cells(cfg: TwoRobotTablesConfig, table: str) -> list[Cell]:
+    if table == "table2":
+        return [Cell(table, b, r, "coop", 0) for b in cfg.budgets for r in ("maddpg", "mi")]
+    if table == "table4":
+        rows = ("maddpg", *KINDS, *(f"{k}_no_opt" for k in KINDS), "mi_no_restarts", "conditional_no_restarts")
+        return [Cell(table, b, r, "coop", 0) for b in cfg.budgets for r in rows]
+    if table == "table3":
+        return [Cell(table, g, r, "push_keep", a) for g, a in (("push", 0), ("keep", 1)) for r in ("maddpg", "coop", "comp")]
+    raise ValueError(f"unknown table {table!r}; choose one of {', '.join(TABLES)}")
+
+
+def planner_config(cfg: TwoRobotTablesConfig, row: str, cooperative: bool) -> PlannerConfig:
+    p = dataclasses.replace(cfg.planner, aggregate="best" if cooperative else "worst")
+    if row.endswith("_no_opt"):
+        return dataclasses.replace(p, restarts=cfg.no_optimisation_restarts, iterations=0)
+    if row.endswith("_no_restarts"):
+        return dataclasses.replace(p, restarts=1)
+    return p
+
+
+def policies(cfg: TwoRobotTablesConfig, cell: Cell, cost, progress: bool = True) -> tuple:
+    """The cell's two policies."""
+    if cell.task == "coop":
+        budget = cell.group
+        if cell.row == "maddpg":
+            actor = maddpg_actor(cfg.maddpg, budget, progress)
+            return actor, actor
+        kind = cell.row.split("_no_")[0]
+        m, params, _ = model(getattr(cfg, kind)[cfg.budgets.index(budget)], cfg.maddpg, budget, progress)
+        ours = Planner(m, params, cost, planner_config(cfg, cell.row, True), objective="shared")
+        return ours, ours
+    adversary = maddpg_actor(cfg.maddpg_push_keep, cfg.push_keep_policy, progress)
+    if cell.row == "maddpg":
+        return adversary, adversary
+    if cell.row == "coop":
+        m, params, _ = model(cfg.mi[0], cfg.maddpg, cfg.budgets[0], progress)
+    else:
+        m, params, _ = model(cfg.comp, cfg.maddpg_push_keep, cfg.push_keep_policy, progress)
+    ours = Planner(m, params, cost, planner_config(cfg, cell.row, False), objective="zero_sum")
+    return (ours, adversary) if cell.scored == 0 else (adversary, ours)
+
+
+def decision_gauges(cost, objective: str, agent: int, ep, h: int) -> dict:
+    """Per planned decision of ``agent`` in a host episode: its first segment's predicted cost
+    and the cost the executed steps achieved (both as the agent's objective: negated for the
+    keeper), and the mean distance between predicted and real object and own hand over them."""
+    obj = OBJECTIVES[objective](cost, agent)
+    real = np.asarray(ep.features)
+    out = {"predicted_cost": [], "achieved_cost": [], "object_error": [], "hand_error": []}
+    for d in range(ep.predicted[agent].shape[0]):
+        steps = real[d * h:(d + 1) * h]  # the states at which the segment's actions were taken
+        n = len(steps)
+        own, other = np.asarray(ep.predicted[agent][d, :n]), np.asarray(ep.against[agent][d, :n])
+        f = own.shape[-1] - 2
+        out["predicted_cost"].append(float(obj(own[:, :f], other[:, :f])))
+        out["achieved_cost"].append(float(obj(steps[:, agent], steps[:, 1 - agent])))
+        out["object_error"].append(float(np.linalg.norm(own[:, 16:18] - steps[:, agent, 16:18], axis=-1).mean()))
+        out["hand_error"].append(float(np.linalg.norm(own[:, 12:14] - steps[:, agent, 12:14], axis=-1).mean()))
+    return out
+
+
+def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: bool = True) -> dict:
+    """The cell's episodes: scores, lengths, falls and, for each planning agent, its gauges."""
+    from matsm.envs import host_config
+    from matsm.envs.two_robot import TwoRobotHost
+
+    env_cfg = dataclasses.replace(host_config(f"two_robot_{cell.task}"), max_steps=cfg.max_steps)
+    runner = HostPlay(pols)
+    scores, lengths, fell, gauges = [], [], [], {}
+    with progress_bar(f"{cell.table} {cell.group} {cell.row}", total=cfg.episodes, unit="episodes",
+                      enabled=progress) as bar:
+        for e in range(cfg.episodes):
+            host = TwoRobotHost(env_cfg, seed=cfg.seed + e)
+            ep = runner(host, jax.random.PRNGKey(cfg.seed + e))
+            scores.append(float(host.returns[cell.scored]))
+            lengths.append(int(ep.actions.shape[0]))
+            fell.append(bool(host.env.fell[0]))
+            for a, p in enumerate(pols):
+                if isinstance(p, Planner):
+                    g = decision_gauges(cost, p.objective, a, ep, p.steps)
+                    for k, v in g.items():
+                        gauges.setdefault(f"{a}/{k}", []).extend(v)
+            bar.advance(1)
+    return {"scores": scores, "lengths": lengths, "fell": fell, "gauges": gauges}
+
+
+def stats(values, against=None) -> dict:
+    from scipy import stats as st
+
+    v = np.asarray(values, float)
+    out = {"mean": float(v.mean()), "std": float(v.std(ddof=1)), "n": int(len(v))}
+    if against is not None:
+        a = np.asarray(against, float)
+        same = v.shape == a.shape and np.allclose(v, a)  # MADDPG against itself: no test
+        with warnings.catch_warnings():  # scores of no spread give NaN, which the tables print as such
+            warnings.simplefilter("ignore", RuntimeWarning)
+            out["welch_p"] = math.nan if same else float(st.ttest_ind(v, a, equal_var=False).pvalue)
+            out["student_p"] = math.nan if same else float(st.ttest_ind(v, a).pvalue)
+    return out
+
+
+def summarize_gauges(gauges: dict) -> dict:
+    out = {}
+    for key, v in gauges.items():
+        out[key] = float(np.mean(v)) if v else math.nan
+    for a in (0, 1):
+        if f"{a}/predicted_cost" in gauges:
+            gap = np.subtract(gauges[f"{a}/achieved_cost"], gauges[f"{a}/predicted_cost"])
+            out[f"{a}/cost_gap"] = float(gap.mean())
+            out[f"{a}/decisions"] = len(gap)
+    return out
+
+
+def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> dict:
+    """One table: every cell's episodes, statistics against its MADDPG cell, gauges."""
+    from matsm.envs import host_config
+    from matsm.envs.two_robot import PushCost
+
+    result = {"table": table, "config": to_dict(cfg), "groups": {}}
+    for cell in cells(cfg, table):
+        cost = PushCost.of(host_config(f"two_robot_{cell.task}"), cfg.reach)
+        pols = policies(cfg, cell, cost, progress)
+        played = play(cfg, cell, pols, cost, progress)
+        group = result["groups"].setdefault(cell.group, {})
+        base = group.get(cell.baseline)
+        group[cell.row] = {**played, "stats": stats(played["scores"], base and base["scores"]),
+                           "fell_share": float(np.mean(played["fell"])), "mean_length": float(np.mean(played["lengths"])),
+                           "gauges_summary": summarize_gauges(played["gauges"])}
+    return result
+
+
+def fmt(s: dict) -> str:
+    return f"{s['mean']:.2f} ± {s['std']:.2f}"
+
+
+def markdown(result: dict) -> str:
+    table, c = result["table"], result["config"]
+    paper = PAPER[table]
+    lines = [f"## {table}: {c['episodes']} episodes per cell of at most {c['max_steps']} steps, seed {c['seed']}",
+             f"planner: N = {c['planner']['restarts']}, m = {c['planner']['opponent_samples']}, "
+             f"k = {c['planner']['segments']}, {c['planner']['iterations']} iterations; reach {c['reach']}", "",
+             "| group | row | ours (mean ± std) | paper | Welch p | Student p | fell | mean steps | "
+             "predicted / achieved cost | object err (m) | hand err (m) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for g, rows in result["groups"].items():
+        for r, cell in rows.items():
+            s, gs = cell["stats"], cell["gauges_summary"]
+            p = paper.get(g, {}).get(r)
+            a = "0" if "0/predicted_cost" in gs else "1" if "1/predicted_cost" in gs else None
+            gauge = (f"{gs[a + '/predicted_cost']:.2f} / {gs[a + '/achieved_cost']:.2f} | "
+                     f"{gs[a + '/object_error']:.3f} | {gs[a + '/hand_error']:.3f}") if a else "- | - | -"
+            pw = "-" if "welch_p" not in s or math.isnan(s["welch_p"]) else f"{s['welch_p']:.3g}"
+            ps = "-" if "student_p" not in s or math.isnan(s["student_p"]) else f"{s['student_p']:.3g}"
+            lines.append(f"| {g} | {r} | {fmt(s)} | {'-' if p is None else f'{p[0]:.2f} ± {p[1]:.2f}'} | {pw} | {ps} | "
+                         f"{cell['fell_share']:.2f} | {cell['mean_length']:.0f} | {gauge} |")
+    return "\n".join(lines) + "\n"
+
+
+def rows(result: dict) -> list[list]:
+    out = [["table", "group", "row", "mean", "std", "n", "welch_p", "student_p", "fell_share", "mean_length"]]
+    for g, cells_ in result["groups"].items():
+        for r, cell in cells_.items():
+            s = cell["stats"]
+            out.append([result["table"], g, r, s["mean"], s["std"], s["n"], s.get("welch_p", ""), s.get("student_p", ""),
+                        cell["fell_share"], cell["mean_length"]])
+    return out
+
+
+def write(result: dict, out: str | Path) -> list[Path]:
+    return report.write(out, result["table"], result, markdown(result), rows(result))

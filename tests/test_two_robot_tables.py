@@ -1,0 +1,125 @@
+"""Tables 2-4 (``matsm.experiments.two_robot``): the planning cost, the cooperative objective,
+host episodes that end at the fall, the gauges and the tables' rows; the whole pipeline runs
+in the demo (tests/test_cli.py)."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from matsm.envs.two_robot import PushCost, TwoRobotConfig, TwoRobotHost
+from matsm.experiments import two_robot
+from matsm.planning.mpc import Episode, HostPlay, shared, zero_sum
+from tests.test_two_robot import place
+
+
+def features(obj, hands=((0.0, 0.0), (0.0, 0.0))):
+    """Both agents' features [T, 21] with the object at obj [T, 2] and each own hand at hands[a]."""
+    obj = np.atleast_2d(obj)
+    out = np.zeros((2, len(obj), 21), np.float32)
+    out[:, :, 16:18] = obj
+    for a in (0, 1):
+        out[a, :, 12:14] = hands[a]
+    return jnp.asarray(out[0]), jnp.asarray(out[1])
+
+
+def test_push_cost_is_the_objects_distance_from_falling_off():
+    """0.3 at the centre (the nearer, long edges are 0.3 away), 0.05 from 5 cm inside a
+    short edge, 0 past any edge; ``reach`` adds the mean of the pushers' hand distances."""
+    cost = PushCost.of(TwoRobotConfig())
+    obj = [(0.0, 0.0), (0.45, 0.0), (-0.1, 0.28), (0.0, -0.35), (0.6, 0.1)]
+    np.testing.assert_allclose(cost(*features(obj)), [0.3, 0.05, 0.02, 0.0, 0.0], atol=1e-6)
+    hands = ((0.3, 0.4), (0.0, 0.1))  # 0.5 and 0.1 from an object at the centre
+    coop = PushCost.of(TwoRobotConfig(), reach=2.0)
+    np.testing.assert_allclose(coop(*features([(0.0, 0.0)], hands)), [0.3 + 2.0 * 0.3], atol=1e-5)
+    pusher = PushCost.of(TwoRobotConfig(task="push_keep"), reach=2.0)  # the pusher's hand alone
+    np.testing.assert_allclose(pusher(*features([(0.0, 0.0)], hands)), [0.3 + 2.0 * 0.5], atol=1e-5)
+
+
+def test_push_cost_gradient_points_the_object_to_the_nearest_edge():
+    cost = PushCost.of(TwoRobotConfig())
+    first, second = features([(0.1, 0.2)])
+    g = jax.grad(lambda f: jnp.sum(cost(f, second)))(first)
+    np.testing.assert_allclose(g[0, 16:18], [0.0, -0.5], atol=1e-6)  # the +y edge, 0.1 away; half from each agent
+
+
+def test_shared_objective_is_both_agents_and_zero_sum_negates_it():
+    cost = PushCost.of(TwoRobotConfig())
+    f0, f1 = features([(0.1, 0.0), (0.2, 0.1)])
+    total = float(jnp.sum(cost(f0, f1)))
+    assert float(shared(cost, 0)(f0, f1)) == pytest.approx(total)
+    assert float(shared(cost, 1)(f1, f0)) == pytest.approx(total)  # agent 1's own features first
+    assert float(zero_sum(cost, 1)(f1, f0)) == pytest.approx(-total)
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """The left shoulder at full torque, every step (tests/test_two_robot.py's scripted push)."""
+
+    torque: float = -1.0
+    steps = 1
+
+    def init(self, key):
+        return None
+
+    def act(self, key, state, agent, past, now):
+        return jnp.array([[self.torque if agent == 0 else 0.0, 0.0]]), state, None
+
+
+def test_a_host_episode_ends_on_the_step_the_object_falls():
+    """The sweep carries the object off in about a second: the episode stops on that step,
+    its return the paper's -0.005 per step before it and +1 on it, in both tasks."""
+    for task, sign in (("coop", 1.0), ("push_keep", -1.0)):
+        host = TwoRobotHost(TwoRobotConfig(task=task, max_steps=400))
+        place(host.env, 0, (-0.25, 0.1))
+        host._obs = host.env.obs()
+        ep = HostPlay((Sweep(), Sweep()))(host, jax.random.PRNGKey(0), horizon=20)
+        n = ep.actions.shape[0]
+        assert 10 < n < 400 and host.done and host.env.fell[0]
+        assert ep.features.shape[0] == n + 1 and len(host.trace) == n + 1
+        np.testing.assert_allclose(host.returns, [1 - 0.005 * (n - 1), sign * (1 - 0.005 * (n - 1))], atol=1e-9)
+
+
+def test_gauges_of_a_prediction_that_comes_true_are_zero():
+    """Predicted steps equal to the executed ones: no object or hand error, and the predicted
+    cost is the achieved one; a plan 0.1 off in the object's x shows 0.1."""
+    rng = np.random.default_rng(0)
+    real = rng.uniform(-0.3, 0.3, (41, 2, 21)).astype(np.float32)  # 40 steps, 2 decisions of 20
+    actions = rng.uniform(-1, 1, (40, 2, 2)).astype(np.float32)
+    steps = np.concatenate([real[:-1], actions], -1)  # [40, 2, 23]
+    plans = steps.reshape(2, 20, 2, 23)
+    own, other = jnp.asarray(plans[:, :, 0]), jnp.asarray(plans[:, :, 1])
+    ep = Episode(features=jnp.asarray(real), past=None, actions=jnp.asarray(actions), predicted=(own, None),
+                 against=(other, None))
+    cost = PushCost.of(TwoRobotConfig(), reach=1.0)
+    g = two_robot.decision_gauges(cost, "shared", 0, ep, 20)
+    np.testing.assert_allclose(g["predicted_cost"], g["achieved_cost"], rtol=1e-6)
+    np.testing.assert_allclose(g["object_error"] + g["hand_error"], 0.0, atol=1e-7)
+    off = dataclasses.replace(ep, predicted=(own.at[..., 16].add(0.1), None))
+    np.testing.assert_allclose(two_robot.decision_gauges(cost, "shared", 0, off, 20)["object_error"], 0.1, atol=1e-6)
+
+
+def test_the_tables_have_the_papers_rows():
+    cfg = two_robot.TwoRobotTablesConfig()
+    for table in two_robot.TABLES:
+        got = {}
+        for cell in two_robot.cells(cfg, table):
+            got.setdefault(cell.group, []).append(cell.row)
+        assert {g: sorted(r) for g, r in got.items()} == {g: sorted(r) for g, r in two_robot.PAPER[table].items()}
+    keep = [c for c in two_robot.cells(cfg, "table3") if c.group == "keep"]
+    assert {c.scored for c in keep} == {1}  # the keeper's score
+    p = two_robot.planner_config(cfg, "gradient_no_opt", True)
+    assert (p.restarts, p.iterations, p.aggregate) == (20, 0, "best")
+    assert two_robot.planner_config(cfg, "mi_no_restarts", False).restarts == 1
+
+
+def test_t_tests_are_scipys():
+    from scipy import stats
+
+    a, b = [-1.0, -0.5, -0.7, -1.2], [0.2, -0.1, 0.4, 0.0, 0.1]
+    s = two_robot.stats(a, b)
+    assert s["welch_p"] == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    assert s["student_p"] == pytest.approx(stats.ttest_ind(a, b).pvalue)
+    assert (s["mean"], s["n"]) == (pytest.approx(np.mean(a)), 4) and s["std"] == pytest.approx(np.std(a, ddof=1))
