@@ -125,13 +125,25 @@ def test_starting_over_an_existing_run_or_resuming_a_changed_config_is_refused(t
 
 def test_the_shipped_configs_load():
     from matsm.baselines import maddpg_run
-    from matsm.experiments import box_bumper, maddpg, table1
+    from matsm.experiments import box_bumper, maddpg, table1, two_robot
 
     root = Path(__file__).parent.parent
     experiments = sorted(root.glob("configs/table1*.toml"))
     bumpers = sorted(root.glob("configs/box_bumper*.toml"))
     agents = sorted(root.glob("configs/maddpg_*.toml"))
-    configs = sorted(set(root.glob("configs/*.toml")) - set(experiments) - set(bumpers) - set(agents))
+    tables = sorted(root.glob("configs/two_robot_tables*.toml"))
+    configs = sorted(set(root.glob("configs/*.toml")) - set(experiments) - set(bumpers) - set(agents) - set(tables))
+    assert len(tables) >= 3
+    for path in tables:  # and the MADDPG and model configs they name, on the right data
+        cfg = two_robot.load(path)
+        for name in (cfg.maddpg, cfg.maddpg_push_keep):
+            assert maddpg_run.load_config(root / name).env.startswith("two_robot_")
+        for kind in two_robot.KINDS:
+            for name in getattr(cfg, kind):
+                run = load_config(root / name)
+                assert run.data.env == "two_robot_coop" and run.model == ("conditional" if kind == "conditional"
+                                                                          else "joint")
+        assert load_config(root / cfg.comp).data.env == "two_robot_push_keep"
     assert len(configs) >= 4 and len(experiments) >= 2 and len(bumpers) >= 2 and len(agents) >= 5
     for path in configs:
         load_config(path)

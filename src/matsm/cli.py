@@ -168,6 +168,15 @@ def cmd_demo(args) -> None:
     print(disentanglement.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
 
+    # two-robot: Table 2 on a MADDPG run and a model of seconds (configs/two_robot_tables_small.toml)
+    from matsm.experiments import two_robot
+
+    robot_cfg = two_robot.moved("configs/two_robot_tables_small.toml", out / "two_robot")
+    result = two_robot.run(robot_cfg, "table2")
+    paths = two_robot.write(result, robot_cfg.out)
+    print(two_robot.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
+
 
 def cmd_train(args) -> None:
     from matsm.models.train import train

@@ -240,6 +240,8 @@ class Run(RunFolder):
         model = build(self.cfg, data.spec)
         seg = Segments(data, model.horizon, joint=model.joint_windows, episodes=np.arange(1))
         past, future = seg.batch(jnp.arange(1))
-        params = model.init(jax.random.PRNGKey(0), past, future)
-        target = {"params": params, "opt_state": optax.adam(self.cfg.train.learning_rate).init(params)}
-        return model, self.restore(target)["params"], data
+        def fresh():  # only its shapes: restore needs no values, and un-jitted init takes seconds
+            params = model.init(jax.random.PRNGKey(0), past, future)
+            return {"params": params, "opt_state": optax.adam(self.cfg.train.learning_rate).init(params)}
+
+        return model, self.restore(jax.eval_shape(fresh))["params"], data

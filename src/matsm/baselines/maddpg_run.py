@@ -406,7 +406,7 @@ def load_policy(run: MADDPGRun, name: str | int | None = None):
     """(the algorithm, the actors' parameters) of a saved policy (``MADDPGRun.policy_step``)."""
     alg = algorithm(run.cfg, make_env(run.cfg, scenes=1))
     step = run.policy_step(name)
-    learner = alg.init(jax.random.PRNGKey(0))
+    learner = jax.eval_shape(alg.init, jax.random.PRNGKey(0))  # its shapes: restore needs no values
     saved = run.restore({"actor": learner.actor, "critic": learner.critic}, step, "policies")
     return alg, saved["actor"]
 

@@ -113,6 +113,27 @@ def load(path: str | Path, **overrides) -> TwoRobotTablesConfig:
     return load_toml(TwoRobotTablesConfig, path, **{k: v for k, v in overrides.items() if v is not None})
 
 
+def moved(path: str | Path, out: str | Path) -> TwoRobotTablesConfig:
+    """The tables config of ``path`` with every MADDPG run, model run and data file it names
+    moved under ``out``: each named config is rewritten there on top of the original (the
+    demo runs the small tables in its own folder)."""
+    path, out = Path(path).absolute(), Path(out).absolute()
+    cfg = load(path, out=str(out))
+    (out / "configs").mkdir(parents=True, exist_ok=True)
+
+    def move(name: str, data: bool) -> str:
+        stem = Path(name).stem
+        text = f'base = "{Path(name).absolute()}"\nout = "{out / stem}"\n'
+        if data:
+            text += f'\n[data]\nfile = "{out / "data" / stem}.npz"\n'
+        (out / "configs" / f"{stem}.toml").write_text(text)
+        return str(out / "configs" / f"{stem}.toml")
+
+    return dataclasses.replace(cfg, maddpg=move(cfg.maddpg, False), maddpg_push_keep=move(cfg.maddpg_push_keep, False),
+                               comp=move(cfg.comp, True),
+                               **{k: tuple(move(n, True) for n in getattr(cfg, k)) for k in KINDS})
+
+
 # -- what the cells need: MADDPG's runs, replay data, models -----------------------------------
 
 
