@@ -12,8 +12,9 @@ depend on them):
 * two-robot, N = m = 10, k = 20 segments of 20 steps, 30 iterations, cooperative (best
   case), on the paper's two-robot architecture (``configs/two_robot_mi.toml``: the joint
   model, whose decoding is the same with either disentanglement term, and
-  ``two_robot_conditional.toml``), against a stand-in objective (the cube's distance from
-  the platform's centre); then the joint model with one setting changed at a time.
+  ``two_robot_conditional.toml``), against the tables' cost (``two_robot.PushCost``; the
+  figures in BENCHMARKS.md were taken before it existed, with a stand-in objective as cheap
+  to compute: the cube's distance from the platform's centre); then the joint model with one setting changed at a time.
 
 Compilation is timed separately; the latencies are the median and 90th percentile of
 ``--decisions`` calls from different pasts and keys. FLOPs per decision are the matrix
@@ -34,7 +35,7 @@ import numpy as np
 
 from matsm.baselines.single_step import SingleStepConfig
 from matsm.envs import make
-from matsm.envs.two_robot import TwoRobotConfig, spec
+from matsm.envs.two_robot import PushCost, TwoRobotConfig, spec
 from matsm.models.kinds import SingleStepModel, TSMModel, build
 from matsm.planning import PlannerConfig
 from matsm.planning.mpc import Planner
@@ -93,11 +94,6 @@ def header(title: str, mm: float) -> None:
           f"{'GFLOP/s':>8} {'of matmul':>9}")
 
 
-def stand_in(own, other):
-    """The cube's distance from the platform's centre (features 16-17), to maximise."""
-    return -jnp.linalg.norm(own[..., 16:18], axis=-1)
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--decisions", type=int, default=30)
@@ -127,7 +123,7 @@ def main() -> None:
     joint = build(load_config("configs/two_robot_mi.toml"), robot)
     for name, model in (("joint (mi, gradient)", joint),
                         ("conditional", build(load_config("configs/two_robot_conditional.toml"), robot))):
-        measure(name, planner(model, plan_cfg=paper, cost=stand_in, past=past), args.two_robot_decisions,
+        measure(name, planner(model, plan_cfg=paper, cost=PushCost.of(TwoRobotConfig()), past=past), args.two_robot_decisions,
                 matmul_rate())
     changes = {"k=10": {"segments": 10}, "k=5": {"segments": 5}, "N=m=5": {"restarts": 5, "opponent_samples": 5},
                "10 iterations": {"iterations": 10}, "worst case": {"aggregate": "worst"},
@@ -135,7 +131,7 @@ def main() -> None:
                "no optimisation (N=20, 0 it.)": {"restarts": 20, "iterations": 0},
                "no restarts (N=1)": {"restarts": 1}}
     for name, change in changes.items():
-        measure(f"joint, {name}", planner(joint, plan_cfg=dataclasses.replace(paper, **change), cost=stand_in,
+        measure(f"joint, {name}", planner(joint, plan_cfg=dataclasses.replace(paper, **change), cost=PushCost.of(TwoRobotConfig()),
                                           past=past), args.two_robot_decisions, matmul_rate())
 
 
