@@ -123,3 +123,23 @@ def test_t_tests_are_scipys():
     assert s["welch_p"] == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue)
     assert s["student_p"] == pytest.approx(stats.ttest_ind(a, b).pvalue)
     assert (s["mean"], s["n"]) == (pytest.approx(np.mean(a)), 4) and s["std"] == pytest.approx(np.std(a, ddof=1))
+
+
+def test_the_demos_table2_scores_are_its_episodes(demo):
+    """The demo's small Table 2: every score is the paper's reward of its episode (-0.005 a
+    step, +1 instead on the step the object fell), the saved episodes match the lengths, and
+    the planner's gauges cover each of its decisions."""
+    import json
+
+    out = demo / "two_robot"
+    result = json.loads((out / "table2.json").read_text())
+    saved = np.load(out / "table2_episodes.npz")
+    for row, cell in result["groups"]["short"].items():
+        for e, (score, n, fell) in enumerate(zip(cell["scores"], cell["lengths"], cell["fell"])):
+            assert score == pytest.approx(1 - 0.005 * (n - 1) if fell else -0.005 * n)
+            assert saved[f"short/{row}/{e}/features"].shape == (n + 1, 2, 21)
+            assert saved[f"short/{row}/{e}/qpos"].shape[0] == n + 1
+        if row == "mi":
+            decisions = sum(-(-n // 20) for n in cell["lengths"])
+            assert cell["gauges_summary"]["0/decisions"] == cell["gauges_summary"]["1/decisions"] == decisions
+    assert "| short | mi |" in (out / "table2.md").read_text()

@@ -172,8 +172,8 @@ def cmd_demo(args) -> None:
     from matsm.experiments import two_robot
 
     robot_cfg = two_robot.moved("configs/two_robot_tables_small.toml", out / "two_robot")
-    result = two_robot.run(robot_cfg, "table2")
-    paths = two_robot.write(result, robot_cfg.out)
+    result, episodes = two_robot.run(robot_cfg, "table2")
+    paths = two_robot.write(result, robot_cfg.out, episodes)
     print(two_robot.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
 
@@ -241,8 +241,8 @@ def cmd_reproduce(args) -> None:
 
         cfg = two_robot.load(config, out=args.out, seed=args.seed)
         writable(Path(cfg.out))
-        result = two_robot.run(cfg, args.experiment, progress=not args.quiet)
-        paths = two_robot.write(result, cfg.out)
+        result, episodes = two_robot.run(cfg, args.experiment, progress=not args.quiet)
+        paths = two_robot.write(result, cfg.out, episodes)
         print(two_robot.markdown(result))
         print("wrote " + ", ".join(str(p) for p in paths))
         return

@@ -258,7 +258,7 @@ def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: boo
 
     env_cfg = dataclasses.replace(host_config(f"two_robot_{cell.task}"), max_steps=cfg.max_steps)
     runner = HostPlay(pols)
-    scores, lengths, fell, gauges = [], [], [], {}
+    scores, lengths, fell, gauges, episodes = [], [], [], {}, []
     with progress_bar(f"{cell.table} {cell.group} {cell.row}", total=cfg.episodes, unit="episodes",
                       enabled=progress) as bar:
         for e in range(cfg.episodes):
@@ -267,13 +267,14 @@ def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: boo
             scores.append(float(host.returns[cell.scored]))
             lengths.append(int(ep.actions.shape[0]))
             fell.append(bool(host.env.fell[0]))
+            episodes.append({"qpos": np.stack(host.trace), "features": np.asarray(ep.features)})
             for a, p in enumerate(pols):
                 if isinstance(p, Planner):
                     g = decision_gauges(cost, p.objective, a, ep, p.steps)
                     for k, v in g.items():
                         gauges.setdefault(f"{a}/{k}", []).extend(v)
             bar.advance(1)
-    return {"scores": scores, "lengths": lengths, "fell": fell, "gauges": gauges}
+    return {"scores": scores, "lengths": lengths, "fell": fell, "gauges": gauges}, episodes
 
 
 def stats(values, against=None) -> dict:
@@ -303,22 +304,24 @@ def summarize_gauges(gauges: dict) -> dict:
     return out
 
 
-def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> dict:
-    """One table: every cell's episodes, statistics against its MADDPG cell, gauges."""
+def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[dict, dict]:
+    """One table: every cell's episodes, statistics against its MADDPG cell, gauges; and the
+    episodes themselves, {"GROUP/ROW/E": {"qpos": [T + 1, nq], "features": [T + 1, 2, 21]}}."""
     from matsm.envs import host_config
     from matsm.envs.two_robot import PushCost
 
-    result = {"table": table, "config": to_dict(cfg), "groups": {}}
+    result, episodes = {"table": table, "config": to_dict(cfg), "groups": {}}, {}
     for cell in cells(cfg, table):
         cost = PushCost.of(host_config(f"two_robot_{cell.task}"), cfg.reach)
         pols = policies(cfg, cell, cost, progress)
-        played = play(cfg, cell, pols, cost, progress)
+        played, eps = play(cfg, cell, pols, cost, progress)
+        episodes |= {f"{cell.group}/{cell.row}/{e}": ep for e, ep in enumerate(eps)}
         group = result["groups"].setdefault(cell.group, {})
         base = group.get(cell.baseline)
         group[cell.row] = {**played, "stats": stats(played["scores"], base and base["scores"]),
                            "fell_share": float(np.mean(played["fell"])), "mean_length": float(np.mean(played["lengths"])),
                            "gauges_summary": summarize_gauges(played["gauges"])}
-    return result
+    return result, episodes
 
 
 def fmt(s: dict) -> str:
@@ -358,5 +361,72 @@ def rows(result: dict) -> list[list]:
     return out
 
 
-def write(result: dict, out: str | Path) -> list[Path]:
-    return report.write(out, result["table"], result, markdown(result), rows(result))
+# -- Figure 4: the behaviours the paper shows, found in the tables' own episodes -------------
+
+TOUCH = 0.12  # m between a hand and the object's centre: the hand at the cube (half side 0.05, hand 0.025) or its link
+FIGURE4 = {  # panel -> (table, group, row, what the episode shows)
+    "together": ("table2", None, "mi", "both of our arms at the object at once, and it falls"),
+    "in_turn": ("table2", None, "mi", "each of our arms at the object, never both at once, and it falls"),
+    "out_of_reach": ("table3", "push", "maddpg", "the keeper stays away, the object out of the pusher's reach, "
+                                                  "and it stays on"),
+    "push_back": ("table3", "keep", "comp", "our keeper at the object while the pusher is, and it stays on"),
+}
+
+
+def touches(features) -> np.ndarray:
+    """[T + 1, 2]: whether each arm's hand is at the object, from an episode's features."""
+    f = np.asarray(features)
+    return np.linalg.norm(f[:, :, 12:14] - f[:, :, 16:18], axis=-1) < TOUCH
+
+
+def shows(panel: str, features, fell: bool) -> bool:
+    t = touches(features)
+    both, each = (t[:, 0] & t[:, 1]).any(), t.any(0)
+    if panel == "together":
+        return fell and both
+    if panel == "in_turn":
+        return fell and each.all() and not both
+    if panel == "out_of_reach":
+        return not fell and not t[:, 1].any() and not t[:, 0].any()
+    return not fell and both  # push_back
+
+
+def figure4(result: dict, episodes: dict, out: str | Path, panels=None) -> list[Path]:
+    """Each panel of Figure 4 that this table's episodes show: the first episode that shows
+    it, rendered (MP4, GIF and a PNG strip: ``figure4_PANEL``). A panel no episode shows is
+    listed in ``result["figure4"]`` as None."""
+    from matsm.envs import host_config
+    from matsm.envs.render import frames, write_strip, write_video
+    from matsm.envs.two_robot import build_model
+
+    found, paths = {}, []
+    for panel, (table, group, row, _) in FIGURE4.items():
+        if table != result["table"] or (panels is not None and panel not in panels):
+            continue
+        task = "coop" if table == "table2" else "push_keep"
+        found[panel] = None
+        for key, ep in episodes.items():
+            g, r, e = key.split("/")
+            if r == row and (group is None or g == group) and shows(panel, ep["features"],
+                                                                    result["groups"][g][r]["fell"][int(e)]):
+                images = frames(build_model(host_config(f"two_robot_{task}")), ep["qpos"], camera="top")
+                paths += [*write_video(images, Path(out) / f"figure4_{panel}"),
+                          write_strip(images, Path(out) / f"figure4_{panel}")]
+                found[panel] = key
+                break
+    result["figure4"] = found
+    return paths
+
+
+def write(result: dict, out: str | Path, episodes: dict | None = None) -> list[Path]:
+    """The table (JSON, markdown, CSV); with ``episodes``, them (TABLE_episodes.npz) and Figure 4's panels."""
+    from matsm.io import atomic_path
+
+    paths = []
+    if episodes:
+        paths = figure4(result, episodes, out)
+        path = Path(out) / f"{result['table']}_episodes.npz"
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **{f"{k}/{part}": v for k, ep in episodes.items() for part, v in ep.items()})
+        paths.append(path)
+    return report.write(out, result["table"], result, markdown(result), rows(result)) + paths
