@@ -34,6 +34,8 @@ and own hand over that segment.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -85,6 +87,7 @@ class TwoRobotTablesConfig:
     conditional: tuple[str, ...] = ("configs/two_robot_conditional.toml", "configs/two_robot_conditional_long.toml")
     gradient: tuple[str, ...] = ("configs/two_robot_gradient.toml", "configs/two_robot_gradient_long.toml")
     comp: str = "configs/two_robot_comp.toml"  # the mutual-information model of push/keep's data
+    table4_kinds: tuple[str, ...] = KINDS  # the model kinds of Table 4's rows (each with its ablations)
     planner: PlannerConfig = field(default_factory=lambda: PlannerConfig(segments=20))  # paper: N = m = 10, 30 it.
     no_optimisation_restarts: int = 20  # Table 4 (paper: 20)
     reach: float = 0.0  # PushCost's weight of the hands' distance to the object
@@ -98,6 +101,8 @@ class TwoRobotTablesConfig:
         for kind in KINDS:
             if len(getattr(self, kind)) < len(self.budgets):
                 raise ValueError(f"{kind} needs a model config for each budget {list(self.budgets)}")
+        if not self.table4_kinds or any(k not in KINDS for k in self.table4_kinds):
+            raise ValueError(f"table4_kinds must be among {', '.join(KINDS)}, got {list(self.table4_kinds)}")
         if self.episodes < 2:
             raise ValueError("episodes must be at least 2 (a standard deviation needs two)")
         if self.max_steps < H or self.max_steps % H:
@@ -194,7 +199,9 @@ def cells(cfg: TwoRobotTablesConfig, table: str) -> list[Cell]:
     if table == "table2":
         return [Cell(table, b, r, "coop", 0) for b in cfg.budgets for r in ("maddpg", "mi")]
     if table == "table4":
-        rows = ("maddpg", *KINDS, *(f"{k}_no_opt" for k in KINDS), "mi_no_restarts", "conditional_no_restarts")
+        kinds = [k for k in KINDS if k in cfg.table4_kinds]
+        rows = ("maddpg", *kinds, *(f"{k}_no_opt" for k in kinds),
+                *(f"{k}_no_restarts" for k in kinds if k != "gradient"))  # the paper has no gradient row here
         return [Cell(table, b, r, "coop", 0) for b in cfg.budgets for r in rows]
     if table == "table3":
         return [Cell(table, g, r, "push_keep", a) for g, a in (("push", 0), ("keep", 1)) for r in ("maddpg", "coop", "comp")]
@@ -252,19 +259,19 @@ def decision_gauges(cost, objective: str, agent: int, ep, h: int) -> dict:
 
 
 def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: bool = True) -> dict:
-    """The cell's episodes: scores, lengths, falls and, for each planning agent, its gauges."""
+    """The cell's episodes: both agents' returns, lengths, falls and, for each planning agent, its gauges."""
     from matsm.envs import host_config
     from matsm.envs.two_robot import TwoRobotHost
 
     env_cfg = dataclasses.replace(host_config(f"two_robot_{cell.task}"), max_steps=cfg.max_steps)
     runner = HostPlay(pols)
-    scores, lengths, fell, gauges, episodes = [], [], [], {}, []
+    returns, lengths, fell, gauges, episodes = [], [], [], {}, []
     with progress_bar(f"{cell.table} {cell.group} {cell.row}", total=cfg.episodes, unit="episodes",
                       enabled=progress) as bar:
         for e in range(cfg.episodes):
             host = TwoRobotHost(env_cfg, seed=cfg.seed + e)
             ep = runner(host, jax.random.PRNGKey(cfg.seed + e))
-            scores.append(float(host.returns[cell.scored]))
+            returns.append(host.returns.tolist())
             lengths.append(int(ep.actions.shape[0]))
             fell.append(bool(host.env.fell[0]))
             episodes.append({"qpos": np.stack(host.trace), "features": np.asarray(ep.features)})
@@ -274,7 +281,7 @@ def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: boo
                     for k, v in g.items():
                         gauges.setdefault(f"{a}/{k}", []).extend(v)
             bar.advance(1)
-    return {"scores": scores, "lengths": lengths, "fell": fell, "gauges": gauges}, episodes
+    return {"returns": returns, "lengths": lengths, "fell": fell, "gauges": gauges}, episodes
 
 
 def stats(values, against=None) -> dict:
@@ -304,6 +311,34 @@ def summarize_gauges(gauges: dict) -> dict:
     return out
 
 
+def cell_key(cfg: TwoRobotTablesConfig, cell: Cell) -> dict:
+    """Everything a cell's episodes depend on: cells of equal keys (Table 4's MADDPG and
+    mutual-information rows are Table 2's; Table 3's MADDPG rows are one set of episodes,
+    scored for either agent) are played once, in OUT/cells/."""
+    key = {"task": cell.task, "seed": cfg.seed, "episodes": cfg.episodes, "max_steps": cfg.max_steps}
+    if cell.task == "coop":
+        key |= {"maddpg": cfg.maddpg, "budget": cell.group}
+        if cell.row != "maddpg":
+            key |= {"model": getattr(cfg, cell.row.split("_no_")[0])[cfg.budgets.index(cell.group)]}
+    else:
+        key |= {"maddpg": cfg.maddpg_push_keep, "policy": cfg.push_keep_policy}
+        if cell.row != "maddpg":
+            key |= {"model": cfg.mi[0] if cell.row == "coop" else cfg.comp, "ours": cell.scored}
+    if "model" in key:
+        key |= {"reach": cfg.reach, "planner": to_dict(planner_config(cfg, cell.row, cell.task == "coop"))}
+    return key
+
+
+def save_cell(path: Path, key: dict, played: dict, eps: list) -> None:
+    from matsm.io import atomic_path
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path.with_suffix(".npz")) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **{f"{e}/{part}": v for e, ep in enumerate(eps) for part, v in ep.items()})
+    with atomic_path(path.with_suffix(".json")) as tmp:
+        tmp.write_text(json.dumps({"key": key, "played": played}))
+
+
 def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[dict, dict]:
     """One table: every cell's episodes, statistics against its MADDPG cell, gauges; and the
     episodes themselves, {"GROUP/ROW/E": {"qpos": [T + 1, nq], "features": [T + 1, 2, 21]}}."""
@@ -312,12 +347,20 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
 
     result, episodes = {"table": table, "config": to_dict(cfg), "groups": {}}, {}
     for cell in cells(cfg, table):
-        cost = PushCost.of(host_config(f"two_robot_{cell.task}"), cfg.reach)
-        pols = policies(cfg, cell, cost, progress)
-        played, eps = play(cfg, cell, pols, cost, progress)
+        key = cell_key(cfg, cell)
+        saved = Path(cfg.out) / "cells" / hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+        if saved.with_suffix(".json").exists() and json.loads(saved.with_suffix(".json").read_text())["key"] == key:
+            played = json.loads(saved.with_suffix(".json").read_text())["played"]
+            with np.load(saved.with_suffix(".npz")) as z:
+                eps = [{part: z[f"{e}/{part}"] for part in ("qpos", "features")} for e in range(len(played["lengths"]))]
+        else:
+            cost = PushCost.of(host_config(f"two_robot_{cell.task}"), cfg.reach)
+            played, eps = play(cfg, cell, policies(cfg, cell, cost, progress), cost, progress)
+            save_cell(saved, key, played, eps)
         episodes |= {f"{cell.group}/{cell.row}/{e}": ep for e, ep in enumerate(eps)}
         group = result["groups"].setdefault(cell.group, {})
         base = group.get(cell.baseline)
+        played = {**played, "scores": [r[cell.scored] for r in played["returns"]]}
         group[cell.row] = {**played, "stats": stats(played["scores"], base and base["scores"]),
                            "fell_share": float(np.mean(played["fell"])), "mean_length": float(np.mean(played["lengths"])),
                            "gauges_summary": summarize_gauges(played["gauges"])}
