@@ -326,6 +326,12 @@ def cell_key(cfg: TwoRobotTablesConfig, cell: Cell) -> dict:
             key |= {"model": cfg.mi[0] if cell.row == "coop" else cfg.comp, "ours": cell.scored}
     if "model" in key:
         key |= {"reach": cfg.reach, "planner": to_dict(planner_config(cfg, cell.row, cell.task == "coop"))}
+    from matsm.baselines import maddpg_run
+    from matsm.runs import load_config
+
+    key["maddpg"] = to_dict(maddpg_run.load_config(key["maddpg"]))  # what the files say, not their names
+    if "model" in key:
+        key["model"] = to_dict(load_config(key["model"]))
     return key
 
 
