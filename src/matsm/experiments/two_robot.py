@@ -224,17 +224,13 @@ def policies(cfg: TwoRobotTablesConfig, cell: Cell, cost, progress: bool = True)
         if cell.row == "maddpg":
             actor = maddpg_actor(cfg.maddpg, budget, progress)
             return actor, actor
-        kind = cell.row.split("_no_")[0]
-        m, params, _ = model(getattr(cfg, kind)[cfg.budgets.index(budget)], cfg.maddpg, budget, progress)
+        m, params, _ = model(*model_config(cfg, cell), progress)
         ours = Planner(m, params, cost, planner_config(cfg, cell.row, True), objective="shared")
         return ours, ours
     adversary = maddpg_actor(cfg.maddpg_push_keep, cfg.push_keep_policy, progress)
     if cell.row == "maddpg":
         return adversary, adversary
-    if cell.row == "coop":
-        m, params, _ = model(cfg.mi[0], cfg.maddpg, cfg.budgets[0], progress)
-    else:
-        m, params, _ = model(cfg.comp, cfg.maddpg_push_keep, cfg.push_keep_policy, progress)
+    m, params, _ = model(*model_config(cfg, cell), progress)
     ours = Planner(m, params, cost, planner_config(cfg, cell.row, False), objective="zero_sum")
     return (ours, adversary) if cell.scored == 0 else (adversary, ours)
 
@@ -311,6 +307,57 @@ def summarize_gauges(gauges: dict) -> dict:
     return out
 
 
+def prior_errors(model, params, data, episodes, windows: int = 256, seed: int = 0) -> dict:
+    """Do a joint model's decodings continue the past they are given? On ``windows`` windows
+    of the held-out ``episodes``: the mean distance over the segment between the decoded and
+    the true object and hands (arm 0's view of the object, both hands), decoding the
+    encoder's latent, the prior's mean (0) and prior samples; and how far the object truly
+    moved. Prior decodings that miss by far more than the encoder's mean a model whose latent
+    carries the future rather than what the past leaves open: planning from the prior then
+    exploits it."""
+    from matsm.data import Segments
+    from matsm.models import tsm
+
+    seg = Segments(data, model.horizon, joint=True, episodes=episodes)
+    idx = np.random.default_rng(seed).choice(len(seg), min(windows, len(seg)), replace=False)
+    past, future = seg.batch(np.asarray(idx))
+    b, h = past.shape[:2]
+    k_eps, k_prior = jax.random.split(jax.random.PRNGKey(seed))
+    eps = jax.random.normal(k_eps, (b, model.latent))
+    _, z = tsm.elbo_terms(model.module, params["tsm"], past.reshape(b, h, -1), future.reshape(b, h, -1), eps)
+    f = np.asarray(future)
+
+    def errors(out):
+        out = np.asarray(out)
+        return {"object": float(np.linalg.norm(out[:, :, 0, 16:18] - f[:, :, 0, 16:18], axis=-1).mean()),
+                "hands": float(np.linalg.norm(out[:, :, :, 12:14] - f[:, :, :, 12:14], axis=-1).mean())}
+
+    return {"posterior": errors(model.decode(params, past, z)), "zero": errors(model.decode(params, past, 0 * z)),
+            "prior": errors(model.decode(params, past, jax.random.normal(k_prior, z.shape))),
+            "object_moved": float(np.linalg.norm(f[:, :, 0, 16:18] - np.asarray(past)[:, -1:, 0, 16:18], axis=-1).mean())}
+
+
+def model_config(cfg: TwoRobotTablesConfig, cell: Cell) -> tuple[str, str, str]:
+    """(the model config of a cell of ours, the MADDPG config and policy of its data)."""
+    if cell.task == "coop":
+        return getattr(cfg, cell.row.split("_no_")[0])[cfg.budgets.index(cell.group)], cfg.maddpg, cell.group
+    if cell.row == "coop":
+        return cfg.mi[0], cfg.maddpg, cfg.budgets[0]
+    return cfg.comp, cfg.maddpg_push_keep, cfg.push_keep_policy
+
+
+def model_check(cfg: TwoRobotTablesConfig, cell: Cell, progress: bool = True) -> tuple[str, dict]:
+    """(a cell's model config, its ``prior_errors`` on its run's validation episodes; {} for the conditional kind)."""
+    from matsm.runs import load_config, split_episodes
+
+    name, maddpg, policy = model_config(cfg, cell)
+    m, params, data = model(name, maddpg, policy, progress)
+    if m.name != "joint":
+        return name, {}
+    t = load_config(name).train
+    return name, prior_errors(m, params, data, split_episodes(data.episodes, t.validation, t.seed)[1])
+
+
 def cell_key(cfg: TwoRobotTablesConfig, cell: Cell) -> dict:
     """Everything a cell's episodes depend on: cells of equal keys (Table 4's MADDPG and
     mutual-information rows are Table 2's; Table 3's MADDPG rows are one set of episodes,
@@ -318,12 +365,12 @@ def cell_key(cfg: TwoRobotTablesConfig, cell: Cell) -> dict:
     key = {"task": cell.task, "seed": cfg.seed, "episodes": cfg.episodes, "max_steps": cfg.max_steps}
     if cell.task == "coop":
         key |= {"maddpg": cfg.maddpg, "budget": cell.group}
-        if cell.row != "maddpg":
-            key |= {"model": getattr(cfg, cell.row.split("_no_")[0])[cfg.budgets.index(cell.group)]}
     else:
         key |= {"maddpg": cfg.maddpg_push_keep, "policy": cfg.push_keep_policy}
         if cell.row != "maddpg":
-            key |= {"model": cfg.mi[0] if cell.row == "coop" else cfg.comp, "ours": cell.scored}
+            key |= {"ours": cell.scored}
+    if cell.row != "maddpg":
+        key |= {"model": model_config(cfg, cell)[0]}
     if "model" in key:
         key |= {"reach": cfg.reach, "planner": to_dict(planner_config(cfg, cell.row, cell.task == "coop"))}
     from matsm.baselines import maddpg_run
@@ -351,8 +398,10 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
     from matsm.envs import host_config
     from matsm.envs.two_robot import PushCost
 
-    result, episodes = {"table": table, "config": to_dict(cfg), "groups": {}}, {}
+    result, episodes = {"table": table, "config": to_dict(cfg), "groups": {}, "models": {}}, {}
     for cell in cells(cfg, table):
+        if cell.row != "maddpg":
+            result["models"].setdefault(*model_check(cfg, cell, progress))
         key = cell_key(cfg, cell)
         saved = Path(cfg.out) / "cells" / hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
         if saved.with_suffix(".json").exists() and json.loads(saved.with_suffix(".json").read_text())["key"] == key:
@@ -397,6 +446,15 @@ def markdown(result: dict) -> str:
             ps = "-" if "student_p" not in s or math.isnan(s["student_p"]) else f"{s['student_p']:.3g}"
             lines.append(f"| {g} | {r} | {fmt(s)} | {'-' if p is None else f'{p[0]:.2f} ± {p[1]:.2f}'} | {pw} | {ps} | "
                          f"{cell['fell_share']:.2f} | {cell['mean_length']:.0f} | {gauge} |")
+    if any(result.get("models", {}).values()):
+        lines += ["", "Decodings of held-out windows (mean distance over a segment, m; the object truly moved "
+                  "the last column): the encoder's latent, the prior's mean, prior samples", "",
+                  "| model | posterior: object / hands | z = 0 | prior samples | object moved |", "|---|---|---|---|---|"]
+        for name, e in result["models"].items():
+            if e:
+                lines.append(f"| {name} | " + " | ".join(f"{e[k]['object']:.3f} / {e[k]['hands']:.3f}"
+                                                         for k in ("posterior", "zero", "prior"))
+                             + f" | {e['object_moved']:.3f} |")
     return "\n".join(lines) + "\n"
 
 
