@@ -18,6 +18,7 @@ from matsm.envs.physics import Circle
 from matsm.experiments.box_bumper import BoxBumperExperiment
 from matsm.experiments.maddpg import MADDPGChecksConfig
 from matsm.experiments.table1 import Table1Config
+from matsm.experiments.two_robot import TwoRobotTablesConfig
 from matsm.io import atomic_path
 from matsm.runs import RunConfig
 
@@ -49,7 +50,8 @@ def test_every_shipped_config_resolves_to_one_class_and_round_trips():
     loaded = {}
     for path in paths:
         fits = []
-        for cls in (RunConfig, Table1Config, BoxBumperExperiment, MADDPGRunConfig, MADDPGChecksConfig):  # try each
+        for cls in (RunConfig, Table1Config, BoxBumperExperiment, MADDPGRunConfig, MADDPGChecksConfig,
+                    TwoRobotTablesConfig):  # try each
             try:
                 fits.append(load_toml(cls, path))
             except ConfigError:
@@ -63,6 +65,9 @@ def test_every_shipped_config_resolves_to_one_class_and_round_trips():
             assert loaded[cfg.tsm].data == loaded[cfg.single_step].data
         elif isinstance(cfg, BoxBumperExperiment):
             assert loaded[cfg.conditional].data == loaded[cfg.disentangled].data
+        elif isinstance(cfg, TwoRobotTablesConfig):  # each budget's kinds on one data file
+            for b in range(len(cfg.budgets)):
+                assert len({loaded[getattr(cfg, k)[b]].data for k in ("mi", "conditional", "gradient")}) == 1
 
 
 def test_a_config_inherits_its_base_merged_table_by_table(tmp_path):
