@@ -470,31 +470,42 @@ def rows(result: dict) -> list[list]:
 
 # -- Figure 4: the behaviours the paper shows, found in the tables' own episodes -------------
 
-TOUCH = 0.12  # m between a hand and the object's centre: the hand at the cube (half side 0.05, hand 0.025) or its link
 FIGURE4 = {  # panel -> (table, group, row, what the episode shows)
-    "together": ("table2", None, "mi", "both of our arms at the object at once, and it falls"),
-    "in_turn": ("table2", None, "mi", "each of our arms at the object, never both at once, and it falls"),
-    "out_of_reach": ("table3", "push", "maddpg", "the keeper stays away, the object out of the pusher's reach, "
-                                                  "and it stays on"),
-    "push_back": ("table3", "keep", "comp", "our keeper at the object while the pusher is, and it stays on"),
+    "together": ("table2", None, "mi", "both of our arms touch the cube at once, and it falls"),
+    "in_turn": ("table2", None, "mi", "each of our arms touches the cube, never both at once, and it falls"),
+    "alone": ("table2", None, "mi", "one of our arms pushes the cube off, the other never touches it (not the paper's)"),
+    "out_of_reach": ("table3", "push", "maddpg", "neither arm touches the cube, which stays on"),
+    "push_back": ("table3", "keep", "comp", "our keeper touches the cube while the pusher does, and it stays on"),
 }
 
 
-def touches(features) -> np.ndarray:
-    """[T + 1, 2]: whether each arm's hand is at the object, from an episode's features."""
-    f = np.asarray(features)
-    return np.linalg.norm(f[:, :, 12:14] - f[:, :, 16:18], axis=-1) < TOUCH
+def touches(model, qpos) -> np.ndarray:
+    """[T, 2]: whether any geom of each arm (links or hand) touches the cube, at each qpos [T, nq]."""
+    import mujoco
+
+    data, cube = mujoco.MjData(model), model.geom("object").id
+    arm = {model.geom(f"{a}_{part}").id: i for i, a in enumerate(("left", "right")) for part in ("upper", "lower", "hand")}
+    out = np.zeros((len(qpos), 2), bool)
+    for t, q in enumerate(np.asarray(qpos)):
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+        for c in data.contact[:data.ncon]:
+            other = c.geom2 if c.geom1 == cube else c.geom1 if c.geom2 == cube else None
+            if other in arm:
+                out[t, arm[other]] = True
+    return out
 
 
-def shows(panel: str, features, fell: bool) -> bool:
-    t = touches(features)
-    both, each = (t[:, 0] & t[:, 1]).any(), t.any(0)
+def shows(panel: str, touching, fell: bool) -> bool:
+    both, each = (touching[:, 0] & touching[:, 1]).any(), touching.any(0)
     if panel == "together":
         return fell and both
     if panel == "in_turn":
         return fell and each.all() and not both
+    if panel == "alone":
+        return fell and each.sum() == 1
     if panel == "out_of_reach":
-        return not fell and not t[:, 1].any() and not t[:, 0].any()
+        return not fell and not each.any()
     return not fell and both  # push_back
 
 
@@ -510,13 +521,13 @@ def figure4(result: dict, episodes: dict, out: str | Path, panels=None) -> list[
     for panel, (table, group, row, _) in FIGURE4.items():
         if table != result["table"] or (panels is not None and panel not in panels):
             continue
-        task = "coop" if table == "table2" else "push_keep"
+        scene = build_model(host_config("two_robot_coop" if table == "table2" else "two_robot_push_keep"))
         found[panel] = None
         for key, ep in episodes.items():
             g, r, e = key.split("/")
-            if r == row and (group is None or g == group) and shows(panel, ep["features"],
+            if r == row and (group is None or g == group) and shows(panel, touches(scene, ep["qpos"]),
                                                                     result["groups"][g][r]["fell"][int(e)]):
-                images = frames(build_model(host_config(f"two_robot_{task}")), ep["qpos"], camera="top")
+                images = frames(scene, ep["qpos"], camera="top")
                 paths += [*write_video(images, Path(out) / f"figure4_{panel}"),
                           write_strip(images, Path(out) / f"figure4_{panel}")]
                 found[panel] = key
