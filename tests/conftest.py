@@ -12,6 +12,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before any test module imports mujo
 # killed-and-resumed subprocess, compile them once. Fresh per session, so nothing stale is reused.
 CACHE = os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="matsm-tests-jax-"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+# Most tests spend their time compiling, not running: XLA's optimisations off halve them (a planner's
+# episode and Table 1's cells: 2x faster). Tests marked ``optimized`` (long training) compile with them.
+os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "true")
 
 DEMO = ["--episodes", "40", "--epochs", "2", "--held-out", "10", "--rollouts", "2", "--prey", "exploration",
         "--starts", "2"]
@@ -25,6 +28,26 @@ def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
     assert main(["demo", "--out", str(out), *DEMO]) == 0
     return out
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "optimized: compile with XLA's optimisations (a test whose time is in "
+                                       "running its programs, not compiling them)")
+
+
+@pytest.fixture(autouse=True)
+def xla_optimizations(request, monkeypatch):
+    """XLA's optimisations on for a test marked ``optimized`` and the subprocesses it starts."""
+    if request.node.get_closest_marker("optimized") is None:
+        yield
+        return
+    import jax
+
+    was = jax.config.read("jax_disable_most_optimizations")
+    monkeypatch.setenv("JAX_DISABLE_MOST_OPTIMIZATIONS", "false")
+    jax.config.update("jax_disable_most_optimizations", False)
+    yield
+    jax.config.update("jax_disable_most_optimizations", was)
 
 
 def pytest_collection_modifyitems(items):

@@ -18,11 +18,15 @@ ARRAYS = ("obs", "actions", "rewards", "dones")
 
 def machine() -> dict:
     """What the floats depend on: XLA compiles for the host's CPU features, so another CPU
-    may round differently; the results are checked bit for bit only where this matches."""
+    may round differently, and so may XLA without its optimisations (the tests' default,
+    conftest.py); the results are checked bit for bit only where this matches."""
     import jax
 
     flags = next((ln for ln in open("/proc/cpuinfo") if ln.startswith("flags")), "").split()
-    return {"jax": jax.__version__, "cpu_features": sorted(f for f in flags if f.startswith(("avx", "fma", "sse")))}
+    out = {"jax": jax.__version__, "cpu_features": sorted(f for f in flags if f.startswith(("avx", "fma", "sse")))}
+    if jax.config.read("jax_disable_most_optimizations"):
+        out["xla_optimizations"] = False
+    return out
 
 
 def digest(path: Path) -> str:

@@ -54,6 +54,7 @@ def test_resume_after_stopping_equals_an_uninterrupted_run(tmp_path):
     assert strip(lines) == strip((tmp_path / "a" / "metrics.jsonl").read_text().splitlines())
 
 
+@pytest.mark.optimized  # its time is training, in a subprocess
 def test_killed_process_resumes_to_the_same_parameters(tmp_path):
     """SIGKILL a real `matsm train` once it has written a checkpoint, resume it, compare."""
     cfg = tiny(tmp_path / "killed", epochs=6)
@@ -170,6 +171,7 @@ def test_the_shipped_configs_load():
         load_config(configs[0], data={"env": "tag"})
 
 
+@pytest.mark.optimized  # its time is training
 def test_a_trained_tsm_beats_the_single_step_model_at_50_steps(tmp_path):
     """The paper's first claim, on held-out episodes, with small models trained here."""
     from matsm.experiments import prediction

@@ -346,16 +346,16 @@ def model_config(cfg: TwoRobotTablesConfig, cell: Cell) -> tuple[str, str, str]:
     return cfg.comp, cfg.maddpg_push_keep, cfg.push_keep_policy
 
 
-def model_check(cfg: TwoRobotTablesConfig, cell: Cell, progress: bool = True) -> tuple[str, dict]:
-    """(a cell's model config, its ``prior_errors`` on its run's validation episodes; {} for the conditional kind)."""
+def model_check(cfg: TwoRobotTablesConfig, cell: Cell, progress: bool = True) -> dict:
+    """A cell's model's ``prior_errors`` on its run's validation episodes; {} for the conditional kind."""
     from matsm.runs import load_config, split_episodes
 
     name, maddpg, policy = model_config(cfg, cell)
     m, params, data = model(name, maddpg, policy, progress)
     if m.name != "joint":
-        return name, {}
+        return {}
     t = load_config(name).train
-    return name, prior_errors(m, params, data, split_episodes(data.episodes, t.validation, t.seed)[1])
+    return prior_errors(m, params, data, split_episodes(data.episodes, t.validation, t.seed)[1])
 
 
 def cell_key(cfg: TwoRobotTablesConfig, cell: Cell) -> dict:
@@ -400,8 +400,8 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
 
     result, episodes = {"table": table, "config": to_dict(cfg), "groups": {}, "models": {}}, {}
     for cell in cells(cfg, table):
-        if cell.row != "maddpg":
-            result["models"].setdefault(*model_check(cfg, cell, progress))
+        if cell.row != "maddpg" and model_config(cfg, cell)[0] not in result["models"]:
+            result["models"][model_config(cfg, cell)[0]] = model_check(cfg, cell, progress)
         key = cell_key(cfg, cell)
         saved = Path(cfg.out) / "cells" / hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
         if saved.with_suffix(".json").exists() and json.loads(saved.with_suffix(".json").read_text())["key"] == key:
