@@ -116,14 +116,18 @@ def cmd_demo(args) -> None:
     from matsm.models.kinds import JointConfig
     from matsm.models.train import train
     from matsm.models.tsm import TSMConfig
+    from matsm.planning import PlannerConfig
     from matsm.plot import plot_data
     from matsm.runs import DataConfig, Run, RunConfig, TrainConfig
 
     out = writable(Path(args.out))
     prey = {"prey": tuple(args.prey.split(","))}
     try:  # before the work
-        table_cfg = table1.Table1Config(out=str(out / "table1"), rollouts=args.rollouts, seed=args.seed, **prey)
-        bumper_cfg = box_bumper.BoxBumperExperiment(out=str(out / "box_bumper"), starts=args.starts, seed=args.seed)
+        planner = PlannerConfig(restarts=args.restarts, opponent_samples=args.opponents, iterations=args.iterations)
+        table_cfg = table1.Table1Config(out=str(out / "table1"), rollouts=args.rollouts, seed=args.seed,
+                                        planner=planner, **prey)
+        bumper_cfg = box_bumper.BoxBumperExperiment(out=str(out / "box_bumper"), starts=args.starts, seed=args.seed,
+                                                    planner=planner)
     except ValueError as e:
         raise UserError(str(e)) from None
     env_name = "predator_prey"
@@ -449,6 +453,10 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--prey", default="evader", help="Table 1's prey policies, comma-separated, the first the "
                                                      "headline (default: evader; also exploration, planner)")
     c.add_argument("--starts", type=positive, default=10, help="box-bumper start states (default: 10)")
+    c.add_argument("--restarts", type=positive, default=10, help="planner restarts N of Table 1 and box bumper "
+                                                                  "(default: 10)")
+    c.add_argument("--opponents", type=positive, default=10, help="planner opponent samples m (default: 10)")
+    c.add_argument("--iterations", type=positive, default=30, help="planner iterations (default: 30)")
     c.add_argument("--seed", type=seed, default=0, help="random seed (default: 0)")
     c.set_defaults(run=cmd_demo)
     return p
