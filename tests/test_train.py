@@ -54,7 +54,6 @@ def test_resume_after_stopping_equals_an_uninterrupted_run(tmp_path):
     assert strip(lines) == strip((tmp_path / "a" / "metrics.jsonl").read_text().splitlines())
 
 
-@pytest.mark.optimized  # its time is training, in a subprocess
 def test_killed_process_resumes_to_the_same_parameters(tmp_path):
     """SIGKILL a real `matsm train` once it has written a checkpoint, resume it, compare."""
     cfg = tiny(tmp_path / "killed", epochs=6)
