@@ -98,7 +98,7 @@ def test_disentanglement_measures_match_a_direct_jacobian(demo):
         u, w = disentanglement.decoded_actions(model, params, pi[None])[0](zi[None])
         return u[0], w[0]
 
-    u, w = (np.asarray(j).reshape(5, -1, z.shape[1]) for j in jax.vmap(jax.jacfwd(one))(z, past))
+    u, w = (np.asarray(j).reshape(5, -1, z.shape[1]) for j in jax.jit(jax.vmap(jax.jacfwd(one)))(z, past))
     lat = model.cfg.latent
     norm = lambda a: np.linalg.norm(a, axis=(1, 2)).mean()  # noqa: E731
     np.testing.assert_allclose(got["U"], norm(u[..., lat:]) / norm(u[..., :lat]), rtol=1e-4)

@@ -1,5 +1,7 @@
 """The models against definitions: causality, the KL, reparameterized gradients, fitting."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -186,6 +188,9 @@ def test_rollout_chains_segments_and_is_differentiable_in_z():
     np.testing.assert_allclose(moved, out + shift, atol=1e-5)
     g = jax.grad(lambda z: jnp.sum(tsm.rollout(model, params, past[0], z, (0, 1))[-1, :2]))(z)
     assert g.shape == z.shape and float(jnp.abs(g).sum()) > 0
+    rolled = TSM(dataclasses.replace(SMALL, unroll=False), C)  # the chain as a loop: the same rollout
+    assert SMALL.unrolled and not rolled.cfg.unrolled
+    np.testing.assert_allclose(tsm.rollout(rolled, params, past[0], z, offset=(0, 1)), out, rtol=1e-5, atol=1e-6)
 
 
 def test_conditional_model_lets_y_depend_on_x_and_not_the_reverse():

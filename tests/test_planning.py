@@ -201,7 +201,8 @@ def small_planner(model, cfg=PlannerConfig(), warm_start=False, env=None):
     env = env or make("predator_prey_safe_zone")
     zeros = jnp.zeros((1, 10, 8))
     if model == "tsm":
-        m = TSMModel(TSMConfig(latent=4, encoder_channels=(8, 8), decoder_channels=(8, 8, 8)), 8, (0, 1))
+        m = TSMModel(TSMConfig(latent=4, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), unroll=False), 8,
+                     (0, 1))  # rolled: a test plays a few decisions, compiling takes the time
         return Planner(m, m.init(jax.random.PRNGKey(0), zeros, zeros), env.cost, cfg, warm_start=warm_start)
     m = SingleStepModel(SingleStepConfig(hidden=(16, 16)), 8, (0, 1))
     return Planner(m, m.init(jax.random.PRNGKey(0), zeros, zeros), env.cost, cfg, 10, warm_start)
@@ -310,7 +311,7 @@ def both_agents_planner(model, cfg, env):
     from matsm.models.tsm import TSMConfig
     from matsm.planning.mpc import Planner
 
-    tc = TSMConfig(latent=3, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), delta=True)
+    tc = TSMConfig(latent=3, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), delta=True, unroll=False)
     m = JointTSM(tc, 10, (), JointConfig(noise=1)) if model == "joint" else ConditionalTSM(tc, 10)
     zeros = jnp.zeros((1, 10, 2, 10))
     return Planner(m, m.init(jax.random.PRNGKey(0), zeros, zeros), env.cost, cfg)

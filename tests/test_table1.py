@@ -20,7 +20,8 @@ from matsm.planning import PlannerConfig
 def tiny_models():
     data = collect("predator_prey", 2, 20, 0, progress=False)
     zeros = jnp.zeros((1, 10, 8))
-    tsm_model = TSMModel(TSMConfig(latent=2, encoder_channels=(4, 4), decoder_channels=(4, 4, 4)), 8, (0, 1))
+    tsm_model = TSMModel(TSMConfig(latent=2, encoder_channels=(4, 4), decoder_channels=(4, 4, 4), unroll=False),
+                         8, (0, 1))  # rolled: compiling, not planning, takes the time
     ss_model = SingleStepModel(SingleStepConfig(hidden=(8, 8)), 8, (0, 1))
     return (tsm_model, tsm_model.init(jax.random.PRNGKey(0), zeros, zeros),
             ss_model, ss_model.init(jax.random.PRNGKey(1), zeros, zeros), data)

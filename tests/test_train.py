@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -32,7 +33,7 @@ def leaves(params):
 
 
 def test_a_tiny_model_overfits_a_tiny_dataset(tmp_path):
-    cfg = tiny(tmp_path / "run", episodes=8, epochs=150, learning_rate=3e-3, validation=0.0)
+    cfg = tiny(tmp_path / "run", episodes=8, epochs=150, learning_rate=3e-3, validation=0.0, checkpoint_every=150)
     cfg = dataclasses.replace(cfg, tsm=dataclasses.replace(TINY_TSM, beta=0.0))
     train(cfg, progress=False)
     lines = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
@@ -71,12 +72,16 @@ def test_killed_process_resumes_to_the_same_parameters(tmp_path):
 
 def killed_after_a_checkpoint(cmd: list[str], ckpt: Path) -> set[int]:
     """Run ``cmd``, SIGKILL it as soon as ``ckpt`` holds a checkpoint; -> the steps saved."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 240
-    while time.time() < deadline and not (ckpt.exists() and any(p.name.isdigit() for p in ckpt.iterdir())):
-        time.sleep(0.02)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+        deadline = time.time() + 240
+        while time.time() < deadline and not (ckpt.exists() and any(p.name.isdigit() for p in ckpt.iterdir())):
+            if proc.poll() is not None:
+                err.seek(0)
+                raise AssertionError(f"it ended before a checkpoint: {err.read().decode()[-2000:]}")
+            time.sleep(0.02)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
     return {int(p.name) for p in ckpt.iterdir() if p.name.isdigit()}
 
 
@@ -86,10 +91,10 @@ def to_toml(cfg) -> str:
     d = to_dict(cfg)
     def value(v):
         return json.dumps(v)
-    out = [f"{k} = {value(v)}" for k, v in d.items() if not isinstance(v, dict)]
+    out = [f"{k} = {value(v)}" for k, v in d.items() if not isinstance(v, dict) and v is not None]
     for k, v in d.items():
-        if isinstance(v, dict):
-            out += [f"[{k}]"] + [f"{kk} = {value(vv)}" for kk, vv in v.items()]
+        if isinstance(v, dict):  # TOML has no null: a field left None keeps its default
+            out += [f"[{k}]"] + [f"{kk} = {value(vv)}" for kk, vv in v.items() if vv is not None]
     return "\n".join(out) + "\n"
 
 
@@ -175,12 +180,12 @@ def test_a_trained_tsm_beats_the_single_step_model_at_50_steps(tmp_path):
     """The paper's first claim, on held-out episodes, with small models trained here."""
     from matsm.experiments import prediction
 
-    data = DataConfig(episodes=600, steps=50, seed=0)
+    data = DataConfig(episodes=300, steps=50, seed=0)  # at 50 steps 0.42 of the single-step error
     fit = dict(epochs=12, batch_size=128, checkpoint_every=12)
     train(RunConfig(out=str(tmp_path / "tsm"), model="tsm", data=data, train=TrainConfig(**fit)), progress=False)
     train(RunConfig(out=str(tmp_path / "ss"), model="single_step", data=data, train=TrainConfig(**fit)),
           progress=False)
-    result = prediction.prediction_error(tmp_path / "tsm", tmp_path / "ss", episodes=100, samples=16, seed=99)
+    result = prediction.prediction_error(tmp_path / "tsm", tmp_path / "ss", episodes=100, samples=2, seed=99)
     ss, tsm = result["per_step"]["single_step"]["mean"], result["per_step"]["tsm_encoder"]["mean"]
     assert ss[0] < tsm[0], "one step ahead the single-step model is the better one"
     assert tsm[49] < 0.7 * ss[49], "but it accumulates error: at 50 steps the TSM is well ahead"

@@ -109,7 +109,9 @@ def cmd_info(args) -> None:
 
 
 def cmd_demo(args) -> None:
-    from matsm.data import ExplorationPolicy, collect, save
+    import dataclasses
+
+    from matsm.data import POLICIES, collect, load, save
     from matsm.envs import make_from_dict
     from matsm.experiments import box_bumper, disentanglement, prediction, table1
     from matsm.experiments.runs import pair
@@ -130,9 +132,18 @@ def cmd_demo(args) -> None:
                                                     planner=planner)
     except ValueError as e:
         raise UserError(str(e)) from None
+
+    def dataset(env_name: str, path: Path) -> Path:
+        """The domain's exploration data, collected once: every model of it trains on the file."""
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            policy = dataclasses.replace(POLICIES[env_name], random_coast=True)
+            save(path, collect(env_name, args.episodes, 50, args.seed, policy=policy))
+        return path
+
     env_name = "predator_prey"
-    data = collect(env_name, args.episodes, 50, args.seed, policy=ExplorationPolicy(random_coast=True))
-    path = save(out / f"{env_name}.npz", data)
+    path = dataset(env_name, out / f"{env_name}.npz")
+    data = load(path)
     env = make_from_dict(env_name, data.meta["env_config"])
     png = plot_data(env, data.obs, f"{env_name}: {args.episodes} exploration episodes, seed {args.seed}",
                     out / f"{env_name}.png")
@@ -142,7 +153,7 @@ def cmd_demo(args) -> None:
     runs = {}
     for model in ("tsm", "single_step"):
         cfg = RunConfig(out=str(out / model), model=model, tsm=ours, train=fit,
-                        data=DataConfig(env_name, args.episodes, 50, args.seed, random_coast=True))
+                        data=DataConfig(env_name, file=str(path)))
         train(cfg, resume=(out / model / "config.json").exists())
         runs[model] = cfg.out
     result = prediction.prediction_error(runs["tsm"], runs["single_step"], episodes=args.held_out,
@@ -155,13 +166,14 @@ def cmd_demo(args) -> None:
     print(table1.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
 
-    # box bumper: the conditional and the mutual-information model (configs/medium_box_bumper_rc_*.toml, smaller)
+    # box bumper: the conditional and the mutual-information model (configs/medium_box_bumper_rc_*.toml, smaller;
+    # their chains rolled: the demo's planners compile for a few decisions each)
     bumper = {"conditional": ("conditional", JointConfig()),
               "disentangled": ("joint", JointConfig(disentangle="mutual_information", gamma=1.0))}
+    bumper_data = dataset("box_bumper", out / "box_bumper" / "box_bumper.npz")
     for name, (model, joint) in bumper.items():
-        cfg = RunConfig(out=str(out / "box_bumper" / name), model=model, tsm=TSMConfig(dynamics="segment"),
-                        joint=joint, train=fit,
-                        data=DataConfig("box_bumper", args.episodes, 50, args.seed, random_coast=True))
+        cfg = RunConfig(out=str(out / "box_bumper" / name), model=model, tsm=TSMConfig(dynamics="segment", unroll=False),
+                        joint=joint, train=fit, data=DataConfig("box_bumper", file=str(bumper_data)))
         train(cfg, resume=Path(cfg.out, "config.json").exists())
     folders = [str(out / "box_bumper" / name) for name in bumper]
     result = box_bumper.run(bumper_cfg, {name: Run.open(f).model_and_params() for name, f in zip(bumper, folders)})

@@ -400,8 +400,9 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
 
     result, episodes = {"table": table, "config": to_dict(cfg), "groups": {}, "models": {}}, {}
     for cell in cells(cfg, table):
-        if cell.row != "maddpg" and model_config(cfg, cell)[0] not in result["models"]:
-            result["models"][model_config(cfg, cell)[0]] = model_check(cfg, cell, progress)
+        name = None if cell.row == "maddpg" else model_config(cfg, cell)[0]
+        if name is not None and name not in result["models"]:
+            result["models"][name] = model_check(cfg, cell, progress)
         key = cell_key(cfg, cell)
         saved = Path(cfg.out) / "cells" / hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
         if saved.with_suffix(".json").exists() and json.loads(saved.with_suffix(".json").read_text())["key"] == key:

@@ -67,13 +67,18 @@ def jacobian_sq_norms(f: Callable, z, tangents, mode: Literal["exact", "random"]
 def jacobian_norms(f: Callable, z, blocks: tuple[slice, slice]):
     """The Frobenius norms [B] of the four blocks of the Jacobian of f(z) -> (U, W) at each
     sample of z [B, L]: {"U/z_x", "U/z_y", "W/z_x", "W/z_y"}, exactly (one JVP per latent
-    dimension of Z_x and Z_y)."""
+    dimension of Z_x and Z_y). One compiled function: run eagerly, each of its many small
+    operations would compile by itself."""
     b, size = z.shape
-    norms = {}
-    for name, block in zip(("z_x", "z_y"), blocks):
-        u, w = jacobian_sq_norms(f, z, block_tangents(None, b, size, block, "exact", 0), "exact")
-        norms |= {f"U/{name}": jnp.sqrt(u), f"W/{name}": jnp.sqrt(w)}
-    return norms
+
+    @jax.jit
+    def norms(z):
+        out = {}
+        for name, block in zip(("z_x", "z_y"), blocks):
+            u, w = jacobian_sq_norms(f, z, block_tangents(None, b, size, block, "exact", 0), "exact")
+            out |= {f"U/{name}": jnp.sqrt(u), f"W/{name}": jnp.sqrt(w)}
+        return out
+    return norms(z)
 
 
 def cross_ratios(norms: dict) -> dict:

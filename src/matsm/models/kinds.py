@@ -231,7 +231,7 @@ class JointTSM(TSMBased):
         """Segment i decodes [z_x_i, z_y_i, Z_n = 0 (its prior mean)] for both agents at once."""
         z = jnp.concatenate([z_x, z_y, jnp.zeros((z_x.shape[0], self.joint.noise))], -1)
         return tsm.chain(lambda p, z_i: self.decode(params, p[None], z_i[None])[0], past, z, self.offset,
-                         self.cfg.unroll)
+                         self.cfg.unrolled)
 
     def decode(self, params, past, z):
         """past [B, H, 2, C], z [B, latent] -> the decoded future [B, H, 2, C]."""

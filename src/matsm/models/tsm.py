@@ -64,6 +64,10 @@ class TSMConfig:
     dynamics: Literal["none", "segment", "steps"] = "none"  # states from a dynamics network fed the actions
     dynamics_channels: tuple[int, ...] = ()  # its layers' widths (default: decoder_channels); same dilations
     beta: float = 0.005
+    # Rollouts unroll their chain of segments: planning 1.4x faster, compiling k times the code
+    # (for runs of few decisions per compilation, such as the demo's, rolled is faster). None:
+    # unrolled but with the "steps" dynamics, whose segments are already loops of H steps.
+    unroll: bool | None = None
 
     def __post_init__(self):
         if len(self.encoder_channels) != len(self.encoder_dilations):
@@ -89,11 +93,10 @@ class TSMConfig:
             raise ValueError("delta applies to decoded states; with dynamics the decoder predicts actions only")
 
     @property
-    def unroll(self) -> bool:
-        """Whether rollouts unroll their chain of segments: 1.4x faster planning, except for
-        the "steps" dynamics, whose segments are already H steps of generation each (its
-        unrolled chain compiled in 15 s against 9.5 s, for 130 against 187 ms per decision)."""
-        return self.dynamics != "steps"
+    def unrolled(self) -> bool:
+        """``unroll``, resolved: the "steps" dynamics' unrolled chain compiled in 15 s against
+        9.5 s, for 130 against 187 ms per decision (BENCHMARKS.md, issue 10)."""
+        return self.dynamics != "steps" if self.unroll is None else self.unroll
 
     @property
     def receptive_field(self) -> int:
@@ -170,17 +173,21 @@ class Decoder(nn.Module):
         return pred
 
     @nn.compact
-    def stack(self, seq, z, first: int = 0, feed=None, steps: int = 0):
+    def stack(self, seq, z, first: int = 0, feed=None):
         """The causal stack over a sequence [B, T, C (+ Cc)] -> its outputs at steps first ..
         T - 1, [B, T - first, C]: the output at step t depends on the inputs at steps
         t - receptive_field + 1 .. t only. Every layer computes only the steps that those
         outputs see (``needs``).
 
-        With ``feed`` (generation, WaveNet's fast form): ``seq`` holds the known first T
-        steps, and the outputs are those at steps T - 1 .. T + steps - 2, [B, steps, C]; after
-        each, feed(output [B, C]) -> the input at its next step [B, C (+ Cc)]. Each layer
-        then computes one new step per output from its cached inputs, where rerunning the
-        stack over the whole sequence for every output would compute all of them."""
+        With ``feed = (fn, carry, xs)`` (generation, WaveNet's fast form): ``seq`` holds the
+        known first T steps, and one output is generated per element of ``xs`` (leading axis:
+        the steps), at steps T - 1, T, ...; after each, fn(carry, output [B, C], x) -> (carry,
+        the input at its next step [B, C (+ Cc)], y), and the stack returns the ys [B, steps, ...].
+        Each layer computes one new step per output from a cache of the inputs its kernel
+        sees, where rerunning the stack over the whole sequence for every output would compute
+        all of them; one ``lax.scan`` over the steps, so that tracing and compiling it do not
+        grow with them. (Its modules must already hold their parameters: generation is not
+        for ``init``.)"""
         k, width, blocks = self.cfg.kernel, seq.shape[-1], []
         for ch, d in zip(self.cfg.decoder_channels, self.cfg.decoder_dilations):
             if self.cfg.residual:  # (outer, inner) in the modules' order of creation, which names them
@@ -195,25 +202,34 @@ class Decoder(nn.Module):
             return out(nn.relu(head(h)) if head else h)
         if feed is None:
             return output(self.layers(blocks, seq, z, first))
-        cache: list = []  # every convolution's inputs so far
-        self.layers(blocks, seq[:, :-1], z, 0, cache)
+        fn, carry, xs = feed
+        inputs: list = []  # every convolution's inputs over seq[:, :-1]
+        self.layers(blocks, seq[:, :-1], z, 0, inputs)
+        convs = [m for _, _, outer, inner in blocks for m in ((outer,) if inner is None else (inner, outer))]
+        # each convolution's last (k - 1) d inputs; zeros before the sequence, as its own padding
+        cache = [jnp.pad(x, ((0, 0), ((k - 1) * m.dilation, 0), (0, 0)))[:, x.shape[1]:]
+                 for x, m in zip(inputs, convs)]
 
-        def conv(c, module, x):  # convolution c's output at the new step x, from the steps its kernel sees
-            cache[c] = jnp.concatenate([cache[c], x], 1)
-            window = cache[c][:, -(k - 1) * module.dilation - 1:]
-            return module(window, z, window.shape[1] - 1)
-        outs, h = [], seq[:, -1:]
-        for _ in range(steps):
+        def generate(state, x):
+            cache, h, carry = state
+            new = []
+
+            def conv(c, x):  # convolution c's output at the new step x, from the steps its kernel sees
+                window = jnp.concatenate([cache[c], x], 1)
+                new.append(window[:, 1:])
+                return convs[c](window, z, window.shape[1] - 1)
             c = 0
             for _, skip, outer, inner in blocks:
                 if inner is None:
-                    h, c = conv(c, outer, h), c + 1
+                    h, c = conv(c, h), c + 1
                 else:
-                    mid = conv(c, inner, h)
-                    h, c = (h if skip is None else skip(h)) + conv(c + 1, outer, mid), c + 2
-            outs.append(output(h)[:, 0])
-            h = feed(outs[-1])[:, None]
-        return jnp.stack(outs, 1)
+                    mid = conv(c, h)
+                    h, c = (h if skip is None else skip(h)) + conv(c + 1, mid), c + 2
+            carry, nxt, y = fn(carry, output(h)[:, 0], x)
+            return (new, nxt[:, None], carry), y
+
+        _, ys = jax.lax.scan(generate, (cache, seq[:, -1:], carry), xs)
+        return jnp.moveaxis(ys, 0, 1)
 
     def layers(self, blocks, seq, z, first: int, cache: list | None = None):
         """The gated layers over seq (outputs from step ``first`` on); ``cache`` collects each
@@ -276,17 +292,15 @@ class Dynamics(Decoder):
             return last + jnp.cumsum(run(jnp.zeros((b, h, self.channels))), axis=1)
         if states is not None:
             return jnp.concatenate([last, states[:, :-1]], 1) + run(states)
-        states = [last[:, 0]]
 
-        def feed(change):  # the output at step h - 1 + t is state t's change; state t enters at h + t
-            states.append(states[-1] + change)
-            t = len(states) - 2
-            step = merge_steps(states[-1], actions[:, t], self.agents)
-            return step if context is None else jnp.concatenate([step, context[:, h + t]], -1)
+        def feed(state, change, x):  # the output at step h - 1 + t is state t's change; state t enters at h + t
+            state = state + change
+            step = merge_steps(state, x[0], self.agents)
+            return state, step if context is None else jnp.concatenate([step, x[1]], -1), state
 
         seq = past if context is None else jnp.concatenate([past, context[:, :h]], -1)
-        self.stack(seq, None, feed=feed, steps=h)
-        return jnp.stack(states[1:], 1)
+        xs = (jnp.moveaxis(actions, 1, 0), None if context is None else jnp.moveaxis(context[:, h:], 1, 0))
+        return self.stack(seq, None, feed=(feed, last[:, 0], xs))
 
 
 def split_steps(steps, agents: int):
@@ -406,4 +420,4 @@ def rollout(model: TSM, params, past, z, offset: tuple[int, ...] = (), context=N
         return model.apply(params, past[None], z_i[None], None if ctx is None else ctx[None],
                            method=TSM.decode)[0]
 
-    return chain(decode, past, (z, context), offset, model.cfg.unroll)
+    return chain(decode, past, (z, context), offset, model.cfg.unrolled)
