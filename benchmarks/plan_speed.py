@@ -1,6 +1,6 @@
 """Planning latency per MPC decision at the paper's settings, in both domains.
 
-    .venv/bin/python benchmarks/plan_speed.py [--decisions 30] [--two-robot-decisions 3]
+    .venv/bin/python benchmarks/plan_speed.py [--decisions 30] [--two-robot-decisions 3] [--only NAME]
 
 One decision is one call of Algorithm 1 (``Planner.plan``), random weights (speed does not
 depend on them):
@@ -98,8 +98,13 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--decisions", type=int, default=30)
     p.add_argument("--two-robot-decisions", type=int, default=3)
+    p.add_argument("--only", default="", help="time only the rows whose name contains this")
     args = p.parse_args()
     print(f"jax {jax.__version__}")
+
+    def timed(name, *rest):
+        if args.only in name:
+            measure(name, *rest)
 
     env = make("predator_prey_safe_zone")
     cfg = PlannerConfig(restarts=10, opponent_samples=10, segments=5, iterations=30)
@@ -112,9 +117,9 @@ def main() -> None:
     header("predator-prey: N=10 m=10 k=5, 30 iterations", matmul_rate())
     for mode in ("none", "segment", "steps"):
         m = TSMModel(dataclasses.replace(run.tsm, dynamics=mode), 8, (0, 1))
-        measure("tsm" if mode == "none" else f"tsm_{mode}", planner(m), args.decisions, matmul_rate())
-    measure("single_step", planner(SingleStepModel(SingleStepConfig(), 8, (0, 1)), run.tsm.horizon),
-            args.decisions, matmul_rate())
+        timed("tsm" if mode == "none" else f"tsm_{mode}", planner(m), args.decisions, matmul_rate())
+    timed("single_step", planner(SingleStepModel(SingleStepConfig(), 8, (0, 1)), run.tsm.horizon),
+          args.decisions, matmul_rate())
 
     robot = spec(TwoRobotConfig())
     paper = PlannerConfig(restarts=10, opponent_samples=10, segments=20, iterations=30, aggregate="best")
@@ -123,16 +128,17 @@ def main() -> None:
     joint = build(load_config("configs/two_robot_mi.toml"), robot)
     for name, model in (("joint (mi, gradient)", joint),
                         ("conditional", build(load_config("configs/two_robot_conditional.toml"), robot))):
-        measure(name, planner(model, plan_cfg=paper, cost=PushCost.of(TwoRobotConfig()), past=past), args.two_robot_decisions,
-                matmul_rate())
+        timed(name, planner(model, plan_cfg=paper, cost=PushCost.of(TwoRobotConfig()), past=past),
+              args.two_robot_decisions, matmul_rate())
     changes = {"k=10": {"segments": 10}, "k=5": {"segments": 5}, "N=m=5": {"restarts": 5, "opponent_samples": 5},
                "10 iterations": {"iterations": 10}, "worst case": {"aggregate": "worst"},
                "mean over samples": {"aggregate": "mean"},
                "no optimisation (N=20, 0 it.)": {"restarts": 20, "iterations": 0},
                "no restarts (N=1)": {"restarts": 1}}
     for name, change in changes.items():
-        measure(f"joint, {name}", planner(joint, plan_cfg=dataclasses.replace(paper, **change), cost=PushCost.of(TwoRobotConfig()),
-                                          past=past), args.two_robot_decisions, matmul_rate())
+        timed(f"joint, {name}", planner(joint, plan_cfg=dataclasses.replace(paper, **change),
+                                        cost=PushCost.of(TwoRobotConfig()), past=past),
+              args.two_robot_decisions, matmul_rate())
 
 
 if __name__ == "__main__":
