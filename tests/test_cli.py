@@ -16,7 +16,7 @@ def test_collect_info_plot(tmp_path, capsys):
     assert main(["collect", "predator_prey_safe_zone", "--episodes", "30", "--steps", "20", "--seed", "2",
                  "--out", str(out), "--quiet"]) == 0
     data = load(out)
-    assert data.obs.shape == (30, 21, 2, 8) and data.meta["env"] == "predator_prey_safe_zone"
+    assert data.grid().obs.shape == (30, 21, 2, 8) and data.meta["env"] == "predator_prey_safe_zone"
     assert data.meta["env_config"]["safe_zone"] is not None
     assert main(["info", str(out)]) == 0
     assert "30 episodes x 20 steps" in capsys.readouterr().out

@@ -17,7 +17,7 @@ def small():
 
 
 def test_policy_pushes_five_steps_then_coasts_then_turns(small):
-    u = small.actions[:, :, 0]  # [E, T, 2], the predator
+    u = small.grid().actions[:, :, 0]  # [E, T, 2], the predator
     norm = np.linalg.norm(u, axis=-1)
     assert set(np.round(np.unique(norm), 6)) <= {0.0, 1.0}
     pushing = norm > 0.5
@@ -34,7 +34,8 @@ def test_policy_pushes_five_steps_then_coasts_then_turns(small):
 
 def test_random_coasts_last_zero_to_five_steps_and_break_the_phase():
     d = collect("predator_prey", 200, 50, seed=2, policy=ExplorationPolicy(random_coast=True), progress=False)
-    pushing = np.linalg.norm(d.actions, axis=-1) > 0.5  # [E, T, A]
+    actions = d.grid().actions
+    pushing = np.linalg.norm(actions, axis=-1) > 0.5  # [E, T, A]
     gaps, pushes, back_to_back = [], [], 0
     for e in range(d.episodes):
         for a in range(2):
@@ -43,7 +44,7 @@ def test_random_coasts_last_zero_to_five_steps_and_break_the_phase():
             runs = np.diff(edges)  # push, coast, push, ... lengths
             pushes += list(runs[::2][1:-1])
             gaps += list(runs[1::2][:-1])
-            u = d.actions[e, :, a]
+            u = actions[e, :, a]
             turns = np.flatnonzero(np.any(np.abs(np.diff(u, axis=0)) > 1e-6, -1) & p[1:] & p[:-1])
             back_to_back += len(turns)
     assert set(np.unique(gaps)) == {1, 2, 3, 4, 5}  # coasts of 0 join two pushes into one run
@@ -56,8 +57,8 @@ def test_random_coasts_last_zero_to_five_steps_and_break_the_phase():
 def test_box_bumper_directions_lean_towards_the_other_agent():
     def mean_cos(env_name, policy):
         d = collect(env_name, 200, 50, seed=1, policy=policy, progress=False)
-        pos, u = d.obs[:, :-1, :, :2], d.actions
-        to_other = pos[:, :, ::-1] - pos
+        pos, u = d.step_obs()[..., :2], d.actions
+        to_other = pos[:, ::-1] - pos
         push = np.linalg.norm(u, axis=-1) > 0.5
         cos = np.sum(u * to_other, -1) / (np.linalg.norm(to_other, axis=-1) + 1e-9)
         return cos[push].mean()
@@ -79,7 +80,7 @@ def test_same_seed_same_data_whatever_the_chunking(small):
         np.testing.assert_array_equal(getattr(small, key), getattr(again, key))
     assert small.meta == again.meta
     more = collect("predator_prey", 50, 30, seed=5, progress=False)
-    np.testing.assert_array_equal(more.obs[:40], small.obs)
+    np.testing.assert_array_equal(more.grid().obs[:40], small.grid().obs)
     other = collect("predator_prey", 40, 30, seed=6, progress=False)
     assert not np.allclose(other.obs, small.obs)
 
@@ -89,13 +90,14 @@ def test_collected_data_replays_in_the_environment(small):
     from matsm.envs import make_from_dict
     env = make_from_dict("predator_prey", small.meta["env_config"])
     e, t = 3, 12
-    pos, vel = small.obs[e, t, :, :2], small.obs[e, t, :, 2:4]
-    new_pos, new_vel = env.step_physics(jnp.asarray(pos), jnp.asarray(vel), jnp.asarray(small.actions[e, t]))
-    np.testing.assert_allclose(new_pos, small.obs[e, t + 1, :, :2], atol=1e-6)
-    np.testing.assert_allclose(new_vel, small.obs[e, t + 1, :, 2:4], atol=1e-6)
-    d = np.linalg.norm(small.obs[e, t + 1, 0, :2] - small.obs[e, t + 1, 1, :2])
-    np.testing.assert_allclose(small.rewards[e, t], [-d, d], rtol=1e-5)
-    assert small.dones[:, -1].all() and not small.dones[:, :-1].any()
+    g = small.grid()
+    pos, vel = g.obs[e, t, :, :2], g.obs[e, t, :, 2:4]
+    new_pos, new_vel = env.step_physics(jnp.asarray(pos), jnp.asarray(vel), jnp.asarray(g.actions[e, t]))
+    np.testing.assert_allclose(new_pos, g.obs[e, t + 1, :, :2], atol=1e-6)
+    np.testing.assert_allclose(new_vel, g.obs[e, t + 1, :, 2:4], atol=1e-6)
+    d = np.linalg.norm(g.obs[e, t + 1, 0, :2] - g.obs[e, t + 1, 1, :2])
+    np.testing.assert_allclose(g.rewards[e, t], [-d, d], rtol=1e-5)
+    assert g.dones[:, -1].all() and not g.dones[:, :-1].any()
 
 
 def test_dataset_round_trip_and_metadata(small, tmp_path):
@@ -131,9 +133,9 @@ def test_interrupted_write_leaves_nothing_that_looks_complete(small, tmp_path, m
 
 
 @pytest.mark.parametrize(("damage", "message"), [
-    (lambda d: d.obs.__setitem__((1, 2, 0, 3), np.nan),
-     r"obs has 1 non-finite values, the first at index \(1, 2, 0, 3\)"),
-    (lambda d: setattr(d, "actions", d.actions[:, :-1]), "actions has shape"),
+    (lambda d: d.obs.__setitem__((33, 0, 3), np.nan),
+     r"obs has 1 non-finite values, the first at index \(33, 0, 3\)"),
+    (lambda d: setattr(d, "actions", d.actions[:-1]), "actions has shape"),
     (lambda d: setattr(d, "rewards", d.rewards.astype(np.float64)), "rewards should be a float32 array"),
     (lambda d: d.meta.__setitem__("schema_version", 99), "schema version 99"),
     (lambda d: d.meta.pop("source"), "metadata lacks source"),
@@ -142,7 +144,9 @@ def test_interrupted_write_leaves_nothing_that_looks_complete(small, tmp_path, m
     (lambda d: d.meta["spec"].__setitem__("max_step", [0.1]), "spec does not load.*max_step"),
     (lambda d: d.meta["source"].__setitem__("kind", "dream"), "kind is one of"),
     (lambda d: setattr(d, "obs", d.obs[..., :5].copy()), "5 observation features"),
-    (lambda d: d.lengths.__setitem__(0, 31), r"lengths must lie in \[1, 30\]"),
+    (lambda d: d.lengths.__setitem__(0, 31), "obs has shape .* 1201 steps in all"),
+    (lambda d: d.meta.__setitem__("steps", 29), r"lengths must lie in \[1, 29\]"),
+    (lambda d: d.lengths.__setitem__(slice(0, 2), [0, 60]), "lengths must be at least 1, got 0"),
 ])
 def test_loading_names_the_problem(small, tmp_path, damage, message):
     import copy
@@ -168,24 +172,28 @@ def test_loading_junk_or_missing_files(tmp_path):
 
 def naive_window(data, e, t0, agent, horizon, features=6):
     """The definition, one sample at a time."""
-    steps = np.concatenate([data.obs[e, t0:t0 + 2 * horizon, agent, :features],
-                            data.actions[e, t0:t0 + 2 * horizon, agent]], -1).copy()
+    g = data.grid()
+    steps = np.concatenate([g.obs[e, t0:t0 + 2 * horizon, agent, :features],
+                            g.actions[e, t0:t0 + 2 * horizon, agent]], -1).copy()
     steps[:, :2] -= steps[0, :2]
     return steps[:horizon], steps[horizon:]
 
 
 def test_windows_never_cross_an_episodes_end(small):
     """Episodes that end early (as MADDPG's do) give windows only inside themselves."""
-    import copy
+    from matsm.data import Dataset
 
-    short = copy.deepcopy(small)
-    short.lengths[:] = 30
-    short.lengths[[1, 4]] = [25, 19]  # 19 < 2H: no window at all
+    lengths = np.full(small.episodes, 30)
+    lengths[[1, 4]] = [25, 19]  # 19 < 2H: no window at all
+    short = Dataset.from_grid(*small.grid(), lengths, small.meta).validate()
     seg = Segments(short, horizon=10, episodes=np.arange(6))
     w = np.asarray(seg.windows)
     per_episode = np.bincount(w[:, 0], minlength=6) // 2
     np.testing.assert_array_equal(per_episode, [11, 6, 11, 11, 0, 11])
-    assert np.all(w[:, 1] + 20 <= short.lengths[w[:, 0]])
+    start = w[:, 1] - short.first[w[:, 0]]
+    assert np.all(start >= 0) and np.all(start + 20 <= short.lengths[w[:, 0]])
+    past, _ = seg.batch(np.flatnonzero(w[:, 0] == 5)[:1])  # episode 5's first window, after the short ones
+    np.testing.assert_allclose(past[0], naive_window(small, 5, 0, 0, 10)[0], atol=1e-6)
     full = np.asarray(Segments(small, horizon=10, episodes=np.arange(6)).windows)
     np.testing.assert_array_equal(w[w[:, 0] == 0], full[full[:, 0] == 0])  # same order as before
 
@@ -197,8 +205,8 @@ def test_segment_batches_match_the_definition(small):
     past, future = seg.batch(jnp.asarray(idx))
     assert past.shape == future.shape == (64, 10, 8)
     for b, i in enumerate(idx):
-        e, t0, agent = np.asarray(seg.windows[i])
-        want_past, want_future = naive_window(small, e, t0, agent, 10)
+        e, row, agent = np.asarray(seg.windows[i])
+        want_past, want_future = naive_window(small, e, row - small.first[e], agent, 10)
         np.testing.assert_allclose(past[b], want_past, atol=1e-6)
         np.testing.assert_allclose(future[b], want_future, atol=1e-6)
     np.testing.assert_array_equal(past[:, 0, :2], 0.0)  # offset by the window's first position
@@ -219,8 +227,9 @@ def test_joint_segments_keep_both_agents_side_by_side():
     assert len(seg) == 6 * 6
     past, future = seg.batch(jnp.arange(len(seg)))
     assert past.shape == (36, 10, 2, 10)
-    e, t0 = np.asarray(seg.windows[7, :2])
-    np.testing.assert_allclose(future[7, :, 1, :8], data.obs[e, t0 + 10:t0 + 20, 1], atol=1e-6)  # no offset
+    e, row = np.asarray(seg.windows[7, :2])
+    t0 = row - data.first[e]
+    np.testing.assert_allclose(future[7, :, 1, :8], data.grid().obs[e, t0 + 10:t0 + 20, 1], atol=1e-6)  # no offset
     with pytest.raises(ValueError, match="at least 60 steps"):
         Segments(data, horizon=30)
 

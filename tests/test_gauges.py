@@ -16,7 +16,8 @@ T0, H = 10, 10
 @pytest.fixture(scope="module")
 def episodes():
     data = collect("predator_prey", 16, 40, 3, progress=False)
-    return make("predator_prey"), jnp.asarray(data.obs), jnp.asarray(data.actions)
+    grid = data.grid()
+    return make("predator_prey"), jnp.asarray(grid.obs), jnp.asarray(grid.actions)
 
 
 def stretch(obs, actions, e, positions=None):

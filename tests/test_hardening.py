@@ -91,11 +91,28 @@ def test_schema_1_files_still_read(tmp_path):
     meta |= {"schema_version": 1, "agents": d.agents, "seed": 4,
              "policy": d.meta["source"]["policy"]}
     path = tmp_path / "old.npz"
-    np.savez(path, meta=np.array(json.dumps(meta)), **{k: getattr(d, k) for k in ("obs", "actions", "rewards",
-                                                                                  "dones")})
+    np.savez(path, meta=np.array(json.dumps(meta)), **d.grid()._asdict())
     old = load(path)
     np.testing.assert_array_equal(old.obs, d.obs)
     np.testing.assert_array_equal(old.lengths, [20, 20, 20])
     assert old.meta["spec"] == d.meta["spec"] and old.source == d.source
-    save(tmp_path / "new.npz", old)  # and it is written as schema 2
-    assert load(tmp_path / "new.npz").meta["schema_version"] == 2
+    save(tmp_path / "new.npz", old)  # and it is written as schema 3
+    assert load(tmp_path / "new.npz").meta["schema_version"] == 3
+
+
+def test_schema_2_files_still_read(tmp_path):
+    """A file as matsm wrote it before schema 3: episodes padded to the longest, with lengths."""
+    d = collect("predator_prey", 3, 20, 4, progress=False)
+    grid = d.grid()
+    lengths = np.array([20, 7, 12], np.int32)
+    for e, n in enumerate(lengths):  # as schema 2 padded them: zeros past each episode's end
+        for a in grid:
+            a[e, n + (a is grid.obs):] = 0
+    path = tmp_path / "old.npz"
+    np.savez(path, meta=np.array(json.dumps(d.meta | {"schema_version": 2})), lengths=lengths, **grid._asdict())
+    old = load(path)
+    assert old.meta == d.meta and old.obs.shape == (39 + 3, 2, d.obs.shape[-1])
+    for key, a in old.grid()._asdict().items():
+        np.testing.assert_array_equal(a, getattr(grid, key))
+    np.testing.assert_array_equal(old.obs[21:29], d.obs[21:29])  # episode 1: its 7 steps' 8 observations
+    assert np.isfinite(old.obs).all()

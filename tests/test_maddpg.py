@@ -139,20 +139,20 @@ def test_the_replay_dataset_up_to_a_step_is_what_the_buffer_had_seen(straight, t
     data = replay_dataset(straight, "short")
     assert data.source == {"kind": "maddpg", "run": str(straight.out), "step": 2000, "seed": 0, "scenes": 10}
     assert int(data.lengths.sum()) == 2000 and data.episodes == 40  # 10 scenes x 50-step episodes x 4
-    t = np.arange(data.steps)
-    valid = t[None] < data.lengths[:, None]
-    seen = np.concatenate([data.obs[:, :-1][valid].reshape(2000, -1), data.actions[valid].reshape(2000, -1),
-                           data.rewards[valid], data.obs[:, 1:][valid].reshape(2000, -1)], 1)
+    g = data.grid()
+    valid = np.arange(data.steps)[None] < data.lengths[:, None]
+    seen = np.concatenate([g.obs[:, :-1][valid].reshape(2000, -1), g.actions[valid].reshape(2000, -1),
+                           g.rewards[valid], g.obs[:, 1:][valid].reshape(2000, -1)], 1)
     buf = {k: np.asarray(v)[:2000] for k, v in state["buffer"].data.items()}  # the first 2000 added
     held = np.concatenate([buf["obs"].reshape(2000, -1), buf["actions"].reshape(2000, -1), buf["rewards"],
                            buf["next_obs"].reshape(2000, -1)], 1)
     order = lambda x: x[np.lexsort(x.T[::-1])]  # noqa: E731
     np.testing.assert_array_equal(order(seen), order(held))
     assert not buf["terminal"].any()  # predator-prey ends only at its time limit: MADDPG bootstraps across
-    assert (data.dones.any(-1).sum(1) == 1).all() and data.dones[:, 49].all()
+    assert (g.dones.any(-1).sum(1) == 1).all() and g.dones[:, 49].all()
     seg = Segments(data, horizon=5)
-    ep, start = np.asarray(seg.windows[:, 0]), np.asarray(seg.windows[:, 1])
-    assert (start + 10 <= data.lengths[ep]).all()  # windows never cross an episode's end
+    ep, start = np.asarray(seg.windows[:, 0]), np.asarray(seg.windows[:, 1]) - data.first[seg.windows[:, 0]]
+    assert (start >= 0).all() and (start + 10 <= data.lengths[ep]).all()  # windows never cross an episode's end
     assert replay_dataset(straight).source["step"] == 8000
 
     # a TSM trains on exactly these data (matsm maddpg-data, then data.file)

@@ -287,17 +287,19 @@ def test_explore_holds_uniform_torques():
 
 
 def test_collected_exploration_data_are_episodes_of_the_env(tmp_path):
-    """``collect_host``: schema-2 episodes that end where the object fell (+1) or at the step
+    """``collect_host``: episodes that end where the object fell (+1) or at the step
     limit, padded after their end, starting where the env's seeded resets start, the same
     for the same seed; the CLI writes them and the models' windows stay inside them."""
     from matsm.cli import main
     from matsm.data import Segments, collect_host, load
 
-    d = collect_host("two_robot_coop", 6, 2000, seed=3, scenes=4, progress=False)
-    assert d.obs.shape == (6, 2001, 2, 21) and d.spec == TwoRobot(scenes=1).spec
-    assert 0 < np.sum(d.lengths < 2000) < 6, "some episodes end early, where the object fell"
+    data = collect_host("two_robot_coop", 6, 2000, seed=3, scenes=4, progress=False)
+    d = data.grid()
+    assert d.obs.shape == (6, 2001, 2, 21) and data.spec == TwoRobot(scenes=1).spec
+    assert data.obs.shape == (data.lengths.sum() + 6, 2, 21)
+    assert 0 < np.sum(data.lengths < 2000) < 6, "some episodes end early, where the object fell"
     np.testing.assert_array_equal(d.obs[:4, 0], TwoRobot(scenes=4, seed=3).reset().astype(np.float32))
-    for e, n in enumerate(d.lengths):
+    for e, n in enumerate(data.lengths):
         fell = n < 2000
         assert d.dones[e, n - 1].all() and not d.dones[e, :n - 1].any()
         np.testing.assert_allclose(d.rewards[e, n - 1], 1.0 if fell else -0.005)
@@ -308,13 +310,14 @@ def test_collected_exploration_data_are_episodes_of_the_env(tmp_path):
     held = d.actions[0, :2000].reshape(400, 5, 2, 2)
     np.testing.assert_array_equal(held, np.broadcast_to(held[:, :1], held.shape))
     again = collect_host("two_robot_coop", 6, 2000, seed=3, scenes=4, progress=False)
-    np.testing.assert_array_equal(again.obs, d.obs)
+    np.testing.assert_array_equal(again.obs, data.obs)
     out = tmp_path / "tr.npz"
     assert main(["collect", "two_robot_push_keep", "--episodes", "2", "--steps", "60", "--out", str(out),
                  "--quiet"]) == 0
     loaded = load(out)
     assert loaded.meta["env"] == "two_robot_push_keep" and loaded.agents == ["pusher", "keeper"]
     np.testing.assert_allclose(loaded.rewards[..., 1], -loaded.rewards[..., 0])
-    seg = Segments(d, horizon=20, joint=True)
+    seg = Segments(data, horizon=20, joint=True)
     w = np.asarray(seg.windows)
-    assert np.all(w[:, 1] + 40 <= d.lengths[w[:, 0]])
+    start = w[:, 1] - data.first[w[:, 0]]
+    assert np.all(start >= 0) and np.all(start + 40 <= data.lengths[w[:, 0]])

@@ -89,7 +89,7 @@ def cmd_plot(args) -> None:
         raise UserError(f"{args.target!r} is neither an environment ({', '.join(ENVS)}) nor a dataset file")
     env = make_from_dict(data.meta["env"], data.meta["env_config"])
     out = args.out or (Path(args.target).with_suffix(".png") if args.target not in ENVS else Path(f"{args.target}.png"))
-    print(f"wrote {plot_data(env, data.obs, title, out, shown=args.show)}")
+    print(f"wrote {plot_data(env, data.grid().obs, title, out, shown=args.show)}")
 
 
 def describe(source: dict) -> str:
@@ -145,7 +145,7 @@ def cmd_demo(args) -> None:
     path = dataset(env_name, out / f"{env_name}.npz")
     data = load(path)
     env = make_from_dict(env_name, data.meta["env_config"])
-    png = plot_data(env, data.obs, f"{env_name}: {args.episodes} exploration episodes, seed {args.seed}",
+    png = plot_data(env, data.grid().obs, f"{env_name}: {args.episodes} exploration episodes, seed {args.seed}",
                     out / f"{env_name}.png")
     print(f"wrote {path} and {png}")
     fit = TrainConfig(epochs=args.epochs, batch_size=256, checkpoint_every=5, seed=args.seed)

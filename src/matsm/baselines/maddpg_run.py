@@ -20,7 +20,7 @@ The run folder (``MADDPGRun``):
 * ``checkpoints/``: everything, every ``checkpoint_every`` env steps (the last two kept);
 * ``policies/``: the actors and critics at each ``named`` step and checkpoint (all kept);
 * ``replay/``: every transition, one file per checkpoint interval, written before the
-  checkpoint; ``replay_dataset(run, upto)`` makes of it a dataset (schema 2, source
+  checkpoint; ``replay_dataset(run, upto)`` makes of it a dataset (schema 3, source
   ``maddpg``) of exactly the transitions the buffer had seen at ``upto``.
 
 Episodes end where the env says (dones); only a terminal end stops the critic's
@@ -256,7 +256,7 @@ class ReplayLog:
 
 
 def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
-    """A dataset (schema 2) of every transition that the buffer had seen at env step ``upto``
+    """A dataset of every transition that the buffer had seen at env step ``upto``
     (a step, a policy's name, or None for all): each scene's stream cut into its episodes,
     ordered by start (then scene); an episode still running at ``upto`` ends there."""
     from matsm.data.dataset import SCHEMA_VERSION, Dataset
@@ -282,16 +282,13 @@ def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
         stops = np.concatenate([ends, [rows]])
         spans += [(s, b, e - s) for s, e in zip(starts, stops) if e > s]
     spans.sort()
-    t_max = int(max(n for _, _, n in spans))
-    e, (a, d), u = len(spans), arrays["obs"].shape[2:], arrays["actions"].shape[-1]
-    obs = np.zeros((e, t_max + 1, a, d), np.float32)
-    actions, rewards = np.zeros((e, t_max, a, u), np.float32), np.zeros((e, t_max, a), np.float32)
-    dones, lengths = np.zeros((e, t_max, a), bool), np.zeros(e, np.int32)
-    for i, (s, b, n) in enumerate(spans):
-        obs[i, :n], obs[i, n] = arrays["obs"][s:s + n, b], arrays["next_obs"][s + n - 1, b]
-        actions[i, :n], rewards[i, :n] = arrays["actions"][s:s + n, b], arrays["rewards"][s:s + n, b]
-        dones[i, n - 1] = arrays["over"][s + n - 1, b]
-        lengths[i] = n
+    lengths = np.array([n for _, _, n in spans], np.int32)
+    row = np.concatenate([np.arange(s, s + n) for s, _, n in spans])  # each step's row and scene, in order
+    scene = np.repeat([b for _, b, _ in spans], lengths)
+    last = np.cumsum(lengths) - 1  # each episode's last step
+    obs = np.insert(arrays["obs"][row, scene], last + 1, arrays["next_obs"][row[last], scene[last]], 0)
+    dones = np.zeros(row.shape + arrays["rewards"].shape[2:], bool)
+    dones[last] = arrays["over"][row[last], scene[last], None]
     env = make_env(cfg) if cfg.env not in HOST_ENVS else None
     if env is None:
         from dataclasses import replace
@@ -306,8 +303,9 @@ def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
             "env_config": to_dict(env_config), "spec": to_dict(env_spec),
             "source": {"kind": "maddpg", "run": str(run.out), "step": rows * cfg.scenes, "seed": cfg.seed,
                        "scenes": cfg.scenes},
-            "episodes": e, "steps": t_max}
-    return Dataset(obs=obs, actions=actions, rewards=rewards, dones=dones, lengths=lengths, meta=meta).validate()
+            "episodes": len(spans), "steps": int(lengths.max())}
+    return Dataset(obs=obs, actions=arrays["actions"][row, scene], rewards=arrays["rewards"][row, scene],
+                   dones=dones, lengths=lengths, meta=meta).validate()
 
 
 # -- training ----------------------------------------------------------------------------------

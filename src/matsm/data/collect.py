@@ -83,7 +83,7 @@ def collect(env_name: str, episodes: int, steps: int, seed: int, policy: Explora
         "steps": steps,
     }
     lengths = np.full(episodes, steps, np.int32)
-    return Dataset(obs=obs, actions=actions, rewards=rewards, dones=dones, lengths=lengths, meta=meta).validate()
+    return Dataset.from_grid(obs, actions, rewards, dones, lengths, meta).validate()
 
 
 def collect_host(env_name: str, episodes: int, steps: int, seed: int, scenes: int = 64, hold: int = 5,
@@ -129,5 +129,4 @@ def collect_host(env_name: str, episodes: int, steps: int, seed: int, scenes: in
                        "seed": seed, "scenes": b},
             "episodes": episodes, "steps": steps}
     keep = slice(0, episodes)
-    return Dataset(obs=obs[keep], actions=actions[keep], rewards=rewards[keep], dones=dones[keep],
-                   lengths=lengths[keep], meta=meta).validate()
+    return Dataset.from_grid(obs[keep], actions[keep], rewards[keep], dones[keep], lengths[keep], meta).validate()

@@ -1,24 +1,30 @@
 """Trajectory datasets on disk: one uncompressed ``.npz`` with arrays and JSON metadata.
 
-Arrays, for E episodes of at most T steps, A agents with D observation features and
-actions of U components (schema 2):
+Arrays, for E episodes of n_e steps each, S = n_0 + ... + n_{E-1} steps in all, A agents
+with D observation features and actions of U components (schema 3). Episodes lie one after
+another, ragged: MADDPG's replay data mix episodes of 20 and 2,000 steps, and padding them
+to the longest would take 10-20 times the memory.
 
 ========  ================  =======  ==================================================
 key       shape             dtype    meaning
 ========  ================  =======  ==================================================
-obs       [E, T + 1, A, D]  float32  observations, the initial one included
-actions   [E, T, A, U]      float32  action taken at obs[:, t]
-rewards   [E, T, A]         float32  reward after actions[:, t]
-dones     [E, T, A]         bool     episode over after actions[:, t]
-lengths   [E]               int32    steps of each episode; later entries are padding (0)
+obs       [S + E, A, D]     float32  each episode's n_e + 1 observations, the initial one
+                                     included
+actions   [S, A, U]         float32  action taken at the step's observation
+rewards   [S, A]            float32  reward after the step's action
+dones     [S, A]            bool     episode over after the step's action
+lengths   [E]               int32    steps of each episode, n_e
 meta      []                str      JSON: see ``Dataset.meta``
 ========  ================  =======  ==================================================
+
+``Dataset.grid()`` gives the episodes padded to one length, [E, T + 1, A, D] and so on, for
+code that wants them as a rectangle; ``Dataset.from_grid`` builds a dataset from that form.
 
 The metadata carries the env's spec (``matsm.envs.spec.EnvSpec``), so a dataset is loaded
 and windowed without building its env, and its ``source``: ``{"kind": "exploration",
 "policy": ..., "seed": ...}``, ``{"kind": "maddpg", "run": ..., "step": ...}`` or
-``{"kind": "file", ...}``. Schema-1 files (fixed-length episodes, no spec, no source) are
-read and upgraded in memory.
+``{"kind": "file", ...}``. Schema-1 files (fixed-length episodes, no spec, no source) and
+schema-2 files (the padded grid) are read and upgraded in memory.
 
 Writes are atomic (``matsm.io.atomic_path``): an interrupted write never leaves a file
 under the final name.
@@ -31,13 +37,14 @@ import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from matsm.envs.spec import EnvSpec
 from matsm.io import atomic_path
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 ARRAYS = {"obs": np.float32, "actions": np.float32, "rewards": np.float32, "dones": np.bool_, "lengths": np.int32}
 META_KEYS = ("schema_version", "matsm_version", "env", "env_config", "spec", "source", "episodes", "steps")
 SOURCES = ("exploration", "maddpg", "file")
@@ -47,23 +54,62 @@ class DatasetError(ValueError):
     """A file that is not a valid matsm dataset; the message says what is wrong."""
 
 
-@dataclass
-class Dataset:
+class Grid(NamedTuple):
+    """Episodes padded with zeros to T steps: obs [E, T + 1, A, D], actions [E, T, A, U],
+    rewards and dones [E, T, A]."""
     obs: np.ndarray
     actions: np.ndarray
     rewards: np.ndarray
     dones: np.ndarray
-    lengths: np.ndarray
+
+
+@dataclass
+class Dataset:
+    obs: np.ndarray  # [S + E, A, D]; the module's docstring has the layout
+    actions: np.ndarray  # [S, A, U]
+    rewards: np.ndarray  # [S, A]
+    dones: np.ndarray  # [S, A]
+    lengths: np.ndarray  # [E]
     meta: dict  # schema_version, matsm_version, env, env_config, spec, source, episodes, steps
+
+    @classmethod
+    def from_grid(cls, obs, actions, rewards, dones, lengths, meta: dict) -> Dataset:
+        """From padded arrays (``Grid``'s shapes): each episode's first lengths[e] steps."""
+        lengths = np.asarray(lengths, np.int32)
+        t = np.arange(actions.shape[1])[None]
+        steps, seen = t < lengths[:, None], np.arange(obs.shape[1])[None] <= lengths[:, None]
+        return cls(obs=obs[seen], actions=actions[steps], rewards=rewards[steps], dones=dones[steps],
+                   lengths=lengths, meta=meta)
+
+    def grid(self) -> Grid:
+        """The episodes padded with zeros to the longest an episode may be (``steps``)."""
+        e, t = self.episodes, self.steps
+        steps, seen = np.arange(t)[None] < self.lengths[:, None], np.arange(t + 1)[None] <= self.lengths[:, None]
+
+        def pad(a, mask):
+            out = np.zeros(mask.shape + a.shape[1:], a.dtype)
+            out[mask] = a
+            return out
+        return Grid(pad(self.obs, seen), *(pad(a, steps) for a in (self.actions, self.rewards, self.dones)))
 
     @property
     def episodes(self) -> int:
-        return self.obs.shape[0]
+        return self.lengths.shape[0]
 
     @property
     def steps(self) -> int:
         """The longest an episode may be (T); ``lengths`` says how long each is."""
-        return self.actions.shape[1]
+        return self.meta["steps"]
+
+    @property
+    def first(self) -> np.ndarray:
+        """Where each episode's steps begin in actions, rewards and dones: [E]. Its
+        observations begin at first + e in obs."""
+        return np.cumsum(self.lengths) - self.lengths
+
+    def step_obs(self) -> np.ndarray:
+        """The observation at each step (before its action): obs without each episode's last, [S, A, D]."""
+        return self.obs[np.arange(self.actions.shape[0]) + np.repeat(np.arange(self.episodes), self.lengths)]
 
     @property
     def spec(self) -> EnvSpec:
@@ -87,34 +133,37 @@ class Dataset:
             if not isinstance(a, np.ndarray) or a.dtype != dtype:
                 raise DatasetError(f"{source}: {key} should be a {np.dtype(dtype).name} array, "
                                    f"got {getattr(a, 'dtype', type(a).__name__)}")
-        if (self.obs.ndim, self.actions.ndim, self.rewards.ndim, self.dones.ndim, self.lengths.ndim) != (4, 4, 3, 3, 1):
+        if (self.obs.ndim, self.actions.ndim, self.rewards.ndim, self.dones.ndim, self.lengths.ndim) != (3, 3, 2, 2, 1):
             raise DatasetError(f"{source}: wrong number of dimensions: obs {self.obs.shape}, actions "
                                f"{self.actions.shape}, rewards {self.rewards.shape}, dones {self.dones.shape}, "
                                f"lengths {self.lengths.shape}")
-        e, t1, a, _ = self.obs.shape
-        if e < 1 or t1 < 2:
-            raise DatasetError(f"{source}: no data (obs has shape {self.obs.shape}: {e} episodes of {t1 - 1} steps)")
-        expect = {"actions": (e, t1 - 1, a, self.actions.shape[-1]), "rewards": (e, t1 - 1, a),
-                  "dones": (e, t1 - 1, a), "lengths": (e,)}
+        e, a = self.lengths.shape[0], self.obs.shape[1]
+        if e < 1:
+            raise DatasetError(f"{source}: no data (no episodes)")
+        if self.lengths.min() < 1:
+            raise DatasetError(f"{source}: episode lengths must be at least 1, got {self.lengths.min()}")
+        s = int(self.lengths.sum())
+        expect = {"obs": (s + e, a, self.obs.shape[-1]), "actions": (s, a, self.actions.shape[-1]),
+                  "rewards": (s, a), "dones": (s, a)}
         for key, shape in expect.items():
             if getattr(self, key).shape != shape:
-                raise DatasetError(f"{source}: {key} has shape {getattr(self, key).shape}, but obs "
-                                   f"{self.obs.shape} implies {shape}")
-        if self.lengths.min() < 1 or self.lengths.max() > t1 - 1:
-            raise DatasetError(f"{source}: episode lengths must lie in [1, {t1 - 1}], got "
-                               f"{self.lengths.min()}..{self.lengths.max()}")
+                raise DatasetError(f"{source}: {key} has shape {getattr(self, key).shape}, but {e} episodes "
+                                   f"of {s} steps in all (lengths) and {a} agents imply {shape}")
         missing = [k for k in META_KEYS if k not in self.meta]
         if missing:
             raise DatasetError(f"{source}: metadata lacks {', '.join(missing)}")
         if self.meta["schema_version"] != SCHEMA_VERSION:
             raise DatasetError(f"{source}: schema version {self.meta['schema_version']}, this matsm "
-                               f"reads versions 1 and {SCHEMA_VERSION}; collect the data again")
+                               f"reads versions 1 to {SCHEMA_VERSION}; collect the data again")
         try:
             spec = self.spec
         except (ConfigError, TypeError) as err:
             raise DatasetError(f"{source}: its spec does not load ({err})") from None
-        if self.meta["episodes"] != e or self.meta["steps"] != t1 - 1:
-            raise DatasetError(f"{source}: metadata (episodes, steps) disagrees with the arrays")
+        if self.meta["episodes"] != e:
+            raise DatasetError(f"{source}: metadata says {self.meta['episodes']} episodes, lengths {e}")
+        if self.lengths.max() > self.meta["steps"]:
+            raise DatasetError(f"{source}: episode lengths must lie in [1, {self.meta['steps']}] (steps), "
+                               f"got {self.lengths.min()}..{self.lengths.max()}")
         if (spec.num_agents, spec.obs_dim, spec.action_dim) != (a, self.obs.shape[-1], self.actions.shape[-1]):
             raise DatasetError(f"{source}: the arrays hold {a} agents with {self.obs.shape[-1]} observation "
                                f"features and {self.actions.shape[-1]} action components; its spec says "
@@ -157,8 +206,21 @@ def check_env(meta: dict, spec: EnvSpec, source: str) -> None:
 
 
 def upgrade(meta: dict, arrays: dict) -> tuple[dict, dict]:
-    """A schema-1 file's metadata and arrays in schema 2: full-length episodes, the spec of
-    its env, and its exploration policy and seed as the source."""
+    """A schema-1 or schema-2 file's metadata and arrays in this schema. Schema 1: fixed-length
+    episodes, and neither spec (its env's is taken) nor source (its exploration policy and
+    seed); schema 2: the padded grid (``Grid``) with lengths."""
+    if meta.get("schema_version") == 1:
+        meta, arrays = upgrade_1(meta, arrays)
+    try:
+        flat = Dataset.from_grid(**arrays, meta=meta)
+    except (IndexError, ValueError, TypeError) as err:
+        raise DatasetError(f"its padded arrays do not agree ({err})") from None
+    meta = meta | {"schema_version": SCHEMA_VERSION}
+    return meta, {k: getattr(flat, k) for k in ARRAYS}
+
+
+def upgrade_1(meta: dict, arrays: dict) -> tuple[dict, dict]:
+    """Schema 1 to schema 2."""
     from matsm.envs import ENVS, make_from_dict
 
     missing = [k for k in ("env", "env_config", "agents", "policy", "seed", "episodes", "steps") if k not in meta]
@@ -173,8 +235,7 @@ def upgrade(meta: dict, arrays: dict) -> tuple[dict, dict]:
     from matsm.config import to_dict
 
     meta = {k: meta[k] for k in ("matsm_version", "env", "env_config", "episodes", "steps") if k in meta} | {
-        "schema_version": SCHEMA_VERSION, "spec": to_dict(spec),
-        "source": {"kind": "exploration", "policy": meta["policy"], "seed": meta["seed"]}}
+        "spec": to_dict(spec), "source": {"kind": "exploration", "policy": meta["policy"], "seed": meta["seed"]}}
     lengths = np.full(arrays["obs"].shape[:1], arrays["actions"].shape[1], np.int32)
     return meta, arrays | {"lengths": lengths}
 
@@ -216,11 +277,11 @@ def load(path: str | os.PathLike) -> Dataset:
         raise DatasetError(f"{path}: not a readable matsm dataset ({type(e).__name__}: {e})") from None
     if not isinstance(meta, dict):
         raise DatasetError(f"{path}: metadata is not a JSON object")
-    if meta.get("schema_version") == 1:
+    if meta.get("schema_version") != 1 and "lengths" not in arrays:
+        raise DatasetError(f"{path}: not a matsm dataset (missing lengths)")
+    if meta.get("schema_version") in (1, 2):
         try:
             meta, arrays = upgrade(meta, arrays)
         except DatasetError as err:
             raise DatasetError(f"{path}: {err}") from None
-    if "lengths" not in arrays:
-        raise DatasetError(f"{path}: not a matsm dataset (missing lengths)")
     return Dataset(meta=meta, **arrays).validate(str(path))

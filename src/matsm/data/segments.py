@@ -10,8 +10,9 @@ predator-prey, both agents); the vector to the wall is left as it is.
 Windows are per agent (``joint=False``: one window per episode, start and agent) or joint
 (``joint=True``: both agents' steps side by side, for the two-agent models). A window lies
 inside its episode: it starts at 0 .. length - 2H (``Dataset.lengths``). Batches are
-gathered by index arithmetic inside jit: no Python loop per sample. Only the dataset's
-spec is read; the env is not built.
+gathered by index arithmetic inside jit from the dataset's steps, episode after episode as
+the dataset keeps them (no padding): no Python loop per sample. Only the dataset's spec is
+read; the env is not built.
 """
 
 from __future__ import annotations
@@ -36,8 +37,8 @@ class Segments:
         self.offset = spec.offset_features
         self.features = spec.model_features
         self.action_dim = spec.action_dim
-        # steps: [E, T, A, features + action_dim]
-        self.steps = jnp.asarray(np.concatenate([data.obs[:, :-1, :, :self.features], data.actions], -1))
+        # steps: [S, A, features + action_dim], each episode's after the one before
+        self.steps = jnp.asarray(np.concatenate([data.step_obs()[..., :self.features], data.actions], -1))
         e = np.arange(data.episodes) if episodes is None else np.asarray(episodes)
         in_range = e.size == 0 or (e.min() >= 0 and e.max() < data.episodes)
         if e.ndim != 1 or not np.issubdtype(e.dtype, np.integer) or not in_range:
@@ -46,9 +47,10 @@ class Segments:
         starts = np.maximum(data.lengths[e] - 2 * horizon + 1, 0)  # windows per episode and agent
         ep = np.repeat(e, starts * len(a))
         first = np.repeat(np.cumsum(starts) - starts, starts)  # where each episode's starts begin
-        s = np.repeat(np.arange(starts.sum()) - first, len(a))
-        grid = np.stack([ep, s, np.tile(a, starts.sum())], -1)  # episode-major, then start, then agent
-        self.windows = jnp.asarray(grid, jnp.int32).reshape(-1, 3)  # [N, 3]: episode, start, agent
+        row = np.repeat(np.arange(starts.sum()) - first + np.repeat(data.first[e], starts), len(a))
+        grid = np.stack([ep, row, np.tile(a, starts.sum())], -1)  # episode-major, then start, then agent
+        # [N, 3]: episode, the window's first step as a row of steps, agent
+        self.windows = jnp.asarray(grid, jnp.int32).reshape(-1, 3)
 
     @property
     def channels(self) -> int:
@@ -80,9 +82,8 @@ class Segments:
 
 @partial(jax.jit, static_argnums=(2, 3, 4))
 def gather(steps, windows, horizon: int, offset: tuple[int, ...], joint: bool):
-    ep, t0, agent = windows[:, 0], windows[:, 1], windows[:, 2]
-    t = t0[:, None] + jnp.arange(2 * horizon)
-    seg = steps[ep[:, None], t] if joint else steps[ep[:, None], t, agent[:, None]]
+    t = windows[:, 1, None] + jnp.arange(2 * horizon)
+    seg = steps[t] if joint else steps[t, windows[:, 2, None]]
     if offset:
         off = jnp.asarray(offset)
         seg = seg.at[..., off].add(-seg[:, :1, ..., off])

@@ -64,7 +64,7 @@ def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: 
     terms = evaluate(model, params, seg.steps, seg.windows[rows], h, seg.offset, True, key)
     recon = float(sum(v for k, v in terms.items() if k.startswith("recon")))
 
-    steps_np = np.asarray(seg.steps)  # [E, T, 2, C], positions absolute
+    steps_np = np.asarray(seg.steps).reshape(episodes, steps, *seg.steps.shape[1:])  # [E, T, 2, C], absolute
     pasts = jnp.asarray(steps_np[:, :h])
     frozen = jax.random.normal(k_frozen, (episodes, segments, lat))
     free = jax.random.normal(k_free, (episodes, samples, segments, lat))

@@ -86,7 +86,8 @@ def decoding_gauges(model: TSMModel, params, test, env, samples: int, key) -> di
     ``samples`` prior draws, the other agent following its true steps. -> {"encoder":
     gauges, "prior": gauges}, each averaged over agents and windows."""
     h, f, offset = model.horizon, env.model_features, env.offset_features
-    obs, actions = jnp.asarray(test.obs), jnp.asarray(test.actions)
+    grid = test.grid()
+    obs, actions = jnp.asarray(grid.obs), jnp.asarray(grid.actions)
     steps = jnp.concatenate([obs[:, :-1, :, :f], actions], -1)  # [E, T, A, C]
     limit = depth_limit(env, obs[..., :2])
     module = model.module
@@ -138,7 +139,8 @@ def prediction_error(tsm_run: str, single_step_run: str, episodes: int = 200, sa
     test = held_out(data.meta, episodes, (k + 1) * h, seed)
     env = make_from_dict(data.meta["env"], data.meta["env_config"])
     f = env.model_features
-    steps = np.concatenate([test.obs[:, :-1, :, :f], test.actions], -1)  # [E, T, A, C]
+    grid = test.grid()
+    steps = np.concatenate([grid.obs[:, :-1, :, :f], grid.actions], -1)  # [E, T, A, C]
     seqs = jnp.asarray(steps.transpose(0, 2, 1, 3).reshape(-1, steps.shape[1], f + 2))
     truth = seqs[:, h:h + STEPS, :2]
     enc, prior = tsm_predictions(tsm_model, tsm_params, seqs, env.offset_features, samples,
