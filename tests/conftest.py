@@ -15,6 +15,14 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 # Most tests spend their time compiling, not running: XLA's optimisations off halve them (a planner's
 # episode and Table 1's cells: 2x faster). Tests marked ``optimized`` (long training) compile with them.
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "true")
+# XLA:CPU's fusion emitters take 40% of its compile time here (a tiny op: 54 -> 32 ms; the tests' demo
+# 268 -> 245 s); the tests' programs are small and run briefly, so the older emitters serve them.
+# They round some results differently (tests/golden.json is recorded with them); what holds bit for bit
+# only with the default emitters is tested in a subprocess without them (test_data's chunking test).
+# Appended once: the xdist workers and the tests' subprocesses inherit it.
+LEGACY_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
+if LEGACY_EMITTERS not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"), LEGACY_EMITTERS]))
 
 DEMO = ["--episodes", "40", "--epochs", "2", "--held-out", "10", "--rollouts", "2", "--prey", "exploration",
         "--starts", "2", "--restarts", "2", "--opponents", "2", "--iterations", "3"]

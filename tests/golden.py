@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -26,6 +27,8 @@ def machine() -> dict:
     out = {"jax": jax.__version__, "cpu_features": sorted(f for f in flags if f.startswith(("avx", "fma", "sse")))}
     if jax.config.read("jax_disable_most_optimizations"):
         out["xla_optimizations"] = False
+    if os.environ.get("XLA_FLAGS"):
+        out["xla_flags"] = os.environ["XLA_FLAGS"]
     return out
 
 

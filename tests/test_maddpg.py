@@ -146,8 +146,13 @@ def test_the_replay_dataset_up_to_a_step_is_what_the_buffer_had_seen(straight, t
     buf = {k: np.asarray(v)[:2000] for k, v in state["buffer"].data.items()}  # the first 2000 added
     held = np.concatenate([buf["obs"].reshape(2000, -1), buf["actions"].reshape(2000, -1), buf["rewards"],
                            buf["next_obs"].reshape(2000, -1)], 1)
-    order = lambda x: x[np.lexsort(x.T[::-1])]  # noqa: E731
-    np.testing.assert_array_equal(order(seen), order(held))
+    order = lambda x: x[np.lexsort(x.T[::-1])]  # noqa: E731  (the obs alone fix the order: identical)
+    seen, held = order(seen), order(held)
+    first = 2 * 8 + 2 * 2 + 2  # obs, actions, rewards: the same arrays, bit for bit
+    np.testing.assert_array_equal(seen[:, :first], held[:, :first])
+    # The next observation: the step returns it (the buffer's) and the next step observes it (the
+    # dataset's): equal bit for bit with XLA's default CPU emitters, within an ulp with the tests' (conftest.py)
+    np.testing.assert_allclose(seen[:, first:], held[:, first:], rtol=1e-6, atol=1e-7)
     assert not buf["terminal"].any()  # predator-prey ends only at its time limit: MADDPG bootstraps across
     assert (g.dones.any(-1).sum(1) == 1).all() and g.dones[:, 49].all()
     seg = Segments(data, horizon=5)
