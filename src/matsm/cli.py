@@ -458,8 +458,8 @@ def parser() -> argparse.ArgumentParser:
                                    "(Figure 5) and measure both models' disentanglement (Figure 6). Run again, "
                                    "it reuses the trained runs.")
     c.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
-    c.add_argument("--episodes", type=positive, default=2000, help="episodes (default: 2000)")
-    c.add_argument("--epochs", type=positive, default=15, help="training epochs of each model (default: 15)")
+    c.add_argument("--episodes", type=positive, default=1000, help="episodes (default: 1000)")
+    c.add_argument("--epochs", type=positive, default=10, help="training epochs of each model (default: 10)")
     c.add_argument("--held-out", type=positive, default=200, help="held-out episodes to evaluate (default: 200)")
     c.add_argument("--rollouts", type=positive, default=10, help="Table 1 rollouts per cell (default: 10)")
     c.add_argument("--prey", default="evader", help="Table 1's prey policies, comma-separated, the first the "
