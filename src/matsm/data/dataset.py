@@ -54,6 +54,11 @@ class DatasetError(ValueError):
     """A file that is not a valid matsm dataset; the message says what is wrong."""
 
 
+def masks(lengths: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
+    """Which of T padded steps [E, T] and T + 1 observations [E, T + 1] each episode has."""
+    return np.arange(t)[None] < lengths[:, None], np.arange(t + 1)[None] <= lengths[:, None]
+
+
 class Grid(NamedTuple):
     """Episodes padded with zeros to T steps: obs [E, T + 1, A, D], actions [E, T, A, U],
     rewards and dones [E, T, A]."""
@@ -76,15 +81,13 @@ class Dataset:
     def from_grid(cls, obs, actions, rewards, dones, lengths, meta: dict) -> Dataset:
         """From padded arrays (``Grid``'s shapes): each episode's first lengths[e] steps."""
         lengths = np.asarray(lengths, np.int32)
-        t = np.arange(actions.shape[1])[None]
-        steps, seen = t < lengths[:, None], np.arange(obs.shape[1])[None] <= lengths[:, None]
+        steps, seen = masks(lengths, actions.shape[1])
         return cls(obs=obs[seen], actions=actions[steps], rewards=rewards[steps], dones=dones[steps],
                    lengths=lengths, meta=meta)
 
     def grid(self) -> Grid:
         """The episodes padded with zeros to the longest an episode may be (``steps``)."""
-        e, t = self.episodes, self.steps
-        steps, seen = np.arange(t)[None] < self.lengths[:, None], np.arange(t + 1)[None] <= self.lengths[:, None]
+        steps, seen = masks(self.lengths, self.steps)
 
         def pad(a, mask):
             out = np.zeros(mask.shape + a.shape[1:], a.dtype)
