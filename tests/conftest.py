@@ -51,11 +51,16 @@ def xla_optimizations(request, monkeypatch):
         return
     import jax
 
+    # The flag is not part of jit's cache key: without clearing, a program compiled here would serve
+    # the worker's later tests (and one compiled before would serve this test), rounding differently
+    # from the same program in a subprocess (seen: a killed-and-resumed run 1e-8 off its in-process twin).
     was = jax.config.read("jax_disable_most_optimizations")
     monkeypatch.setenv("JAX_DISABLE_MOST_OPTIMIZATIONS", "false")
     jax.config.update("jax_disable_most_optimizations", False)
+    jax.clear_caches()
     yield
     jax.config.update("jax_disable_most_optimizations", was)
+    jax.clear_caches()
 
 
 def pytest_collection_modifyitems(items):

@@ -119,6 +119,7 @@ def trained_toy(disentangle: str, steps: int = 700):
     return {k: float(v) for k, v in cross_ratios(jacobian_norms(decoded_actions, z, model.blocks)).items()}
 
 
+@pytest.mark.optimized  # its time is training: 57 -> 38 s
 def test_disentangled_models_have_small_cross_terms_and_the_control_does_not():
     """Proposition 1 on a toy: with either term the cross Jacobians (dU/dz_y, dW/dz_x) are
     small against the own ones; without, the VAE's latent basis is an arbitrary rotation

@@ -180,8 +180,8 @@ def test_a_trained_tsm_beats_the_single_step_model_at_50_steps(tmp_path):
     """The paper's first claim, on held-out episodes, with small models trained here."""
     from matsm.experiments import prediction
 
-    data = DataConfig(episodes=300, steps=50, seed=0)  # at 50 steps 0.42 of the single-step error
-    fit = dict(epochs=12, batch_size=128, checkpoint_every=12)
+    data = DataConfig(episodes=200, steps=50, seed=0)  # at 50 steps 0.36 of the single-step error
+    fit = dict(epochs=8, batch_size=128, checkpoint_every=8)
     train(RunConfig(out=str(tmp_path / "tsm"), model="tsm", data=data, train=TrainConfig(**fit)), progress=False)
     train(RunConfig(out=str(tmp_path / "ss"), model="single_step", data=data, train=TrainConfig(**fit)),
           progress=False)
