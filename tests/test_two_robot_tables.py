@@ -8,10 +8,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from flax import struct
 
 from matsm.envs.two_robot import PushCost, TwoRobotConfig, TwoRobotHost
 from matsm.experiments import two_robot
-from matsm.planning.mpc import Episode, HostPlay, shared, zero_sum
+from matsm.planning.mpc import Episode, host_episode, shared, zero_sum
 from tests.test_two_robot import place
 
 
@@ -54,11 +55,11 @@ def test_shared_objective_is_both_agents_and_zero_sum_negates_it():
     assert float(zero_sum(cost, 1)(f1, f0)) == pytest.approx(-total)
 
 
-@dataclasses.dataclass(frozen=True)
+@struct.dataclass
 class Sweep:
     """The left shoulder at full torque, every step (tests/test_two_robot.py's scripted push)."""
 
-    torque: float = -1.0
+    torque: float = struct.field(pytree_node=False, default=-1.0)
     steps = 1
 
     def init(self, key):
@@ -75,7 +76,7 @@ def test_a_host_episode_ends_on_the_step_the_object_falls():
         host = TwoRobotHost(TwoRobotConfig(task=task, max_steps=400))
         place(host.env, 0, (-0.25, 0.1))
         host._obs = host.env.obs()
-        ep = HostPlay((Sweep(), Sweep()))(host, jax.random.PRNGKey(0), horizon=20)
+        ep = host_episode(host, (Sweep(), Sweep()), jax.random.PRNGKey(0), horizon=20)
         n = ep.actions.shape[0]
         assert 10 < n < 400 and host.done and host.env.fell[0]
         assert ep.features.shape[0] == n + 1 and len(host.trace) == n + 1

@@ -11,6 +11,7 @@ from pathlib import Path
 from matsm.config import ConfigError
 from matsm.data.dataset import DatasetError
 from matsm.envs import ENVS, HOST_ENVS
+from matsm.io import shown
 from matsm.runs import TrainError
 
 
@@ -191,7 +192,7 @@ def cmd_demo(args) -> None:
     result, episodes = two_robot.run(robot_cfg, "table2")
     paths = two_robot.write(result, robot_cfg.out, episodes)
     print(two_robot.markdown(result))
-    print("wrote " + ", ".join(str(p) for p in paths))
+    print("wrote " + ", ".join(shown(p) for p in paths))
 
 
 def cmd_train(args) -> None:

@@ -57,3 +57,12 @@ def atomic_path(path: str | os.PathLike):
         os.replace(tmp, path)
     finally:
         Path(tmp).unlink(missing_ok=True)
+
+
+def shown(path: str | os.PathLike, root: str | os.PathLike = ".") -> str:
+    """A path as printed: relative to ``root`` where it lies under it, else as given."""
+    path, root = Path(path), Path(root)
+    try:
+        return str(path.absolute().relative_to(root.absolute()))
+    except ValueError:
+        return str(path)

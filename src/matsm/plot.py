@@ -42,11 +42,15 @@ def draw_arena(ax, env: ParticleEnv) -> None:
     ax.set_yticks([])
 
 
-def draw_trajectory(ax, xy: np.ndarray, color, radius: float, label: str | None = None, **line) -> None:
-    """xy: [T, 2]. The agent's body at the start, dots every MARK_EVERY steps."""
-    ax.plot(xy[:, 0], xy[:, 1], color=color, lw=1.2, label=label, **line)
+def draw_trajectory(ax, xy: np.ndarray, color, radius: float, label: str | None = None, start=None,
+                    **line) -> None:
+    """xy: [T, 2]. The agent's body at the start, dots every MARK_EVERY steps. ``start`` [2]: the
+    true start of a predicted path (its body drawn there, joined to the path's first point,
+    so that a prediction that begins off the true state shows it)."""
+    path = xy if start is None else np.concatenate([np.reshape(start, (1, 2)), xy])
+    ax.plot(path[:, 0], path[:, 1], color=color, lw=1.2, label=label, **line)
     ax.plot(xy[::MARK_EVERY, 0], xy[::MARK_EVERY, 1], "o", color=color, ms=3.5)
-    ax.add_patch(CirclePatch(xy[0], radius, color=color, alpha=0.35, zorder=3))
+    ax.add_patch(CirclePatch(path[0], radius, color=color, alpha=0.35, zorder=3))
 
 
 def draw_episodes(ax, env: ParticleEnv, positions: np.ndarray) -> None:

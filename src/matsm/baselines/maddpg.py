@@ -15,7 +15,13 @@ runs ``updates`` such updates every ``round`` env steps, then one soft target up
 updated together under ``vmap``, so they must share observation and action sizes.
 
 The replay buffer is a pytree ring buffer (``Buffer``) that lives on the device, is
-sampled uniformly with replacement, and is checkpointed with the learner.
+sampled uniformly with replacement, and is checkpointed with the learner. It stores each
+transition's next observation beside its observation, as the original does: at an
+episode's end the next observation is the true final one (a timeout bootstraps from it),
+while the scene's next row starts from the reset, so a buffer that kept each observation
+once would need a second store for those ends. flashbax's buffers do not solve this either
+(its item buffer stores both, as here; its trajectory buffer pairs each step with the next
+row), so matsm does not use it.
 """
 
 from __future__ import annotations
@@ -238,12 +244,12 @@ class MADDPG:
         return jax.lax.cond(buffer.size >= max(self.cfg.learning_starts, 1), phase, wait)
 
 
-@dataclass(frozen=True)
+@struct.dataclass
 class Actor:
     """A trained actor as a policy of ``matsm.planning.mpc`` (one action per step, no noise):
-    agent a acts on its observation ``now[a]``."""
+    agent a acts on its observation ``now[a]``. A pytree: the parameters its leaves."""
 
-    alg: MADDPG
+    alg: MADDPG = struct.field(pytree_node=False)
     actor: dict  # every agent's actor parameters, stacked
     steps = 1
 

@@ -9,7 +9,9 @@ several seconds and prints to stdout on every start of the command-line tool.
 
 from __future__ import annotations
 
-from functools import partial
+from dataclasses import dataclass
+from functools import partial, update_wrapper
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -110,6 +112,31 @@ class MultiAgentEnv:
     @property
     def agent_classes(self) -> dict:
         return {a: [a] for a in self.agents}
+
+
+class value_method:
+    """A method whose bound form is a value: equal for equal objects (a bound method compares
+    its object by identity), so that a compiled function that takes it as a static argument
+    (a planner's cost) serves equal envs alike."""
+
+    def __init__(self, fn: Callable):
+        self.fn = fn
+        update_wrapper(self, fn)
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else BoundMethod(self.fn, obj)
+
+    def __call__(self, *args, **kwargs):
+        return self.fn(*args, **kwargs)
+
+
+@dataclass(frozen=True)
+class BoundMethod:
+    fn: Callable
+    obj: object
+
+    def __call__(self, *args, **kwargs):
+        return self.fn(self.obj, *args, **kwargs)
 
 
 class HostEnv:

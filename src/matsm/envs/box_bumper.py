@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from matsm.envs.base import value_method
 from matsm.envs.config import BoxBumperConfig
 from matsm.envs.particle import ParticleEnv
 
@@ -43,6 +44,7 @@ class BoxBumper(ParticleEnv):
     def goal_distance(self, x_pos):
         return jnp.linalg.norm(x_pos - jnp.asarray(self.config.goal), axis=-1)
 
+    @value_method
     def cost(self, x, y):
         """Agent x's cost per step from both agents' model features [..., F], its distance to
         the goal (y's is the negation): what planners optimise."""

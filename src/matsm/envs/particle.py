@@ -38,8 +38,8 @@ def free_rects(obstacles: tuple[Rect, ...], size: np.ndarray, low: np.ndarray, h
 
 
 class ParticleEnv(MultiAgentEnv):
-    """A scenario on the particle physics: subclasses set the scene and define
-    ``initial_positions``, ``get_obs`` and ``rewards``."""
+    """A scenario on the particle physics: subclasses set the scene and ``config`` (a frozen
+    dataclass: all the env is) and define ``initial_positions``, ``get_obs`` and ``rewards``."""
 
     obs_dim: int
     physics: Physics
@@ -70,6 +70,14 @@ class ParticleEnv(MultiAgentEnv):
         return EnvSpec(agents=tuple(self.agents), obs_dim=self.obs_dim, action_dim=2,
                        model_features=self.model_features, offset_features=tuple(self.offset_features),
                        position=(0, 1), max_step=tuple(float(c.max_speed * dt) for c in self.scene.circles))
+
+    # A scenario is its config: equal configs give equal envs, which share compiled programs
+    # (an env is a static argument of every jitted function that steps it).
+    def __eq__(self, other):
+        return type(other) is type(self) and other.config == self.config
+
+    def __hash__(self):
+        return hash((type(self), self.config))
 
     # -- the interface -------------------------------------------------------------
     @partial(jax.jit, static_argnums=(0,))

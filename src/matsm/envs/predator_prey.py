@@ -10,11 +10,11 @@ the prey is inside the safe zone.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import jax
 import jax.numpy as jnp
+from flax import struct
 
+from matsm.envs.base import value_method
 from matsm.envs.config import PredatorPreyConfig
 from matsm.envs.particle import ParticleEnv
 from matsm.envs.physics import Rect
@@ -62,6 +62,7 @@ class PredatorPrey(ParticleEnv):
         dist = jnp.linalg.norm(predator_pos - prey_pos, axis=-1)
         return jnp.where(self.prey_safe(prey_pos), 0.0, dist)
 
+    @value_method
     def cost(self, predator, prey):
         """Agent 0's cost per step from both agents' model features [..., F] (the prey's is
         its negation): what planners optimise."""
@@ -72,12 +73,12 @@ class PredatorPrey(ParticleEnv):
         return {"predator": -cost, "prey": cost}
 
 
-@dataclass(frozen=True)
+@struct.dataclass
 class Evader:
     """The prey's scripted policy (``matsm.planning.mpc``'s interface, every step): away
     from the predator, plus towards the safe zone's centre if there is one."""
 
-    env: PredatorPrey
+    env: PredatorPrey = struct.field(pytree_node=False)
     steps = 1
 
     def init(self, key):

@@ -43,6 +43,7 @@ from typing import Literal
 os.environ.setdefault("MUJOCO_GL", "egl")  # read once, when mujoco is imported: headless rendering (envs.render)
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from flax import struct  # noqa: E402
 from mujoco.batch import Batch  # noqa: E402
 
 from matsm.envs.base import HostEnv  # noqa: E402
@@ -359,13 +360,13 @@ class TwoRobotHost(HostEnv):
         self.returns = np.zeros(2)
 
 
-@dataclass(frozen=True)
+@struct.dataclass
 class HeldTorques:
     """``explore``'s torques as a policy of ``matsm.planning.mpc`` (one decision per hold):
     uniform in [-scale, scale]^2, held ``hold`` steps. ``scale = 0`` holds the arms still."""
 
-    hold: int = 5
-    scale: float = 1.0
+    hold: int = struct.field(pytree_node=False, default=5)
+    scale: float = struct.field(pytree_node=False, default=1.0)
 
     @property
     def steps(self) -> int:

@@ -49,7 +49,7 @@ from matsm.envs import BoxBumper, make_from_dict
 from matsm.experiments import report
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.planning import PlannerConfig
-from matsm.planning.mpc import Explore, Planner, episode, zero_sum
+from matsm.planning.mpc import Explore, Planner, rollouts, zero_sum
 from matsm.progress import progress_bar
 
 MODELS = ("conditional", "disentangled")
@@ -125,9 +125,8 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
     with progress_bar("box bumper", total=len(MODELS), unit="models", enabled=progress) as bar:
         for name in MODELS:
             x = planners[name]
-            ep = jax.jit(jax.vmap(lambda k, s: episode(env, (x, blocker), k, s, cfg.warmup, explore)))(keys, states)
-            control = jax.jit(jax.vmap(lambda k, s: episode(env, (x, Explore(explore)), k, s, cfg.warmup,
-                                                            explore)))(keys, states)
+            ep = rollouts(env, (x, blocker), keys, states, cfg.warmup, explore)
+            control = rollouts(env, (x, Explore(explore)), keys, states, cfg.warmup, explore)
             plans, against = ep.predicted[0], ep.against[0]  # [R, decisions, k H, C]
             predicted = np.asarray(jnp.any(env.reached(plans[:, 0, :, :2]), -1))
             every = np.asarray(jnp.any(env.reached(plans[..., :2]), -1))  # [R, decisions]
@@ -225,18 +224,20 @@ def plot_figure5(result: dict, out) -> Path:
     for row, (name, f) in zip(axes, models.items()):
         r = result["models"][name]
         draw_arena(row[0], env)
+        executed = np.asarray(f["executed"])
         for i, key in enumerate(("predicted_x", "predicted_y")):
             xy = np.asarray(f[key])
-            draw_trajectory(row[0], xy, AGENT_COLORS[i], size, label=f"{env.agents[i]}, predicted", ls="--")
+            draw_trajectory(row[0], xy, AGENT_COLORS[i], size, label=f"{env.agents[i]}, predicted",
+                            start=executed[0, i], ls="--")
             number_segments(row[0], xy, h, AGENT_COLORS[i])
-        row[0].set_title(f"{name}: x's worst case at step 0 (reach predicted in {r['predicted']:.0%} of starts)",
+        row[0].set_title(f"{name}: x's worst case at step 0\n(reach predicted in {r['predicted']:.0%} of starts)",
                          fontsize=9)
         draw_arena(row[1], env)
-        executed = np.asarray(f["executed"])
         for i, agent in enumerate(env.agents):
             draw_trajectory(row[1], executed[:, i], AGENT_COLORS[i], size, label=f"{agent}, executed")
             number_segments(row[1], executed[1:, i], h, AGENT_COLORS[i])
-        row[1].set_title(f"{name}: executed against the blocker (reached in {r['executed']:.0%})", fontsize=9)
+        row[1].set_title(f"{name}: executed against the blocker\n(reached in {r['executed']:.0%} of starts)",
+                         fontsize=9)
         for ax in row:
             ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=3, fontsize=7, frameon=False)
     fig.suptitle(f"Box bumper: x (blue) to the goal, y (red) blocking; start {result['config']['figure_start']}",

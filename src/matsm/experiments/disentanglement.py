@@ -20,6 +20,7 @@ held-out exploration episodes (a seed the models were not trained on):
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -45,6 +46,24 @@ def decoded_actions(model, params, past):
     return (lambda z: model.actions(params, past, z)), (slice(0, lat), slice(lat, 2 * lat))
 
 
+@partial(jax.jit, static_argnames="model")
+def cross_terms(model, params, past, z) -> dict:
+    """``jacobian_norms`` of the actions decoded from past [B, H, 2, C] at z [B, 2l]."""
+    f, blocks = decoded_actions(model, params, past)
+    return jacobian_norms(f, z, blocks)
+
+
+@partial(jax.jit, static_argnames="model")
+def decode_frozen(model, params, pasts, frozen, free, x_frozen):
+    """k segments from each past [E, H, 2, C]: the frozen agent's latents ``frozen`` [E, k, l],
+    the other's each of ``free`` [E, S, k, l]; x frozen where ``x_frozen`` (traced, so both
+    freezes share one program). -> [E, S, k H, 2, C]."""
+    def one(past, fixed, drawn):
+        return jax.vmap(lambda d: model.rollout(params, past, jnp.where(x_frozen, fixed, d),
+                                                jnp.where(x_frozen, d, fixed)))(drawn)
+    return jax.vmap(one)(pasts, frozen, free)
+
+
 def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: int = 32, segments: int = 3,
             seed: int = 4321) -> dict:
     """The cross terms, freeze spreads and held-out fit of one run folder."""
@@ -56,10 +75,9 @@ def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: 
     seg = Segments(test, h, joint=True)
     rows = jnp.asarray(seg.order(seed)[:windows])
     past, future = seg.batch(rows)
-    f, blocks = decoded_actions(model, params, past)
     key = jax.random.PRNGKey(seed)
     k_z, k_frozen, k_free = jax.random.split(key, 3)
-    norms = jacobian_norms(f, jax.random.normal(k_z, (past.shape[0], 2 * lat)), blocks)
+    norms = cross_terms(model, params, past, jax.random.normal(k_z, (past.shape[0], 2 * lat)))
     ratios = cross_ratios(norms)
     terms = evaluate(model, params, seg.steps, seg.windows[rows], h, seg.offset, True, key)
     recon = float(sum(v for k, v in terms.items() if k.startswith("recon")))
@@ -69,16 +87,9 @@ def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: 
     frozen = jax.random.normal(k_frozen, (episodes, segments, lat))
     free = jax.random.normal(k_free, (episodes, samples, segments, lat))
 
-    @jax.jit
-    def decode(x_frozen):  # traced, so both freezes share one compilation
-        def one(past, fixed, drawn):  # [H, 2, C], [k, l], [S, k, l] -> [S, k H, 2, C]
-            return jax.vmap(lambda d: model.rollout(params, past, jnp.where(x_frozen, fixed, d),
-                                                    jnp.where(x_frozen, d, fixed)))(drawn)
-        return jax.vmap(one)(pasts, frozen, free)
-
     freeze, figure = {}, {}
     for frozen_agent, name in enumerate(("x", "y")):
-        traj = decode(jnp.asarray(frozen_agent == 0))  # [E, S, k H, 2, C]
+        traj = decode_frozen(model, params, pasts, frozen, free, jnp.asarray(frozen_agent == 0))  # [E, S, k H, 2, C]
         var = jnp.var(traj, axis=1)  # over the samples
         c = traj.shape[-1]
         spread = {"actions_x": var[..., 0, c - 2:], "actions_y": var[..., 1, c - 2:],

@@ -26,6 +26,8 @@ model. True physics scores 0 on the first four, and achieves what it predicts.
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -76,6 +78,7 @@ def plan_gauges(env: ParticleEnv, cost, agent: int, limit, pos, vel, own, other)
                 "achieved_cost": cost(mine, other)}
 
 
+@partial(jax.jit, static_argnames=("env", "cost", "agent"))
 def episode_plan_gauges(env: ParticleEnv, cost, agent: int, limit, ep) -> dict:
     """Every plan of ``agent`` in a batch of MPC episodes (``mpc.Episode`` with leading axis
     R) -> the gauges of each, [R, decisions]."""

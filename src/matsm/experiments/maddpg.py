@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -70,26 +71,24 @@ def trained(config: str, progress: bool = True) -> MADDPGRun:
 # -- simple spread ---------------------------------------------------------------------------
 
 
-def spread(run: MADDPGRun, episodes: int, seed: int, steps: int = 25) -> dict:
-    """Each policy's episodes of ``steps`` steps: the sum over landmarks of the nearest
-    agent's distance (mean over steps), collisions (agent pairs closer than their radii,
-    summed over steps) and the return of agent 0 (JaxMARL's reward, PettingZoo's)."""
-    env = make_env(run.cfg)
-    alg, actor = load_policy(run)
-    n, agents = env.num_agents, env.agents
-    policies = {"maddpg": lambda k, o: alg.policy(actor, o),
-                "random": lambda k, o: jax.random.uniform(k, (n, alg.action_dim)),
-                "still": lambda k, o: jnp.zeros((n, alg.action_dim))}
+SPREAD_POLICIES = {"maddpg": lambda alg, actor, k, o: alg.policy(actor, o),
+                   "random": lambda alg, actor, k, o: jax.random.uniform(k, (o.shape[0], alg.action_dim)),
+                   "still": lambda alg, actor, k, o: jnp.zeros((o.shape[0], alg.action_dim))}
 
-    def episode(policy, key):
+
+@partial(jax.jit, static_argnames=("env", "alg", "policy", "steps"))
+def spread_episodes(env, alg, policy: str, steps: int, actor, keys):
+    """Per key, one simple-spread episode of ``SPREAD_POLICIES[policy]``: (distance, collisions, return)."""
+    n, agents, act = env.num_agents, env.agents, SPREAD_POLICIES[policy]
+
+    def episode(key):
         k_reset, k_run = jax.random.split(key)
         obs, state = env.reset(k_reset)
 
         def body(carry, k):
             obs, state = carry
             k_act, k_step = jax.random.split(k)
-            o = jnp.stack([obs[a] for a in agents])
-            actions = policy(k_act, o)
+            actions = act(alg, actor, k_act, jnp.stack([obs[a] for a in agents]))
             obs, state, rewards, _, _ = env.step_env(k_step, state, {a: actions[i] for i, a in enumerate(agents)})
             pos = state.p_pos
             to_landmarks = jnp.linalg.norm(pos[:n, None] - pos[None, n:], axis=-1)  # [agents, landmarks]
@@ -100,10 +99,19 @@ def spread(run: MADDPGRun, episodes: int, seed: int, steps: int = 25) -> dict:
         _, (dist, coll, reward) = jax.lax.scan(body, (obs, state), jax.random.split(k_run, steps))
         return dist.mean(), coll.sum(), reward.sum()
 
+    return jax.vmap(episode)(keys)
+
+
+def spread(run: MADDPGRun, episodes: int, seed: int, steps: int = 25) -> dict:
+    """Each policy's episodes of ``steps`` steps: the sum over landmarks of the nearest
+    agent's distance (mean over steps), collisions (agent pairs closer than their radii,
+    summed over steps) and the return of agent 0 (JaxMARL's reward, PettingZoo's)."""
+    env = make_env(run.cfg)
+    alg, actor = load_policy(run)
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
     out = {}
-    for name, policy in policies.items():
-        dist, coll, ret = (np.asarray(x) for x in jax.jit(jax.vmap(lambda k: episode(policy, k)))(keys))
+    for name in SPREAD_POLICIES:
+        dist, coll, ret = (np.asarray(x) for x in spread_episodes(env, alg, name, steps, actor, keys))
         out[name] = {"distance": stats(dist), "collisions": stats(coll), "return": stats(ret)}
     out["p_distance_maddpg_vs_random"] = welch(np.array(out["maddpg"]["distance"]["values"]),
                                                np.array(out["random"]["distance"]["values"]))
@@ -123,7 +131,7 @@ def predator(run: MADDPGRun, episodes: int, seed: int) -> dict:
     """The MADDPG predator and the exploration policy as the predator, against the exploration
     prey from the same starts and keys: the predator's mean distance to the prey over the steps."""
     from matsm.data import POLICIES
-    from matsm.planning.mpc import Explore, episode
+    from matsm.planning.mpc import Explore, rollouts
 
     env = make_env(run.cfg)
     alg, actor = load_policy(run)
@@ -133,7 +141,7 @@ def predator(run: MADDPGRun, episodes: int, seed: int) -> dict:
     keys = jax.random.split(k_run, episodes)
     out = {}
     for name, first in (("maddpg", Actor(alg, actor)), ("random", explore)):
-        eps = jax.jit(jax.vmap(lambda k, s: episode(env, (first, explore), k, s, horizon=10)))(keys, states)
+        eps = rollouts(env, (first, explore), keys, states, horizon=10)
         dist = np.asarray(jnp.linalg.norm(eps.pos[:, 1:, 0] - eps.pos[:, 1:, 1], axis=-1).mean(-1))
         out[name] = stats(dist)
     a, b = (np.array(out[k]["values"]) for k in ("maddpg", "random"))

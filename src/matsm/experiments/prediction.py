@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -47,6 +48,7 @@ def held_out(data_meta: dict, episodes: int, steps: int, seed: int):
     return collect(name, episodes, steps, seed, policy=policy_of(data_meta), progress=False, **overrides)
 
 
+@partial(jax.jit, static_argnames=("model", "offset", "samples"))
 def tsm_predictions(model: TSMModel, params, seqs, offset, samples: int, key):
     """seqs: [S, H + 50 + ..., C] true steps -> predicted positions from the encoder's latents
     and from the segment-by-segment best of ``samples`` prior draws: ([S, 50, 2], [S, 50, 2])."""
@@ -85,15 +87,29 @@ def decoding_gauges(model: TSMModel, params, test, env, samples: int, key) -> di
     episode and agent, the future decoded from its encoder's mean latent and from
     ``samples`` prior draws, the other agent following its true steps. -> {"encoder":
     gauges, "prior": gauges}, each averaged over agents and windows."""
-    h, f, offset = model.horizon, env.model_features, env.offset_features
+    h, f = model.horizon, env.model_features
     grid = test.grid()
     obs, actions = jnp.asarray(grid.obs), jnp.asarray(grid.actions)
     steps = jnp.concatenate([obs[:, :-1, :, :f], actions], -1)  # [E, T, A, C]
     limit = depth_limit(env, obs[..., :2])
-    module = model.module
+    starts = np.arange(0, test.steps - 2 * h + 1, h)
+    grid = np.stack(np.meshgrid(np.arange(test.episodes), starts, np.arange(len(test.agents)), indexing="ij"),
+                    -1).reshape(-1, 3)
+    e, t0, a = (jnp.asarray(grid[:, i]) for i in range(3))
+    encoder = window_gauges(model, env, params, steps, obs, limit, e, t0, a)
+    z = jax.random.normal(key, (samples, len(grid), model.cfg.latent))
+    prior = window_gauges(model, env, params, steps, obs, limit, e, t0, a, z)
+    return {"encoder": summarize(encoder), "prior": summarize(prior), "windows": len(grid),
+            "depth_limit": np.asarray(limit).tolist()}
 
-    def decode(past, z):  # past [H, C] in the env's frame, z [l] -> [H, C]
-        return tsm.in_frame(lambda p: module.apply(params, p[None], z[None], method=tsm.TSM.decode)[0], past, offset)
+
+@partial(jax.jit, static_argnames=("model", "env"))
+def window_gauges(model: TSMModel, env, params, steps, obs, limit, e, t0, agent, z=None) -> dict:
+    """The gauges of windows (episode e, past from step t0, ``agent``) [W] each: the TSM decodes
+    the agent's next segment from its past in ``steps`` [E, T, A, C], the latent its encoder's
+    mean of the true future (``z`` None) or each of ``z`` [S, W, l]; the other agent follows
+    its true steps. -> each gauge [W] (or [S, W])."""
+    h, offset, module = model.horizon, env.offset_features, model.module
 
     def window(e, t0, agent, z):
         def at(x, t, n):  # x[e, t:t + n]
@@ -102,23 +118,18 @@ def decoding_gauges(model: TSMModel, params, test, env, samples: int, key) -> di
         if z is None:
             frame = tsm.offset_frame(past[0], offset)
             z = module.apply(params, (future[:, agent] - frame)[None], method=tsm.TSM.encode)[0][0]
-        pred = decode(past, z)
+        pred = tsm.in_frame(lambda p: module.apply(params, p[None], z[None], method=tsm.TSM.decode)[0], past, offset)
         positions = truth[..., :2].at[:, agent].set(pred[:, :2])
         acts = future[..., -2:].at[:, agent].set(pred[:, -2:])
         g = gauges(env, truth[0, :, :2], truth[0, :, 2:4], positions, acts, limit)
         return {k: v[agent] for k, v in g.items()}
 
-    starts = np.arange(0, test.steps - 2 * h + 1, h)
-    grid = np.stack(np.meshgrid(np.arange(test.episodes), starts, np.arange(len(test.agents)), indexing="ij"),
-                    -1).reshape(-1, 3)
-    e, t0, a = (jnp.asarray(grid[:, i]) for i in range(3))
-    encoder = jax.jit(jax.vmap(lambda e, t, a: window(e, t, a, None)))(e, t0, a)
-    z = jax.random.normal(key, (samples, len(grid), model.cfg.latent))
-    prior = jax.jit(jax.vmap(jax.vmap(window, (0, 0, 0, 0)), (None, None, None, 0)))(e, t0, a, z)
-    return {"encoder": summarize(encoder), "prior": summarize(prior), "windows": len(grid),
-            "depth_limit": np.asarray(limit).tolist()}
+    if z is None:
+        return jax.vmap(lambda e, t, a: window(e, t, a, None))(e, t0, agent)
+    return jax.vmap(jax.vmap(window), (None, None, None, 0))(e, t0, agent, z)
 
 
+@partial(jax.jit, static_argnames=("model", "h"))
 def single_step_predictions(model: SingleStepModel, params, seqs, h: int):
     """From the state at step h - 1 under the true actions -> positions [S, 50, 2]."""
     f = model.channels - 2

@@ -44,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -57,7 +58,7 @@ from matsm.envs.predator_prey import Evader
 from matsm.experiments import report
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.planning import PlannerConfig, plan
-from matsm.planning.mpc import Explore, Planner, episode, zero_sum
+from matsm.planning.mpc import Explore, Planner, play, zero_sum
 from matsm.progress import progress_bar
 
 ROWS = ("same_side", "different_sides")
@@ -81,10 +82,13 @@ class Table1Config:
     planner: PlannerConfig = field(default_factory=PlannerConfig)  # N, m, k, iterations (both models)
     warm_start: bool = False  # MPC: start one restart from the previous plan, shifted
     warmup: bool = True  # H steps of the data's exploration policy before the first plan (mpc.episode)
+    chunk: int = 0  # rollouts per compiled batch (mpc.play; 0: a cell's all at once)
 
     def __post_init__(self):
         if self.steps < 1:
             raise ValueError("steps must be positive")
+        if self.chunk < 0:
+            raise ValueError(f"chunk must be >= 0 (0: all rollouts at once), got {self.chunk}")
         if self.rollouts < 2:
             raise ValueError("rollouts must be at least 2 (a standard deviation needs two)")
         if not self.prey or any(p not in PREY for p in self.prey) or len(set(self.prey)) < len(self.prey):
@@ -148,7 +152,6 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
     with progress_bar("Table 1", total=len(cfg.prey) * len(ROWS) * len(COLUMNS), unit="cells",
                       enabled=progress) as bar:
         for prey in cfg.prey:
-            compiled = {c: rollouts(env, (predators[c], preys[prey]), cfg.warmup, explore) for c in COLUMNS}
             cells[prey] = {}
             for r, row in enumerate(ROWS):
                 k_start, k_run = jax.random.split(jax.random.fold_in(base, r))
@@ -157,7 +160,8 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
                 keys = jax.random.split(k_run, cfg.rollouts)
                 cells[prey][row] = {}
                 for column in COLUMNS:
-                    ep = compiled[column](keys, states)
+                    ep = play(env, (predators[column], preys[prey]), keys, states, cfg.warmup, explore,
+                              chunk=cfg.chunk)
                     deepest = jnp.maximum(deepest, depth_limit(env, ep.pos))
                     if column in plans:
                         plans[column].append(ep)
@@ -170,11 +174,6 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
     figure = figure3(cfg, env, planners, plans, deepest)
     return {"config": dataclasses.asdict(cfg), "headline_prey": cfg.prey[0], "cells": cells, "paper": PAPER,
             "figure3": figure, "claim": claim(cells[cfg.prey[0]])}
-
-
-def rollouts(env, policies: tuple, warmup: bool, explore):
-    """(keys [R], start states [R]) -> R ``Episode``s: one compiled function."""
-    return jax.jit(jax.vmap(lambda k, s: episode(env, policies, k, s, warmup, explore)))
 
 
 def claim(cells: dict) -> dict:
@@ -210,12 +209,18 @@ def figure3(cfg: Table1Config, env: PredatorPrey, planners: dict, plans: dict, d
     cases = {}
     for case in ("worst", "best"):
         pc = dataclasses.replace(cfg.planner, aggregate=case)
-        p = jax.jit(lambda k: plan(pc, lambda z: ours.rollout(past[:, 0], z), lambda z: ours.rollout(past[:, 1], z),
-                                   zero_sum(env.cost, 0), ours.shape(), k))(jax.random.PRNGKey(cfg.seed))
+        p = open_loop(ours.replace(cfg=pc), zero_sum(env.cost, 0), past, jax.random.PRNGKey(cfg.seed))
         cases[case] = {"predator": np.asarray(p.x[:, :2]).tolist(), "prey": np.asarray(p.y[:, :2]).tolist(),
                        "cost": float(p.losses[p.i, p.j])}
     return {"chase": chase, "safe_zone": cases, "start": np.asarray(start).tolist(),
             "deepest_executed": np.asarray(deepest).tolist()}
+
+
+@partial(jax.jit, static_argnames="objective")
+def open_loop(planner: Planner, objective, past, key):
+    """Algorithm 1 once from ``past`` [H, 2, C], both agents on ``planner``'s model (of independent dynamics)."""
+    return plan(planner.cfg, lambda z: planner.rollout(past[:, 0], z), lambda z: planner.rollout(past[:, 1], z),
+                objective, planner.shape(), key)
 
 
 def fidelity(eps: list) -> dict:
@@ -333,9 +338,9 @@ def plot_figure3(result: dict, out) -> list[Path]:
         for i, agent in enumerate(env.agents):
             draw_trajectory(ax, executed[:, i], AGENT_COLORS[i], env.scene.circles[i].size, label=f"{agent}, executed")
         draw_trajectory(ax, np.asarray(c["predicted"]), AGENT_COLORS[0], env.scene.circles[0].size,
-                        label="predator, first plan", ls="--")
+                        label="predator, first plan", start=executed[0, 0], ls="--")
         draw_trajectory(ax, np.asarray(c["predicted_prey"]), AGENT_COLORS[1], env.scene.circles[1].size,
-                        label="prey, worst case of the plan", ls="--")
+                        label="prey, worst case of the plan", start=executed[0, 1], ls="--")
         ax.set_title(f"{name.replace('_', ' ')}: plans through the wall {c['gauges']['through_wall']:.0%}", fontsize=9)
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=2, fontsize=7, frameon=False)
     fig.suptitle("predicted (dashed) and executed (solid): the predator's first 5-segment plan", fontsize=10)
@@ -344,7 +349,8 @@ def plot_figure3(result: dict, out) -> list[Path]:
     for ax, (case, p) in zip(axes, fig3["safe_zone"].items()):
         draw_arena(ax, env)
         for i, who in enumerate(("predator", "prey")):
-            draw_trajectory(ax, np.asarray(p[who]), AGENT_COLORS[i], env.scene.circles[i].size, label=who)
+            draw_trajectory(ax, np.asarray(p[who]), AGENT_COLORS[i], env.scene.circles[i].size, label=who,
+                            start=np.asarray(fig3["start"])[i])
         ax.set_title(f"{case} case for the predator (predicted cost {p['cost']:.1f})", fontsize=9)
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=2, fontsize=8, frameon=False)
     fig.suptitle("TSM predictions in the safe-zone domain: max-min (left) and cooperative (right)", fontsize=10)

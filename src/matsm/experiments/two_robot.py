@@ -46,8 +46,9 @@ import numpy as np
 
 from matsm.config import to_dict
 from matsm.experiments import report
+from matsm.io import shown
 from matsm.planning import PlannerConfig
-from matsm.planning.mpc import OBJECTIVES, HostPlay, Planner
+from matsm.planning.mpc import OBJECTIVES, Planner, host_episode
 from matsm.progress import progress_bar
 
 TABLES = ("table2", "table3", "table4")
@@ -260,13 +261,12 @@ def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: boo
     from matsm.envs.two_robot import TwoRobotHost
 
     env_cfg = dataclasses.replace(host_config(f"two_robot_{cell.task}"), max_steps=cfg.max_steps)
-    runner = HostPlay(pols)
     returns, lengths, fell, gauges, episodes = [], [], [], {}, []
     with progress_bar(f"{cell.table} {cell.group} {cell.row}", total=cfg.episodes, unit="episodes",
                       enabled=progress) as bar:
         for e in range(cfg.episodes):
             host = TwoRobotHost(env_cfg, seed=cfg.seed + e)
-            ep = runner(host, jax.random.PRNGKey(cfg.seed + e))
+            ep = host_episode(host, pols, jax.random.PRNGKey(cfg.seed + e))
             returns.append(host.returns.tolist())
             lengths.append(int(ep.actions.shape[0]))
             fell.append(bool(host.env.fell[0]))
@@ -400,7 +400,7 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
 
     result, episodes = {"table": table, "config": to_dict(cfg), "groups": {}, "models": {}}, {}
     for cell in cells(cfg, table):
-        name = None if cell.row == "maddpg" else model_config(cfg, cell)[0]
+        name = None if cell.row == "maddpg" else shown(model_config(cfg, cell)[0], cfg.out)
         if name is not None and name not in result["models"]:
             result["models"][name] = model_check(cfg, cell, progress)
         key = cell_key(cfg, cell)

@@ -10,6 +10,13 @@ One interface serves every policy (planners, scripted policies, later MADDPG):
   observation at this step (its model features are the leading F of D); ``info`` is what
   the episode keeps of the decision (a planner's plan, or None).
 
+A policy is a pytree (a ``flax.struct`` dataclass): its arrays (a planner's model
+parameters, an actor's weights) are its leaves, and its settings (model kind, cost,
+planner config) static fields that compare by value. The compiled functions here take the
+policies as arguments, so there is one program per structure (the env, the policies' kinds
+and settings, the shapes), shared by every model of one architecture, every cell and every
+prey; no parameter is ever a constant of a program.
+
 A ``Planner`` plans before each segment: the next k segments with Algorithm 1
 (``matsm.planning.latent``) on its model (``matsm.models.kinds``) and its objective (the
 task's cost of agent 0, ``cost(features_0 [T, F], features_1 [T, F]) -> [T]``: zero-sum,
@@ -23,9 +30,9 @@ each pair of the planner's and the opponent's latents is decoded together (``pla
 ``Explore`` is the data's exploration policy for one agent.
 
 Two runners play an episode: ``episode`` for JAX envs, one compiled function (an outer
-``lax.scan`` over segments around an inner one over steps), and ``HostPlay`` (or
-``host_episode``, for one episode) for envs stepped outside JAX, a Python loop around the jitted decisions. Both lay keys out the same
-way, so the same key gives the same episode.
+``lax.scan`` over segments around an inner one over steps; ``rollouts`` plays a batch of
+them), and ``host_episode`` for envs stepped outside JAX, a Python loop around the jitted
+decisions. Both lay keys out the same way, so the same key gives the same episode.
 
 The past that a model needs before the first decision: with ``warmup`` every agent first
 follows the data's exploration policy for H steps from the start, and the episode proper
@@ -38,7 +45,8 @@ the next past).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import partial
 from typing import Callable
 
 import jax
@@ -50,41 +58,52 @@ from matsm.data.exploration import ExplorationPolicy
 from matsm.envs.base import HostEnv
 from matsm.planning.latent import PlannerConfig, plan, plan_joint
 
-
-def zero_sum(cost: Callable, agent: int) -> Callable:
-    """The planner's objective: cost(own [T, C], other [T, C]) summed over the steps, agent 0's
-    task cost or its negation for agent 1 (``cost`` takes agent 0's and agent 1's features)."""
-    def objective(own, other):
-        first, second = (own, other) if agent == 0 else (other, own)
-        c = jnp.sum(cost(first, second))
-        return c if agent == 0 else -c
-    return objective
+static = partial(struct.field, pytree_node=False)  # a policy's setting: part of its compiled program's structure
 
 
-def shared(cost: Callable, agent: int) -> Callable:
-    """The planner's objective in a cooperative task: agent 0's task cost summed over the
-    steps, for either agent (``cost`` takes agent 0's and agent 1's features)."""
-    def objective(own, other):
-        return jnp.sum(cost(*((own, other) if agent == 0 else (other, own))))
-    return objective
+@dataclass(frozen=True)
+class Objective:
+    """A planner's objective ``(own [T, C], other [T, C]) -> its summed cost``, from agent 0's
+    task cost per step (``cost`` takes agent 0's and agent 1's features): agent 0's cost, or
+    for agent 1 its negation (zero-sum) or the same cost (``shared``). A value, so that
+    compiled functions take it as a static argument."""
 
+    cost: Callable
+    agent: int
+    shared: bool = False
+
+    def __call__(self, own, other):
+        first, second = (own, other) if self.agent == 0 else (other, own)
+        c = jnp.sum(self.cost(first, second))
+        return c if self.agent == 0 or self.shared else -c
+
+
+def zero_sum(cost: Callable, agent: int) -> Objective:
+    """Agent 0's task cost, or its negation for agent 1."""
+    return Objective(cost, agent)
+
+
+def shared(cost: Callable, agent: int) -> Objective:
+    """The cooperative objective: agent 0's task cost, for either agent."""
+    return Objective(cost, agent, shared=True)
 
 
 OBJECTIVES = {"zero_sum": zero_sum, "shared": shared}
 
 
-@dataclass(frozen=True)
+@struct.dataclass
 class Planner:
     """MPC on a trained model: before every segment of ``horizon`` steps (default: the
-    model's; the single-step model needs one), k segments planned with Algorithm 1."""
+    model's; the single-step model needs one), k segments planned with Algorithm 1. A pytree:
+    ``params`` its leaves, the rest static."""
 
-    model: object  # a kind of matsm.models.kinds
-    params: dict
-    cost: Callable  # the task's cost of agent 0 per step, from both agents' features
-    cfg: PlannerConfig = field(default_factory=PlannerConfig)
-    horizon: int | None = None
-    warm_start: bool = False
-    objective: str = "zero_sum"  # of OBJECTIVES: "shared" where both agents minimise the cost
+    model: object = static()  # a kind of matsm.models.kinds
+    params: dict = struct.field()
+    cost: Callable = static()  # the task's cost of agent 0 per step, from both agents' features
+    cfg: PlannerConfig = static(default_factory=PlannerConfig)
+    horizon: int | None = static(default=None)
+    warm_start: bool = static(default=False)
+    objective: str = static(default="zero_sum")  # of OBJECTIVES: "shared" where both agents minimise the cost
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
@@ -128,14 +147,14 @@ class Planner:
         return jnp.clip(result.x[:self.steps, -2:], -1.0, 1.0), result.z_x, (result.x, result.y)
 
 
-@dataclass(frozen=True)
+@struct.dataclass
 class Explore:
     """The data's exploration policy for one agent. Its state is the joint policy state of
     all ``agents`` (of which this agent's row acts), so that agents exploring together with
     the same keys move exactly as one joint exploration policy does."""
 
-    policy: ExplorationPolicy
-    agents: int = 2
+    policy: ExplorationPolicy = static()
+    agents: int = static(default=2)
     steps = 1
 
     def init(self, key):
@@ -297,69 +316,84 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
                    against=tuple(None if p is None else p[1] for p in plans))
 
 
-class HostPlay:
-    """``episode`` for envs stepped on the host: the same keys and the same decision and
-    action functions, jitted once here (so many episodes compile once), the env stepped in
-    Python between them. An episode starts at the env's current state and ends early where
-    the env says ``done`` (then with fewer steps than ``max_steps``)."""
+@partial(jax.jit, static_argnames=("env", "warmup", "explore", "horizon"))
+def rollouts(env, policies: tuple, keys, states, warmup: bool = False, explore: ExplorationPolicy | None = None,
+             horizon: int | None = None) -> Episode:
+    """``episode`` for each of keys [R] and start states [R], as one vmapped program: compiled
+    once per structure (env, the policies' kinds and settings, R), whatever their parameters."""
+    return jax.vmap(lambda k, s: episode(env, policies, k, s, warmup, explore, horizon))(keys, states)
 
-    def __init__(self, policies: tuple):
-        self.policies = policies
-        self.decide = jax.jit(lambda states, past, key: decide(policies, states, past, key))
-        self.act = jax.jit(lambda *args: step_actions(policies, *args))
 
-    def __call__(self, env: HostEnv, key, warmup: bool = False, explore: ExplorationPolicy | None = None,
-                 horizon: int | None = None) -> Episode:
-        policies = self.policies
-        n, f = env.num_agents, env.spec.model_features
-        h = check(policies, horizon, env.max_steps, warmup, explore)
-        k_policy, k_agents, k_run, k_warm = keys(key, n)
-        states = initial_states(policies, k_policy, k_agents)
-        if warmup:
-            guide = Explore(explore, n)
-            warm_j = jax.jit(lambda ps, k, now: warm_action(guide, ps, k, now))
-            ps, rows = guide.init(k_policy), []
-            for k in jax.random.split(k_warm, h):
-                now = env.observe()
-                action, ps, k_env = warm_j(ps, k, now)
-                rows.append(np.concatenate([now[:, :f], action], -1))
-                env.step(np.asarray(action), k_env)
-            past = jnp.asarray(np.stack(rows))
-            env.restart_clock()
-            states = [ps if p == guide else s for p, s in zip(policies, states)]
-        else:
-            past = at_rest(jnp.asarray(env.observe()[:, :f]), h)
-        first_past, features, actions, plans = past, [env.observe()[:, :f]], [], []
-        for seg_key in jax.random.split(k_run, env.max_steps // h):
-            if env.done:
-                break
-            decided, states, k_steps = self.decide(states, past, seg_key)
-            plans.append(tuple(None if d is None else d[1] for d in decided))
-            rows = []
-            for t, k in enumerate(jax.random.split(k_steps, h)):
-                now = env.observe()
-                action, states, k_env = self.act(decided, states, t, k, past, now)
-                action = np.asarray(action)
-                rows.append(np.concatenate([now[:, :f], action], -1))
-                env.step(action, k_env)
-                features.append(env.observe()[:, :f])
-                actions.append(action)
-                if env.done:
-                    break
-            past = jnp.asarray(np.stack(rows))
-        stacked = [jax.tree.map(lambda *x: jnp.stack(x), *(p[a] for p in plans)) if plans and plans[0][a] is not None
-                   else None
-                   for a in range(n)]
-        return Episode(features=jnp.asarray(np.stack(features)), past=first_past,
-                       actions=jnp.asarray(np.stack(actions)),
-                       predicted=tuple(None if s is None else s[0] for s in stacked),
-                       against=tuple(None if s is None else s[1] for s in stacked))
+def play(env, policies: tuple, keys, states, warmup: bool = False, explore: ExplorationPolicy | None = None,
+         horizon: int | None = None, chunk: int = 0) -> Episode:
+    """``rollouts`` of keys [R] and start states [R] in chunks of ``chunk`` (0: all at once),
+    the last padded with repeats of the final rollout so that every chunk runs one program."""
+    r = keys.shape[0]
+    if not 0 < chunk < r:
+        return rollouts(env, policies, keys, states, warmup, explore, horizon)
+    parts = []
+    for i in range(0, r, chunk):
+        rows = np.minimum(np.arange(i, i + chunk), r - 1)
+        k, s = jax.tree.map(lambda x: x[rows], (keys, states))
+        parts.append(rollouts(env, policies, k, s, warmup, explore, horizon))
+    return jax.tree.map(lambda *x: jnp.concatenate(x)[:r], *parts)
+
+
+# host_episode's compiled steps: the policies are arguments, so every episode, cell and model
+# of one structure shares each program
+_decide = jax.jit(decide)
+_step_actions = jax.jit(step_actions)
+_warm_action = jax.jit(warm_action)
 
 
 def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
                  explore: ExplorationPolicy | None = None, horizon: int | None = None) -> Episode:
-    """One host episode (``HostPlay``), compiling its policies' functions for it alone."""
-    return HostPlay(policies)(env, key, warmup, explore, horizon)
+    """``episode`` for an env stepped on the host: the same keys and the same decision and
+    action functions, jitted, the env stepped in Python between them. The episode starts at
+    the env's current state and ends early where the env says ``done`` (then with fewer
+    steps than ``max_steps``)."""
+    n, f = env.num_agents, env.spec.model_features
+    h = check(policies, horizon, env.max_steps, warmup, explore)
+    k_policy, k_agents, k_run, k_warm = keys(key, n)
+    states = initial_states(policies, k_policy, k_agents)
+    if warmup:
+        guide = Explore(explore, n)
+        ps, rows = guide.init(k_policy), []
+        for k in jax.random.split(k_warm, h):
+            now = env.observe()
+            action, ps, k_env = _warm_action(guide, ps, k, now)
+            rows.append(np.concatenate([now[:, :f], action], -1))
+            env.step(np.asarray(action), k_env)
+        past = jnp.asarray(np.stack(rows))
+        env.restart_clock()
+        states = [ps if p == guide else s for p, s in zip(policies, states)]
+    else:
+        past = at_rest(jnp.asarray(env.observe()[:, :f]), h)
+    first_past, features, actions, plans = past, [env.observe()[:, :f]], [], []
+    for seg_key in jax.random.split(k_run, env.max_steps // h):
+        if env.done:
+            break
+        decided, states, k_steps = _decide(policies, states, past, seg_key)
+        plans.append(tuple(None if d is None else d[1] for d in decided))
+        rows = []
+        for t, k in enumerate(jax.random.split(k_steps, h)):
+            now = env.observe()
+            action, states, k_env = _step_actions(policies, decided, states, t, k, past, now)
+            action = np.asarray(action)
+            rows.append(np.concatenate([now[:, :f], action], -1))
+            env.step(action, k_env)
+            features.append(env.observe()[:, :f])
+            actions.append(action)
+            if env.done:
+                break
+        past = jnp.asarray(np.stack(rows))
+    stacked = [jax.tree.map(lambda *x: jnp.stack(x), *(p[a] for p in plans)) if plans and plans[0][a] is not None
+               else None
+               for a in range(n)]
+    return Episode(features=jnp.asarray(np.stack(features)), past=first_past,
+                   actions=jnp.asarray(np.stack(actions)),
+                   predicted=tuple(None if s is None else s[0] for s in stacked),
+                   against=tuple(None if s is None else s[1] for s in stacked))
 
 
 @dataclass
