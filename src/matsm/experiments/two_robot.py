@@ -39,6 +39,7 @@ import json
 import math
 import warnings
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -316,15 +317,10 @@ def prior_errors(model, params, data, episodes, windows: int = 256, seed: int = 
     carries the future rather than what the past leaves open: planning from the prior then
     exploits it."""
     from matsm.data import Segments
-    from matsm.models import tsm
 
     seg = Segments(data, model.horizon, joint=True, episodes=episodes)
     idx = np.random.default_rng(seed).choice(len(seg), min(windows, len(seg)), replace=False)
     past, future = seg.batch(np.asarray(idx))
-    b, h = past.shape[:2]
-    k_eps, k_prior = jax.random.split(jax.random.PRNGKey(seed))
-    eps = jax.random.normal(k_eps, (b, model.latent))
-    _, z = tsm.elbo_terms(model.module, params["tsm"], past.reshape(b, h, -1), future.reshape(b, h, -1), eps)
     f = np.asarray(future)
 
     def errors(out):
@@ -332,9 +328,23 @@ def prior_errors(model, params, data, episodes, windows: int = 256, seed: int = 
         return {"object": float(np.linalg.norm(out[:, :, 0, 16:18] - f[:, :, 0, 16:18], axis=-1).mean()),
                 "hands": float(np.linalg.norm(out[:, :, :, 12:14] - f[:, :, :, 12:14], axis=-1).mean())}
 
-    return {"posterior": errors(model.decode(params, past, z)), "zero": errors(model.decode(params, past, 0 * z)),
-            "prior": errors(model.decode(params, past, jax.random.normal(k_prior, z.shape))),
-            "object_moved": float(np.linalg.norm(f[:, :, 0, 16:18] - np.asarray(past)[:, -1:, 0, 16:18], axis=-1).mean())}
+    decoded = three_decodings(model, params, past, future, jax.random.PRNGKey(seed))
+    return {k: errors(v) for k, v in decoded.items()} | {
+        "object_moved": float(np.linalg.norm(f[:, :, 0, 16:18] - np.asarray(past)[:, -1:, 0, 16:18], axis=-1).mean())}
+
+
+@partial(jax.jit, static_argnames="model")
+def three_decodings(model, params, past, future, key) -> dict:
+    """A joint model's futures [B, H, 2, C] from pasts [B, H, 2, C]: decoded from the encoder's
+    latent of the true future, the prior's mean (0) and a prior sample."""
+    from matsm.models import tsm
+
+    b, h = past.shape[:2]
+    k_eps, k_prior = jax.random.split(key)
+    eps = jax.random.normal(k_eps, (b, model.latent))
+    _, z = tsm.elbo_terms(model.module, params["tsm"], past.reshape(b, h, -1), future.reshape(b, h, -1), eps)
+    return {"posterior": model.decode(params, past, z), "zero": model.decode(params, past, 0 * z),
+            "prior": model.decode(params, past, jax.random.normal(k_prior, z.shape))}
 
 
 def model_config(cfg: TwoRobotTablesConfig, cell: Cell) -> tuple[str, str, str]:
