@@ -7,10 +7,10 @@ The cell: the headline's "ours" column at the medium budget (configs/table1_medi
 the predator plans with the paper's planner (N = m = 10, k = 5, 30 Adam iterations) on the
 medium recipe's TSM (configs/medium_rc_factored.toml, random weights: speed does not depend
 on them) against the evader, from different-sides starts, 50 steps after H steps of warm-up.
-Every batch size is one vmapped program (``mpc.rollouts``), compiled once and timed on its
-second call. Memory is XLA's for the program (arguments, outputs and temporaries), and the
-process's peak resident set. Then ``--total`` rollouts in chunks of ``--chunk`` (default:
-the batch of the least time per rollout), as Table 1 plays them (``mpc.play``).
+Every batch size is one vmapped program (``mpc.rollouts``), compiled ahead and timed on its
+first call. Memory is XLA's for the program (arguments, outputs and temporaries). Then
+``--total`` rollouts in chunks of ``--chunk`` (default: the batch of the least time per
+rollout), as Table 1 plays them (``mpc.play``), with the process's peak resident set.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ def starts(env, n: int, seed: int = 0):
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 5, 20, 50, 100, 200])
-    parser.add_argument("--total", type=int, default=1000)
+    parser.add_argument("--total", type=int, default=1000, help="rollouts in chunks after the batches (0: none)")
     parser.add_argument("--chunk", type=int, default=0, help="chunk of the --total run (0: the fastest batch)")
     args = parser.parse_args()
     env, policies, explore = cell()
@@ -65,12 +65,13 @@ def main() -> None:
         compile_s = time.perf_counter() - t
         m = compiled.memory_analysis()
         mib = (m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes) / 2 ** 20
-        jax.block_until_ready(compiled(policies, keys, states))  # warm
         t = time.perf_counter()
         jax.block_until_ready(compiled(policies, keys, states))
         run_s = time.perf_counter() - t
         per[b] = run_s / b
         print(f"{b:6d} {compile_s:10.1f} {run_s:8.2f} {per[b]:10.3f} {mib:8.1f}", flush=True)
+    if not args.total:
+        return
     chunk = args.chunk or min(per, key=per.get)
     keys, states = starts(env, args.total, seed=1)
     t = time.perf_counter()
