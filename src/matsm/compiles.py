@@ -23,12 +23,8 @@ class Compiles:
     """Within ``with Compiles() as c:``, every event as (stage, function name, seconds) in ``c.events``."""
 
     events: list = field(default_factory=list)
-    _on: bool = False
 
     def __enter__(self) -> Compiles:
-        if not getattr(Compiles, "_registered", False):  # jax keeps listeners for the process: register once
-            monitoring.register_event_duration_secs_listener(_dispatch)
-            Compiles._registered = True
         _ACTIVE.append(self)
         return self
 
@@ -63,3 +59,6 @@ def _dispatch(event: str, duration: float, **kwargs) -> None:
     if stage is not None:
         for c in _ACTIVE:
             c.events.append((stage, str(kwargs.get("fun_name", "?")), duration))
+
+
+monitoring.register_event_duration_secs_listener(_dispatch)  # once per process: jax keeps its listeners
