@@ -1,6 +1,7 @@
 """The results of the tiny main job (tests/conftest.py's DEMO) that must not change when
-code is reorganised: the data's arrays, the eval-model table, Table 1's and box bumper's
-cells and the disentanglement table. ``tests/golden.json`` holds them as recorded;
+code is reorganised: the data's arrays, the eval-model table, Table 1's episode values (its
+statistics are derived from them) and box bumper's cells (but their ``stats``, derived from
+their per-start values), and the disentanglement table. ``tests/golden.json`` holds them as recorded;
 ``python tests/golden.py DEMO_FOLDER > tests/golden.json`` records them again (only after
 a change that is meant to change results, said in its commit)."""
 
@@ -53,9 +54,11 @@ def results(folder: str | Path) -> dict:
         "data": {"predator_prey": digest(folder / "predator_prey.npz"),
                  "box_bumper": digest(folder / "box_bumper" / "conditional" / "data.npz")},
         "eval": {k: eval_[k] for k in ("per_step", "held_out", "gauges")},
-        "table1": {"cells": table["cells"], "chase": {name: {k: v for k, v in c.items()} for name, c in
+        "table1": {"values": {prey: {row: {col: c["values"] for col, c in cells.items()}
+                                     for row, cells in rows.items()} for prey, rows in table["cells"].items()},
+                   "chase": {name: {k: v for k, v in c.items()} for name, c in
                                                       table["figure3"]["chase"].items()}},
-        "box_bumper": bumper["models"],
+        "box_bumper": {name: {k: v for k, v in m.items() if k != "stats"} for name, m in bumper["models"].items()},
         "disentanglement": [{k: v for k, v in m.items() if k not in ("run", "figure")} for m in dis["models"]],
     }
 

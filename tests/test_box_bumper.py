@@ -36,7 +36,13 @@ def test_box_bumper_experiment_counts_what_its_episodes_show(demo):
         g = r["gauges"]
         assert g["consistency"] >= 0 and g["continuity"] >= 0 and 0 <= g["inside"] <= 1
         assert {"predicted_cost", "achieved_cost"} <= set(g)
-    assert result["claim"] == box_bumper.claim(result["models"])
+        s = r["stats"]
+        assert s["predicted_ci"][0] <= r["predicted"] <= s["predicted_ci"][1]
+        assert s["over_optimism"]["diff"] == pytest.approx(np.mean(predicted.astype(float) - executed))
+    reach = result["reach_disentangled_vs_conditional"]
+    executed = {m: np.array(r["per_start"]["executed"], float) for m, r in result["models"].items()}
+    assert reach["diff"] == pytest.approx(np.mean(executed["disentangled"] - executed["conditional"]))
+    assert result["claim"] == box_bumper.claim(result["models"], reach)
     assert "Claim" in (out / "box_bumper.md").read_text()
 
 
@@ -45,8 +51,12 @@ def test_mcnemar_and_the_claim():
     assert box_bumper.mcnemar_greater(0, 0) == 1.0 and box_bumper.mcnemar_greater(2, 6) > 0.9
     over = {"predicted": 1.0, "executed": 0.2, "p_over_optimistic": 0.001}
     fair = {"predicted": 0.3, "executed": 0.3, "p_over_optimistic": 0.6}
-    assert all(box_bumper.claim({"conditional": over, "disentangled": fair}).values())
-    assert not any(box_bumper.claim({"conditional": fair, "disentangled": over}).values())
+    more, less = {"diff_ci": [0.1, 0.4], "n": 40}, {"diff_ci": [-0.4, -0.1], "n": 40}  # disentangled minus conditional reach
+    assert box_bumper.claim({"conditional": over, "disentangled": fair}, more) == {
+        "conditional_over_optimistic": True, "disentangled_not_over_optimistic": True,
+        "conditional_more_optimistic": True, "disentangled_reaches_more": "holds"}
+    c = box_bumper.claim({"conditional": fair, "disentangled": over}, less)
+    assert not any(v is True for v in c.values()) and c["disentangled_reaches_more"] == "fails"
 
 
 def test_experiment_config_is_checked():

@@ -27,7 +27,7 @@ def test_a_second_table1_on_other_parameters_compiles_nothing():
     second run on models of the same architectures with other parameters: it compiles
     nothing, and its numbers differ (the parameters are used). (test_table1's config: with
     the tests' persistent compilation cache the first run reuses its programs.)"""
-    cfg = table1.Table1Config(rollouts=3, steps=20, seed=5, prey=("planner",), planner=SMALL)
+    cfg = table1.Table1Config(rollouts=3, steps=20, seed=5, prey=("exploration",), planner=SMALL)
     tsm, tsm_params, ss, ss_params, data = tiny_models()
     first = table1.run(cfg, (tsm, tsm_params, ss, ss_params, data), progress=False)
     zeros = jnp.zeros((1, 10, 8))
@@ -36,8 +36,9 @@ def test_a_second_table1_on_other_parameters_compiles_nothing():
     with Compiles() as c:
         second = table1.run(cfg, other, progress=False)
     assert c.of("compile") == []
-    cells = [(first, second)[i]["cells"]["planner"]["different_sides"]["ours"]["values"] for i in (0, 1)]
-    assert not np.allclose(*cells, equal_nan=True)
+    for column in ("ours", "oracle_prior"):  # the oracle plans on the TSM's action prior: its parameters too
+        cells = [(first, second)[i]["cells"]["exploration"]["different_sides"][column]["values"] for i in (0, 1)]
+        assert not np.allclose(*cells, equal_nan=True)
 
 
 def test_rollouts_compile_once_for_equal_envs_and_planners_of_one_architecture():

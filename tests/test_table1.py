@@ -27,13 +27,15 @@ def tiny_models():
             ss_model, ss_model.init(jax.random.PRNGKey(1), zeros, zeros), data)
 
 
-def test_claim_needs_lower_means_and_significance():
-    def cell(mean, p=None):
-        return {"mean": mean} | ({} if p is None else {"p_ours_vs": p})
-    cells = {"same_side": {"ours": cell(0.7), "single_step": cell(0.9, 0.01), "random": cell(1.5, 0.2)},
-             "different_sides": {"ours": cell(1.3), "single_step": cell(1.2, 0.001), "random": cell(1.7, 1e-6)}}
-    assert table1.claim(cells) == {"same_side": {"single_step": True, "random": False},
-                                   "different_sides": {"single_step": False, "random": True}}
+def test_claim_is_decided_by_the_paired_interval_against_the_papers_difference():
+    """Paper: ours - single step = -0.20 (same side), -0.31 (different sides); ours - random
+    -0.83, -0.77."""
+    def vs(lo, hi):
+        return {"diff_ci": [lo, hi], "n": 20}
+    comparisons = {"same_side": {"single_step": vs(-0.3, -0.1), "random": vs(-0.2, 0.1)},
+                   "different_sides": {"single_step": vs(-0.4, 0.05), "random": vs(-1.0, -0.5)}}
+    assert table1.claim(comparisons) == {"same_side": {"single_step": "holds", "random": "fails"},
+                                         "different_sides": {"single_step": "undecided", "random": "holds"}}
 
 
 def test_fidelity_compares_each_plan_with_the_steps_it_predicted():
@@ -64,35 +66,45 @@ def test_config_rejects_what_cannot_be_run():
 
 
 def test_table1_cells_statistics_and_files(tmp_path):
-    cfg = table1.Table1Config(out=str(tmp_path), rollouts=3, steps=20, seed=5, prey=("planner",),
+    cfg = table1.Table1Config(out=str(tmp_path), rollouts=3, steps=20, seed=5, prey=("exploration",),
                               planner=PlannerConfig(restarts=2, opponent_samples=2, segments=2, iterations=1))
     result = table1.run(cfg, tiny_models(), progress=False)
     paths = table1.write(result, tmp_path)
     assert {p.name for p in paths} == {"table1.json", "table1.csv", "table1.md", "table1.png", "figure3_chase.png",
                                        "figure3_safe_zone.png"}
     assert json.loads((tmp_path / "table1.json").read_text())["cells"] == result["cells"]
+    columns = (*table1.COLUMNS, *table1.CEILINGS)
     for prey in cfg.prey:
         for row in table1.ROWS:
             c = result["cells"][prey][row]
-            for col in table1.COLUMNS:
+            assert tuple(c) == columns
+            for col in columns:
                 values = np.array(c[col]["values"])
                 assert values.shape == (3,) and np.all((values > 0) | np.isnan(values))
                 np.testing.assert_allclose(c[col]["mean"], np.nanmean(values), rtol=1e-6)
             ours = np.array(c["ours"]["values"])
-            for col in table1.COLUMNS[1:]:
+            for col in columns[1:]:
                 other = np.array(c[col]["values"])
-                expected = stats.ttest_ind(ours, other, equal_var=False).pvalue
-                np.testing.assert_allclose(c[col]["p_ours_vs"], expected, rtol=1e-6)
+                d = result["comparisons"][prey][row][col]
+                keep = ~(np.isnan(ours) | np.isnan(other))
+                np.testing.assert_allclose(d["diff"], np.mean(ours[keep] - other[keep]), rtol=1e-6)
+                np.testing.assert_allclose(d["p_t"], stats.ttest_rel(ours[keep], other[keep]).pvalue, rtol=1e-6)
+                np.testing.assert_allclose(d["p_welch"], stats.ttest_ind(ours[keep], other[keep],
+                                                                         equal_var=False).pvalue, rtol=1e-6)
+            for col in table1.CEILINGS:
+                d = result["comparisons"][prey][row][col]
+                np.testing.assert_allclose(d["headroom"], c["single_step"]["mean"] - c[col]["mean"], rtol=1e-6)
+    assert result["claim"].keys() == {"same_side", "different_sides"}
     with open(tmp_path / "table1.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == len(cfg.prey) * 6
+    assert len(rows) == len(cfg.prey) * len(table1.ROWS) * len(columns)
     first = rows[0]
-    assert first["prey"] == "planner" and first["column"] == "ours" and float(first["paper"]) == 0.7204
-    np.testing.assert_allclose(float(first["mean"]), result["cells"]["planner"]["same_side"]["ours"]["mean"],
+    assert first["prey"] == "exploration" and first["column"] == "ours" and float(first["paper"]) == 0.7204
+    np.testing.assert_allclose(float(first["mean"]), result["cells"]["exploration"]["same_side"]["ours"]["mean"],
                                rtol=1e-5)
     md = (tmp_path / "table1.md").read_text()
-    assert "## Prey: planner (headline)" in md and "0.7204 / 0.9223 / 1.5512" in md
-    assert "not reproduced" in md or "reproduced" in md
+    assert "## Prey: exploration (headline)" in md and "| same side | single step |" in md
+    assert "ceiling oracle_actions" in md and "Claim (prey exploration)" in md
     chase = result["figure3"]["chase"]
     assert set(chase) == {"ours", "single_step"}
     assert np.asarray(chase["ours"]["predicted"]).shape == (20, 2)  # k * H predicted steps

@@ -238,9 +238,9 @@ def cmd_reproduce(args) -> None:
     from matsm.experiments import box_bumper, table1
     from matsm.experiments.runs import trained_model, trained_pair
 
-    applies = {"table1": "rollouts", "box-bumper": "starts"}.get(args.experiment)
-    for option in ("rollouts", "starts"):
-        if option != applies and getattr(args, option) is not None:
+    applies = {"table1": ("rollouts", "prey"), "box-bumper": ("starts",)}.get(args.experiment, ())
+    for option in ("rollouts", "starts", "prey"):
+        if option not in applies and getattr(args, option) is not None:
             raise UserError(f"--{option} does not apply to {args.experiment}")
     config = args.config or CONFIGS[args.experiment]
     if args.experiment == "maddpg":
@@ -265,7 +265,8 @@ def cmd_reproduce(args) -> None:
         return
     if args.experiment == "table1":
         module = table1
-        cfg = table1.load(config, out=args.out, rollouts=args.rollouts, seed=args.seed)
+        prey = tuple(args.prey.split(",")) if args.prey else None
+        cfg = table1.load(config, out=args.out, rollouts=args.rollouts, seed=args.seed, prey=prey)
         writable(Path(cfg.out))
         models = trained_pair(cfg.tsm, cfg.single_step, progress=not args.quiet)
     else:
@@ -308,6 +309,22 @@ def cmd_eval_disentanglement(args) -> None:
                                            samples=args.samples, segments=args.segments, seed=args.seed)
     paths = disentanglement.write(result, out)
     print(disentanglement.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
+
+
+def cmd_sweep(args) -> None:
+    from matsm.experiments import sweep
+
+    cfg = sweep.load(args.config)
+    writable(Path(cfg.out))
+    if args.ray:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise UserError("--ray needs Ray: pip install 'matsm[ray]'") from None
+    result = sweep.run(cfg, args.ray, progress=not args.quiet)
+    paths = sweep.write(result, cfg.out)
+    print(sweep.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
 
 
@@ -394,7 +411,8 @@ def parser() -> argparse.ArgumentParser:
     c = sub.add_parser("reproduce", help="reproduce a table or figure of the paper",
                        description="table1: the paper's Table 1 (MPC in safe-zone predator-prey: ours, the "
                                    "single-step baseline and the exploration policy as the predator, from two "
-                                   "starts, against each prey policy of the config) with Welch t-tests, and its "
+                                   "starts, against each prey policy of the config, beside two predators that "
+                                   "plan on the true physics, its ceilings) with paired statistics, and its "
                                    "Figure 3; writes table1.{md,csv,json,png} and figure3_{chase,safe_zone}.png. "
                                    "box-bumper: the appendix's Figure 5, quantified: x plans max-min on the "
                                    "conditional and on the mutual-information model against a blocking planner; "
@@ -415,6 +433,8 @@ def parser() -> argparse.ArgumentParser:
                                     "configs/two_robot_tables_medium.toml in a few hours)")
     c.add_argument("--out", help="output folder (default: the config's out)")
     c.add_argument("--rollouts", type=positive, help="table1: rollouts per cell (default: the config's, 20)")
+    c.add_argument("--prey", help="table1: prey policies, comma-separated, the first the headline (default: the "
+                                  "config's; planner, evader, exploration, mirror)")
     c.add_argument("--starts", type=positive, help="box-bumper: start states (default: the config's, 40)")
     c.add_argument("--seed", type=seed, help="seed of the starts and episodes (default: the config's)")
     c.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -449,6 +469,18 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(run=cmd_eval_disentanglement)
 
+    c = sub.add_parser("sweep", help="an experiment over a grid of budgets or settings",
+                       description="Plays the sweep config's experiment (table1) at every point of its grid "
+                                   "(fields of the experiment config, or of its run configs: tsm.*, "
+                                   "single_step.*, models.* for both), training each distinct model once; a "
+                                   "finished point is kept (results/POINT, committed with commit = true) and not "
+                                   "played again. Writes sweep.{json,md,png} in the sweep's out.")
+    c.add_argument("config", help="sweep config (TOML), e.g. configs/sweep_table1_budget.toml")
+    c.add_argument("--ray", metavar="ADDRESS", help="run the points as Ray tasks: a cluster's address, or 'local' "
+                                                   "for a Ray instance on this machine")
+    c.add_argument("--quiet", action="store_true", help="no progress bars")
+    c.set_defaults(run=cmd_sweep)
+
     c = sub.add_parser("demo", help="the main job on a small default",
                        description="The pipeline on a small budget: collect a predator-prey exploration "
                                    "dataset and draw it, train a TSM and the single-step baseline on it, "
@@ -464,7 +496,8 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--held-out", type=positive, default=200, help="held-out episodes to evaluate (default: 200)")
     c.add_argument("--rollouts", type=positive, default=10, help="Table 1 rollouts per cell (default: 10)")
     c.add_argument("--prey", default="evader", help="Table 1's prey policies, comma-separated, the first the "
-                                                     "headline (default: evader; also exploration, planner)")
+                                                     "headline (default: evader, the cheapest; also planner, "
+                                                     "exploration, mirror)")
     c.add_argument("--starts", type=positive, default=10, help="box-bumper start states (default: 10)")
     c.add_argument("--restarts", type=positive, default=10, help="planner restarts N of Table 1 and box bumper "
                                                                   "(default: 10)")

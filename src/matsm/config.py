@@ -72,13 +72,14 @@ def _read_toml(path: Path, chain: tuple[Path, ...] = ()) -> dict:
         return raw
     if not isinstance(base, str):
         raise ConfigError(f"{path}.base: expected a file name, got {base!r}")
-    return _merge(_read_toml(path.parent / base, (*chain, path)), raw)
+    return merge(_read_toml(path.parent / base, (*chain, path)), raw)
 
 
-def _merge(base: dict, over: dict) -> dict:
+def merge(base: dict, over: dict) -> dict:
+    """``over`` deep-merged onto ``base``: tables key by key, any other value replaced."""
     out = dict(base)
     for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 

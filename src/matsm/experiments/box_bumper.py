@@ -46,7 +46,7 @@ import numpy as np
 from matsm.config import to_dict
 from matsm.data.exploration import policy_of
 from matsm.envs import BoxBumper, make_from_dict
-from matsm.experiments import report
+from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.planning import PlannerConfig
 from matsm.planning.mpc import Explore, Planner, rollouts, zero_sum
@@ -145,22 +145,30 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
                 "p_over_optimistic": mcnemar_greater(optimistic, pessimistic),
                 "predicted_final_distance": float(jnp.mean(env.goal_distance(plans[:, 0, -1, :2]))),
                 "executed_final_distance": float(jnp.mean(env.goal_distance(ep.pos[:, -1, 0]))),
-                "per_start": {"predicted": predicted.tolist(), "executed": executed.tolist()}}
+                "per_start": {"predicted": predicted.tolist(), "executed": executed.tolist()},
+                "stats": {"predicted_ci": stats.wilson(predicted), "executed_ci": stats.wilson(executed),
+                          "over_optimism": stats.paired(predicted, executed)}}
             s = cfg.figure_start
             figure[name] = {"predicted_x": np.asarray(plans[s, 0, :, :2]).tolist(),
                             "predicted_y": np.asarray(against[s, 0, :, :2]).tolist(),
                             "executed": np.asarray(ep.pos[s]).tolist()}
             bar.advance(1, model=name, predicted=results[name]["predicted"], executed=results[name]["executed"])
+    reach = stats.paired(*(results[m]["per_start"]["executed"] for m in ("disentangled", "conditional")))
     return {"config": dataclasses.asdict(cfg), "env_config": to_dict(env.config), "models": results, "figure5": figure,
-            "horizon": int(planners["conditional"].steps), "claim": claim(results)}
+            "horizon": int(planners["conditional"].steps), "reach_disentangled_vs_conditional": reach,
+            "claim": claim(results, reach)}
 
 
-def claim(results: dict) -> dict:
+def claim(results: dict, reach: dict) -> dict:
+    """The paper's Figure 5 claims, each decided: the conditional model over-optimistic
+    (McNemar), the disentangled not; the conditional's over-optimism (predicted minus executed
+    reach, paired over starts) greater; x reaching the goal more often on the disentangled
+    model, by the paired interval of the two models' executed reach (the same starts and keys)."""
     cond, dis = results["conditional"], results["disentangled"]
     return {"conditional_over_optimistic": cond["p_over_optimistic"] < 0.05,
             "disentangled_not_over_optimistic": dis["p_over_optimistic"] >= 0.05,
             "conditional_more_optimistic": cond["predicted"] - cond["executed"] > dis["predicted"] - dis["executed"],
-            "disentangled_reaches_more": dis["executed"] > cond["executed"]}
+            "disentangled_reaches_more": stats.verdict(reach, 1.0, sign_only=True)}
 
 
 def markdown(result: dict) -> str:
@@ -176,7 +184,9 @@ def markdown(result: dict) -> str:
              "| executed reach, y exploring |",
              "|---|---|---|---|---|---|---|---|---|"]
     for name, r in result["models"].items():
-        lines.append(f"| {name} | {r['predicted']:.0%} | {r['executed']:.0%} | {r['optimistic']} / "
+        ci = {k: "[{:.0%}, {:.0%}]".format(*r["stats"][f"{k}_ci"]) for k in ("predicted", "executed")}
+        lines.append(f"| {name} | {r['predicted']:.0%} {ci['predicted']} | {r['executed']:.0%} {ci['executed']} | "
+                     f"{r['optimistic']} / "
                      f"{r['pessimistic']} | {r['p_over_optimistic']:.3g} | {r['every_decision']:.0%} | "
                      f"{r['predicted_final_distance']:.3f} / {r['executed_final_distance']:.3f} | "
                      f"{r['through_wall_first']:.0%} / {r['through_wall']:.0%} | {r['executed_vs_exploration']:.0%} |")
@@ -189,14 +199,16 @@ def markdown(result: dict) -> str:
         g = r["gauges"]
         lines.append(f"| {name} | {g['consistency']:.3f} | {g['continuity']:.3f} | {g['overspeed']:.1%} | "
                      f"{g['inside']:.1%} | {g['predicted_cost']:.2f} | {g['achieved_cost']:.2f} |")
-    c = result["claim"]
-    held = all(c.values())
+    c, reach = result["claim"], result["reach_disentangled_vs_conditional"]
+    held = all(v in (True, "holds") for v in c.values())
     lines += ["", f"Claim (the conditional model is over-optimistic, the disentangled model is not): "
               f"{'reproduced' if held else 'not reproduced'}: conditional over-optimistic "
               f"{'yes' if c['conditional_over_optimistic'] else 'no'}; disentangled not over-optimistic "
               f"{'yes' if c['disentangled_not_over_optimistic'] else 'no'}; conditional more optimistic "
               f"{'yes' if c['conditional_more_optimistic'] else 'no'}; x reaches the goal more often on the "
-              f"disentangled model {'yes' if c['disentangled_reaches_more'] else 'no'}."]
+              f"disentangled model: {c['disentangled_reaches_more']} (paired over starts, disentangled minus "
+              f"conditional: {reach['diff']:+.0%} [{reach['diff_ci'][0]:+.0%}, {reach['diff_ci'][1]:+.0%}]).",
+              "", "Intervals: Wilson's 95% for the reach rates; the paired bootstrap 95% for the difference."]
     return "\n".join(lines) + "\n"
 
 

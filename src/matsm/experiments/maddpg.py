@@ -7,7 +7,8 @@
   and a still policy.
 * ``predator``: our predator-prey; the MADDPG predator (trained against a MADDPG prey)
   against the data's exploration prey, and the exploration policy as the predator against the
-  same prey from the same starts: the predator's mean distance to the prey, Welch's t-test.
+  same prey from the same starts and keys: the predator's mean distance to the prey,
+  compared paired (``matsm.experiments.stats``).
 * ``curve``: the cooperative two-robot task over the paper's budget: every saved policy's
   return over 20 episodes without noise, beside the training returns and the paper's
   MADDPG figures (Table 2: -1.79 at 650k steps, -0.79 at 3.3M).
@@ -29,8 +30,7 @@ import numpy as np
 from matsm.baselines.maddpg import Actor
 from matsm.baselines.maddpg_run import MADDPGRun, evaluate, load_config, load_policy, make_env, train
 from matsm.config import load_toml
-from matsm.experiments import report
-from matsm.experiments.table1 import welch
+from matsm.experiments import report, stats
 from matsm.progress import progress_bar
 
 PAPER_CURVE = {650_000: -1.79, 3_300_000: -0.79}  # Table 2, MADDPG (the appendix's table drops the long one's sign)
@@ -112,16 +112,16 @@ def spread(run: MADDPGRun, episodes: int, seed: int, steps: int = 25) -> dict:
     out = {}
     for name in SPREAD_POLICIES:
         dist, coll, ret = (np.asarray(x) for x in spread_episodes(env, alg, name, steps, actor, keys))
-        out[name] = {"distance": stats(dist), "collisions": stats(coll), "return": stats(ret)}
-    out["p_distance_maddpg_vs_random"] = welch(np.array(out["maddpg"]["distance"]["values"]),
-                                               np.array(out["random"]["distance"]["values"]))
+        out[name] = {"distance": cell(dist), "collisions": cell(coll), "return": cell(ret)}
+    out["distance_maddpg_vs_random"] = stats.paired(out["maddpg"]["distance"]["values"],
+                                                    out["random"]["distance"]["values"])
     return out
 
 
-def stats(values: np.ndarray) -> dict:
+def cell(values) -> dict:
+    """``stats.describe`` of the values, and the values."""
     values = np.asarray(values, float)
-    return {"mean": float(values.mean()), "std": float(values.std(ddof=1)), "n": len(values),
-            "values": values.tolist()}
+    return stats.describe(values) | {"values": values.tolist()}
 
 
 # -- predator-prey ---------------------------------------------------------------------------
@@ -143,10 +143,9 @@ def predator(run: MADDPGRun, episodes: int, seed: int) -> dict:
     for name, first in (("maddpg", Actor(alg, actor)), ("random", explore)):
         eps = rollouts(env, (first, explore), keys, states, horizon=10)
         dist = np.asarray(jnp.linalg.norm(eps.pos[:, 1:, 0] - eps.pos[:, 1:, 1], axis=-1).mean(-1))
-        out[name] = stats(dist)
-    a, b = (np.array(out[k]["values"]) for k in ("maddpg", "random"))
-    out["p"] = welch(a, b)
-    out["claim"] = {"maddpg_closer": bool(a.mean() < b.mean()), "significant": out["p"] < 0.05}
+        out[name] = cell(dist)
+    out["maddpg_vs_random"] = stats.paired(out["maddpg"]["values"], out["random"]["values"])
+    out["claim"] = {"maddpg_closer": out["maddpg_vs_random"]["diff_ci"][1] < 0}  # the paired interval below 0
     return out
 
 
@@ -160,7 +159,7 @@ def curve(run: MADDPGRun, episodes: int, seed: int, progress: bool = True) -> di
     points = []
     with progress_bar("MADDPG policies", total=len(steps), unit="policies", enabled=progress) as bar:
         for step in steps:
-            points.append({"step": step, **stats(evaluate(run, step, episodes, seed)[:, 0])})
+            points.append({"step": step, **cell(evaluate(run, step, episodes, seed)[:, 0])})
             bar.advance(1, step=step, mean=points[-1]["mean"])
     agent = make_env(run.cfg).agents[0]
     training = [(r["step"], r[f"return/{agent}"]) for r in map(json.loads, (run.out / "metrics.jsonl").open())
@@ -184,6 +183,12 @@ def fmt(s: dict, digits: int = 3) -> str:
     return f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f}"
 
 
+def paired(d: dict) -> str:
+    """A paired comparison (``stats.paired``) in words."""
+    return (f"{d['diff']:+.3f} [{d['diff_ci'][0]:.3f}, {d['diff_ci'][1]:.3f}], paired t p = {d['p_t']:.2g}, "
+            f"Wilcoxon p = {d['p_wilcoxon']:.2g}, Welch p = {d['p_welch']:.2g}, MDE {d['mde']:.3f}")
+
+
 def markdown(result: dict) -> str:
     sp, pr, cu = result["spread"], result["predator"], result["curve"]
     lines = ["## MADDPG checks", "",
@@ -196,12 +201,14 @@ def markdown(result: dict) -> str:
                      f"per step) | {fmt(sp[name]['return'], 2)} |")
     lines += [f"| Lowe et al., MADDPG (unit unknown; indicative only) | {LOWE['distance']} | {LOWE['collisions']} | |",
               "",
-              f"MADDPG against random, distance: Welch p = {sp['p_distance_maddpg_vs_random']:.2g}. {LOWE['source']}",
+              f"MADDPG minus random, distance, paired on the same keys: {paired(sp['distance_maddpg_vs_random'])}. "
+              f"{LOWE['source']}",
               "", f"### Predator-prey: the predator's mean distance to the exploration prey, "
                   f"{pr['maddpg']['n']} episodes", "",
               "| predator | distance |", "|---|---|",
               f"| MADDPG | {fmt(pr['maddpg'])} |", f"| random (exploration policy) | {fmt(pr['random'])} |", "",
-              f"Welch p = {pr['p']:.2g}; MADDPG closer: {pr['claim']['maddpg_closer']}.", "",
+              f"MADDPG minus random, paired: {paired(pr['maddpg_vs_random'])}; MADDPG closer: "
+              f"{pr['claim']['maddpg_closer']}.", "",
               f"### Two-robot cooperative task: return over {cu['policies'][0]['n']} episodes without noise "
               f"(budget {cu['budget']:,} env steps)", "", "| env steps | MADDPG (ours) | paper's MADDPG |",
               "|---|---|---|"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from matsm.models.train import train
-from matsm.runs import Run, TrainError, load_config
+from matsm.runs import Run, RunConfig, TrainError, load_config
 
 
 def pair(tsm_run: str | Path, single_step_run: str | Path):
@@ -19,9 +19,10 @@ def pair(tsm_run: str | Path, single_step_run: str | Path):
     return tsm_model, tsm_params, ss_model, ss_params, data
 
 
-def trained(config: str | Path, progress: bool = True) -> str:
-    """The run folder of a run config, trained (or its training resumed) unless it is finished."""
-    cfg = load_config(config)
+def trained(config: str | Path | RunConfig, progress: bool = True) -> str:
+    """The run folder of a run config (a file, or the config), trained (or its training
+    resumed) unless it is finished."""
+    cfg = config if isinstance(config, RunConfig) else load_config(config)
     run = Run(cfg)
     if not (run.config_path.exists() and run.latest() == cfg.train.epochs):
         train(cfg, resume=run.config_path.exists(), progress=progress)

@@ -21,13 +21,25 @@ is better. The paper's caption calls it the "average distance to prey"; its text
 sum of distances to the prey, as long as the prey is not in the safe zone": we average.
 
 The paper does not say how its prey moved. The headline table's prey is the first of
-``prey``; by default the scripted ``evader`` (flee the predator, head for the safe zone: a
-prey that uses the safe zone, which the paper's domain is built around). The table is also
-reported against the ``exploration`` prey (semi-random) and a ``planner`` prey (MPC on
-ours, with the mirrored objective: a learned adversary, the same in every column).
+``prey``; by default the ``planner`` prey (MPC on ours, with the mirrored objective: a
+learned adversary, the same in every column), whose baseline columns (random, single step)
+come nearest the paper's. The table is also reported against the scripted ``evader``
+(flee the predator, head for the safe zone), the ``exploration`` prey (semi-random) and the
+``mirror`` prey, which plays the column's own policy: the same planner on the same model
+kind as the predator (random against random, each oracle against itself).
 
-Statistics: mean, sample standard deviation and Welch's two-sided t-test of ours against
-each baseline; the claim is "ours is lower than both, p < 0.05, in both rows".
+Ceilings (``ceilings``): two more predators plan with the same planner and budget on the
+true physics (``matsm.planning.oracle``): ``oracle_actions`` over raw actions (the
+single-step planner's search space) and ``oracle_prior`` over the TSM's latents and
+decoded actions (ours'). The headroom is single step minus a ceiling; ours' share of it,
+how much of that ours closes.
+
+Statistics (``matsm.experiments.stats``): every cell's mean, sd and IQM with bootstrap 95%
+intervals; every column against ours paired, episode by episode (the same starts and
+keys), with the paired difference's interval, the paired t-test, Wilcoxon's signed-rank
+test, Welch's unpaired test (the paper's kind), and the minimal detectable difference at
+80% power. The claim, per row and baseline: ours minus the baseline holds (the paired
+interval lies below 0), fails (it excludes the paper's difference) or is undecided.
 
 Figure 3: (a, b) from the first different-sides start of the headline table, each model's
 first plan, predicted (dashed) against the episode executed (solid), and (c) the TSM's
@@ -42,7 +54,6 @@ safe-zone episodes, whose physics is the same.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -55,15 +66,17 @@ from matsm.data.exploration import policy_of
 from matsm.envs import PredatorPrey, make, make_from_dict
 from matsm.envs.config import SAFE_ZONE
 from matsm.envs.predator_prey import Evader
-from matsm.experiments import report
+from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.planning import PlannerConfig, plan
 from matsm.planning.mpc import Explore, Planner, play, zero_sum
+from matsm.planning.oracle import TruePhysics
 from matsm.progress import progress_bar
 
 ROWS = ("same_side", "different_sides")
 COLUMNS = ("ours", "single_step", "random")
-PREY = ("evader", "exploration", "planner")
+CEILINGS = ("oracle_actions", "oracle_prior")
+PREY = ("planner", "evader", "exploration", "mirror")
 PAPER = {"same_side": {"ours": 0.7204, "single_step": 0.9223, "random": 1.5512},
          "different_sides": {"ours": 0.9486, "single_step": 1.2537, "random": 1.7213}}
 
@@ -83,6 +96,7 @@ class Table1Config:
     warm_start: bool = False  # MPC: start one restart from the previous plan, shifted
     warmup: bool = True  # H steps of the data's exploration policy before the first plan (mpc.episode)
     chunk: int = 0  # rollouts per compiled batch (mpc.play; 0: a cell's all at once)
+    ceilings: bool = True  # also play the oracle predators (CEILINGS) on the true physics
 
     def __post_init__(self):
         if self.steps < 1:
@@ -122,34 +136,26 @@ def distance_outside_safe_zone(env: PredatorPrey, pos) -> jax.Array:
     return jnp.sum(jnp.where(outside, dist, 0.0)) / jnp.where(jnp.any(outside), jnp.sum(outside), jnp.nan)
 
 
-def welch(a: np.ndarray, b: np.ndarray) -> float:
-    from scipy import stats
-
-    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
-
-
-def summary(values: np.ndarray) -> dict:
-    kept = values[~np.isnan(values)]
-    return {"mean": float(kept.mean()) if len(kept) else math.nan,
-            "std": float(kept.std(ddof=1)) if len(kept) > 1 else math.nan,
-            "n": int(len(kept)), "never_outside": int(np.isnan(values).sum()), "values": values.tolist()}
-
-
 def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
     """Table 1 and Figure 3's data. models: (tsm model, params, single-step model, params,
     their data), as ``matsm.experiments.runs.pair`` returns them."""
     tsm_model, tsm_params, ss_model, ss_params, data = models
     env = table_env(data.meta, "random", cfg.steps)  # the episodes' physics and reward; each row draws its own starts
-    planners = {"ours": Planner(tsm_model, tsm_params, env.cost, cfg.planner, warm_start=cfg.warm_start),
-                "single_step": Planner(ss_model, ss_params, env.cost, cfg.planner, tsm_model.horizon,
-                                       cfg.warm_start)}
     explore = policy_of(data.meta)
-    predators = {"ours": planners["ours"], "single_step": planners["single_step"], "random": Explore(explore)}
-    preys = {"evader": Evader(env), "exploration": Explore(explore), "planner": planners["ours"]}  # its own MPC
+    predators = {"ours": Planner(tsm_model, tsm_params, env.cost, cfg.planner, warm_start=cfg.warm_start),
+                 "single_step": Planner(ss_model, ss_params, env.cost, cfg.planner, tsm_model.horizon,
+                                        cfg.warm_start),
+                 "random": Explore(explore)}
+    if cfg.ceilings:
+        predators["oracle_actions"] = Planner(TruePhysics(env, steps=tsm_model.horizon), {}, env.cost, cfg.planner,
+                                              warm_start=cfg.warm_start)
+        predators["oracle_prior"] = Planner(TruePhysics(env, tsm_model), tsm_params, env.cost, cfg.planner,
+                                            warm_start=cfg.warm_start)
+    fixed = {"evader": Evader(env), "exploration": Explore(explore), "planner": predators["ours"]}  # its own MPC
     base = jax.random.PRNGKey(cfg.seed)
     deepest = depth_limit(env, jnp.asarray(data.obs[..., :2]))  # grown by every executed step below
     cells, plans = {}, {"ours": [], "single_step": []}
-    with progress_bar("Table 1", total=len(cfg.prey) * len(ROWS) * len(COLUMNS), unit="cells",
+    with progress_bar("Table 1", total=len(cfg.prey) * len(ROWS) * len(predators), unit="cells",
                       enabled=progress) as bar:
         for prey in cfg.prey:
             cells[prey] = {}
@@ -159,30 +165,50 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
                 states = jax.vmap(lambda k: starts.reset(k)[1])(jax.random.split(k_start, cfg.rollouts))
                 keys = jax.random.split(k_run, cfg.rollouts)
                 cells[prey][row] = {}
-                for column in COLUMNS:
-                    ep = play(env, (predators[column], preys[prey]), keys, states, cfg.warmup, explore,
-                              chunk=cfg.chunk)
+                for column, predator in predators.items():
+                    opponent = predator if prey == "mirror" else fixed[prey]
+                    ep = play(env, (predator, opponent), keys, states, cfg.warmup, explore, chunk=cfg.chunk)
                     deepest = jnp.maximum(deepest, depth_limit(env, ep.pos))
                     if column in plans:
                         plans[column].append(ep)
                     metric = np.asarray(jax.vmap(lambda p: distance_outside_safe_zone(env, p))(ep.pos))
-                    cells[prey][row][column] = summary(metric)
+                    cells[prey][row][column] = stats.describe(metric) | {"values": metric.tolist()}
                     bar.advance(1, cell=f"{prey}/{row}/{column}", mean=cells[prey][row][column]["mean"])
-                for column in COLUMNS[1:]:
-                    ours, other = (np.array(cells[prey][row][c]["values"]) for c in ("ours", column))
-                    cells[prey][row][column]["p_ours_vs"] = welch(ours[~np.isnan(ours)], other[~np.isnan(other)])
-    figure = figure3(cfg, env, planners, plans, deepest)
-    return {"config": dataclasses.asdict(cfg), "headline_prey": cfg.prey[0], "cells": cells, "paper": PAPER,
-            "figure3": figure, "claim": claim(cells[cfg.prey[0]])}
+    figure = figure3(cfg, env, predators, plans, deepest)
+    comparisons = {prey: {row: compare(c) for row, c in rows.items()} for prey, rows in cells.items()}
+    return {"config": dataclasses.asdict(cfg), "headline_prey": cfg.prey[0], "cells": cells,
+            "comparisons": comparisons, "paper": PAPER, "figure3": figure,
+            "claim": claim(comparisons[cfg.prey[0]])}
 
 
-def claim(cells: dict) -> dict:
-    """Whether ours is lower than each baseline with p < 0.05, per row."""
-    return {row: {c: bool(cells[row]["ours"]["mean"] < cells[row][c]["mean"] and cells[row][c]["p_ours_vs"] < 0.05)
-                  for c in COLUMNS[1:]} for row in ROWS}
+def compare(row: dict) -> dict:
+    """One row's columns against ours, paired (``stats.paired``: ours minus the column), and
+    for each ceiling the headroom it leaves the single-step baseline, ours' share of it, and
+    the rollouts whose MDE of ours against single step lies below that headroom."""
+    ours = row["ours"]["values"]
+    out = {col: stats.paired(ours, c["values"]) for col, c in row.items() if col != "ours"}
+    ss = row["single_step"]["mean"]
+    for col in CEILINGS:
+        if col in row:
+            room = stats.headroom(ss, row["ours"]["mean"], row[col]["mean"])
+            need = stats.rollouts_for(out["single_step"]["sd"], room["headroom"]) if room["headroom"] > 0 else None
+            out[col] |= room | {"rollouts_to_detect_headroom": need}
+    return out
 
 
-def figure3(cfg: Table1Config, env: PredatorPrey, planners: dict, plans: dict, deepest) -> dict:
+def paper_effect(row: str, column: str) -> float:
+    """The paper's ours minus the column, in a row."""
+    return PAPER[row]["ours"] - PAPER[row][column]
+
+
+def claim(comparisons: dict) -> dict:
+    """Per row and baseline: the verdict (``stats.verdict``) of the paired ours minus the
+    baseline against the paper's difference."""
+    return {row: {c: stats.verdict(comparisons[row][c], paper_effect(row, c)) for c in COLUMNS[1:]}
+            for row in ROWS}
+
+
+def figure3(cfg: Table1Config, env: PredatorPrey, predators: dict, plans: dict, deepest) -> dict:
     """The data of Figure 3 (drawn by ``matsm.plot.plot_figure3``) and the gauges of every plan.
 
     (a, b): the first rollout of the headline prey's different-sides row, each model's first
@@ -203,7 +229,7 @@ def figure3(cfg: Table1Config, env: PredatorPrey, planners: dict, plans: dict, d
                        "executed": np.asarray(ep.pos[0]).tolist(),
                        "plans": int(sum(np.size(m["through_wall"]) for m in measured)),
                        "gauges": gauges, **fidelity(eps)}
-    ours = planners["ours"]
+    ours = predators["ours"]
     start = plans["ours"][row].pos[0, 0]
     past = plans["ours"][row].past[0]
     cases = {}
@@ -238,37 +264,53 @@ def fidelity(eps: list) -> dict:
             "action_magnitude": float(np.concatenate(actions).mean())}
 
 
+def interval(ci) -> str:
+    return f"[{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
 def markdown(result: dict) -> str:
     cfg = result["config"]
     pc = cfg["planner"]
     lines = [f"# Table 1: safe-zone predator-prey, {cfg['rollouts']} rollouts per cell (seed {cfg['seed']})", "",
              "Metric: the predator's mean distance to the prey over the steps 1..50 at which the prey is outside "
-             "the safe zone (lower is better); mean (standard deviation), Welch two-sided p of ours against the "
-             "column. Planner: N = {restarts}, m = {opponent_samples}, k = {segments}, {iterations} Adam "
-             "iterations, aggregate {aggregate}{prior}{warm}.".format(
+             "the safe zone (lower is better). Each cell: mean with its bootstrap 95% interval, sd, interquartile "
+             "mean; each column against ours on the same starts and keys: the paired difference ours minus the "
+             "column with its 95% interval, the paired t-test's and Wilcoxon's p, Welch's unpaired p (the paper's "
+             "kind of test), and the paired minimal detectable difference (MDE, 80% power). Oracle columns plan "
+             "on the true physics (the ceilings). Planner: N = {restarts}, m = {opponent_samples}, k = {segments}, "
+             "{iterations} Adam iterations, aggregate {aggregate}{prior}{warm}.".format(
                  **pc, prior=f", prior weight {pc['prior_weight']}" if pc["prior_weight"] else "",
                  warm=", warm start" if cfg["warm_start"] else ""), ""]
     for prey, rows in result["cells"].items():
         title = "headline" if prey == result["headline_prey"] else "also"
         lines += [f"## Prey: {prey} ({title})", "",
-                  "| start | ours | single step | random | paper: ours / single step / random |",
-                  "|---|---|---|---|---|"]
+                  "| start | predator | mean [95% CI] | sd | IQM | ours - it [95% CI] | paired t p | Wilcoxon p | "
+                  "Welch p | MDE | paper |", "|---|---|---|---|---|---|---|---|---|---|---|"]
         for row in ROWS:
-            c = rows[row]
-            cell = [f"{c['ours']['mean']:.4f} ({c['ours']['std']:.4f})"]
-            for col in COLUMNS[1:]:
-                cell.append(f"{c[col]['mean']:.4f} ({c[col]['std']:.4f}), p = {c[col]['p_ours_vs']:.2g}")
-            skipped = sum(c[col]["never_outside"] for col in COLUMNS)
-            note = f" ({skipped} episodes with the prey never outside left out)" if skipped else ""
-            paper = " / ".join(f"{PAPER[row][col]:.4f}" for col in COLUMNS)
-            lines.append(f"| {row.replace('_', ' ')}{note} | " + " | ".join(cell) + f" | {paper} |")
+            for col, c in rows[row].items():
+                d = result["comparisons"][prey][row].get(col)
+                vs = (f"{d['diff']:+.3f} {interval(d['diff_ci'])} | {d['p_t']:.2g} | {d['p_wilcoxon']:.2g} | "
+                      f"{d['p_welch']:.2g} | {d['mde']:.3f}") if d else "| | | |"
+                missing = f" ({c['missing']} left out)" if c["missing"] else ""
+                lines.append(f"| {row.replace('_', ' ')} | {col.replace('_', ' ')}{missing} | {c['mean']:.3f} "
+                             f"{interval(c['mean_ci'])} | {c['std']:.3f} | {c['iqm']:.3f} | {vs} | "
+                             f"{PAPER[row].get(col, '')} |")
+        for row in ROWS:
+            for col in CEILINGS:
+                d = result["comparisons"][prey][row].get(col)
+                if d:
+                    need = d["rollouts_to_detect_headroom"]
+                    lines.append(f"- {row.replace('_', ' ')}, ceiling {col}: headroom (single step minus it) "
+                                 f"{d['headroom']:+.3f}, ours' share of it {d['share']:.0%}; "
+                                 + (f"{need} paired rollouts detect a difference of the headroom (80% power)"
+                                    if need else "no headroom to detect"))
         lines.append("")
-    verdict = result["claim"]
-    held = all(all(v.values()) for v in verdict.values())
-    lines.append(f"Claim (ours lower than single step and random, p < 0.05, both rows, prey "
-                 f"{result['headline_prey']}): {'reproduced' if held else 'not reproduced'}: "
-                 + "; ".join(f"{row}: " + ", ".join(f"vs {c} {'yes' if ok else 'no'}" for c, ok in v.items())
-                             for row, v in verdict.items()) + ".")
+    lines.append(f"Claim (prey {result['headline_prey']}): ours lower than each baseline, decided by the paired 95% "
+                 "interval of ours minus it (holds: below 0; fails: excludes the paper's difference; otherwise "
+                 f"undecided, as with fewer than {stats.MIN_PAIRS} pairs): " + "; ".join(
+                     f"{row.replace('_', ' ')}: " + ", ".join(
+                         f"vs {c.replace('_', ' ')} {v} (paper {paper_effect(row, c):+.3f})" for c, v in vs.items())
+                     for row, vs in result["claim"].items()) + ".")
     chase = result["figure3"]["chase"]
     deepest = ", ".join(f"{d:.3f}" for d in result["figure3"]["deepest_executed"])
     lines += ["", f"Gauges of every plan of every cell (`matsm.experiments.gauges`; the wall-depth limit is the "
@@ -290,38 +332,47 @@ def markdown(result: dict) -> str:
 
 def write(result: dict, out: str | Path) -> list[Path]:
     """table1.{json,csv,md,png} and figure3_{chase,safe_zone}.png in out."""
-    rows = [["prey", "start", "column", "mean", "std", "n", "never_outside", "p_ours_vs", "paper"]]
+    rows = [["prey", "start", "column", "mean", "mean_lo", "mean_hi", "std", "iqm", "n", "missing", "diff_ours",
+             "diff_lo", "diff_hi", "p_paired_t", "p_wilcoxon", "p_welch", "mde", "paper"]]
     for prey, cells in result["cells"].items():
         for row in ROWS:
-            for col in COLUMNS:
-                c = cells[row][col]
-                rows.append([prey, row, col, f"{c['mean']:.6f}", f"{c['std']:.6f}", c["n"], c["never_outside"],
-                             f"{c['p_ours_vs']:.6g}" if "p_ours_vs" in c else "", PAPER[row][col]])
+            for col, c in cells[row].items():
+                d = result["comparisons"][prey][row].get(col)
+                vs = [f"{x:.6g}" for x in (d["diff"], *d["diff_ci"], d["p_t"], d["p_wilcoxon"], d["p_welch"],
+                                           d["mde"])] if d else [""] * 7
+                rows.append([prey, row, col, f"{c['mean']:.6f}", *(f"{x:.6f}" for x in c["mean_ci"]),
+                             f"{c['std']:.6f}", f"{c['iqm']:.6f}", c["n"], c["missing"], *vs,
+                             PAPER[row].get(col, "")])
     return report.write(out, "table1", result, markdown(result), rows,
                         (lambda r, o: plot_table1(r, o / "table1.png"), plot_figure3))
 
 
 def plot_table1(result: dict, out) -> Path:
-    """Table 1 as bars: mean +- standard deviation per start and predator, one panel per prey
-    policy, the paper's numbers as black ticks."""
+    """Table 1 as bars: each predator's mean with its bootstrap 95% interval per start, one
+    panel per prey policy, the paper's numbers as black ticks."""
     from matsm.plot import plt, save_figure  # matplotlib only when drawing
-    colors = {"ours": "tab:blue", "single_step": "tab:orange", "random": "0.6"}
+    colors = {"ours": "tab:blue", "single_step": "tab:orange", "random": "0.6", "oracle_actions": "tab:green",
+              "oracle_prior": "tab:olive"}
     preys = list(result["cells"])
+    columns = list(result["cells"][preys[0]][ROWS[0]])
     fig, axes = plt.subplots(1, len(preys), figsize=(4.2 * len(preys), 3.8), sharey=True, squeeze=False)
-    width = 0.26
+    width = 0.8 / len(columns)
     for ax, prey in zip(axes[0], preys):
-        for c, col in enumerate(COLUMNS):
-            x = np.arange(len(ROWS)) + (c - 1) * width
+        for c, col in enumerate(columns):
+            x = np.arange(len(ROWS)) + (c - (len(columns) - 1) / 2) * width
             cells = [result["cells"][prey][row][col] for row in ROWS]
-            ax.bar(x, [v["mean"] for v in cells], width, yerr=[v["std"] for v in cells], capsize=3,
-                   color=colors[col], label=col.replace("_", " "))
-            ax.plot(x, [PAPER[row][col] for row in ROWS], "_", color="black", ms=14, mew=2,
-                    label="paper" if c == 0 else None)
+            mean = np.array([v["mean"] for v in cells])
+            err = np.abs(np.array([v["mean_ci"] for v in cells]).T - mean)
+            ax.bar(x, mean, width, yerr=err, capsize=3, color=colors[col], label=col.replace("_", " "))
+            if col in PAPER[ROWS[0]]:
+                ax.plot(x, [PAPER[row][col] for row in ROWS], "_", color="black", ms=10, mew=2,
+                        label="paper" if c == 0 else None)
         ax.set_xticks(np.arange(len(ROWS)), [r.replace("_", " ") for r in ROWS])
         ax.set_title(f"prey: {prey}" + (" (headline)" if prey == result["headline_prey"] else ""), fontsize=10)
     axes[0, 0].set_ylabel("mean distance to the prey outside the safe zone")
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"Table 1: {result['config']['rollouts']} rollouts per bar, lower is better", fontsize=10)
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"Table 1: {result['config']['rollouts']} rollouts per bar (95% intervals), lower is better",
+                 fontsize=10)
     return save_figure(fig, out)
 
 

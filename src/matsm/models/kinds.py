@@ -7,7 +7,8 @@ its past's frame (``tsm.chain``).
 * ``TSMModel`` ("tsm"): one TSM for every agent, trained on all agents' windows (the
   paper's predator-prey model: with independent dynamics the conditional model P(X+, U+)
   P(Y+, W+ | X+, U+) factorizes and one set of weights serves predator and prey).
-  rollout(past [H, C], z [k, l]) -> [k H, C].
+  rollout(past [H, C], z [k, l], agent) -> [k H, C] (independent models take the agent whose
+  past it is: a model of the true physics, ``matsm.planning.oracle``, needs it).
 * ``ConditionalTSM`` ("conditional"): the conditional model for agents that interact: a
   TSM for agent x and one for agent y that also sees x's past and future steps (joint
   windows).
@@ -91,8 +92,8 @@ class TSMModel(TSMBased):
     joint_windows = False
     both_agents = False
 
-    def rollout(self, params, past, z):
-        """past [H, C], z [k, l] -> [k H, C]."""
+    def rollout(self, params, past, z, agent: int = 0):
+        """past [H, C], z [k, l] -> [k H, C], for any agent (one TSM serves all)."""
         return tsm.rollout(self.module, params, past, z, self.offset)
 
     def init(self, key, past, future):
@@ -301,8 +302,8 @@ class SingleStepModel:
         """The planner's variables: the segments' replan * segments actions (through tanh)."""
         return (segments * replan, 2)
 
-    def rollout(self, params, past, z):
-        """past [H, C], z [k H, 2] -> [k H, C]: as a TSM's, step h is the state before action
+    def rollout(self, params, past, z, agent: int = 0):
+        """past [H, C], z [k H, 2] -> [k H, C], for any agent: as a TSM's, step h is the state before action
         h, and action h, with actions tanh(z) (in [-1, 1]). Like the TSM it sees only the
         past, so the current state is predicted too: the past's last step, then its action,
         then the planned ones."""

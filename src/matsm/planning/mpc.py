@@ -137,8 +137,9 @@ class Planner:
                 traj = self.rollout(past, *((mine, other) if agent == 0 else (other, mine)))
                 return traj[:, agent], traj[:, 1 - agent]
             return plan_joint(self.cfg, pair, objective, self.shape(), k_plan, init)
-        return plan(self.cfg, lambda z: self.rollout(past[:, agent], z),
-                    lambda z: self.rollout(past[:, 1 - agent], z), objective, self.shape(), k_plan, init)
+        def alone(a):  # agent a's rollout from its own past
+            return lambda z: self.model.rollout(self.params, past[:, a], z, a)
+        return plan(self.cfg, alone(agent), alone(1 - agent), objective, self.shape(), k_plan, init)
 
     def act(self, key, z_prev, agent: int, past, now):
         """The first planned segment's actions [H, 2] (clipped to the action space), the

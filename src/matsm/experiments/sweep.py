@@ -1,0 +1,266 @@
+"""A study over a grid (``matsm sweep CONFIG``): an experiment played at every point, each
+point trained and played once, cached and resumable, its results kept as it completes.
+
+A sweep config names the experiment, the experiment config every point starts from
+(``config``), and a grid of dotted field names to lists of values:
+
+* a field of the experiment config (``rollouts``, ``planner.iterations``);
+* a field of one of its run configs (``tsm.train.epochs``, ``single_step.data.episodes``),
+  or of both (``models.data.episodes``: the models' data budget).
+
+Every combination is one point, named by its values (``episodes=1000,epochs=10``). A run
+config is trained once, in a folder named by its content (``OUT/models/tsm-HASH``): points
+that share a model (every point of a grid over ``rollouts``, the single-step model of a grid
+over the TSM's epochs) share its run, and a killed sweep resumes each run where it stopped
+(``matsm.models.train``). A finished point has its ``point.json``; it is not played again.
+
+Each point's result files (``table1.{json,md,csv,png}``, ``point.json``; no checkpoints)
+are copied to ``results/POINT/`` as it completes, and with ``commit`` committed to git,
+so that a study that runs for days loses no finished point when its machine goes.
+``sweep.{json,md,png}`` summarise the points: for Table 1, per row, ours minus single step
+with its paired interval, the verdict, the headroom to the true-physics ceiling, each
+model's plans through the wall, and each model's predicted against achieved plan cost.
+
+With ``ray`` (an address, or ``"local"`` for a Ray instance on this machine) the points run
+as Ray tasks of ``cpus`` CPUs each; a task returns its result files' bytes, and the driver
+writes and commits them, so workers need no shared disk with it (their models train in
+their own ``out``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from matsm.config import from_dict, load_toml, merge, to_dict
+from matsm.io import atomic_path
+
+EXPERIMENTS = ("table1",)
+MODEL_KEYS = ("tsm", "single_step", "models")  # grid prefixes that vary run configs
+RESULT_SUFFIXES = (".json", ".md", ".csv", ".png")
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    experiment: str = "table1"
+    config: str = "configs/table1_medium.toml"  # the experiment config every point starts from
+    out: str = "runs/sweep"  # points' outputs and the models' runs
+    results: str = ""  # where each finished point's result files are copied (default: OUT/results)
+    commit: bool = False  # git-commit each point's results as it completes
+    grid: dict = field(default_factory=dict)  # dotted field -> list of values
+    cpus: int = 2  # per point, on Ray
+
+    def __post_init__(self):
+        if self.experiment not in EXPERIMENTS:
+            raise ValueError(f"unknown experiment {self.experiment!r}; sweeps run {', '.join(EXPERIMENTS)}")
+        if not self.grid:
+            raise ValueError("grid is empty: name at least one field and its values")
+        for key, values in self.grid.items():
+            if not isinstance(values, list) or not values:
+                raise ValueError(f"grid.{key}: expected a non-empty list of values, got {values!r}")
+        if self.cpus < 1:
+            raise ValueError("cpus must be positive")
+
+    @property
+    def results_dir(self) -> Path:
+        return Path(self.results or Path(self.out) / "results")
+
+
+def load(path: str | Path, **overrides) -> SweepConfig:
+    return load_toml(SweepConfig, path, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def points(cfg: SweepConfig) -> list[dict]:
+    """Every combination of the grid's values, in the grid's order."""
+    keys = list(cfg.grid)
+    return [dict(zip(keys, combo)) for combo in itertools.product(*(cfg.grid[k] for k in keys))]
+
+
+def name(values: dict) -> str:
+    """A point's folder name: its values by their fields' last names (``episodes=1000``)."""
+    short = [k.rsplit(".", 1)[-1] for k in values]
+    keys = short if len(set(short)) == len(short) else [k.replace(".", "_") for k in values]
+    return ",".join(f"{k}={v}" for k, v in zip(keys, values.values()))
+
+
+def nested(flat: dict) -> dict:
+    """{"a.b": 1} -> {"a": {"b": 1}}."""
+    out: dict = {}
+    for key, value in flat.items():
+        *path, last = key.split(".")
+        node = out
+        for part in path:
+            node = node.setdefault(part, {})
+        node[last] = value
+    return out
+
+
+def merged(config, flat: dict, where: str):
+    """A config dataclass with dotted fields replaced (checked as a config file would be)."""
+    return from_dict(type(config), merge(to_dict(config), nested(flat)), where=where)
+
+
+def run_configs(cfg: SweepConfig, exp, values: dict) -> dict:
+    """The point's run configs, by the experiment field that names each, with the grid's
+    model fields applied and ``out`` the folder their content names."""
+    from matsm.runs import load_config
+
+    out = {}
+    for which in ("tsm", "single_step"):
+        flat = {k.split(".", 1)[1]: v for k, v in values.items() if k.split(".", 1)[0] in (which, "models")}
+        rc = merged(load_config(getattr(exp, which)), flat, f"{cfg.config}: {which}")
+        content = json.dumps({k: v for k, v in to_dict(rc).items() if k != "out"}, sort_keys=True)
+        digest = hashlib.sha256(content.encode()).hexdigest()[:12]
+        out[which] = dataclasses.replace(rc, out=str(Path(cfg.out) / "models" / f"{which}-{digest}"))
+    return out
+
+
+def experiment_config(cfg: SweepConfig, values: dict):
+    """The point's experiment config: the base with the grid's experiment fields applied."""
+    from matsm.experiments import table1
+
+    flat = {k: v for k, v in values.items() if k.split(".", 1)[0] not in MODEL_KEYS}
+    exp = merged(table1.load(cfg.config), flat, str(cfg.config))
+    return dataclasses.replace(exp, out=str(Path(cfg.out) / "points" / name(values)))
+
+
+def check(cfg: SweepConfig) -> list[dict]:
+    """Every point's configs built before any work (a bad field fails here, in one line)."""
+    for values in points(cfg):
+        run_configs(cfg, experiment_config(cfg, values), values)
+    return points(cfg)
+
+
+def play_point(cfg: SweepConfig, values: dict, progress: bool = True) -> dict:
+    """Train the point's models unless finished, play its experiment, and return its result
+    files {name: bytes} and summary (also in ``point.json``)."""
+    from matsm.experiments import table1
+    from matsm.experiments.runs import pair, trained
+
+    exp = experiment_config(cfg, values)
+    runs = run_configs(cfg, exp, values)
+    result = table1.run(exp, pair(*(trained(runs[w], progress) for w in ("tsm", "single_step"))), progress)
+    table1.write(result, exp.out)
+    point = {"point": name(values), "values": values, "experiment": to_dict(exp),
+             "runs": {w: to_dict(rc) for w, rc in runs.items()}, "summary": summary(result)}
+    with atomic_path(Path(exp.out) / "point.json") as tmp:
+        tmp.write_text(json.dumps(point, indent=2))
+    return {p.name: p.read_bytes() for p in sorted(Path(exp.out).iterdir()) if p.suffix in RESULT_SUFFIXES}
+
+
+def summary(result: dict) -> dict:
+    """A Table 1 point in a few numbers, per row of the headline prey."""
+    prey = result["headline_prey"]
+    chase = result["figure3"]["chase"]
+    out = {"prey": prey, "claim": result["claim"], "rows": {}}
+    for row, vs in result["comparisons"][prey].items():
+        ss = vs["single_step"]
+        out["rows"][row] = {"ours_minus_single_step": ss["diff"], "ci": ss["diff_ci"], "mde": ss["mde"],
+                            "n": ss["n"], **{f"headroom_{c}": vs[c]["headroom"] for c in ("oracle_actions",
+                                                                                            "oracle_prior") if c in vs}}
+    out["through_wall"] = {m: chase[m]["gauges"]["through_wall"] for m in chase}
+    out["predicted_minus_achieved"] = {m: chase[m]["gauges"]["predicted_cost"] - chase[m]["gauges"]["achieved_cost"]
+                                       for m in chase}
+    return out
+
+
+def keep(cfg: SweepConfig, point: str, files: dict) -> Path:
+    """Write a finished point's result files to ``results/POINT`` and commit them if asked."""
+    folder = cfg.results_dir / point
+    folder.mkdir(parents=True, exist_ok=True)
+    for fname, data in files.items():
+        with atomic_path(folder / fname) as tmp:
+            tmp.write_bytes(data)
+    if cfg.commit:
+        git = ["git", "-C", str(folder)]
+        subprocess.run([*git, "add", "."], check=True, capture_output=True)
+        if subprocess.run([*git, "diff", "--cached", "--quiet"]).returncode:  # something new to commit
+            subprocess.run([*git, "commit", "-q", "-m", f"sweep {Path(cfg.out).name}: point {point}", "--", "."],
+                           check=True, capture_output=True)
+    return folder
+
+
+def done(cfg: SweepConfig, values: dict) -> dict | None:
+    """A finished point's point.json (in its results), or None."""
+    path = cfg.results_dir / name(values) / "point.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def run(cfg: SweepConfig, ray: str | None = None, progress: bool = True) -> dict:
+    """Every point not yet finished, locally in order or as Ray tasks; then the summary."""
+    todo = [v for v in check(cfg) if done(cfg, v) is None]
+    if ray is None:
+        for values in todo:
+            keep(cfg, name(values), play_point(cfg, values, progress))
+    elif todo:
+        import ray as ray_lib
+
+        ray_lib.init(**({"num_cpus": cfg.cpus} if ray == "local" else {"address": ray}), ignore_reinit_error=True)
+        task = ray_lib.remote(num_cpus=cfg.cpus)(play_point)
+        pending = {task.remote(cfg, values, False): name(values) for values in todo}
+        while pending:
+            finished, _ = ray_lib.wait(list(pending))
+            for ref in finished:
+                keep(cfg, pending.pop(ref), ray_lib.get(ref))
+    return {"config": to_dict(cfg), "points": [done(cfg, v) for v in points(cfg)]}
+
+
+def markdown(result: dict) -> str:
+    cfg = result["config"]
+    lines = [f"# Sweep of {cfg['experiment']} from {cfg['config']}", "",
+             "Per point and row of the headline prey: ours minus single step, paired, with its 95% interval and "
+             "minimal detectable difference (80% power); the verdict against the paper's difference; the "
+             "headroom single step leaves to the true-physics ceilings; each model's plans through the wall, and "
+             "its predicted minus achieved plan cost (negative: the plans promise more than they achieve).", "",
+             "| point | start | ours - single step [95% CI] | MDE | n | verdict | headroom (oracle actions / prior) | "
+             "through the wall (ours / single step) | predicted - achieved (ours / single step) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for p in result["points"]:
+        s = p["summary"]
+        for row, r in s["rows"].items():
+            room = " / ".join(f"{r[k]:+.3f}" for k in ("headroom_oracle_actions", "headroom_oracle_prior") if k in r)
+            lines.append(f"| {p['point']} | {row.replace('_', ' ')} | {r['ours_minus_single_step']:+.3f} "
+                         f"[{r['ci'][0]:+.3f}, {r['ci'][1]:+.3f}] | {r['mde']:.3f} | {r['n']} | "
+                         f"{s['claim'][row]['single_step']} | {room} | {s['through_wall']['ours']:.0%} / "
+                         f"{s['through_wall']['single_step']:.0%} | {s['predicted_minus_achieved']['ours']:+.1f} / "
+                         f"{s['predicted_minus_achieved']['single_step']:+.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(result: dict, out) -> Path:
+    """Ours minus single step (paired 95% interval) against the grid's first field, one line
+    per row and combination of the other fields."""
+    from matsm.plot import plt, save_figure
+
+    grid = result["config"]["grid"]
+    first = next(iter(grid))
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    series: dict = {}
+    for p in result["points"]:
+        rest = ",".join(f"{k.rsplit('.', 1)[-1]}={v}" for k, v in p["values"].items() if k != first)
+        for row, r in p["summary"]["rows"].items():
+            series.setdefault(f"{row.replace('_', ' ')} {rest}".strip(), []).append(
+                (p["values"][first], r["ours_minus_single_step"], *r["ci"]))
+    for label, pts in series.items():
+        x, y, lo, hi = (list(v) for v in zip(*sorted(pts)))
+        ax.errorbar(x, y, [[a - b for a, b in zip(y, lo)], [b - a for a, b in zip(y, hi)]], fmt="o-", ms=3,
+                    capsize=3, label=label)
+    ax.axhline(0.0, color="black", lw=0.8)
+    if all(isinstance(v, (int, float)) and v > 0 for v in grid[first]) and len(grid[first]) > 1:
+        ax.set_xscale("log")
+    ax.set_xlabel(first)
+    ax.set_ylabel("ours minus single step (lower: ours better)")
+    ax.legend(fontsize=7)
+    return save_figure(fig, Path(out) / "sweep.png")
+
+
+def write(result: dict, out: str | Path) -> list[Path]:
+    from matsm.experiments import report
+
+    return report.write(out, "sweep", result, markdown(result), figures=(plot,))
+

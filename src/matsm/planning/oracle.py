@@ -1,0 +1,85 @@
+"""Planning on the true physics: the ceiling that a learned model's planner can reach.
+
+``TruePhysics`` is a model kind for ``mpc.Planner`` (the interface of
+``matsm.models.kinds``' independent models, ``rollout(params, past, z, agent)``) whose
+states come from the particle domain's own physics instead of a network: each agent alone
+with the walls and the arena's sides, with its own circle's mass, acceleration and
+speed (the agents' rare contacts with each other are left out: with them the agents'
+futures would not factorize, and Algorithm 1 would roll out N x m pairs). The same planner,
+objective and budget as the learned models then give the best that this planner does
+with perfect dynamics, in one of two search spaces:
+
+* ``prior=None`` (``oracle_actions``): over the k H actions through tanh, as the
+  single-step baseline's planner;
+* ``prior`` a trained TSM (``oracle_prior``): over its segment latents, the actions
+  decoded by its action decoder (clipped), their states from the true physics: the TSM's
+  action prior with perfect dynamics. Its gap to ``oracle_actions`` is what the latent
+  search space costs or gives; ours' gap to it, what the learned dynamics cost.
+
+Features are the predator-prey model features: position, velocity, and the vector to the
+wall's middle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+
+from matsm.envs import physics
+from matsm.envs.predator_prey import PredatorPrey
+from matsm.models import tsm
+from matsm.models.kinds import TSMModel
+
+
+@dataclass(frozen=True)
+class TruePhysics:
+    env: PredatorPrey
+    prior: TSMModel | None = None  # plan over this TSM's latents and decoded actions; None: raw actions
+    steps: int = 10  # H, for raw actions (a prior's is its own)
+    both_agents = False
+
+    @property
+    def name(self) -> str:
+        return "oracle_prior" if self.prior else "oracle_actions"
+
+    @property
+    def horizon(self) -> int:
+        return self.prior.horizon if self.prior else self.steps
+
+    def plan_shape(self, segments: int, replan: int) -> tuple[int, int]:
+        return self.prior.plan_shape(segments, replan) if self.prior else (segments * replan, 2)
+
+    def features(self, pos, vel):
+        return jnp.concatenate([pos, vel, jnp.asarray(self.env.config.wall.center) - pos], -1)
+
+    def simulate(self, agent: int, pos, vel, actions):
+        """The agent's states [T, 2] (positions, velocities) after each of actions [T, 2]."""
+        scene = physics.Scene(circles=(self.env.scene.circles[agent],), rects=self.env.scene.rects,
+                              arena=self.env.scene.arena)
+
+        def body(carry, u):
+            p, v = physics.step(scene, self.env.physics, carry[0][None], carry[1][None], u[None])
+            return (p[0], v[0]), (p[0], v[0])
+        return jax.lax.scan(body, (pos, vel), actions)[1]
+
+    def rollout(self, params, past, z, agent: int = 0):
+        """past [H, C] (features, then the action taken) of ``agent``, z -> [k H, C]: step h
+        is the state before action h, and action h; step 0 is the current state, the past's
+        last state moved by its action, as a learned model would predict it."""
+        def follow(past, u):  # the steps of actions u [T, 2] after past
+            ps, vs = self.simulate(agent, past[-1, :2], past[-1, 2:4], jnp.concatenate([past[-1:, -2:], u[:-1]]))
+            return jnp.concatenate([self.features(ps, vs), u], -1)
+
+        if self.prior is None:
+            return follow(past, jnp.tanh(z))
+        module, offset = self.prior.module, self.prior.offset
+
+        def segment(past, z_i):
+            u = module.apply(params, (past - tsm.offset_frame(past[0], offset))[None], z_i[None],
+                             method=tsm.TSM.decode_actions)[0]
+            seg = follow(past, jnp.clip(u, -1.0, 1.0))
+            return seg, seg
+
+        return jax.lax.scan(segment, past, z)[1].reshape(-1, past.shape[-1])

@@ -1,0 +1,100 @@
+"""``matsm sweep``: every point played once, each distinct model trained once, results kept and committed."""
+
+import json
+import subprocess
+
+import pytest
+
+from matsm.experiments import sweep
+
+TSM = """model = "{model}"
+out = "unused"
+[data]
+env = "predator_prey"
+episodes = 20
+[tsm]
+latent = 2
+encoder_channels = [4, 4]
+decoder_channels = [4, 4, 4]
+unroll = false
+[single_step]
+hidden = [8, 8]
+[train]
+epochs = 1
+batch_size = 64
+"""
+TABLE = """tsm = "{tsm}"
+single_step = "{ss}"
+rollouts = 3
+steps = 20
+prey = ["exploration"]
+ceilings = false
+[planner]
+restarts = 2
+opponent_samples = 2
+segments = 2
+iterations = 1
+"""
+
+
+def configs(tmp_path, grid: str, **fields) -> sweep.SweepConfig:
+    """A sweep of a tiny Table 1 over ``grid`` (TOML lines): test_table1's models and cells,
+    whose programs the tests' compilation cache holds."""
+    for model, fname in (("tsm", "tsm.toml"), ("single_step", "ss.toml")):
+        (tmp_path / fname).write_text(TSM.format(model=model))
+    (tmp_path / "t1.toml").write_text(TABLE.format(tsm=tmp_path / "tsm.toml", ss=tmp_path / "ss.toml"))
+    extra = "".join(f"{k} = {json.dumps(v)}\n" for k, v in fields.items())
+    (tmp_path / "sweep.toml").write_text(f'experiment = "table1"\nconfig = "{tmp_path / "t1.toml"}"\n'
+                                         f'out = "{tmp_path / "sweep"}"\n{extra}[grid]\n{grid}')
+    return sweep.load(tmp_path / "sweep.toml")
+
+
+def test_a_sweep_plays_every_point_trains_each_model_once_and_commits_each_point(tmp_path, monkeypatch):
+    """Two TSM budgets at one seed: one single-step model for both and a TSM per budget; each
+    point committed. Then a second seed on a local Ray instance of 2 CPUs: only the new point
+    plays (as a Ray task, on the trained models), and the driver keeps its results."""
+    repo = tmp_path / "repo"
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    for key, value in (("user.name", "t"), ("user.email", "t@t")):
+        subprocess.run(["git", "-C", str(repo), "config", key, value], check=True)
+    results = str(repo / "results")
+    cfg = configs(tmp_path, '"tsm.train.epochs" = [1, 2]\nseed = [0]\n', results=results, commit=True)
+    assert [sweep.name(v) for v in sweep.points(cfg)] == ["epochs=1,seed=0", "epochs=2,seed=0"]
+    result = sweep.run(cfg, progress=False)
+    models = sorted(p.name.split("-")[0] for p in (tmp_path / "sweep" / "models").iterdir())
+    assert models == ["single_step", "tsm", "tsm"]  # one single-step model for both, a TSM per epoch budget
+    for p in result["points"]:
+        table = json.loads((repo / "results" / p["point"] / "table1.json").read_text())
+        assert table["config"]["seed"] == p["values"]["seed"]
+        assert p["runs"]["tsm"]["train"]["epochs"] == p["values"]["tsm.train.epochs"]
+        row = p["summary"]["rows"]["same_side"]
+        d = table["comparisons"]["exploration"]["same_side"]["single_step"]
+        assert row["ours_minus_single_step"] == d["diff"] and row["n"] == d["n"]
+    log = subprocess.run(["git", "-C", str(repo), "log", "--format=%s"], capture_output=True, text=True).stdout
+    assert len(log.splitlines()) == 2 and "point epochs=2,seed=0" in log
+    paths = sweep.write(result, cfg.out)
+    assert {p.name for p in paths} == {"sweep.json", "sweep.md", "sweep.png"}
+    assert "| epochs=1,seed=0 | same side |" in (tmp_path / "sweep" / "sweep.md").read_text()
+    # Run again: every point is finished, nothing is played.
+    play = sweep.play_point
+    monkeypatch.setattr(sweep, "play_point", lambda *a, **k: pytest.fail("a finished point was played again"))
+    assert sweep.run(cfg, progress=False)["points"] == result["points"]
+    monkeypatch.setattr(sweep, "play_point", play)
+    pytest.importorskip("ray")
+    cfg = configs(tmp_path, '"tsm.train.epochs" = [1]\nseed = [0, 1]\n', results=results, commit=True)
+    more = sweep.run(cfg, ray="local", progress=False)
+    assert more["points"][0] == result["points"][0] and more["points"][1]["values"]["seed"] == 1
+    assert sorted(p.name.split("-")[0] for p in (tmp_path / "sweep" / "models").iterdir()) == models
+    log = subprocess.run(["git", "-C", str(repo), "log", "--format=%s"], capture_output=True, text=True).stdout
+    assert len(log.splitlines()) == 3 and "point epochs=1,seed=1" in log
+
+
+def test_bad_grids_fail_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match="grid is empty"):
+        sweep.SweepConfig(grid={})
+    with pytest.raises(ValueError, match="non-empty list"):
+        sweep.SweepConfig(grid={"rollouts": 3})
+    cfg = configs(tmp_path, '"tsm.train.epoch" = [1]\n')
+    with pytest.raises(ValueError, match="epoch"):
+        sweep.check(cfg)
+    assert not (tmp_path / "sweep").exists()
