@@ -51,7 +51,8 @@ def test_mcnemar_and_the_claim():
     assert box_bumper.mcnemar_greater(0, 0) == 1.0 and box_bumper.mcnemar_greater(2, 6) > 0.9
     over = {"predicted": 1.0, "executed": 0.2, "p_over_optimistic": 0.001}
     fair = {"predicted": 0.3, "executed": 0.3, "p_over_optimistic": 0.6}
-    more, less = {"diff_ci": [0.1, 0.4], "n": 40}, {"diff_ci": [-0.4, -0.1], "n": 40}  # disentangled minus conditional reach
+    # disentangled minus conditional reach, paired over 40 starts
+    more, less = {"diff_ci": [0.1, 0.4], "n": 40}, {"diff_ci": [-0.4, -0.1], "n": 40}
     assert box_bumper.claim({"conditional": over, "disentangled": fair}, more) == {
         "conditional_over_optimistic": True, "disentangled_not_over_optimistic": True,
         "conditional_more_optimistic": True, "disentangled_reaches_more": "holds"}

@@ -94,7 +94,16 @@ def test_bad_grids_fail_before_any_work(tmp_path):
         sweep.SweepConfig(grid={})
     with pytest.raises(ValueError, match="non-empty list"):
         sweep.SweepConfig(grid={"rollouts": 3})
+    with pytest.raises(ValueError, match="both in grid and fixed: seed"):
+        sweep.SweepConfig(grid={"seed": [0, 1]}, fixed={"seed": 2})
     cfg = configs(tmp_path, '"tsm.train.epoch" = [1]\n')
     with pytest.raises(ValueError, match="epoch"):
         sweep.check(cfg)
+    cfg = configs(tmp_path, "seed = [0]\n[fixed]\nrollouts = 1\n")
+    with pytest.raises(ValueError, match="rollouts must be at least 2"):
+        sweep.check(cfg)
+    for text in ('grid = 3\n', '[grid]\n"tsm.train.epochs" = [1]\n'):
+        (tmp_path / "s.toml").write_text(f'experiment = "table2"\n{text}')
+        with pytest.raises(ValueError):
+            sweep.load(tmp_path / "s.toml")
     assert not (tmp_path / "sweep").exists()

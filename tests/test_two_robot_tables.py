@@ -120,7 +120,11 @@ def test_t_tests_are_scipys():
     from scipy import stats
 
     a, b = [-1.0, -0.5, -0.7, -1.2], [0.2, -0.1, 0.4, 0.0, 0.1]
-    s = two_robot.stats(a, b)
+    s = two_robot.cell_stats(a, b)
+    assert "vs" not in s  # unequal counts: no pairs
+    paired = two_robot.cell_stats(a, b[:4])["vs"]
+    assert paired["diff"] == pytest.approx(np.mean(np.subtract(a, b[:4])))
+    assert paired["p_t"] == pytest.approx(stats.ttest_rel(a, b[:4]).pvalue)
     assert s["welch_p"] == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue)
     assert s["student_p"] == pytest.approx(stats.ttest_ind(a, b).pvalue)
     assert (s["mean"], s["n"]) == (pytest.approx(np.mean(a)), 4) and s["std"] == pytest.approx(np.std(a, ddof=1))

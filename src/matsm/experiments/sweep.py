@@ -8,6 +8,8 @@ A sweep config names the experiment, the experiment config every point starts fr
 * a field of one of its run configs (``tsm.train.epochs``, ``single_step.data.episodes``),
   or of both (``models.data.episodes``: the models' data budget).
 
+``fixed`` sets fields the same way for every point (``rollouts``, ``prey``).
+
 Every combination is one point, named by its values (``episodes=1000,epochs=10``). A run
 config is trained once, in a folder named by its content (``OUT/models/tsm-HASH``): points
 that share a model (every point of a grid over ``rollouts``, the single-step model of a grid
@@ -53,6 +55,7 @@ class SweepConfig:
     results: str = ""  # where each finished point's result files are copied (default: OUT/results)
     commit: bool = False  # git-commit each point's results as it completes
     grid: dict = field(default_factory=dict)  # dotted field -> list of values
+    fixed: dict = field(default_factory=dict)  # dotted field -> one value, for every point (not in its name)
     cpus: int = 2  # per point, on Ray
 
     def __post_init__(self):
@@ -63,6 +66,8 @@ class SweepConfig:
         for key, values in self.grid.items():
             if not isinstance(values, list) or not values:
                 raise ValueError(f"grid.{key}: expected a non-empty list of values, got {values!r}")
+        if set(self.grid) & set(self.fixed):
+            raise ValueError(f"fields both in grid and fixed: {', '.join(sorted(set(self.grid) & set(self.fixed)))}")
         if self.cpus < 1:
             raise ValueError("cpus must be positive")
 
@@ -107,9 +112,10 @@ def merged(config, flat: dict, where: str):
 
 def run_configs(cfg: SweepConfig, exp, values: dict) -> dict:
     """The point's run configs, by the experiment field that names each, with the grid's
-    model fields applied and ``out`` the folder their content names."""
+    (and the fixed) model fields applied and ``out`` the folder their content names."""
     from matsm.runs import load_config
 
+    values = cfg.fixed | values
     out = {}
     for which in ("tsm", "single_step"):
         flat = {k.split(".", 1)[1]: v for k, v in values.items() if k.split(".", 1)[0] in (which, "models")}
@@ -124,7 +130,7 @@ def experiment_config(cfg: SweepConfig, values: dict):
     """The point's experiment config: the base with the grid's experiment fields applied."""
     from matsm.experiments import table1
 
-    flat = {k: v for k, v in values.items() if k.split(".", 1)[0] not in MODEL_KEYS}
+    flat = {k: v for k, v in (cfg.fixed | values).items() if k.split(".", 1)[0] not in MODEL_KEYS}
     exp = merged(table1.load(cfg.config), flat, str(cfg.config))
     return dataclasses.replace(exp, out=str(Path(cfg.out) / "points" / name(values)))
 

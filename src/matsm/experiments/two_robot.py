@@ -46,7 +46,7 @@ import jax
 import numpy as np
 
 from matsm.config import to_dict
-from matsm.experiments import report
+from matsm.experiments import report, stats
 from matsm.io import shown
 from matsm.planning import PlannerConfig
 from matsm.planning.mpc import OBJECTIVES, Planner, host_episode
@@ -281,11 +281,14 @@ def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: boo
     return {"returns": returns, "lengths": lengths, "fell": fell, "gauges": gauges}, episodes
 
 
-def stats(values, against=None) -> dict:
+def cell_stats(values, against=None) -> dict:
+    """A cell's ``stats.describe``; against its baseline's scores (MADDPG's, from the same
+    episode seeds, so episode e of each starts alike) the paired comparison of the two
+    (``vs``: this cell minus the baseline), and Welch's and Student's p (the paper's kind)."""
     from scipy import stats as st
 
     v = np.asarray(values, float)
-    out = {"mean": float(v.mean()), "std": float(v.std(ddof=1)), "n": int(len(v))}
+    out = stats.describe(v)
     if against is not None:
         a = np.asarray(against, float)
         same = v.shape == a.shape and np.allclose(v, a)  # MADDPG against itself: no test
@@ -293,6 +296,8 @@ def stats(values, against=None) -> dict:
             warnings.simplefilter("ignore", RuntimeWarning)
             out["welch_p"] = math.nan if same else float(st.ttest_ind(v, a, equal_var=False).pvalue)
             out["student_p"] = math.nan if same else float(st.ttest_ind(v, a).pvalue)
+            if v.shape == a.shape and not same:
+                out["vs"] = stats.paired(v, a)
     return out
 
 
@@ -427,7 +432,7 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
         group = result["groups"].setdefault(cell.group, {})
         base = group.get(cell.baseline)
         played = {**played, "scores": [r[cell.scored] for r in played["returns"]]}
-        group[cell.row] = {**played, "stats": stats(played["scores"], base and base["scores"]),
+        group[cell.row] = {**played, "stats": cell_stats(played["scores"], base and base["scores"]),
                            "fell_share": float(np.mean(played["fell"])), "mean_length": float(np.mean(played["lengths"])),
                            "gauges_summary": summarize_gauges(played["gauges"])}
     return result, episodes
@@ -443,9 +448,9 @@ def markdown(result: dict) -> str:
     lines = [f"## {table}: {c['episodes']} episodes per cell of at most {c['max_steps']} steps, seed {c['seed']}",
              f"planner: N = {c['planner']['restarts']}, m = {c['planner']['opponent_samples']}, "
              f"k = {c['planner']['segments']}, {c['planner']['iterations']} iterations; reach {c['reach']}", "",
-             "| group | row | ours (mean ± std) | paper | Welch p | Student p | fell | mean steps | "
-             "predicted / achieved cost | object err (m) | hand err (m) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| group | row | ours (mean ± std) | paper | minus MADDPG, paired [95% CI] | Welch p | Student p | fell | "
+             "mean steps | predicted / achieved cost | object err (m) | hand err (m) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for g, rows in result["groups"].items():
         for r, cell in rows.items():
             s, gs = cell["stats"], cell["gauges_summary"]
@@ -455,7 +460,10 @@ def markdown(result: dict) -> str:
                      f"{gs[a + '/object_error']:.3f} | {gs[a + '/hand_error']:.3f}") if a else "- | - | -"
             pw = "-" if "welch_p" not in s or math.isnan(s["welch_p"]) else f"{s['welch_p']:.3g}"
             ps = "-" if "student_p" not in s or math.isnan(s["student_p"]) else f"{s['student_p']:.3g}"
-            lines.append(f"| {g} | {r} | {fmt(s)} | {'-' if p is None else f'{p[0]:.2f} ± {p[1]:.2f}'} | {pw} | {ps} | "
+            d = s.get("vs")
+            vs = f"{d['diff']:+.2f} [{d['diff_ci'][0]:+.2f}, {d['diff_ci'][1]:+.2f}]" if d else "-"
+            paper_cell = "-" if p is None else f"{p[0]:.2f} ± {p[1]:.2f}"
+            lines.append(f"| {g} | {r} | {fmt(s)} | {paper_cell} | {vs} | {pw} | {ps} | "
                          f"{cell['fell_share']:.2f} | {cell['mean_length']:.0f} | {gauge} |")
     if any(result.get("models", {}).values()):
         lines += ["", "Decodings of held-out windows (mean distance over a segment, m; the object truly moved "
