@@ -17,6 +17,7 @@ from matsm.envs.config import SAFE_ZONE, BoxBumperConfig, PredatorPreyConfig
 from matsm.envs.physics import Circle
 from matsm.experiments.box_bumper import BoxBumperExperiment
 from matsm.experiments.maddpg import MADDPGChecksConfig
+from matsm.experiments.sweep import SweepConfig
 from matsm.experiments.table1 import Table1Config
 from matsm.experiments.two_robot import TwoRobotTablesConfig
 from matsm.io import atomic_path
@@ -51,7 +52,7 @@ def test_every_shipped_config_resolves_to_one_class_and_round_trips():
     for path in paths:
         fits = []
         for cls in (RunConfig, Table1Config, BoxBumperExperiment, MADDPGRunConfig, MADDPGChecksConfig,
-                    TwoRobotTablesConfig):  # try each
+                    TwoRobotTablesConfig, SweepConfig):  # try each
             try:
                 fits.append(load_toml(cls, path))
             except ConfigError:
@@ -65,6 +66,9 @@ def test_every_shipped_config_resolves_to_one_class_and_round_trips():
             assert loaded[cfg.tsm].data == loaded[cfg.single_step].data
         elif isinstance(cfg, BoxBumperExperiment):
             assert loaded[cfg.conditional].data == loaded[cfg.disentangled].data
+        elif isinstance(cfg, SweepConfig):  # its points' configs build
+            from matsm.experiments import sweep
+            assert len(sweep.check(cfg)) == len(sweep.points(cfg))
         elif isinstance(cfg, TwoRobotTablesConfig):  # each budget's kinds on one data file
             for b in range(len(cfg.budgets)):
                 assert len({loaded[getattr(cfg, k)[b]].data for k in ("mi", "conditional", "gradient")}) == 1

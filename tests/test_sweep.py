@@ -50,43 +50,52 @@ def configs(tmp_path, grid: str, **fields) -> sweep.SweepConfig:
 
 
 def test_a_sweep_plays_every_point_trains_each_model_once_and_commits_each_point(tmp_path, monkeypatch):
-    """Two TSM budgets at one seed: one single-step model for both and a TSM per budget; each
-    point committed. Then a second seed on a local Ray instance of 2 CPUs: only the new point
-    plays (as a Ray task, on the trained models), and the driver keeps its results."""
+    """Two seeds: both points on one TSM and one single-step model, each point committed. Run
+    again, nothing plays. Then a third seed on a local Ray instance of 2 CPUs: only the new
+    point plays (as a Ray task, on the trained models), and the driver keeps its results."""
     repo = tmp_path / "repo"
     subprocess.run(["git", "init", "-q", str(repo)], check=True)
     for key, value in (("user.name", "t"), ("user.email", "t@t")):
         subprocess.run(["git", "-C", str(repo), "config", key, value], check=True)
     results = str(repo / "results")
-    cfg = configs(tmp_path, '"tsm.train.epochs" = [1, 2]\nseed = [0]\n', results=results, commit=True)
-    assert [sweep.name(v) for v in sweep.points(cfg)] == ["epochs=1,seed=0", "epochs=2,seed=0"]
+    cfg = configs(tmp_path, "seed = [0, 1]\n", results=results, commit=True)
+    assert [sweep.name(v) for v in sweep.points(cfg)] == ["seed=0", "seed=1"]
     result = sweep.run(cfg, progress=False)
     models = sorted(p.name.split("-")[0] for p in (tmp_path / "sweep" / "models").iterdir())
-    assert models == ["single_step", "tsm", "tsm"]  # one single-step model for both, a TSM per epoch budget
+    assert models == ["single_step", "tsm"]  # one of each for both points
     for p in result["points"]:
         table = json.loads((repo / "results" / p["point"] / "table1.json").read_text())
         assert table["config"]["seed"] == p["values"]["seed"]
-        assert p["runs"]["tsm"]["train"]["epochs"] == p["values"]["tsm.train.epochs"]
         row = p["summary"]["rows"]["same_side"]
         d = table["comparisons"]["exploration"]["same_side"]["single_step"]
         assert row["ours_minus_single_step"] == d["diff"] and row["n"] == d["n"]
     log = subprocess.run(["git", "-C", str(repo), "log", "--format=%s"], capture_output=True, text=True).stdout
-    assert len(log.splitlines()) == 2 and "point epochs=2,seed=0" in log
+    assert len(log.splitlines()) == 2 and "point seed=1" in log
     paths = sweep.write(result, cfg.out)
     assert {p.name for p in paths} == {"sweep.json", "sweep.md", "sweep.png"}
-    assert "| epochs=1,seed=0 | same side |" in (tmp_path / "sweep" / "sweep.md").read_text()
-    # Run again: every point is finished, nothing is played.
+    assert "| seed=0 | same side |" in (tmp_path / "sweep" / "sweep.md").read_text()
     play = sweep.play_point
     monkeypatch.setattr(sweep, "play_point", lambda *a, **k: pytest.fail("a finished point was played again"))
     assert sweep.run(cfg, progress=False)["points"] == result["points"]
     monkeypatch.setattr(sweep, "play_point", play)
     pytest.importorskip("ray")
-    cfg = configs(tmp_path, '"tsm.train.epochs" = [1]\nseed = [0, 1]\n', results=results, commit=True)
+    cfg = configs(tmp_path, "seed = [0, 1, 2]\n", results=results, commit=True)
     more = sweep.run(cfg, ray="local", progress=False)
-    assert more["points"][0] == result["points"][0] and more["points"][1]["values"]["seed"] == 1
+    assert more["points"][:2] == result["points"] and more["points"][2]["values"]["seed"] == 2
     assert sorted(p.name.split("-")[0] for p in (tmp_path / "sweep" / "models").iterdir()) == models
     log = subprocess.run(["git", "-C", str(repo), "log", "--format=%s"], capture_output=True, text=True).stdout
-    assert len(log.splitlines()) == 3 and "point epochs=1,seed=1" in log
+    assert len(log.splitlines()) == 3 and "point seed=2" in log
+
+
+def test_run_configs_are_named_by_their_content(tmp_path):
+    """A grid over a model field gives each value its own run folder; the other model's is shared."""
+    cfg = configs(tmp_path, '"tsm.train.epochs" = [1, 2]\n"models.data.episodes" = [20]\n')
+    outs = []
+    for values in sweep.points(cfg):
+        runs = sweep.run_configs(cfg, sweep.experiment_config(cfg, values), values)
+        assert runs["tsm"].train.epochs == values["tsm.train.epochs"] and runs["single_step"].train.epochs == 1
+        outs.append((runs["tsm"].out, runs["single_step"].out))
+    assert outs[0][0] != outs[1][0] and outs[0][1] == outs[1][1]
 
 
 def test_bad_grids_fail_before_any_work(tmp_path):

@@ -137,7 +137,9 @@ def test_the_shipped_configs_load():
     bumpers = sorted(root.glob("configs/box_bumper*.toml"))
     agents = sorted(root.glob("configs/maddpg_*.toml"))
     tables = sorted(root.glob("configs/two_robot_tables*.toml"))
-    configs = sorted(set(root.glob("configs/*.toml")) - set(experiments) - set(bumpers) - set(agents) - set(tables))
+    sweeps = set(root.glob("configs/sweep_*.toml"))  # test_config checks them
+    configs = sorted(set(root.glob("configs/*.toml")) - set(experiments) - set(bumpers) - set(agents) - set(tables)
+                     - sweeps)
     assert len(tables) >= 3
     for path in tables:  # and the MADDPG and model configs they name, on the right data
         cfg = two_robot.load(path)
