@@ -148,3 +148,51 @@ def test_the_demos_table2_scores_are_its_episodes(demo):
             decisions = sum(-(-n // 20) for n in cell["lengths"])
             assert cell["gauges_summary"]["0/decisions"] == cell["gauges_summary"]["1/decisions"] == decisions
     assert "| short | mi |" in (out / "table2.md").read_text()
+
+
+def test_a_curve_trains_one_model_per_budget_on_its_own_data(tmp_path):
+    """With models_per_budget, each budget's model is the one config's recipe, with its own
+    run and replay data file; the budgets' env steps are the MADDPG run's named steps."""
+    from matsm.config import ConfigError, to_dict
+    from matsm.runs import load_config
+
+    cfg = two_robot.load("configs/two_robot_tables_small.toml", out=str(tmp_path), budgets=("short", "long"),
+                         models_per_budget=True)
+    assert two_robot.env_steps(cfg) == {"short": 2_000, "long": 4_000}
+    template = to_dict(load_config("configs/small_two_robot_mi.toml"))
+    runs = {}
+    for cell in two_robot.cells(cfg, "table2"):
+        if cell.row == "mi":
+            name, maddpg, policy = two_robot.model_config(cfg, cell)
+            rc = to_dict(load_config(name))
+            assert (maddpg, policy) == (cfg.maddpg, cell.group)
+            runs[cell.group] = (rc["out"], rc["data"]["file"])
+            rc["data"]["file"], rc["out"] = template["data"]["file"], template["out"]
+            assert rc == template
+    assert len({o for o, _ in runs.values()}) == len({f for _, f in runs.values()}) == 2
+    assert all(str(tmp_path) in o and str(tmp_path) in f for o, f in runs.values())
+    bad = dataclasses.replace(cfg, budgets=("short", "1M"))
+    with pytest.raises(ConfigError, match="names no policy '1M'"):
+        two_robot.env_steps(bad)
+    with pytest.raises(ValueError, match="distinct"):
+        dataclasses.replace(cfg, budgets=("short", "short"))
+
+
+def test_table2_of_several_budgets_is_also_a_curve(tmp_path):
+    """Table 2's result at two budgets: the markdown names their env steps, and the curve
+    (both rows' returns against env steps, the paired difference beneath) is written."""
+    from matsm.config import to_dict
+
+    def cell(scores, vs=None):
+        s = two_robot.cell_stats(scores, vs)
+        return {"stats": s, "fell_share": 0.0, "mean_length": 100.0, "gauges_summary": {}}
+
+    maddpg = {"short": [-1.0, -0.8, -0.9], "long": [-0.6, -0.7, -0.5]}
+    result = {"table": "table2", "config": to_dict(two_robot.load("configs/two_robot_tables_small.toml")), "models": {},
+              "env_steps": {"short": 650_000, "long": 3_300_000},
+              "groups": {g: {"maddpg": cell(m), "mi": cell([x + 0.2 for x in m], m)} for g, m in maddpg.items()}}
+    paths = two_robot.write(result, tmp_path)
+    assert tmp_path / "table2_curve.png" in paths
+    assert "short 650,000, long 3,300,000" in (tmp_path / "table2.md").read_text()
+    assert result["groups"]["long"]["mi"]["stats"]["vs"]["diff"] == pytest.approx(0.2)
+

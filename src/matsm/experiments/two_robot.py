@@ -9,10 +9,13 @@ is the arms at rest (``mpc.at_rest``; the scene starts at rest, so it is a past 
 can produce). The score is the paper's: the return of the scored agent (the paper's reward,
 ``two_robot``), agent 0 in the cooperative task, the pusher or the keeper in push/keep.
 
-* **Table 2** (cooperative): MADDPG at a budget (its policy named ``short`` or ``long``)
-  playing both arms, against both arms ours, on the mutual-information model trained on the
-  replay data up to the same step. In the cooperative task each of our arms plans for itself
-  with the shared cost and the best case over the other's samples (the paper's max-max).
+* **Table 2** (cooperative): MADDPG at a budget (a policy its run names: the paper's
+  ``short`` and ``long``, or any others) playing both arms, against both arms ours, on the
+  mutual-information model trained on the replay data up to the same step. In the cooperative
+  task each of our arms plans for itself with the shared cost and the best case over the
+  other's samples (the paper's max-max). With ``models_per_budget`` one model config serves
+  every budget, and Table 2 is the paper's claim as a curve: MADDPG's return and ours against
+  env steps (``table2_curve.png``), paired at each budget.
 * **Table 3** (push/keep): MADDPG trained on push/keep against itself; ours as the pusher
   against MADDPG's keeper and as the keeper against MADDPG's pusher, max-min against the
   zero-sum cost; "co-op" is the cooperative short model, "comp" the model of push/keep's data.
@@ -24,8 +27,9 @@ Ours, since the paper leaves them open: the planning cost (``two_robot.PushCost`
 object's distance from the nearest edge, plus ``reach`` times the pushers' hands' distance
 to it), the Adam step on the latents, and each arm planning for itself in the cooperative task.
 
-Statistics: mean, sample standard deviation, Welch's and Student's two-sided t-test of each
-cell against the MADDPG cell it is compared with. Gauges of every planned decision: the cost
+Statistics (``matsm.experiments.stats``): each cell's mean, sd and IQM with bootstrap 95%
+intervals; each row against the MADDPG cell of its group paired (episode e of both starts
+alike), with Welch's and Student's two-sided t-tests beside it (the paper's kind). Gauges of every planned decision: the cost
 its first segment predicts against the cost the executed segment achieves (the real steps,
 both arms as they moved), and the mean distance between the predicted and the real object
 and own hand over that segment.
@@ -73,6 +77,8 @@ PAPER = {
                         "conditional_no_restarts": (-1.14, 2.17)}},
 }
 
+PAPER_STEPS = {"short": 650_000, "long": 3_300_000}  # MADDPG's env steps at the paper's budgets
+
 
 @dataclass(frozen=True)
 class TwoRobotTablesConfig:
@@ -84,7 +90,8 @@ class TwoRobotTablesConfig:
     maddpg: str = "configs/maddpg_two_robot_coop.toml"  # the cooperative run (its replay data: our models')
     maddpg_push_keep: str = "configs/maddpg_two_robot_push_keep.toml"
     push_keep_policy: str = "long"  # Table 3's MADDPG policy, and the "comp" model's data
-    budgets: tuple[str, ...] = BUDGETS
+    budgets: tuple[str, ...] = BUDGETS  # MADDPG policies of the cooperative run (its config's names)
+    models_per_budget: bool = False  # each kind's first config serves every budget (budget_config)
     mi: tuple[str, ...] = ("configs/two_robot_mi.toml", "configs/two_robot_mi_long.toml")
     conditional: tuple[str, ...] = ("configs/two_robot_conditional.toml", "configs/two_robot_conditional_long.toml")
     gradient: tuple[str, ...] = ("configs/two_robot_gradient.toml", "configs/two_robot_gradient_long.toml")
@@ -98,11 +105,12 @@ class TwoRobotTablesConfig:
     max_steps: int = 2000  # per episode (paper: 2000)
 
     def __post_init__(self):
-        if not self.budgets or any(b not in BUDGETS for b in self.budgets):
-            raise ValueError(f"budgets must be among {', '.join(BUDGETS)}, got {list(self.budgets)}")
+        if not self.budgets or len(set(self.budgets)) < len(self.budgets):
+            raise ValueError(f"budgets must be distinct MADDPG policy names, got {list(self.budgets)}")
         for kind in KINDS:
-            if len(getattr(self, kind)) < len(self.budgets):
-                raise ValueError(f"{kind} needs a model config for each budget {list(self.budgets)}")
+            if len(getattr(self, kind)) < (1 if self.models_per_budget else len(self.budgets)):
+                raise ValueError(f"{kind} needs a model config for each budget {list(self.budgets)} "
+                                 "(or one, with models_per_budget)")
         if not self.table4_kinds or any(k not in KINDS for k in self.table4_kinds):
             raise ValueError(f"table4_kinds must be among {', '.join(KINDS)}, got {list(self.table4_kinds)}")
         if self.episodes < 2:
@@ -291,12 +299,11 @@ def cell_stats(values, against=None) -> dict:
     out = stats.describe(v)
     if against is not None:
         a = np.asarray(against, float)
-        same = v.shape == a.shape and np.allclose(v, a)  # MADDPG against itself: no test
         with warnings.catch_warnings():  # scores of no spread give NaN, which the tables print as such
             warnings.simplefilter("ignore", RuntimeWarning)
-            out["welch_p"] = math.nan if same else float(st.ttest_ind(v, a, equal_var=False).pvalue)
-            out["student_p"] = math.nan if same else float(st.ttest_ind(v, a).pvalue)
-            if v.shape == a.shape and not same:
+            out["welch_p"] = float(st.ttest_ind(v, a, equal_var=False).pvalue)
+            out["student_p"] = float(st.ttest_ind(v, a).pvalue)
+            if v.shape == a.shape:
                 out["vs"] = stats.paired(v, a)
     return out
 
@@ -352,12 +359,29 @@ def three_decodings(model, params, past, future, key) -> dict:
             "prior": model.decode(params, past, jax.random.normal(k_prior, z.shape))}
 
 
+def budget_config(cfg: TwoRobotTablesConfig, name: str, budget: str) -> str:
+    """A model config for one budget (``models_per_budget``): ``name`` with its run at
+    OUT/models/STEM-BUDGET and its data at OUT/data/STEM-BUDGET.npz, written to OUT/configs/."""
+    out, stem = Path(cfg.out).absolute(), f"{Path(name).stem}-{budget}"
+    path = out / "configs" / f"{stem}.toml"
+    text = (f'base = "{Path(name).absolute()}"\nout = "{out / "models" / stem}"\n\n'
+            f'[data]\nfile = "{out / "data" / stem}.npz"\n')
+    if not path.exists() or path.read_text() != text:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    return str(path)
+
+
 def model_config(cfg: TwoRobotTablesConfig, cell: Cell) -> tuple[str, str, str]:
     """(the model config of a cell of ours, the MADDPG config and policy of its data)."""
     if cell.task == "coop":
-        return getattr(cfg, cell.row.split("_no_")[0])[cfg.budgets.index(cell.group)], cfg.maddpg, cell.group
+        configs = getattr(cfg, cell.row.split("_no_")[0])
+        if cfg.models_per_budget:
+            return budget_config(cfg, configs[0], cell.group), cfg.maddpg, cell.group
+        return configs[cfg.budgets.index(cell.group)], cfg.maddpg, cell.group
     if cell.row == "coop":
-        return cfg.mi[0], cfg.maddpg, cfg.budgets[0]
+        first = budget_config(cfg, cfg.mi[0], cfg.budgets[0]) if cfg.models_per_budget else cfg.mi[0]
+        return first, cfg.maddpg, cfg.budgets[0]
     return cfg.comp, cfg.maddpg_push_keep, cfg.push_keep_policy
 
 
@@ -414,6 +438,8 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
     from matsm.envs.two_robot import PushCost
 
     result, episodes = {"table": table, "config": to_dict(cfg), "groups": {}, "models": {}}, {}
+    if table != "table3":
+        result["env_steps"] = env_steps(cfg)
     for cell in cells(cfg, table):
         name = None if cell.row == "maddpg" else shown(model_config(cfg, cell)[0], cfg.out)
         if name is not None and name not in result["models"]:
@@ -438,6 +464,17 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
     return result, episodes
 
 
+def env_steps(cfg: TwoRobotTablesConfig) -> dict:
+    """{budget: the env step of its MADDPG policy}; an unknown budget fails here, in one line."""
+    from matsm.baselines.maddpg_run import load_config
+    from matsm.config import ConfigError
+
+    m = load_config(cfg.maddpg)
+    if missing := [b for b in cfg.budgets if b not in m.names]:
+        raise ConfigError(f"{cfg.maddpg} names no policy {', '.join(map(repr, missing))} (named: {', '.join(m.names)})")
+    return {b: m.named[m.names.index(b)] for b in cfg.budgets}
+
+
 def fmt(s: dict) -> str:
     return f"{s['mean']:.2f} ± {s['std']:.2f}"
 
@@ -447,7 +484,9 @@ def markdown(result: dict) -> str:
     paper = PAPER[table]
     lines = [f"## {table}: {c['episodes']} episodes per cell of at most {c['max_steps']} steps, seed {c['seed']}",
              f"planner: N = {c['planner']['restarts']}, m = {c['planner']['opponent_samples']}, "
-             f"k = {c['planner']['segments']}, {c['planner']['iterations']} iterations; reach {c['reach']}", "",
+             f"k = {c['planner']['segments']}, {c['planner']['iterations']} iterations; reach {c['reach']}",
+             *([] if "env_steps" not in result else ["budgets (MADDPG's env steps): " + ", ".join(
+                 f"{g} {n:,}" for g, n in result["env_steps"].items())]), "",
              "| group | row | ours (mean ± std) | paper | minus MADDPG, paired [95% CI] | Welch p | Student p | fell | "
              "mean steps | predicted / achieved cost | object err (m) | hand err (m) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -555,13 +594,45 @@ def figure4(result: dict, episodes: dict, out: str | Path, panels=None) -> list[
     return paths
 
 
+def curve(result: dict, out: str | Path) -> Path:
+    """Table 2 as the sample-efficiency claim: each row's mean return (95% interval) against
+    MADDPG's env steps at each budget, and ours minus MADDPG, paired, beneath."""
+    from matsm.plot import plt, save_figure
+
+    steps = result["env_steps"]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True, height_ratios=(2, 1))
+    for row, color in (("maddpg", "C1"), ("mi", "C0")):
+        pts = [(steps[g], rows[row]["stats"]) for g, rows in result["groups"].items() if row in rows]
+        x, m, lo, hi = (np.array(v) for v in zip(*((x, s["mean"], *s["mean_ci"]) for x, s in pts)))
+        top.errorbar(x, m, [m - lo, hi - m], fmt="o-", ms=3, capsize=3, color=color,
+                     label={"maddpg": "MADDPG", "mi": "ours (MPC on the mutual-information model)"}[row])
+    for g, n in PAPER_STEPS.items():  # the paper's points, where a budget is the paper's
+        for row, color in (("maddpg", "C1"), ("mi", "C0")):
+            if steps.get(g) == n:
+                top.plot(n, PAPER["table2"][g][row][0], "x", color=color, ms=7)
+    top.set_ylabel(f"return of agent 0 ({result['config']['episodes']} episodes)")
+    top.legend(fontsize=8, title="x: the paper's", title_fontsize=8)
+    vs = [(steps[g], rows["mi"]["stats"]["vs"]) for g, rows in result["groups"].items()
+          if "vs" in rows.get("mi", {}).get("stats", {})]
+    if vs:
+        x, d, lo, hi = (np.array(v) for v in zip(*((x, v["diff"], *v["diff_ci"]) for x, v in vs)))
+        bottom.errorbar(x, d, [d - lo, hi - d], fmt="o-", ms=3, capsize=3, color="C0")
+    bottom.axhline(0.0, color="black", lw=0.8)
+    if max(steps.values()) > 10 * min(steps.values()):
+        bottom.set_xscale("log")
+    bottom.set_ylabel("ours minus MADDPG\n(paired, 95% CI)")
+    bottom.set_xlabel("MADDPG's env steps (ours: its replay data up to there)")
+    return save_figure(fig, Path(out) / "table2_curve.png")
+
+
 def write(result: dict, out: str | Path, episodes: dict | None = None) -> list[Path]:
-    """The table (JSON, markdown, CSV); with ``episodes``, them (TABLE_episodes.npz) and Figure 4's panels."""
+    """The table (JSON, markdown, CSV); with ``episodes``, them (TABLE_episodes.npz) and Figure 4's
+    panels; Table 2 of several budgets also as a curve (``curve``)."""
     from matsm.io import atomic_path
 
-    paths = []
+    paths = [curve(result, out)] if result["table"] == "table2" and len(result["groups"]) > 1 else []
     if episodes:
-        paths = figure4(result, episodes, out)
+        paths += figure4(result, episodes, out)
         path = Path(out) / f"{result['table']}_episodes.npz"
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez_compressed(fh, **{f"{k}/{part}": v for k, ep in episodes.items() for part, v in ep.items()})
