@@ -43,6 +43,12 @@ def test_box_bumper_experiment_counts_what_its_episodes_show(demo):
     executed = {m: np.array(r["per_start"]["executed"], float) for m, r in result["models"].items()}
     assert reach["diff"] == pytest.approx(np.mean(executed["disentangled"] - executed["conditional"]))
     assert result["claim"] == box_bumper.claim(result["models"], reach)
+    assert tuple(result["models"]) == (*box_bumper.MODELS, *box_bumper.CEILINGS)
+    for c in box_bumper.CEILINGS:  # x planning on the true physics: its plans do what they predict
+        g = result["models"][c]["gauges"]
+        assert g["consistency"] < 1e-4 and g["predicted_cost"] == pytest.approx(g["achieved_cost"], rel=1e-4)
+        assert result["models"][c]["through_wall"] == 0.0
+        assert result["ceilings"][c]["diff"] == pytest.approx(np.mean(executed[c] - executed["disentangled"]))
     assert "Claim" in (out / "box_bumper.md").read_text()
 
 

@@ -28,7 +28,7 @@ single_step = "{ss}"
 rollouts = 3
 steps = 20
 prey = ["exploration"]
-ceilings = false
+columns = ["ours", "single_step", "random"]
 [planner]
 restarts = 2
 opponent_samples = 2

@@ -60,7 +60,8 @@ def test_fidelity_compares_each_plan_with_the_steps_it_predicted():
 
 def test_config_rejects_what_cannot_be_run():
     for bad in ({"rollouts": 1}, {"prey": ("evader", "evader")}, {"prey": ("wolf",)}, {"prey": ()},
-                {"planner": PlannerConfig(aggregate="best")}):
+                {"planner": PlannerConfig(aggregate="best")}, {"columns": ("single_step", "random")},
+                {"columns": ("ours", "oracle")}, {"columns": ("ours", "ours")}):
         with pytest.raises(ValueError):
             table1.Table1Config(**bad)
 
@@ -119,3 +120,20 @@ def test_table1_cells_statistics_and_files(tmp_path):
     assert "| ours | 12 |" in md and "achieved cost" in md
     np.testing.assert_allclose(result["figure3"]["start"], chase["ours"]["executed"][0])
 
+
+
+def test_the_mirror_prey_plays_each_columns_own_policy(tmp_path):
+    """Against the mirror prey each predator meets itself: ours meets ours, as against the
+    planner prey (MPC on ours), and random meets the exploration policy, as against the
+    exploration prey; the same starts and keys give the same episodes. Only the columns
+    asked for are played."""
+    cfg = table1.Table1Config(out=str(tmp_path), rollouts=3, steps=20, seed=7, columns=("ours", "random"),
+                              prey=("mirror", "planner", "exploration"),
+                              planner=PlannerConfig(restarts=2, opponent_samples=2, segments=2, iterations=1))
+    cells = table1.run(cfg, tiny_models(), progress=False)["cells"]
+    for row in table1.ROWS:
+        assert tuple(cells["mirror"][row]) == ("ours", "random")
+        np.testing.assert_array_equal(cells["mirror"][row]["ours"]["values"], cells["planner"][row]["ours"]["values"])
+        np.testing.assert_array_equal(cells["mirror"][row]["random"]["values"],
+                                      cells["exploration"][row]["random"]["values"])
+        assert cells["mirror"][row]["ours"]["values"] != cells["exploration"][row]["ours"]["values"]

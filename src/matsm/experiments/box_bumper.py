@@ -24,6 +24,14 @@ of over-optimism is exact McNemar, one-sided: optimistic against pessimistic amo
 discordant starts. The claim: the conditional model is over-optimistic (p < 0.05), the
 disentangled model is not.
 
+Ceilings (in ``planners`` by default): x also plans on the true physics of both agents,
+contacts included (``matsm.planning.oracle.JointPhysics``), with the same planner and budget
+against the same blocker: ``oracle_actions`` over raw actions (y's samples random action
+sequences), ``oracle_prior`` over the disentangled model's latents and decoded actions (its
+prior over both agents' actions, with perfect dynamics). Their executed reach is what this
+planner achieves with a perfect model; the headroom is its distance from the conditional
+model's, and the disentangled model's share, how much of it that model closes.
+
 Diagnostics go with it: the gauges of x's plans (``matsm.experiments.gauges``: how often
 they go through the wall, i.e. x's predicted centre deeper into the wall than any
 executed step of the experiment went, which the solid wall does not allow; whether their
@@ -50,9 +58,11 @@ from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.planning import PlannerConfig
 from matsm.planning.mpc import Explore, Planner, rollouts, zero_sum
+from matsm.planning.oracle import JointPhysics
 from matsm.progress import progress_bar
 
 MODELS = ("conditional", "disentangled")
+CEILINGS = ("oracle_actions", "oracle_prior")
 
 
 @dataclass(frozen=True)
@@ -69,8 +79,14 @@ class BoxBumperExperiment:
     figure_start: int = 0  # which start Figure 5 draws
     warmup: bool = True  # H steps of the data's exploration policy before the first plan (mpc.episode)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    planners: tuple[str, ...] = (*MODELS, *CEILINGS)  # x's models played: both MODELS, and any ceilings
 
     def __post_init__(self):
+        known = (*MODELS, *CEILINGS)
+        if not set(MODELS) <= set(self.planners) or any(p not in known for p in self.planners) or len(
+                set(self.planners)) < len(self.planners):
+            raise ValueError(f"planners must be distinct names among {', '.join(known)}, both of "
+                             f"{' and '.join(MODELS)} among them, got {list(self.planners)}")
         if self.blocker not in MODELS:
             raise ValueError(f"blocker must be one of {', '.join(MODELS)}, got {self.blocker!r}")
         if self.starts < 1 or self.steps < 1:
@@ -115,6 +131,10 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
     data = models["conditional"][2]
     env = experiment_env(data.meta, cfg.steps)
     planners = {name: Planner(m, p, env.cost, cfg.planner) for name, (m, p, _) in models.items()}
+    h = planners["conditional"].steps
+    prior, prior_params, _ = models["disentangled"]
+    planners |= {"oracle_actions": Planner(JointPhysics(env, steps=h), {}, env.cost, cfg.planner),
+                 "oracle_prior": Planner(JointPhysics(env, prior), prior_params, env.cost, cfg.planner)}
     blocker = planners[cfg.blocker]
     explore = policy_of(data.meta)
     in_data = depth_limit(env, jnp.asarray(data.obs[..., :2]))
@@ -122,8 +142,8 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
     states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, cfg.starts))
     keys = jax.random.split(k_run, cfg.starts)
     results, figure = {}, {}
-    with progress_bar("box bumper", total=len(MODELS), unit="models", enabled=progress) as bar:
-        for name in MODELS:
+    with progress_bar("box bumper", total=len(cfg.planners), unit="models", enabled=progress) as bar:
+        for name in cfg.planners:
             x = planners[name]
             ep = rollouts(env, (x, blocker), keys, states, cfg.warmup, explore)
             control = rollouts(env, (x, Explore(explore)), keys, states, cfg.warmup, explore)
@@ -155,8 +175,20 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
             bar.advance(1, model=name, predicted=results[name]["predicted"], executed=results[name]["executed"])
     reach = stats.paired(*(results[m]["per_start"]["executed"] for m in ("disentangled", "conditional")))
     return {"config": dataclasses.asdict(cfg), "env_config": to_dict(env.config), "models": results, "figure5": figure,
-            "horizon": int(planners["conditional"].steps), "reach_disentangled_vs_conditional": reach,
+            "horizon": int(h), "reach_disentangled_vs_conditional": reach, "ceilings": ceilings(results),
             "claim": claim(results, reach)}
+
+
+def ceilings(results: dict) -> dict:
+    """Per ceiling played: x's executed reach on it against the disentangled model's (paired
+    over starts: the ceiling minus it), the headroom it leaves the conditional model (its
+    reach minus the conditional's) and the disentangled model's share of that."""
+    def reach(m):
+        return np.asarray(results[m]["per_start"]["executed"], float)
+
+    return {c: stats.paired(reach(c), reach("disentangled"))
+            | stats.headroom(-reach("conditional").mean(), -reach("disentangled").mean(), -reach(c).mean())
+            for c in CEILINGS if c in results}
 
 
 def claim(results: dict, reach: dict) -> dict:
@@ -209,6 +241,11 @@ def markdown(result: dict) -> str:
               f"disentangled model: {c['disentangled_reaches_more']} (paired over starts, disentangled minus "
               f"conditional: {reach['diff']:+.0%} [{reach['diff_ci'][0]:+.0%}, {reach['diff_ci'][1]:+.0%}]).",
               "", "Intervals: Wilson's 95% for the reach rates; the paired bootstrap 95% for the difference."]
+    for c, d in result.get("ceilings", {}).items():
+        lines.append(f"- Ceiling {c}: x reaches the goal {d['diff']:+.0%} [{d['diff_ci'][0]:+.0%}, "
+                     f"{d['diff_ci'][1]:+.0%}] more often than on the disentangled model (paired); headroom over "
+                     f"the conditional model {d['headroom']:+.0%}, the disentangled model's share of it "
+                     + ("- (no headroom)." if np.isnan(d["share"]) else f"{d['share']:.0%}."))
     return "\n".join(lines) + "\n"
 
 

@@ -39,7 +39,7 @@ import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from matsm.config import from_dict, load_toml, merge, to_dict
+from matsm.config import ConfigError, from_dict, load_toml, merge, to_dict
 from matsm.io import atomic_path
 
 EXPERIMENTS = ("table1",)
@@ -132,6 +132,8 @@ def experiment_config(cfg: SweepConfig, values: dict):
 
     flat = {k: v for k, v in (cfg.fixed | values).items() if k.split(".", 1)[0] not in MODEL_KEYS}
     exp = merged(table1.load(cfg.config), flat, str(cfg.config))
+    if "single_step" not in exp.columns:
+        raise ConfigError(f"{cfg.config}: a sweep compares ours with single_step; columns must hold both")
     return dataclasses.replace(exp, out=str(Path(cfg.out) / "points" / name(values)))
 
 
@@ -161,14 +163,15 @@ def play_point(cfg: SweepConfig, values: dict, progress: bool = True) -> dict:
 
 def summary(result: dict) -> dict:
     """A Table 1 point in a few numbers, per row of the headline prey."""
+    from matsm.experiments import table1
+
     prey = result["headline_prey"]
     chase = result["figure3"]["chase"]
     out = {"prey": prey, "claim": result["claim"], "rows": {}}
     for row, vs in result["comparisons"][prey].items():
         ss = vs["single_step"]
         out["rows"][row] = {"ours_minus_single_step": ss["diff"], "ci": ss["diff_ci"], "mde": ss["mde"],
-                            "n": ss["n"], **{f"headroom_{c}": vs[c]["headroom"] for c in ("oracle_actions",
-                                                                                            "oracle_prior") if c in vs}}
+                            "n": ss["n"], **{f"headroom_{c}": vs[c]["headroom"] for c in table1.CEILINGS if c in vs}}
     out["through_wall"] = {m: chase[m]["gauges"]["through_wall"] for m in chase}
     out["predicted_minus_achieved"] = {m: chase[m]["gauges"]["predicted_cost"] - chase[m]["gauges"]["achieved_cost"]
                                        for m in chase}
@@ -217,6 +220,8 @@ def run(cfg: SweepConfig, ray: str | None = None, progress: bool = True) -> dict
 
 
 def markdown(result: dict) -> str:
+    from matsm.experiments import table1
+
     cfg = result["config"]
     lines = [f"# Sweep of {cfg['experiment']} from {cfg['config']}", "",
              "Per point and row of the headline prey: ours minus single step, paired, with its 95% interval and "
@@ -229,7 +234,7 @@ def markdown(result: dict) -> str:
     for p in result["points"]:
         s = p["summary"]
         for row, r in s["rows"].items():
-            room = " / ".join(f"{r[k]:+.3f}" for k in ("headroom_oracle_actions", "headroom_oracle_prior") if k in r)
+            room = " / ".join(f"{r[k]:+.3f}" for k in (f"headroom_{c}" for c in table1.CEILINGS) if k in r)
             lines.append(f"| {p['point']} | {row.replace('_', ' ')} | {r['ours_minus_single_step']:+.3f} "
                          f"[{r['ci'][0]:+.3f}, {r['ci'][1]:+.3f}] | {r['mde']:.3f} | {r['n']} | "
                          f"{s['claim'][row]['single_step']} | {room} | {s['through_wall']['ours']:.0%} / "

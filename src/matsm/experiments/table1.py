@@ -28,7 +28,7 @@ come nearest the paper's. The table is also reported against the scripted ``evad
 ``mirror`` prey, which plays the column's own policy: the same planner on the same model
 kind as the predator (random against random, each oracle against itself).
 
-Ceilings (``ceilings``): two more predators plan with the same planner and budget on the
+Ceilings (in ``columns`` by default): two more predators plan with the same planner and budget on the
 true physics (``matsm.planning.oracle``): ``oracle_actions`` over raw actions (the
 single-step planner's search space) and ``oracle_prior`` over the TSM's latents and
 decoded actions (ours'). The headroom is single step minus a ceiling; ours' share of it,
@@ -96,7 +96,7 @@ class Table1Config:
     warm_start: bool = False  # MPC: start one restart from the previous plan, shifted
     warmup: bool = True  # H steps of the data's exploration policy before the first plan (mpc.episode)
     chunk: int = 0  # rollouts per compiled batch (mpc.play; 0: a cell's all at once)
-    ceilings: bool = True  # also play the oracle predators (CEILINGS) on the true physics
+    columns: tuple[str, ...] = (*COLUMNS, *CEILINGS)  # the predators played: ours and any of the others
 
     def __post_init__(self):
         if self.steps < 1:
@@ -107,6 +107,11 @@ class Table1Config:
             raise ValueError("rollouts must be at least 2 (a standard deviation needs two)")
         if not self.prey or any(p not in PREY for p in self.prey) or len(set(self.prey)) < len(self.prey):
             raise ValueError(f"prey must be distinct names among {', '.join(PREY)}, got {list(self.prey)}")
+        known = (*COLUMNS, *CEILINGS)
+        if "ours" not in self.columns or any(c not in known for c in self.columns) or len(set(self.columns)) < len(
+                self.columns):
+            raise ValueError(f"columns must be distinct names among {', '.join(known)}, ours among them (the others "
+                             f"are compared with it), got {list(self.columns)}")
         if self.planner.cooperative:
             raise ValueError("the predator plays against the prey: planner.aggregate cannot be 'best'")
 
@@ -142,19 +147,18 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
     tsm_model, tsm_params, ss_model, ss_params, data = models
     env = table_env(data.meta, "random", cfg.steps)  # the episodes' physics and reward; each row draws its own starts
     explore = policy_of(data.meta)
-    predators = {"ours": Planner(tsm_model, tsm_params, env.cost, cfg.planner, warm_start=cfg.warm_start),
-                 "single_step": Planner(ss_model, ss_params, env.cost, cfg.planner, tsm_model.horizon,
-                                        cfg.warm_start),
-                 "random": Explore(explore)}
-    if cfg.ceilings:
-        predators["oracle_actions"] = Planner(TruePhysics(env, steps=tsm_model.horizon), {}, env.cost, cfg.planner,
-                                              warm_start=cfg.warm_start)
-        predators["oracle_prior"] = Planner(TruePhysics(env, tsm_model), tsm_params, env.cost, cfg.planner,
-                                            warm_start=cfg.warm_start)
+    every = {"ours": Planner(tsm_model, tsm_params, env.cost, cfg.planner, warm_start=cfg.warm_start),
+             "single_step": Planner(ss_model, ss_params, env.cost, cfg.planner, tsm_model.horizon, cfg.warm_start),
+             "random": Explore(explore),
+             "oracle_actions": Planner(TruePhysics(env, steps=tsm_model.horizon), {}, env.cost, cfg.planner,
+                                       warm_start=cfg.warm_start),
+             "oracle_prior": Planner(TruePhysics(env, tsm_model), tsm_params, env.cost, cfg.planner,
+                                     warm_start=cfg.warm_start)}
+    predators = {c: every[c] for c in every if c in cfg.columns}  # in the table's order
     fixed = {"evader": Evader(env), "exploration": Explore(explore), "planner": predators["ours"]}  # its own MPC
     base = jax.random.PRNGKey(cfg.seed)
     deepest = depth_limit(env, jnp.asarray(data.obs[..., :2]))  # grown by every executed step below
-    cells, plans = {}, {"ours": [], "single_step": []}
+    cells, plans = {}, {c: [] for c in ("ours", "single_step") if c in predators}
     with progress_bar("Table 1", total=len(cfg.prey) * len(ROWS) * len(predators), unit="cells",
                       enabled=progress) as bar:
         for prey in cfg.prey:
@@ -178,7 +182,18 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
     comparisons = {prey: {row: compare(c) for row, c in rows.items()} for prey, rows in cells.items()}
     return {"config": dataclasses.asdict(cfg), "headline_prey": cfg.prey[0], "cells": cells,
             "comparisons": comparisons, "paper": PAPER, "figure3": figure,
-            "claim": claim(comparisons[cfg.prey[0]])}
+            "claim": claim(comparisons[cfg.prey[0]]), "paper_fit": paper_fit(cells)}
+
+
+def paper_fit(cells: dict) -> dict:
+    """Per prey, how near its baseline columns (single step, random: never ours) come to the
+    paper's: the mean absolute difference of their cell means from the paper's numbers. The
+    headline prey is chosen by it, on validation seeds."""
+    out = {}
+    for prey, rows in cells.items():
+        gaps = [abs(rows[row][c]["mean"] - PAPER[row][c]) for row in ROWS for c in COLUMNS[1:] if c in rows[row]]
+        out[prey] = float(np.mean(gaps)) if gaps else None
+    return out
 
 
 def compare(row: dict) -> dict:
@@ -187,10 +202,9 @@ def compare(row: dict) -> dict:
     the rollouts whose MDE of ours against single step lies below that headroom."""
     ours = row["ours"]["values"]
     out = {col: stats.paired(ours, c["values"]) for col, c in row.items() if col != "ours"}
-    ss = row["single_step"]["mean"]
     for col in CEILINGS:
-        if col in row:
-            room = stats.headroom(ss, row["ours"]["mean"], row[col]["mean"])
+        if col in row and "single_step" in row:
+            room = stats.headroom(row["single_step"]["mean"], row["ours"]["mean"], row[col]["mean"])
             need = stats.rollouts_for(out["single_step"]["sd"], room["headroom"]) if room["headroom"] > 0 else None
             out[col] |= room | {"rollouts_to_detect_headroom": need}
     return out
@@ -204,8 +218,8 @@ def paper_effect(row: str, column: str) -> float:
 def claim(comparisons: dict) -> dict:
     """Per row and baseline: the verdict (``stats.verdict``) of the paired ours minus the
     baseline against the paper's difference."""
-    return {row: {c: stats.verdict(comparisons[row][c], paper_effect(row, c)) for c in COLUMNS[1:]}
-            for row in ROWS}
+    return {row: {c: stats.verdict(comparisons[row][c], paper_effect(row, c)) for c in COLUMNS[1:]
+                  if c in comparisons[row]} for row in ROWS}
 
 
 def figure3(cfg: Table1Config, env: PredatorPrey, predators: dict, plans: dict, deepest) -> dict:
@@ -311,6 +325,11 @@ def markdown(result: dict) -> str:
                      f"{row.replace('_', ' ')}: " + ", ".join(
                          f"vs {c.replace('_', ' ')} {v} (paper {paper_effect(row, c):+.3f})" for c, v in vs.items())
                      for row, vs in result["claim"].items()) + ".")
+    fit = {p: f for p, f in result.get("paper_fit", {}).items() if f is not None}
+    if len(fit) > 1:
+        lines += ["", "How near each prey's baseline columns (single step, random) come to the paper's, the mean "
+                  "absolute difference of their cell means (the headline prey is chosen by it on validation seeds): "
+                  + ", ".join(f"{p} {f:.3f}" for p, f in sorted(fit.items(), key=lambda x: x[1])) + "."]
     chase = result["figure3"]["chase"]
     deepest = ", ".join(f"{d:.3f}" for d in result["figure3"]["deepest_executed"])
     lines += ["", f"Gauges of every plan of every cell (`matsm.experiments.gauges`; the wall-depth limit is the "

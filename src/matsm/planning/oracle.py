@@ -18,6 +18,13 @@ with perfect dynamics, in one of two search spaces:
 
 Features are the predator-prey model features: position, velocity, and the vector to the
 wall's middle.
+
+``JointPhysics`` is the same for models of both agents (``rollout(params, past, z_x, z_y)``:
+box bumper's conditional and joint models): both agents step together in the env's whole
+scene, contacts with each other included (box bumper's blocking is a contact), each pair of
+x's plan and y's sample rolled out jointly, as a joint model's is; over raw actions, or over
+the latents of a trained model of both agents, whose decoded actions (U, W) the physics
+follows. Features are the env's observations' first ``model_features``.
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ import jax
 import jax.numpy as jnp
 
 from matsm.envs import physics
+from matsm.envs.particle import ParticleEnv, ParticleState
 from matsm.envs.predator_prey import PredatorPrey
 from matsm.models import tsm
 from matsm.models.kinds import TSMModel
@@ -83,3 +91,54 @@ class TruePhysics:
             return seg, seg
 
         return jax.lax.scan(segment, past, z)[1].reshape(-1, past.shape[-1])
+
+
+@dataclass(frozen=True)
+class JointPhysics:
+    env: ParticleEnv
+    prior: object | None = None  # a trained model of both agents (its ``actions``); None: raw actions
+    steps: int = 10  # H, for raw actions (a prior's is its own)
+    both_agents = True
+
+    @property
+    def name(self) -> str:
+        return "oracle_prior" if self.prior else "oracle_actions"
+
+    @property
+    def horizon(self) -> int:
+        return self.prior.horizon if self.prior else self.steps
+
+    def plan_shape(self, segments: int, replan: int) -> tuple[int, int]:
+        return self.prior.plan_shape(segments, replan) if self.prior else (segments * replan, 2)
+
+    def features(self, pos, vel):
+        """Both agents' model features [2, F] at positions and velocities [2, 2]."""
+        state = ParticleState(p_pos=pos, p_vel=vel, done=jnp.array(False), step=jnp.array(0, jnp.int32))
+        obs = self.env.get_obs(state)
+        return jnp.stack([obs[a] for a in self.env.agents])[:, :self.env.model_features]
+
+    def follow(self, past, actions):
+        """The steps [T, 2, C] of both agents' actions [T, 2, 2] after past [H, 2, C] (step t:
+        the state before action t, and action t; step 0 the past's last state moved by its action)."""
+        def body(carry, u):
+            pos, vel = self.env.step_physics(*carry, u)
+            return (pos, vel), self.features(pos, vel)
+
+        start = (past[-1, :, :2], past[-1, :, 2:4])
+        taken = jnp.concatenate([past[-1:, :, -2:], actions[:-1]])
+        return jnp.concatenate([jax.lax.scan(body, start, taken)[1], actions], -1)
+
+    def rollout(self, params, past, z_x, z_y):
+        """past [H, 2, C], z_x, z_y -> [k H, 2, C]."""
+        if self.prior is None:
+            return self.follow(past, jnp.tanh(jnp.stack([z_x, z_y], 1)))
+        offset = self.prior.offset
+
+        def segment(past, z_i):
+            frame = past - tsm.offset_frame(past[0], offset)
+            u, w = self.prior.actions(params, frame[None], z_i[None])
+            seg = self.follow(past, jnp.clip(jnp.stack([u[0], w[0]], 1), -1.0, 1.0))
+            return seg, seg
+
+        z = jnp.concatenate([z_x, z_y], -1)
+        return jax.lax.scan(segment, past, z)[1].reshape(-1, *past.shape[1:])
