@@ -42,11 +42,12 @@ from matsm.models.kinds import TSMModel
 
 
 @dataclass(frozen=True)
-class TruePhysics:
-    env: PredatorPrey
-    prior: TSMModel | None = None  # plan over this TSM's latents and decoded actions; None: raw actions
+class Oracle:
+    """What both oracles share: the search space, a prior's latents or raw actions."""
+
+    env: ParticleEnv
+    prior: object | None = None  # plan over this model's latents and decoded actions; None: raw actions
     steps: int = 10  # H, for raw actions (a prior's is its own)
-    both_agents = False
 
     @property
     def name(self) -> str:
@@ -58,6 +59,13 @@ class TruePhysics:
 
     def plan_shape(self, segments: int, replan: int) -> tuple[int, int]:
         return self.prior.plan_shape(segments, replan) if self.prior else (segments * replan, 2)
+
+
+@dataclass(frozen=True)
+class TruePhysics(Oracle):
+    env: PredatorPrey
+    prior: TSMModel | None = None  # a TSM of independent agents
+    both_agents = False
 
     def features(self, pos, vel):
         return jnp.concatenate([pos, vel, jnp.asarray(self.env.config.wall.center) - pos], -1)
@@ -94,22 +102,10 @@ class TruePhysics:
 
 
 @dataclass(frozen=True)
-class JointPhysics:
-    env: ParticleEnv
-    prior: object | None = None  # a trained model of both agents (its ``actions``); None: raw actions
-    steps: int = 10  # H, for raw actions (a prior's is its own)
+class JointPhysics(Oracle):
+    """prior: a trained model of both agents (its ``actions``)."""
+
     both_agents = True
-
-    @property
-    def name(self) -> str:
-        return "oracle_prior" if self.prior else "oracle_actions"
-
-    @property
-    def horizon(self) -> int:
-        return self.prior.horizon if self.prior else self.steps
-
-    def plan_shape(self, segments: int, replan: int) -> tuple[int, int]:
-        return self.prior.plan_shape(segments, replan) if self.prior else (segments * replan, 2)
 
     def features(self, pos, vel):
         """Both agents' model features [2, F] at positions and velocities [2, 2]."""
