@@ -116,3 +116,25 @@ def test_bad_grids_fail_before_any_work(tmp_path):
         with pytest.raises(ValueError):
             sweep.load(tmp_path / "s.toml")
     assert not (tmp_path / "sweep").exists()
+
+
+def test_the_extrapolation_fits_a_line_in_log_budget_through_the_largest_epochs():
+    """Points on y = 0.1 - 0.05 log10(episodes) at 40 epochs (10 epochs: off the line, left
+    out): the line's slope, and its value at the paper's 30,000 episodes; the target's
+    distance beyond the grid."""
+    import math
+
+    grid = {"models.data.episodes": [1000, 3000, 10000], "models.train.epochs": [10, 40]}
+    pts = []
+    for e in grid["models.data.episodes"]:
+        for p in grid["models.train.epochs"]:
+            y = 0.1 - 0.05 * math.log10(e) if p == 40 else 5.0
+            rows = {"same_side": {"ours_minus_single_step": y, "ci": [y - 0.0392, y + 0.0392]}}
+            pts.append({"values": {"models.data.episodes": e, "models.train.epochs": p}, "summary": {"rows": rows}})
+    target = {"models.data.episodes": 30000, "models.train.epochs": 2000}
+    ex = sweep.extrapolate({"config": {"grid": grid, "target": target}, "points": pts})
+    r = ex["rows"]["same_side"]
+    assert r["slope_per_decade"] == pytest.approx(-0.05) and r["value"] == pytest.approx(0.1 - 0.05 * math.log10(3e4))
+    assert r["se"] > r["slope_se"] > 0 and ex["beyond"] == {"models.data.episodes": 3.0, "models.train.epochs": 50.0}
+    assert ex["at"] == {"models.train.epochs": 40}
+    assert sweep.extrapolate({"config": {"grid": grid, "target": {}}, "points": pts}) == {}

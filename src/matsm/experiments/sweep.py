@@ -57,6 +57,7 @@ class SweepConfig:
     grid: dict = field(default_factory=dict)  # dotted field -> list of values
     fixed: dict = field(default_factory=dict)  # dotted field -> one value, for every point (not in its name)
     cpus: int = 2  # per point, on Ray
+    target: dict = field(default_factory=dict)  # dotted field -> the paper's value (extrapolate)
 
     def __post_init__(self):
         if self.experiment not in EXPERIMENTS:
@@ -70,6 +71,8 @@ class SweepConfig:
             raise ValueError(f"fields both in grid and fixed: {', '.join(sorted(set(self.grid) & set(self.fixed)))}")
         if self.cpus < 1:
             raise ValueError("cpus must be positive")
+        if set(self.target) - set(self.grid):
+            raise ValueError(f"target fields not in the grid: {', '.join(sorted(set(self.target) - set(self.grid)))}")
 
     @property
     def results_dir(self) -> Path:
@@ -216,7 +219,36 @@ def run(cfg: SweepConfig, ray: str | None = None, progress: bool = True) -> dict
             finished, _ = ray_lib.wait(list(pending))
             for ref in finished:
                 keep(cfg, pending.pop(ref), ray_lib.get(ref))
-    return {"config": to_dict(cfg), "points": [done(cfg, v) for v in points(cfg)]}
+    result = {"config": to_dict(cfg), "points": [done(cfg, v) for v in points(cfg)]}
+    return result | {"extrapolation": extrapolate(result)}
+
+
+def extrapolate(result: dict) -> dict:
+    """Ours minus single step at the paper's budget (``target``), per row: a line in log10 of
+    the grid's first field through the points at the largest value of every other field,
+    weighted by the inverse squared standard errors (from each paired 95% interval), its
+    value and standard error at the target's first field; and, for every target field, how
+    many times the grid's largest value it is. {} without a target or two such points."""
+    import numpy as np
+
+    cfg = result["config"]
+    first, target = next(iter(cfg["grid"])), cfg["target"]
+    top = {k: max(v) for k, v in cfg["grid"].items() if k != first}
+    line = [p for p in result["points"] if p and all(p["values"][k] == v for k, v in top.items())]
+    if first not in target or len({p["values"][first] for p in line}) < 2:
+        return {}
+    out = {"along": first, "at": top, "beyond": {k: target[k] / max(cfg["grid"][k]) for k in target}, "rows": {}}
+    for row in line[0]["summary"]["rows"]:
+        x = np.log10([p["values"][first] for p in line])
+        y = np.array([p["summary"]["rows"][row]["ours_minus_single_step"] for p in line])
+        se = np.array([np.diff(p["summary"]["rows"][row]["ci"])[0] / 3.92 for p in line])
+        a = np.stack([np.ones_like(x), x], 1) / se[:, None]
+        cov = np.linalg.inv(a.T @ a)
+        coef = cov @ a.T @ (y / se)
+        at = np.array([1.0, np.log10(target[first])])
+        out["rows"][row] = {"slope_per_decade": float(coef[1]), "slope_se": float(np.sqrt(cov[1, 1])),
+                            "value": float(at @ coef), "se": float(np.sqrt(at @ cov @ at))}
+    return out
 
 
 def markdown(result: dict) -> str:
@@ -240,6 +272,16 @@ def markdown(result: dict) -> str:
                          f"{s['claim'][row]['single_step']} | {room} | {s['through_wall']['ours']:.0%} / "
                          f"{s['through_wall']['single_step']:.0%} | {s['predicted_minus_achieved']['ours']:+.1f} / "
                          f"{s['predicted_minus_achieved']['single_step']:+.1f} |")
+    ex = result.get("extrapolation")
+    if ex:
+        beyond = ", ".join(f"{k} {v:g}x" for k, v in ex["beyond"].items())
+        lines += ["", f"Extrapolated to the paper's budget (beyond the grid's largest: {beyond}): ours minus single "
+                  f"step on a line in log10 {ex['along']} through the points at "
+                  + ", ".join(f"{k} = {v}" for k, v in ex["at"].items()) + " (weighted by their intervals): "
+                  + "; ".join(f"{row.replace('_', ' ')} {r['value']:+.3f} ± {r['se']:.3f} (slope "
+                              f"{r['slope_per_decade']:+.3f} ± {r['slope_se']:.3f} a decade)"
+                              for row, r in ex["rows"].items())
+                  + ". A line through few points, and no extrapolation along the other fields: read it as a trend."]
     return "\n".join(lines) + "\n"
 
 
