@@ -81,7 +81,8 @@ def test_demo_runs_the_whole_pipeline(demo):
     for name in ("table1.md", "table1.csv", "table1.png", "figure3_chase.png", "figure3_safe_zone.png"):
         assert (demo / "table1" / name).stat().st_size > 100
     bumper = json.loads((demo / "box_bumper" / "box_bumper.json").read_text())
-    assert set(bumper["models"]) == {"conditional", "disentangled"} and bumper["config"]["starts"] == 2
+    assert set(bumper["models"]) == {"conditional", "disentangled", "oracle_actions", "oracle_prior"}
+    assert bumper["config"]["starts"] == 2
     dis = json.loads((demo / "box_bumper" / "disentanglement.json").read_text())
     assert [m["disentangle"] for m in dis["models"]] == ["conditioning", "mutual_information"]
     for name in ("figure5.png", "freeze.png", "box_bumper.md", "disentanglement.md"):

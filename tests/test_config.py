@@ -15,13 +15,14 @@ from matsm.baselines.maddpg_run import MADDPGRunConfig
 from matsm.config import ConfigError, from_dict, load_toml, to_dict
 from matsm.envs.config import SAFE_ZONE, BoxBumperConfig, PredatorPreyConfig
 from matsm.envs.physics import Circle
+from matsm.experiments import two_robot
 from matsm.experiments.box_bumper import BoxBumperExperiment
 from matsm.experiments.maddpg import MADDPGChecksConfig
 from matsm.experiments.sweep import SweepConfig
 from matsm.experiments.table1 import Table1Config
 from matsm.experiments.two_robot import TwoRobotTablesConfig
 from matsm.io import atomic_path
-from matsm.runs import RunConfig
+from matsm.runs import RunConfig, load_config
 
 ROOT = Path(__file__).parent.parent
 
@@ -45,7 +46,7 @@ def round_trip(cfg):
     return from_dict(type(cfg), json.loads(json.dumps(to_dict(cfg))))
 
 
-def test_every_shipped_config_resolves_to_one_class_and_round_trips():
+def test_every_shipped_config_resolves_to_one_class_and_round_trips(tmp_path):
     paths = sorted(ROOT.glob("configs/*.toml"))
     assert len(paths) >= 30
     loaded = {}
@@ -70,8 +71,10 @@ def test_every_shipped_config_resolves_to_one_class_and_round_trips():
             from matsm.experiments import sweep
             assert len(sweep.check(cfg)) == len(sweep.points(cfg))
         elif isinstance(cfg, TwoRobotTablesConfig):  # each budget's kinds on one data file
-            for b in range(len(cfg.budgets)):
-                assert len({loaded[getattr(cfg, k)[b]].data for k in ("mi", "conditional", "gradient")}) == 1
+            cfg = replace(cfg, out=str(tmp_path / "tables"))  # where per-budget configs are written
+            for b in cfg.budgets:
+                cells = [two_robot.Cell("table2", b, k, "coop", 0) for k in two_robot.KINDS]
+                assert len({load_config(two_robot.model_config(cfg, c)[0]).data for c in cells}) == 1
 
 
 def test_a_config_inherits_its_base_merged_table_by_table(tmp_path):

@@ -361,11 +361,12 @@ def three_decodings(model, params, past, future, key) -> dict:
 
 def budget_config(cfg: TwoRobotTablesConfig, name: str, budget: str) -> str:
     """A model config for one budget (``models_per_budget``): ``name`` with its run at
-    OUT/models/STEM-BUDGET and its data at OUT/data/STEM-BUDGET.npz, written to OUT/configs/."""
+    OUT/models/STEM-BUDGET and its data the MADDPG run's replay up to the budget, at
+    OUT/data/MADDPG-BUDGET.npz (one file for every kind), written to OUT/configs/."""
     out, stem = Path(cfg.out).absolute(), f"{Path(name).stem}-{budget}"
     path = out / "configs" / f"{stem}.toml"
     text = (f'base = "{Path(name).absolute()}"\nout = "{out / "models" / stem}"\n\n'
-            f'[data]\nfile = "{out / "data" / stem}.npz"\n')
+            f'[data]\nfile = "{out / "data" / Path(cfg.maddpg).stem}-{budget}.npz"\n')
     if not path.exists() or path.read_text() != text:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text)
