@@ -85,6 +85,13 @@ def test_a_sweep_plays_every_point_trains_each_model_once_and_commits_each_point
     assert sorted(p.name.split("-")[0] for p in (tmp_path / "sweep" / "models").iterdir()) == models
     log = subprocess.run(["git", "-C", str(repo), "log", "--format=%s"], capture_output=True, text=True).stdout
     assert len(log.splitlines()) == 3 and "point seed=2" in log
+    from matsm.cli import main  # the summary of the finished points, beside them and committed, playing none
+
+    monkeypatch.setattr(sweep, "play_point", lambda *a, **k: pytest.fail("--summary played a point"))
+    assert main(["sweep", str(tmp_path / "sweep.toml"), "--summary", "--quiet"]) == 0
+    assert "| seed=2 | different sides |" in (repo / "results" / "sweep.md").read_text()
+    log = subprocess.run(["git", "-C", str(repo), "log", "--format=%s"], capture_output=True, text=True).stdout
+    assert log.splitlines()[0].endswith("summary of 3 points")
 
 
 def test_run_configs_are_named_by_their_content(tmp_path):

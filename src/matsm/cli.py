@@ -322,8 +322,9 @@ def cmd_sweep(args) -> None:
             import ray  # noqa: F401
         except ImportError:
             raise UserError("--ray needs Ray: pip install 'matsm[ray]'") from None
-    result = sweep.run(cfg, args.ray, progress=not args.quiet)
-    paths = sweep.write(result, cfg.out)
+    result = sweep.summarize(cfg) if args.summary else sweep.run(cfg, args.ray, progress=not args.quiet)
+    paths = sweep.write(result, cfg.results_dir)
+    sweep.commit(cfg, cfg.results_dir, f"summary of {len(result['points'])} points")
     print(sweep.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
 
@@ -474,10 +475,11 @@ def parser() -> argparse.ArgumentParser:
                                    "(fields of the experiment config, or of its run configs: tsm.*, "
                                    "single_step.*, models.* for both), training each distinct model once; a "
                                    "finished point is kept (results/POINT, committed with commit = true) and not "
-                                   "played again. Writes sweep.{json,md,png} in the sweep's out.")
+                                   "played again. Writes sweep.{json,md,png} beside the points' results.")
     c.add_argument("config", help="sweep config (TOML), e.g. configs/sweep_table1_budget.toml")
     c.add_argument("--ray", metavar="ADDRESS", help="run the points as Ray tasks: a cluster's address, or 'local' "
                                                    "for a Ray instance on this machine")
+    c.add_argument("--summary", action="store_true", help="summarise the finished points only; play none")
     c.add_argument("--quiet", action="store_true", help="no progress bars")
     c.set_defaults(run=cmd_sweep)
 

@@ -19,9 +19,11 @@ over the TSM's epochs) share its run, and a killed sweep resumes each run where 
 Each point's result files (``table1.{json,md,csv,png}``, ``point.json``; no checkpoints)
 are copied to ``results/POINT/`` as it completes, and with ``commit`` committed to git,
 so that a study that runs for days loses no finished point when its machine goes.
-``sweep.{json,md,png}`` summarise the points: for Table 1, per row, ours minus single step
-with its paired interval, the verdict, the headroom to the true-physics ceiling, each
-model's plans through the wall, and each model's predicted against achieved plan cost.
+``sweep.{json,md,png}`` (in ``results/``, committed with the points; ``matsm sweep
+--summary`` writes them from the finished points alone, playing none) summarise the points:
+for Table 1, per row, ours minus single step with its paired interval, the verdict, the
+headroom to the true-physics ceiling, each model's plans through the wall, and each model's
+predicted against achieved plan cost; and with ``target``, the extrapolation to it.
 
 With ``ray`` (an address, or ``"local"`` for a Ray instance on this machine) the points run
 as Ray tasks of ``cpus`` CPUs each; a task returns its result files' bytes, and the driver
@@ -188,13 +190,18 @@ def keep(cfg: SweepConfig, point: str, files: dict) -> Path:
     for fname, data in files.items():
         with atomic_path(folder / fname) as tmp:
             tmp.write_bytes(data)
+    commit(cfg, folder, f"point {point}")
+    return folder
+
+
+def commit(cfg: SweepConfig, folder: Path, what: str) -> None:
+    """With ``commit``, git-commit what is new in ``folder`` (nothing else)."""
     if cfg.commit:
         git = ["git", "-C", str(folder)]
         subprocess.run([*git, "add", "."], check=True, capture_output=True)
-        if subprocess.run([*git, "diff", "--cached", "--quiet"]).returncode:  # something new to commit
-            subprocess.run([*git, "commit", "-q", "-m", f"sweep {Path(cfg.out).name}: point {point}", "--", "."],
+        if subprocess.run([*git, "diff", "--cached", "--quiet", "--", "."]).returncode:  # something new to commit
+            subprocess.run([*git, "commit", "-q", "-m", f"sweep {Path(cfg.out).name}: {what}", "--", "."],
                            check=True, capture_output=True)
-    return folder
 
 
 def done(cfg: SweepConfig, values: dict) -> dict | None:
@@ -219,7 +226,12 @@ def run(cfg: SweepConfig, ray: str | None = None, progress: bool = True) -> dict
             finished, _ = ray_lib.wait(list(pending))
             for ref in finished:
                 keep(cfg, pending.pop(ref), ray_lib.get(ref))
-    result = {"config": to_dict(cfg), "points": [done(cfg, v) for v in points(cfg)]}
+    return summarize(cfg)
+
+
+def summarize(cfg: SweepConfig) -> dict:
+    """The sweep's finished points (the others left out) and the extrapolation through them."""
+    result = {"config": to_dict(cfg), "points": [p for v in points(cfg) if (p := done(cfg, v))]}
     return result | {"extrapolation": extrapolate(result)}
 
 
@@ -234,7 +246,7 @@ def extrapolate(result: dict) -> dict:
     cfg = result["config"]
     first, target = next(iter(cfg["grid"])), cfg["target"]
     top = {k: max(v) for k, v in cfg["grid"].items() if k != first}
-    line = [p for p in result["points"] if p and all(p["values"][k] == v for k, v in top.items())]
+    line = [p for p in result["points"] if all(p["values"][k] == v for k, v in top.items())]
     if first not in target or len({p["values"][first] for p in line}) < 2:
         return {}
     out = {"along": first, "at": top, "beyond": {k: target[k] / max(cfg["grid"][k]) for k in target}, "rows": {}}

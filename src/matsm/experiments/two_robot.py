@@ -29,10 +29,10 @@ to it), the Adam step on the latents, and each arm planning for itself in the co
 
 Statistics (``matsm.experiments.stats``): each cell's mean, sd and IQM with bootstrap 95%
 intervals; each row against the MADDPG cell of its group paired (episode e of both starts
-alike), with Welch's and Student's two-sided t-tests beside it (the paper's kind). Gauges of every planned decision: the cost
-its first segment predicts against the cost the executed segment achieves (the real steps,
-both arms as they moved), and the mean distance between the predicted and the real object
-and own hand over that segment.
+alike), with Welch's and Student's two-sided t-tests beside it (the paper's kind). Gauges of
+every planned decision: the cost its first segment predicts against the cost the executed
+segment achieves (the real steps, both arms as they moved), and the mean distance between the
+predicted and the real object and own hand over that segment.
 """
 
 from __future__ import annotations
