@@ -300,6 +300,9 @@ def markdown(result: dict) -> str:
 def plot(result: dict, out) -> Path:
     """Ours minus single step (paired 95% interval) against the grid's first field, one line
     per row and combination of the other fields."""
+    import numpy as np
+
+    from matsm.experiments import table1
     from matsm.plot import plt, save_figure
 
     grid = result["config"]["grid"]
@@ -311,13 +314,21 @@ def plot(result: dict, out) -> Path:
         for row, r in p["summary"]["rows"].items():
             series.setdefault(f"{row.replace('_', ' ')} {rest}".strip(), []).append(
                 (p["values"][first], r["ours_minus_single_step"], *r["ci"]))
-    for label, pts in series.items():
-        x, y, lo, hi = (list(v) for v in zip(*sorted(pts)))
-        ax.errorbar(x, y, [[a - b for a, b in zip(y, lo)], [b - a for a, b in zip(y, hi)]], fmt="o-", ms=3,
-                    capsize=3, label=label)
+    log = all(isinstance(v, (int, float)) and v > 0 for v in grid[first]) and len(grid[first]) > 1
+    for i, (label, pts) in enumerate(series.items()):
+        x, y, lo, hi = (np.array(v, float) for v in zip(*sorted(pts)))
+        shift = (i - (len(series) - 1) / 2) * 0.02  # side by side, not on top of each other
+        ax.errorbar(x * 10 ** shift if log else x + shift, y, [y - lo, hi - y], fmt="o-", ms=3, capsize=3,
+                    label=label)
     ax.axhline(0.0, color="black", lw=0.8)
-    if all(isinstance(v, (int, float)) and v > 0 for v in grid[first]) and len(grid[first]) > 1:
+    for row, ls in zip(table1.ROWS, ("--", ":")):
+        ax.axhline(table1.paper_effect(row, "single_step"), color="0.5", lw=0.8, ls=ls,
+                   label=f"the paper's, {row.replace('_', ' ')}")
+    if log:
         ax.set_xscale("log")
+        ax.set_xlim(min(grid[first]) / 1.5, max(grid[first]) * 1.5)
+        ax.set_xticks(grid[first], [f"{v:,}" for v in grid[first]])
+        ax.minorticks_off()
     ax.set_xlabel(first)
     ax.set_ylabel("ours minus single step (lower: ours better)")
     ax.legend(fontsize=7)
