@@ -3,6 +3,7 @@ host episodes that end at the fall, the gauges and the tables' rows; the whole p
 in the demo (tests/test_cli.py)."""
 
 import dataclasses
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -191,8 +192,60 @@ def test_table2_of_several_budgets_is_also_a_curve(tmp_path):
     result = {"table": "table2", "config": to_dict(two_robot.load("configs/two_robot_tables_small.toml")), "models": {},
               "env_steps": {"short": 650_000, "long": 3_300_000},
               "groups": {g: {"maddpg": cell(m), "mi": cell([x + 0.2 for x in m], m)} for g, m in maddpg.items()}}
+    ceiling = [-0.1, 0.0, -0.2]
+    for g, m in maddpg.items():
+        result["groups"][g]["ceiling"] = cell(ceiling, m)
+    result["ceiling"] = {"policy": "best", "env_steps": 5_000_000}
+    result["claim"] = two_robot.claim(result)
     paths = two_robot.write(result, tmp_path)
     assert tmp_path / "table2_curve.png" in paths
-    assert "short 650,000, long 3,300,000" in (tmp_path / "table2.md").read_text()
+    md = (tmp_path / "table2.md").read_text()
+    assert "short 650,000, long 3,300,000" in md and "MADDPG's best policy (5,000,000 env steps)" in md
     assert result["groups"]["long"]["mi"]["stats"]["vs"]["diff"] == pytest.approx(0.2)
+    short, long = result["claim"]["short"]["mi"], result["claim"]["long"]["mi"]
+    # the paper's differences: -0.72 - -1.79 at the short budget, -0.68 - -0.79 at the long one
+    assert short["paper"] == pytest.approx(1.07) and long["paper"] == pytest.approx(0.11)
+    assert short["diff"] == pytest.approx(0.2) and short["verdict"] == "undecided"  # 3 pairs: too few to decide
+    # the ceiling leaves MADDPG its mean minus MADDPG's; ours closes 0.2 of it
+    assert short["headroom"] == pytest.approx(-0.1 - -0.9) and short["share"] == pytest.approx(0.2 / 0.8)
+    assert set(result["claim"]) == {"short", "long"} and "ceiling" not in result["claim"]["short"]
+
+
+def test_claims_are_decided_against_the_papers_difference_or_direction():
+    """Ten pairs a cell: ours 0.11 above MADDPG holds at the long budget (the paper's 0.11), and
+    0.05 below it fails at the short one (the paper's 1.07 outside the interval); a curve's
+    budget that the paper lacks is decided by direction alone: below MADDPG fails, a tie is
+    undecided."""
+    rng = np.random.default_rng(0)
+    base = rng.normal(-1.0, 0.3, 10)
+
+    def group(diff, noise=None):
+        scores = base + diff + (rng.normal(0, 0.01, 10) if noise is None else noise)
+        return {"maddpg": {"stats": two_robot.cell_stats(base)}, "mi": {"stats": two_robot.cell_stats(scores, base)}}
+
+    result = {"table": "table2", "groups": {"short": group(-0.05), "long": group(0.11), "50k": group(-0.3),
+                                            "100k": group(0.0, np.tile([0.1, -0.1], 5))}}
+    c = two_robot.claim(result)
+    assert c["long"]["mi"]["verdict"] == "holds" and c["short"]["mi"]["verdict"] == "fails"
+    assert c["50k"]["mi"]["paper"] is None and c["50k"]["mi"]["verdict"] == "fails"
+    assert c["100k"]["mi"]["verdict"] == "undecided"
+
+
+def test_the_ceiling_is_a_maddpg_policy_played_once_for_every_group():
+    """The ceiling row plays the ceiling's MADDPG policy in each cooperative group: the same
+    episodes as the MADDPG cell of that budget, where it is one (one cache key), and an
+    unknown policy fails in one line."""
+    from matsm.config import ConfigError
+
+    cfg = two_robot.load("configs/two_robot_tables_small.toml", budgets=("short", "long"), ceiling="long",
+                         models_per_budget=True)
+    cells = {(c.group, c.row): c for c in two_robot.cells(cfg, "table2")}
+    assert [r for g, r in cells if g == "short"] == ["maddpg", "ceiling", "mi"]
+    key = partial(two_robot.cell_key, cfg)
+    assert key(cells["short", "ceiling"]) == key(cells["long", "ceiling"]) == key(cells["long", "maddpg"])
+    assert key(cells["short", "ceiling"]) != key(cells["short", "maddpg"])
+    assert ("short", "ceiling") in {(c.group, c.row) for c in two_robot.cells(cfg, "table4")}
+    assert all(c.row != "ceiling" for c in two_robot.cells(cfg, "table3"))
+    with pytest.raises(ConfigError, match="names no policy '1M'"):
+        two_robot.env_steps(dataclasses.replace(cfg, ceiling="1M"))
 

@@ -29,7 +29,10 @@ to it), the Adam step on the latents, and each arm planning for itself in the co
 
 Statistics (``matsm.experiments.stats``): each cell's mean, sd and IQM with bootstrap 95%
 intervals; each row against the MADDPG cell of its group paired (episode e of both starts
-alike), with Welch's and Student's two-sided t-tests beside it (the paper's kind). Gauges of
+alike), with Welch's and Student's two-sided t-tests beside it (the paper's kind); the claim
+(``claim``): each row of ours against MADDPG decided by the paired interval, and with a
+``ceiling`` (a MADDPG policy of more steps, say 3.3M, played as a row of every cooperative
+group on the same starts) the headroom it leaves MADDPG and ours' share of it. Gauges of
 every planned decision: the cost its first segment predicts against the cost the executed
 segment achieves (the real steps, both arms as they moved), and the mean distance between the
 predicted and the real object and own hand over that segment.
@@ -91,6 +94,7 @@ class TwoRobotTablesConfig:
     maddpg_push_keep: str = "configs/maddpg_two_robot_push_keep.toml"
     push_keep_policy: str = "long"  # Table 3's MADDPG policy, and the "comp" model's data
     budgets: tuple[str, ...] = BUDGETS  # MADDPG policies of the cooperative run (its config's names)
+    ceiling: str = ""  # a policy of that run (say "long") played as Tables 2 and 4's ceiling row; "" none
     models_per_budget: bool = False  # each kind's first config serves every budget (budget_config)
     mi: tuple[str, ...] = ("configs/two_robot_mi.toml", "configs/two_robot_mi_long.toml")
     conditional: tuple[str, ...] = ("configs/two_robot_conditional.toml", "configs/two_robot_conditional_long.toml")
@@ -206,16 +210,22 @@ class Cell:
 
 
 def cells(cfg: TwoRobotTablesConfig, table: str) -> list[Cell]:
+    first = ("maddpg", "ceiling") if cfg.ceiling else ("maddpg",)
     if table == "table2":
-        return [Cell(table, b, r, "coop", 0) for b in cfg.budgets for r in ("maddpg", "mi")]
+        return [Cell(table, b, r, "coop", 0) for b in cfg.budgets for r in (*first, "mi")]
     if table == "table4":
         kinds = [k for k in KINDS if k in cfg.table4_kinds]
-        rows = ("maddpg", *kinds, *(f"{k}_no_opt" for k in kinds),
+        rows = (*first, *kinds, *(f"{k}_no_opt" for k in kinds),
                 *(f"{k}_no_restarts" for k in kinds if k != "gradient"))  # the paper has no gradient row here
         return [Cell(table, b, r, "coop", 0) for b in cfg.budgets for r in rows]
     if table == "table3":
         return [Cell(table, g, r, "push_keep", a) for g, a in (("push", 0), ("keep", 1)) for r in ("maddpg", "coop", "comp")]
     raise ValueError(f"unknown table {table!r}; choose one of {', '.join(TABLES)}")
+
+
+def maddpg_policy(cfg: TwoRobotTablesConfig, cell: Cell) -> str:
+    """The cooperative MADDPG policy a cell plays: its budget's, or the ceiling's."""
+    return cfg.ceiling if cell.row == "ceiling" else cell.group
 
 
 def planner_config(cfg: TwoRobotTablesConfig, row: str, cooperative: bool) -> PlannerConfig:
@@ -230,9 +240,8 @@ def planner_config(cfg: TwoRobotTablesConfig, row: str, cooperative: bool) -> Pl
 def policies(cfg: TwoRobotTablesConfig, cell: Cell, cost, progress: bool = True) -> tuple:
     """The cell's two policies."""
     if cell.task == "coop":
-        budget = cell.group
-        if cell.row == "maddpg":
-            actor = maddpg_actor(cfg.maddpg, budget, progress)
+        if cell.row in ("maddpg", "ceiling"):
+            actor = maddpg_actor(cfg.maddpg, maddpg_policy(cfg, cell), progress)
             return actor, actor
         m, params, _ = model(*model_config(cfg, cell), progress)
         ours = Planner(m, params, cost, planner_config(cfg, cell.row, True), objective="shared")
@@ -404,12 +413,12 @@ def cell_key(cfg: TwoRobotTablesConfig, cell: Cell) -> dict:
     scored for either agent) are played once, in OUT/cells/."""
     key = {"task": cell.task, "seed": cfg.seed, "episodes": cfg.episodes, "max_steps": cfg.max_steps}
     if cell.task == "coop":
-        key |= {"maddpg": cfg.maddpg, "budget": cell.group}
+        key |= {"maddpg": cfg.maddpg, "budget": maddpg_policy(cfg, cell)}
     else:
         key |= {"maddpg": cfg.maddpg_push_keep, "policy": cfg.push_keep_policy}
         if cell.row != "maddpg":
             key |= {"ours": cell.scored}
-    if cell.row != "maddpg":
+    if cell.row not in ("maddpg", "ceiling"):
         key |= {"model": model_config(cfg, cell)[0]}
     if "model" in key:
         key |= {"reach": cfg.reach, "planner": to_dict(planner_config(cfg, cell.row, cell.task == "coop"))}
@@ -440,9 +449,12 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
 
     result, episodes = {"table": table, "config": to_dict(cfg), "groups": {}, "models": {}}, {}
     if table != "table3":
-        result["env_steps"] = env_steps(cfg)
+        steps = env_steps(cfg)
+        result["env_steps"] = {b: steps[b] for b in cfg.budgets}
+        if cfg.ceiling:
+            result["ceiling"] = {"policy": cfg.ceiling, "env_steps": steps[cfg.ceiling]}
     for cell in cells(cfg, table):
-        name = None if cell.row == "maddpg" else shown(model_config(cfg, cell)[0], cfg.out)
+        name = None if cell.row in ("maddpg", "ceiling") else shown(model_config(cfg, cell)[0], cfg.out)
         if name is not None and name not in result["models"]:
             result["models"][name] = model_check(cfg, cell, progress)
         key = cell_key(cfg, cell)
@@ -462,6 +474,7 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
         group[cell.row] = {**played, "stats": cell_stats(played["scores"], base and base["scores"]),
                            "fell_share": float(np.mean(played["fell"])), "mean_length": float(np.mean(played["lengths"])),
                            "gauges_summary": summarize_gauges(played["gauges"])}
+    result["claim"] = claim(result)
     return result, episodes
 
 
@@ -471,9 +484,32 @@ def env_steps(cfg: TwoRobotTablesConfig) -> dict:
     from matsm.config import ConfigError
 
     m = load_config(cfg.maddpg)
-    if missing := [b for b in cfg.budgets if b not in m.names]:
+    policies_ = [*cfg.budgets, *([cfg.ceiling] if cfg.ceiling else [])]
+    if missing := [b for b in policies_ if b not in m.names]:
         raise ConfigError(f"{cfg.maddpg} names no policy {', '.join(map(repr, missing))} (named: {', '.join(m.names)})")
-    return {b: m.named[m.names.index(b)] for b in cfg.budgets}
+    return {b: m.named[m.names.index(b)] for b in policies_}
+
+
+def claim(result: dict) -> dict:
+    """Per group and row of ours: the verdict (``stats.verdict``) of its paired difference from
+    MADDPG's cell against the paper's (its two cells' means), or, where the paper has no such
+    cell (a curve's other budgets), of its direction (ours at least MADDPG's). With a ceiling
+    row: the headroom it leaves MADDPG (the ceiling's mean minus MADDPG's) and ours' share."""
+    out = {}
+    for g, rows_ in result["groups"].items():
+        paper = PAPER[result["table"]].get(g, {})
+        for r, cell in rows_.items():
+            if r in ("maddpg", "ceiling") or "vs" not in cell["stats"]:
+                continue
+            d, known = cell["stats"]["vs"], r in paper and "maddpg" in paper
+            effect = paper[r][0] - paper["maddpg"][0] if known else 1.0
+            c = {"diff": d["diff"], "diff_ci": d["diff_ci"], "mde": d["mde"], "paper": effect if known else None,
+                 "verdict": stats.verdict(d, effect, sign_only=not known)}
+            if "ceiling" in rows_:  # higher returns are better: stats.headroom's costs are their negatives
+                m = {k: rows_[k]["stats"]["mean"] for k in ("maddpg", "ceiling")}
+                c |= stats.headroom(-m["maddpg"], -cell["stats"]["mean"], -m["ceiling"])
+            out.setdefault(g, {})[r] = c
+    return out
 
 
 def fmt(s: dict) -> str:
@@ -505,6 +541,18 @@ def markdown(result: dict) -> str:
             paper_cell = "-" if p is None else f"{p[0]:.2f} ± {p[1]:.2f}"
             lines.append(f"| {g} | {r} | {fmt(s)} | {paper_cell} | {vs} | {pw} | {ps} | "
                          f"{cell['fell_share']:.2f} | {cell['mean_length']:.0f} | {gauge} |")
+    if result.get("claim"):
+        lines += ["", "Claims: ours minus MADDPG, paired [95% CI], against the paper's difference (its direction "
+                  "where the paper has no such cell)" + (f"; the ceiling is MADDPG's {result['ceiling']['policy']} "
+                  f"policy ({result['ceiling']['env_steps']:,} env steps)" if "ceiling" in result else ""), ""]
+        for g, rows_ in result["claim"].items():
+            for r, c in rows_.items():
+                paper_d = "its direction" if c["paper"] is None else f"{c['paper']:+.2f}"
+                room = "" if "headroom" not in c else (
+                    f"; headroom (ceiling minus MADDPG) {c['headroom']:+.2f}, ours' share "
+                    + ("-" if math.isnan(c["share"]) else f"{c['share']:.0%}"))
+                lines.append(f"- {g}, {r}: {c['diff']:+.2f} [{c['diff_ci'][0]:+.2f}, {c['diff_ci'][1]:+.2f}] "
+                             f"(MDE {c['mde']:.2f}; paper {paper_d}): **{c['verdict']}**{room}")
     if any(result.get("models", {}).values()):
         lines += ["", "Decodings of held-out windows (mean distance over a segment, m; the object truly moved "
                   "the last column): the encoder's latent, the prior's mean, prior samples", "",
@@ -611,6 +659,11 @@ def curve(result: dict, out: str | Path) -> Path:
         for row, color in (("maddpg", "C1"), ("mi", "C0")):
             if steps.get(g) == n:
                 top.plot(n, PAPER["table2"][g][row][0], "x", color=color, ms=7)
+    if "ceiling" in result:  # the same episodes in every group
+        c = next(iter(result["groups"].values()))["ceiling"]["stats"]
+        top.axhline(c["mean"], color="C2", ls="--", lw=1,
+                    label=f"ceiling: MADDPG at {result['ceiling']['env_steps']:,} steps")
+        top.axhspan(*c["mean_ci"], color="C2", alpha=0.15, lw=0)
     top.set_ylabel(f"return of agent 0 ({result['config']['episodes']} episodes)")
     top.legend(fontsize=8, title="x: the paper's", title_fontsize=8)
     vs = [(steps[g], rows["mi"]["stats"]["vs"]) for g, rows in result["groups"].items()
