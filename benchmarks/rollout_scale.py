@@ -24,10 +24,10 @@ import numpy as np
 
 from matsm.data.exploration import ExplorationPolicy
 from matsm.envs import make
-from matsm.envs.predator_prey import Evader
 from matsm.experiments.table1 import load
 from matsm.models.kinds import build
 from matsm.planning.mpc import Planner, play, rollouts
+from matsm.planning.policies import Evader
 from matsm.runs import load_config
 
 

@@ -9,9 +9,10 @@ from test_table1 import tiny_models
 
 from matsm.compiles import Compiles
 from matsm.envs import make
+from matsm.envs.host import JaxHost
 from matsm.experiments import table1
 from matsm.planning import PlannerConfig
-from matsm.planning.mpc import HostParticles, host_episode, rollouts
+from matsm.planning.mpc import host_episode, rollouts
 
 SMALL = PlannerConfig(restarts=2, opponent_samples=2, segments=2, iterations=1)
 
@@ -70,6 +71,6 @@ def test_host_episodes_compile_their_decisions_once_per_structure():
     eps = []
     with Compiles() as c:
         for p in (a, reinit(a, 5)):
-            eps.append(host_episode(HostParticles(env, state), (p, scripted("evader", env)), jax.random.PRNGKey(2)))
+            eps.append(host_episode(JaxHost(env, state), (p, scripted("evader", env)), jax.random.PRNGKey(2)))
     assert c.count("jit(decide)") == 1 and c.count("jit(step_actions)") == 1
     assert not np.allclose(eps[0].actions, eps[1].actions)

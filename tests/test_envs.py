@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from matsm.config import to_dict
-from matsm.envs import ENVS, make, make_from_dict
+from matsm.envs import make, make_from_dict, names
 
 
-@pytest.mark.parametrize("name", list(ENVS))
+@pytest.mark.parametrize("name", names(host=False))
 def test_jaxmarl_log_wrapper_runs_our_envs_with_auto_reset(name):
     """JaxMARL's own wrapper drives our env under jit and vmap; episodes end and restart."""
     baselines = pytest.importorskip("jaxmarl.wrappers.baselines")
@@ -55,7 +55,7 @@ def test_box_bumper_rewards_and_goal():
     assert float(reward["x"]) == -float(reward["y"]) and -0.06 < float(reward["x"]) < 0
 
 
-@pytest.mark.parametrize("name", list(ENVS))
+@pytest.mark.parametrize("name", names(host=False))
 def test_random_starts_are_free_and_spread(name):
     env = make(name)
     states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(jax.random.PRNGKey(0), 2000))

@@ -213,16 +213,18 @@ def test_a_trained_actor_plays_in_both_runners_on_its_observations(straight):
     """The actor as an mpc policy acts on each agent's full observation (the predator's holds
     the prey's position), in the compiled runner and the host one alike."""
     from matsm.baselines.maddpg import Actor
-    from matsm.data import POLICIES
-    from matsm.planning.mpc import Explore, HostParticles, episode, host_episode
+    from matsm.envs import entry
+    from matsm.envs.host import JaxHost
+    from matsm.planning.mpc import episode, host_episode
+    from matsm.planning.policies import Explore
 
     alg, actor = maddpg_run.load_policy(straight, "short")
     env = maddpg_run.make_env(straight.cfg)
-    policies = (Actor(alg, actor), Explore(POLICIES["predator_prey"]))
+    policies = (Actor(alg, actor), Explore(entry("predator_prey").explore))
     obs, state = env.reset(jax.random.PRNGKey(3))
     ep = jax.jit(lambda k, s: episode(env, policies, k, s, horizon=10))(jax.random.PRNGKey(4), state)
     f = np.asarray(ep.features)
     pred_obs = np.concatenate([f[:-1, 0], f[:-1, 1, :2]], -1)  # [own pos, vel, to wall, prey pos]
     np.testing.assert_allclose(ep.actions[:, 0], alg.policy(actor, jnp.stack([pred_obs] * 2, 1))[:, 0], atol=1e-6)
-    host = host_episode(HostParticles(env, state), policies, jax.random.PRNGKey(4), horizon=10)
+    host = host_episode(JaxHost(env, state), policies, jax.random.PRNGKey(4), horizon=10)
     np.testing.assert_allclose(host.features, ep.features, atol=1e-5)

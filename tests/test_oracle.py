@@ -57,7 +57,7 @@ def test_the_oracle_predator_catches_the_exploration_prey_better_than_random():
     """MPC on the true physics: a planner that knows the dynamics ends nearer the prey than
     the exploration policy does from the same starts and keys."""
     from matsm.data.exploration import policy_of
-    from matsm.planning.mpc import Explore
+    from matsm.planning.policies import Explore
 
     *_, data = tiny_models()
     env = make("predator_prey_safe_zone", max_steps=30)

@@ -209,11 +209,10 @@ def small_planner(model, cfg=PlannerConfig(), warm_start=False, env=None):
 
 
 def scripted(name, env):
-    from matsm.data import POLICIES
-    from matsm.envs.predator_prey import Evader
-    from matsm.planning.mpc import Explore
+    from matsm.envs import entry
+    from matsm.planning.policies import Evader, Explore
 
-    return Evader(env) if name == "evader" else Explore(POLICIES["predator_prey"])
+    return Evader(env) if name == "evader" else Explore(entry("predator_prey").explore)
 
 
 @pytest.mark.parametrize(("predator", "prey"), [("tsm", "tsm"), ("single_step", "exploration"),
@@ -255,7 +254,8 @@ def test_the_host_runner_plays_the_compiled_runners_episode(warmup):
     the compiled function or from a Python loop around jitted decisions."""
     from matsm.data import ExplorationPolicy
     from matsm.envs import make
-    from matsm.planning.mpc import HostParticles, episode, host_episode
+    from matsm.envs.host import JaxHost
+    from matsm.planning.mpc import episode, host_episode
 
     env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
     cfg = PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=2)
@@ -264,7 +264,7 @@ def test_the_host_runner_plays_the_compiled_runners_episode(warmup):
     for policies in ((small_planner("tsm", cfg, True, env), scripted("evader", env)),
                      (scripted("exploration", env), scripted("exploration", env))):
         compiled = jax.jit(lambda k, s: episode(env, policies, k, s, warmup, explore))(jax.random.PRNGKey(2), state)
-        host = host_episode(HostParticles(env, state), policies, jax.random.PRNGKey(2), warmup, explore)
+        host = host_episode(JaxHost(env, state), policies, jax.random.PRNGKey(2), warmup, explore)
         np.testing.assert_allclose(host.features, compiled.features, atol=1e-5)
         np.testing.assert_allclose(host.actions, compiled.actions, atol=1e-5)
         np.testing.assert_allclose(host.past, compiled.past, atol=1e-5)
@@ -279,7 +279,8 @@ def test_warm_up_gives_the_first_plan_a_real_past_and_the_same_start_to_every_po
     end (at rest and zero actions without it)."""
     from matsm.data import ExplorationPolicy
     from matsm.envs import make
-    from matsm.planning.mpc import Explore, episode
+    from matsm.planning.mpc import episode
+    from matsm.planning.policies import Explore
 
     env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
     explore = ExplorationPolicy(random_coast=True)

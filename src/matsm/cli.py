@@ -10,7 +10,7 @@ from pathlib import Path
 
 from matsm.config import ConfigError
 from matsm.data.dataset import DatasetError
-from matsm.envs import ENVS, HOST_ENVS
+from matsm.envs import entry, names
 from matsm.io import shown
 from matsm.runs import TrainError
 
@@ -66,7 +66,7 @@ def cmd_collect(args) -> None:
         raise UserError(f"{args.out} is a folder; give a file name such as {Path(args.out) / 'data.npz'}")
     writable(Path(args.out))
     started = time.perf_counter()
-    if args.env in HOST_ENVS:
+    if entry(args.env).host:
         data = collect_host(args.env, args.episodes, args.steps or 2000, args.seed, progress=not args.quiet)
     else:
         data = collect(args.env, args.episodes, args.steps or 50, args.seed, progress=not args.quiet)
@@ -80,16 +80,18 @@ def cmd_plot(args) -> None:
     from matsm.envs import make_from_dict
     from matsm.plot import plot_data
 
-    if args.target in ENVS:
+    jax_envs = names(host=False)
+    if args.target in jax_envs:
         data = collect(args.target, args.episodes, 50, args.seed, progress=False)
         title = f"{args.target}: {args.episodes} exploration episodes, seed {args.seed}"
     elif Path(args.target).exists():
         data = load(args.target)
         title = f"{Path(args.target).name}: {data.meta['env']}, {data.episodes} episodes, {describe(data.source)}"
     else:
-        raise UserError(f"{args.target!r} is neither an environment ({', '.join(ENVS)}) nor a dataset file")
+        raise UserError(f"{args.target!r} is neither an environment ({', '.join(jax_envs)}) nor a dataset file")
     env = make_from_dict(data.meta["env"], data.meta["env_config"])
-    out = args.out or (Path(args.target).with_suffix(".png") if args.target not in ENVS else Path(f"{args.target}.png"))
+    named = args.target in jax_envs
+    out = args.out or (Path(f"{args.target}.png") if named else Path(args.target).with_suffix(".png"))
     print(f"wrote {plot_data(env, data.grid().obs, title, out, shown=args.show)}")
 
 
@@ -112,7 +114,7 @@ def cmd_info(args) -> None:
 def cmd_demo(args) -> None:
     import dataclasses
 
-    from matsm.data import POLICIES, collect, load, save
+    from matsm.data import collect, load, save
     from matsm.envs import make_from_dict
     from matsm.experiments import box_bumper, disentanglement, prediction, table1
     from matsm.experiments.runs import pair
@@ -138,7 +140,7 @@ def cmd_demo(args) -> None:
         """The domain's exploration data, collected once: every model of it trains on the file."""
         if not path.exists():
             path.parent.mkdir(parents=True, exist_ok=True)
-            policy = dataclasses.replace(POLICIES[env_name], random_coast=True)
+            policy = dataclasses.replace(entry(env_name).explore, random_coast=True)
             save(path, collect(env_name, args.episodes, 50, args.seed, policy=policy))
         return path
 
@@ -281,20 +283,20 @@ def cmd_reproduce(args) -> None:
 
 
 def cmd_render(args) -> None:
-    import dataclasses
 
     import jax
 
-    from matsm.envs import host_config
+    from matsm.envs import config_of
     from matsm.envs.render import frames, write_strip, write_video
-    from matsm.envs.two_robot import HeldTorques, TwoRobotHost
+    from matsm.envs.two_robot import TwoRobotHost
     from matsm.planning.mpc import host_episode
+    from matsm.planning.policies import HeldTorques
 
     policy = HeldTorques(scale=1.0 if args.policy == "explore" else 0.0)
     if args.steps % policy.hold:
         raise UserError(f"--steps must be a multiple of the policy's {policy.hold}-step holds, got {args.steps}")
     out = writable(Path(args.out or f"runs/render/{args.env}.mp4"))
-    host = TwoRobotHost(dataclasses.replace(host_config(args.env), max_steps=args.steps), seed=args.seed)
+    host = TwoRobotHost(config_of(args.env, max_steps=args.steps), seed=args.seed)
     host_episode(host, (policy, policy), jax.random.PRNGKey(args.seed))
     images = frames(host.env.model, host.trace, camera=args.camera)
     paths = [*write_video(images, out), write_strip(images, out)]
@@ -340,7 +342,7 @@ def parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("collect", help="collect an exploration dataset",
                        description="Run the paper's exploration policy and write a dataset file (.npz).")
-    c.add_argument("env", choices=[*ENVS, *HOST_ENVS], metavar="ENV", help=f"one of: {', '.join([*ENVS, *HOST_ENVS])}")
+    c.add_argument("env", choices=names(), metavar="ENV", help=f"one of: {', '.join(names())}")
     c.add_argument("--episodes", type=positive, default=30000, help="number of episodes (default: 30000, the paper's)")
     c.add_argument("--steps", type=positive, help="steps per episode, at most for the two-robot tasks (default: 50; "
                                                   "two-robot: 2000, the paper's)")
@@ -445,7 +447,7 @@ def parser() -> argparse.ArgumentParser:
                        description="Play an episode of a two-robot task with a policy and render it headless "
                                    "(MuJoCo with EGL): OUT.mp4 at the env's real time, OUT.gif, and OUT.png, six "
                                    "frames side by side.")
-    c.add_argument("env", choices=list(HOST_ENVS), metavar="ENV", help=f"one of: {', '.join(HOST_ENVS)}")
+    c.add_argument("env", choices=names(host=True), metavar="ENV", help=f"one of: {', '.join(names(host=True))}")
     c.add_argument("--policy", choices=["explore", "rest"], default="explore",
                    help="explore: random torques held 5 steps (the data's policy); rest: zero torques")
     c.add_argument("--steps", type=positive, default=500, help="env steps (default: 500, 10 s)")

@@ -22,7 +22,7 @@ import optax
 
 from matsm.baselines.single_step import SingleStepConfig
 from matsm.config import from_dict, load_toml, to_dict
-from matsm.data import POLICIES, Dataset, Segments, collect, load, save
+from matsm.data import Dataset, Segments, collect, load, save
 from matsm.io import atomic_path
 from matsm.models.kinds import KINDS, JointConfig, build
 from matsm.models.tsm import TSMConfig
@@ -45,9 +45,9 @@ class DataConfig:
     file: str = ""
 
     def __post_init__(self):
-        from matsm.envs import ENVS, HOST_ENVS
+        from matsm.envs import names
 
-        known = {**ENVS, **HOST_ENVS} if self.file else ENVS  # a host env's data come from files only
+        known = names() if self.file else names(host=False)  # a host env's data come from files only
         if self.env not in known:
             raise ValueError(f"unknown environment {self.env!r}; choose one of {', '.join(known)}")
         if self.episodes < 1 or self.steps < 1 or not 0 <= self.seed < 2 ** 32:
@@ -227,7 +227,9 @@ class Run(RunFolder):
             if data.meta["env"] != d.env:
                 raise TrainError(f"{d.file} holds data of {data.meta['env']}, not of data.env {d.env}")
         else:
-            policy = replace(POLICIES[d.env], random_coast=d.random_coast)
+            from matsm.envs import entry
+
+            policy = replace(entry(d.env).explore, random_coast=d.random_coast)
             data = collect(d.env, d.episodes, d.steps, d.seed, policy=policy, progress=progress)
         save(path, data)
         return data

@@ -110,7 +110,7 @@ class MADDPGRun(RunFolder):
 def make_env(cfg: MADDPGRunConfig, scenes: int | None = None, seed: int | None = None):
     """The env of a run: a JAX env, or a two-robot ``TwoRobot`` of ``scenes`` scenes (default: the
     run's) whose episodes start from ``seed`` (default: the run's)."""
-    from matsm.envs import ENVS, HOST_ENVS, host_config, make
+    from matsm.envs import config_of, entry, make, names
 
     if cfg.env.startswith("jaxmarl:"):
         try:
@@ -118,16 +118,14 @@ def make_env(cfg: MADDPGRunConfig, scenes: int | None = None, seed: int | None =
         except ImportError:
             raise TrainError(f"{cfg.env} needs jaxmarl: pip install jaxmarl") from None
         return jaxmarl.make(cfg.env.split(":", 1)[1], action_type="Continuous", max_steps=cfg.max_steps)
-    if cfg.env in HOST_ENVS:
-        from dataclasses import replace
-
+    if cfg.env not in names():
+        raise TrainError(f"unknown env {cfg.env!r}: choose one of {', '.join(names())} or jaxmarl:NAME")
+    if entry(cfg.env).host:
         from matsm.envs.two_robot import TwoRobot
 
-        return TwoRobot(replace(host_config(cfg.env), max_steps=cfg.max_steps), scenes=scenes or cfg.scenes,
+        return TwoRobot(config_of(cfg.env, max_steps=cfg.max_steps), scenes=scenes or cfg.scenes,
                         seed=cfg.seed if seed is None else seed)
-    if cfg.env in ENVS:
-        return make(cfg.env, max_steps=cfg.max_steps)
-    raise TrainError(f"unknown env {cfg.env!r}: choose one of {', '.join([*ENVS, *HOST_ENVS])} or jaxmarl:NAME")
+    return make(cfg.env, max_steps=cfg.max_steps)
 
 
 def algorithm(cfg: MADDPGRunConfig, env, maddpg: MADDPGConfig | None = None) -> MADDPG:
@@ -260,7 +258,7 @@ def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
     (a step, a policy's name, or None for all): each scene's stream cut into its episodes,
     ordered by start (then scene); an episode still running at ``upto`` ends there."""
     from matsm.data.dataset import SCHEMA_VERSION, Dataset
-    from matsm.envs import HOST_ENVS, host_config
+    from matsm.envs import config_of, entry
 
     cfg = run.cfg
     files = ReplayLog(run.out).files()
@@ -289,16 +287,8 @@ def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
     obs = np.insert(arrays["obs"][row, scene], last + 1, arrays["next_obs"][row[last], scene[last]], 0)
     dones = np.zeros(row.shape + arrays["rewards"].shape[2:], bool)
     dones[last] = arrays["over"][row[last], scene[last], None]
-    env = make_env(cfg) if cfg.env not in HOST_ENVS else None
-    if env is None:
-        from dataclasses import replace
-
-        from matsm.envs.two_robot import spec
-
-        env_config = replace(host_config(cfg.env), max_steps=cfg.max_steps)
-        env_spec = spec(env_config)
-    else:
-        env_config, env_spec = env.config, env.spec
+    env_config = config_of(cfg.env, max_steps=cfg.max_steps)
+    env_spec = entry(cfg.env).spec_of(env_config)
     meta = {"schema_version": SCHEMA_VERSION, "matsm_version": matsm.__version__, "env": cfg.env,
             "env_config": to_dict(env_config), "spec": to_dict(env_spec),
             "source": {"kind": "maddpg", "run": str(run.out), "step": rows * cfg.scenes, "seed": cfg.seed,

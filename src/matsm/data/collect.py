@@ -12,7 +12,6 @@ and on B, which the source records.
 
 from __future__ import annotations
 
-import dataclasses
 from functools import partial
 
 import jax
@@ -22,13 +21,11 @@ import numpy as np
 import matsm
 from matsm.config import to_dict
 from matsm.data.dataset import SCHEMA_VERSION, Dataset
-from matsm.data.exploration import POLICIES, ExplorationPolicy
-from matsm.envs import make
-from matsm.envs.particle import ParticleEnv
+from matsm.data.exploration import ExplorationPolicy
 from matsm.progress import progress_bar
 
 
-def rollout(env: ParticleEnv, policy: ExplorationPolicy, key, steps: int):
+def rollout(env, policy: ExplorationPolicy, key, steps: int):
     """One episode: (obs [T + 1, A, D], actions [T, A, 2], rewards [T, A], dones [T, A])."""
     k_reset, k_policy, k_run = jax.random.split(key, 3)
     obs, state = env.reset(k_reset)
@@ -59,8 +56,10 @@ def collect(env_name: str, episodes: int, steps: int, seed: int, policy: Explora
     """Exploration data for ``env_name``, episodes of exactly ``steps`` steps."""
     if episodes < 1 or steps < 1:
         raise ValueError(f"episodes and steps must be positive, got {episodes} and {steps}")
+    from matsm.envs import entry, make
+
     env = make(env_name, max_steps=steps, **env_overrides)
-    policy = policy or POLICIES[env_name]
+    policy = policy or entry(env_name).explore
     root = jax.random.PRNGKey(seed)
     size = min(chunk, episodes)
     parts = []
@@ -90,12 +89,12 @@ def collect_host(env_name: str, episodes: int, steps: int, seed: int, scenes: in
                  progress: bool = True) -> Dataset:
     """Exploration data of a two-robot task: random torques held ``hold`` steps
     (``two_robot.explore``); an episode ends when the object falls off, or after ``steps``."""
-    from matsm.envs import host_config
+    from matsm.envs import config_of
     from matsm.envs.two_robot import TwoRobot, explore
 
     if episodes < 1 or steps < 1 or scenes < 1:
         raise ValueError(f"episodes, steps and scenes must be positive, got {episodes}, {steps} and {scenes}")
-    cfg = dataclasses.replace(host_config(env_name), max_steps=steps)
+    cfg = config_of(env_name, max_steps=steps)
     b = min(scenes, episodes)
     env = TwoRobot(cfg, scenes=b, seed=seed)
     a, d = env.spec.num_agents, env.spec.obs_dim

@@ -188,20 +188,14 @@ class Dataset:
 def check_env(meta: dict, spec: EnvSpec, source: str) -> None:
     """A registered env's config must load (its checks refuse a negative size, say) and
     agree with the spec; an env that is not registered here is described by its spec alone."""
-    from matsm.envs import ENVS, HOST_ENVS, host_config, make_from_dict
+    from matsm.envs import names, spec_of
 
-    known = {**ENVS, **HOST_ENVS}
-    if meta["env"] not in known:
+    if meta["env"] not in names():
         if meta["source"].get("kind") == "file":
             return
-        raise DatasetError(f"{source}: unknown environment {meta['env']!r} (known: {', '.join(known)})")
+        raise DatasetError(f"{source}: unknown environment {meta['env']!r} (known: {', '.join(names())})")
     try:
-        if meta["env"] in HOST_ENVS:
-            from matsm.envs.two_robot import spec as two_robot_spec
-
-            expected = two_robot_spec(host_config(meta["env"], meta["env_config"]))
-        else:
-            expected = make_from_dict(meta["env"], meta["env_config"]).spec
+        expected = spec_of(meta["env"], meta["env_config"])
     except (ValueError, TypeError) as err:
         raise DatasetError(f"{source}: its environment config does not load ({err})") from None
     if expected != spec:
@@ -224,15 +218,15 @@ def upgrade(meta: dict, arrays: dict) -> tuple[dict, dict]:
 
 def upgrade_1(meta: dict, arrays: dict) -> tuple[dict, dict]:
     """Schema 1 to schema 2."""
-    from matsm.envs import ENVS, make_from_dict
+    from matsm.envs import names, spec_of
 
     missing = [k for k in ("env", "env_config", "agents", "policy", "seed", "episodes", "steps") if k not in meta]
     if missing:
         raise DatasetError(f"metadata lacks {', '.join(missing)}")
-    if meta["env"] not in ENVS:
-        raise DatasetError(f"unknown environment {meta['env']!r} (known: {', '.join(ENVS)})")
+    if meta["env"] not in names(host=False):
+        raise DatasetError(f"unknown environment {meta['env']!r} (known: {', '.join(names(host=False))})")
     try:
-        spec = make_from_dict(meta["env"], meta["env_config"]).spec
+        spec = spec_of(meta["env"], meta["env_config"])
     except (ValueError, TypeError) as err:
         raise DatasetError(f"its environment config does not load ({err})") from None
     from matsm.config import to_dict

@@ -88,15 +88,6 @@ class PolicyState:
     coast: jax.Array  # [n_agents] coasting steps of the current cycle
 
 
-# The paper's settings per domain: plain for predator-prey; in box bumper, biased towards
-# the other agent and along the axes.
-POLICIES = {
-    "predator_prey": ExplorationPolicy(),
-    "predator_prey_safe_zone": ExplorationPolicy(),
-    "box_bumper": ExplorationPolicy(toward_other=1.0, cardinal=True),
-}
-
-
 def policy_of(meta: dict) -> ExplorationPolicy:
     """The exploration policy that collected a dataset, from its metadata."""
     from matsm.config import from_dict

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 
 from matsm.envs.base import value_method
 from matsm.envs.config import PredatorPreyConfig
@@ -72,24 +71,3 @@ class PredatorPrey(ParticleEnv):
         cost = self.predator_cost(state.p_pos[0], state.p_pos[1])
         return {"predator": -cost, "prey": cost}
 
-
-@struct.dataclass
-class Evader:
-    """The prey's scripted policy (``matsm.planning.mpc``'s interface, every step): away
-    from the predator, plus towards the safe zone's centre if there is one."""
-
-    env: PredatorPrey = struct.field(pytree_node=False)
-    steps = 1
-
-    def init(self, key):
-        return None
-
-    def act(self, key, state, agent: int, past, now):
-        pos = now[:, :2]
-
-        def unit(v):
-            return v / jnp.maximum(jnp.linalg.norm(v), 1e-6)
-        d = unit(pos[1] - pos[0])
-        if self.env.config.safe_zone is not None:
-            d = d + unit(jnp.asarray(self.env.config.safe_zone.center) - pos[1])
-        return unit(d)[None], state, None

@@ -43,7 +43,6 @@ from typing import Literal
 os.environ.setdefault("MUJOCO_GL", "egl")  # read once, when mujoco is imported: headless rendering (envs.render)
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from flax import struct  # noqa: E402
 from mujoco.batch import Batch  # noqa: E402
 
 from matsm.envs.base import HostEnv  # noqa: E402
@@ -341,7 +340,7 @@ class TwoRobotHost(HostEnv):
     Nothing resets it: an object that fell lies on the floor for the rest of the run."""
 
     def __init__(self, config: TwoRobotConfig = TwoRobotConfig(), seed: int = 0):
-        self.env = TwoRobot(config, scenes=1, seed=seed, nthread=1)
+        self.config, self.env = config, TwoRobot(config, scenes=1, seed=seed, nthread=1)
         self.num_agents, self.max_steps, self.spec = 2, config.max_steps, self.env.spec
         self._obs, self.rewards, self.returns, self.done = self.env.obs(), np.zeros(2), np.zeros(2), False
         self.trace = [self.env.qpos[0].copy()]
@@ -358,28 +357,6 @@ class TwoRobotHost(HostEnv):
     def restart_clock(self) -> None:
         self.env.t[:] = 0
         self.returns = np.zeros(2)
-
-
-@struct.dataclass
-class HeldTorques:
-    """``explore``'s torques as a policy of ``matsm.planning.mpc`` (one decision per hold):
-    uniform in [-scale, scale]^2, held ``hold`` steps. ``scale = 0`` holds the arms still."""
-
-    hold: int = struct.field(pytree_node=False, default=5)
-    scale: float = struct.field(pytree_node=False, default=1.0)
-
-    @property
-    def steps(self) -> int:
-        return self.hold
-
-    def init(self, key):
-        return None
-
-    def act(self, key, state, agent: int, past, now):
-        import jax
-
-        u = jax.random.uniform(key, (1, 2), minval=-self.scale, maxval=self.scale)
-        return jax.numpy.repeat(u, self.hold, 0), state, None
 
 
 def explore(rng: np.random.Generator, steps: int, scenes: int, hold: int = 5) -> np.ndarray:

@@ -57,8 +57,9 @@ from matsm.envs import BoxBumper, make_from_dict
 from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.planning import PlannerConfig
-from matsm.planning.mpc import Explore, Planner, rollouts, zero_sum
+from matsm.planning.mpc import Planner, rollouts, zero_sum
 from matsm.planning.oracle import JointPhysics
+from matsm.planning.policies import Explore
 from matsm.progress import progress_bar
 
 MODELS = ("conditional", "disentangled")

@@ -130,12 +130,13 @@ def cell(values) -> dict:
 def predator(run: MADDPGRun, episodes: int, seed: int) -> dict:
     """The MADDPG predator and the exploration policy as the predator, against the exploration
     prey from the same starts and keys: the predator's mean distance to the prey over the steps."""
-    from matsm.data import POLICIES
-    from matsm.planning.mpc import Explore, rollouts
+    from matsm.envs import entry
+    from matsm.planning.mpc import rollouts
+    from matsm.planning.policies import Explore
 
     env = make_env(run.cfg)
     alg, actor = load_policy(run)
-    explore = Explore(POLICIES[run.cfg.env])
+    explore = Explore(entry(run.cfg.env).explore)
     k_start, k_run = jax.random.split(jax.random.PRNGKey(seed))
     states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, episodes))
     keys = jax.random.split(k_run, episodes)

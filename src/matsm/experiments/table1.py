@@ -65,12 +65,12 @@ import numpy as np
 from matsm.data.exploration import policy_of
 from matsm.envs import PredatorPrey, make, make_from_dict
 from matsm.envs.config import SAFE_ZONE
-from matsm.envs.predator_prey import Evader
 from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.planning import PlannerConfig, plan
-from matsm.planning.mpc import Explore, Planner, play, zero_sum
+from matsm.planning.mpc import Planner, play, zero_sum
 from matsm.planning.oracle import TruePhysics
+from matsm.planning.policies import Evader, Explore
 from matsm.progress import progress_bar
 
 ROWS = ("same_side", "different_sides")

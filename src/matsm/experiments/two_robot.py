@@ -275,10 +275,10 @@ def decision_gauges(cost, objective: str, agent: int, ep, h: int) -> dict:
 
 def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: bool = True) -> dict:
     """The cell's episodes: both agents' returns, lengths, falls and, for each planning agent, its gauges."""
-    from matsm.envs import host_config
+    from matsm.envs import config_of
     from matsm.envs.two_robot import TwoRobotHost
 
-    env_cfg = dataclasses.replace(host_config(f"two_robot_{cell.task}"), max_steps=cfg.max_steps)
+    env_cfg = config_of(f"two_robot_{cell.task}", max_steps=cfg.max_steps)
     returns, lengths, fell, gauges, episodes = [], [], [], {}, []
     with progress_bar(f"{cell.table} {cell.group} {cell.row}", total=cfg.episodes, unit="episodes",
                       enabled=progress) as bar:
@@ -444,7 +444,7 @@ def save_cell(path: Path, key: dict, played: dict, eps: list) -> None:
 def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[dict, dict]:
     """One table: every cell's episodes, statistics against its MADDPG cell, gauges; and the
     episodes themselves, {"GROUP/ROW/E": {"qpos": [T + 1, nq], "features": [T + 1, 2, 21]}}."""
-    from matsm.envs import host_config
+    from matsm.envs import config_of
     from matsm.envs.two_robot import PushCost
 
     result, episodes = {"table": table, "config": to_dict(cfg), "groups": {}, "models": {}}, {}
@@ -464,7 +464,7 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
             with np.load(saved.with_suffix(".npz")) as z:
                 eps = [{part: z[f"{e}/{part}"] for part in ("qpos", "features")} for e in range(len(played["lengths"]))]
         else:
-            cost = PushCost.of(host_config(f"two_robot_{cell.task}"), cfg.reach)
+            cost = PushCost.of(config_of(f"two_robot_{cell.task}"), cfg.reach)
             played, eps = play(cfg, cell, policies(cfg, cell, cost, progress), cost, progress)
             save_cell(saved, key, played, eps)
         episodes |= {f"{cell.group}/{cell.row}/{e}": ep for e, ep in enumerate(eps)}
@@ -620,7 +620,7 @@ def figure4(result: dict, episodes: dict, out: str | Path, panels=None) -> list[
     """Each panel of Figure 4 that this table's episodes show: the first episode that shows
     it, rendered (MP4, GIF and a PNG strip: ``figure4_PANEL``). A panel no episode shows is
     listed in ``result["figure4"]`` as None."""
-    from matsm.envs import host_config
+    from matsm.envs import config_of
     from matsm.envs.render import frames, write_strip, write_video
     from matsm.envs.two_robot import build_model
 
@@ -628,7 +628,7 @@ def figure4(result: dict, episodes: dict, out: str | Path, panels=None) -> list[
     for panel, (table, group, row, _) in FIGURE4.items():
         if table != result["table"] or (panels is not None and panel not in panels):
             continue
-        scene = build_model(host_config("two_robot_coop" if table == "table2" else "two_robot_push_keep"))
+        scene = build_model(config_of("two_robot_coop" if table == "table2" else "two_robot_push_keep"))
         found[panel] = None
         for key, ep in episodes.items():
             g, r, e = key.split("/")

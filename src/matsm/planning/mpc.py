@@ -1,21 +1,10 @@
-"""Policies and the episodes they play: model-predictive control with the latent planner.
+"""Model-predictive control with the latent planner, and the episodes that policies play.
 
-One interface serves every policy (planners, scripted policies, later MADDPG):
-
-* ``steps``: how many actions one decision gives (a planner's segment H; a scripted
-  policy's 1, acting on every step);
-* ``init(key) -> state`` and ``act(key, state, agent, past, now) -> (actions [steps, U],
-  state, info)``: ``agent`` is the acting agent's index, ``past`` [H, A, C] the last H
-  real steps of every agent (model features, then actions), ``now`` [A, D] every agent's
-  observation at this step (its model features are the leading F of D); ``info`` is what
-  the episode keeps of the decision (a planner's plan, or None).
-
-A policy is a pytree (a ``flax.struct`` dataclass): its arrays (a planner's model
-parameters, an actor's weights) are its leaves, and its settings (model kind, cost,
-planner config) static fields that compare by value. The compiled functions here take the
-policies as arguments, so there is one program per structure (the env, the policies' kinds
-and settings, the shapes), shared by every model of one architecture, every cell and every
-prey; no parameter is ever a constant of a program.
+Every policy follows ``matsm.planning.policies.Policy``: planners, MADDPG's actor and the
+scripted policies. The compiled functions here take the policies as arguments (pytrees:
+their arrays leaves, their settings static fields), so there is one program per structure
+(the env, the policies' kinds and settings, the shapes), shared by every model of one
+architecture, every cell and every prey; no parameter is ever a constant of a program.
 
 A ``Planner`` plans before each segment: the next k segments with Algorithm 1
 (``matsm.planning.latent``) on its model (``matsm.models.kinds``) and its objective (the
@@ -27,7 +16,6 @@ segment latents and the actions executed are the decoder's, clipped to the actio
 on the single-step baseline (the paper's comparison) they are the k H actions themselves
 (through tanh), optimised with the same optimiser and budget; on a model of both agents
 each pair of the planner's and the opponent's latents is decoded together (``plan_joint``).
-``Explore`` is the data's exploration policy for one agent.
 
 Two runners play an episode: ``episode`` for JAX envs, one compiled function (an outer
 ``lax.scan`` over segments around an inner one over steps; ``rollouts`` plays a batch of
@@ -57,8 +45,7 @@ from flax import struct
 from matsm.data.exploration import ExplorationPolicy
 from matsm.envs.base import HostEnv
 from matsm.planning.latent import PlannerConfig, plan, plan_joint
-
-static = partial(struct.field, pytree_node=False)  # a policy's setting: part of its compiled program's structure
+from matsm.planning.policies import Explore, static
 
 
 @dataclass(frozen=True)
@@ -146,24 +133,6 @@ class Planner:
         solution, and (the plan, the opponent trajectory it was chosen against)."""
         result = self.plan(key, z_prev, agent, past)
         return jnp.clip(result.x[:self.steps, -2:], -1.0, 1.0), result.z_x, (result.x, result.y)
-
-
-@struct.dataclass
-class Explore:
-    """The data's exploration policy for one agent. Its state is the joint policy state of
-    all ``agents`` (of which this agent's row acts), so that agents exploring together with
-    the same keys move exactly as one joint exploration policy does."""
-
-    policy: ExplorationPolicy = static()
-    agents: int = static(default=2)
-    steps = 1
-
-    def init(self, key):
-        return self.policy.init(key, self.agents)
-
-    def act(self, key, ps, agent: int, past, now):
-        actions, ps = self.policy.act(key, ps, now[:, :2])
-        return actions[agent][None], ps, None
 
 
 @struct.dataclass
@@ -396,26 +365,3 @@ def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
                    predicted=tuple(None if s is None else s[0] for s in stacked),
                    against=tuple(None if s is None else s[1] for s in stacked))
 
-
-@dataclass
-class HostParticles(HostEnv):
-    """A particle env stepped from the host, one jitted step at a time: for tests of
-    ``host_episode`` against ``episode``, and the pattern for envs outside JAX."""
-
-    env: object
-    state: object
-
-    def __post_init__(self):
-        self.num_agents, self.max_steps, self.spec = self.env.num_agents, self.env.max_steps, self.env.spec
-        agents = self.env.agents
-        self._observe = jax.jit(lambda s: jnp.stack([self.env.get_obs(s)[a] for a in agents]))
-        self._step = jax.jit(lambda k, s, u: self.env.step_env(k, s, dict(zip(agents, u)))[1])
-
-    def observe(self) -> np.ndarray:
-        return np.asarray(self._observe(self.state))
-
-    def step(self, actions, key) -> None:
-        self.state = self._step(key, self.state, jnp.asarray(actions))
-
-    def restart_clock(self) -> None:
-        self.state = self.state.replace(step=jnp.zeros_like(self.state.step))

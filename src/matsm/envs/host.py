@@ -1,0 +1,41 @@
+"""A JAX env as a host env: any ``MultiAgentEnv`` stepped from the host, one jitted step at a time."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from matsm.envs.base import HostEnv
+
+
+@dataclass
+class JaxHost(HostEnv):
+    """``env`` (a ``MultiAgentEnv`` with a ``spec``) from ``state``, as a ``HostEnv``: what
+    ``matsm.planning.mpc.host_episode`` plays, and where the code for host envs meets JAX envs.
+    ``done`` is the env's own (``dones["__all__"]``); nothing resets it."""
+
+    env: object
+    state: object
+
+    def __post_init__(self):
+        self.num_agents, self.max_steps, self.spec = self.env.num_agents, self.env.max_steps, self.env.spec
+        agents = self.env.agents
+        self._observe = jax.jit(lambda s: jnp.stack([self.env.get_obs(s)[a] for a in agents]))
+
+        def step(k, s, u):
+            _, s, _, dones, _ = self.env.step_env(k, s, dict(zip(agents, u)))
+            return s, dones["__all__"]
+        self._step = jax.jit(step)
+
+    def observe(self) -> np.ndarray:
+        return np.asarray(self._observe(self.state))
+
+    def step(self, actions, key) -> None:
+        self.state, done = self._step(key, self.state, jnp.asarray(actions))
+        self.done = bool(done)
+
+    def restart_clock(self) -> None:
+        self.state, self.done = self.state.replace(step=jnp.zeros_like(self.state.step)), False

@@ -1,0 +1,138 @@
+"""Every environment by name: how to build it, and what the pipeline needs to know of it.
+
+An ``Entry`` says how to build its env from a config (a frozen dataclass, which datasets
+record), whether the env steps in JAX (a JaxMARL-style ``MultiAgentEnv``) or on the host
+(a ``HostEnv``), the exploration policy that collects its data, the task cost its planners
+optimise, and its teams. ``make(name)`` builds any of them; ``register`` adds one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from matsm.config import from_dict
+from matsm.data.exploration import ExplorationPolicy
+from matsm.envs.box_bumper import BoxBumper
+from matsm.envs.config import SAFE_ZONE, BoxBumperConfig, PredatorPreyConfig
+from matsm.envs.predator_prey import PredatorPrey
+from matsm.planning.policies import HeldTorques
+
+
+@dataclass(frozen=True)
+class Entry:
+    """build: config -> the env. config: -> its default config (called when needed, so that a
+    host env's imports, MuJoCo's, wait until it is used). host: the env steps on the host
+    (``matsm.envs.base.HostEnv``), not in JAX. explore: the data's exploration policy.
+    cost: env -> agent 0's task cost per step from both agents' model features (what the
+    planners optimise; ``matsm.planning.mpc.Objective``). teams: the agents by team, in
+    agent order: teammates share a cost, teams play against each other. fixed: the config
+    fields that make the entry what it is (a config read back must keep their defaults).
+    spec: config -> the env's ``EnvSpec`` without building it (default: build it, ask it)."""
+
+    build: Callable[[Any], Any]
+    config: Callable[[], Any]
+    host: bool = False
+    explore: Any = None
+    cost: Callable[[Any], Callable] | None = None
+    teams: tuple[tuple[str, ...], ...] = ()
+    fixed: tuple[str, ...] = ()
+    spec: Callable[[Any], Any] | None = None
+
+    @property
+    def agents(self) -> tuple[str, ...]:
+        return tuple(a for team in self.teams for a in team)
+
+    def spec_of(self, config):
+        return self.spec(config) if self.spec else self.build(config).spec
+
+
+def _two_robot(task: str) -> Entry:
+    def config():
+        from matsm.envs.two_robot import TwoRobotConfig
+
+        return TwoRobotConfig(task=task)
+
+    def build(cfg):
+        from matsm.envs.two_robot import TwoRobotHost
+
+        return TwoRobotHost(cfg)
+
+    def cost(env):
+        from matsm.envs.two_robot import PushCost
+
+        return PushCost.of(env.config)
+
+    def spec(cfg):
+        from matsm.envs.two_robot import spec
+
+        return spec(cfg)
+
+    teams = (("left", "right"),) if task == "coop" else (("pusher",), ("keeper",))
+    return Entry(build, config, host=True, explore=HeldTorques(), cost=cost, teams=teams, fixed=("task",), spec=spec)
+
+
+def _particle_cost(env):
+    return env.cost
+
+
+CHASE = (("predator",), ("prey",))
+REGISTRY: dict[str, Entry] = {
+    "predator_prey": Entry(PredatorPrey, PredatorPreyConfig, explore=ExplorationPolicy(), cost=_particle_cost,
+                           teams=CHASE),
+    "predator_prey_safe_zone": Entry(PredatorPrey, lambda: PredatorPreyConfig(safe_zone=SAFE_ZONE),
+                                     explore=ExplorationPolicy(), cost=_particle_cost, teams=CHASE),
+    # in box bumper the exploration is biased towards the other agent and along the axes (the paper's)
+    "box_bumper": Entry(BoxBumper, BoxBumperConfig, explore=ExplorationPolicy(toward_other=1.0, cardinal=True),
+                        cost=_particle_cost, teams=(("x",), ("y",))),
+    "two_robot_coop": _two_robot("coop"),
+    "two_robot_push_keep": _two_robot("push_keep"),
+}
+
+
+def register(name: str, entry: Entry) -> None:
+    """Add an environment (its name must be new)."""
+    if name in REGISTRY:
+        raise ValueError(f"an environment named {name!r} is registered already")
+    REGISTRY[name] = entry
+
+
+def entry(name: str) -> Entry:
+    if name not in REGISTRY:
+        raise KeyError(f"unknown environment {name!r}; choose one of {', '.join(REGISTRY)}")
+    return REGISTRY[name]
+
+
+def names(host: bool | None = None) -> list[str]:
+    """The registered names: all, or only those stepped on the host (True) or in JAX (False)."""
+    return [n for n, e in REGISTRY.items() if host is None or e.host == host]
+
+
+def config_of(name: str, config: dict | None = None, **overrides):
+    """An env's config: its default, or one written by ``matsm.config.to_dict`` (dataset
+    metadata), with ``overrides`` of its fields."""
+    e = entry(name)
+    default = e.config()
+    if config is None:
+        return dataclasses.replace(default, **overrides)
+    cfg = dataclasses.replace(from_dict(type(default), config, where=f"{name} config"), **overrides)
+    for f in e.fixed:
+        if getattr(cfg, f) != getattr(default, f):
+            raise ValueError(f"{name} config has {f} {getattr(cfg, f)!r}, not {getattr(default, f)!r}")
+    return cfg
+
+
+def make(name: str, **overrides):
+    """An environment by name; keyword arguments override fields of its default config."""
+    return entry(name).build(config_of(name, **overrides))
+
+
+def make_from_dict(name: str, config: dict):
+    """An environment from a config written by ``matsm.config.to_dict`` (dataset metadata)."""
+    return entry(name).build(config_of(name, config))
+
+
+def spec_of(name: str, config: dict | None = None, **overrides):
+    """The ``EnvSpec`` of an env by name and config (``config_of``'s arguments)."""
+    return entry(name).spec_of(config_of(name, config, **overrides))

@@ -1,0 +1,98 @@
+"""The policy interface, and the scripted policies.
+
+Every policy that plays an episode (``matsm.planning.mpc``) is a ``Policy``: the latent
+planner, MADDPG's actor (``matsm.baselines.maddpg.Actor``), and the scripted ones here.
+A policy is a pytree (a ``flax.struct`` dataclass): its arrays are its leaves, its
+settings static fields that compare by value, so that compiled functions take policies
+as arguments and serve every policy of one structure.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Any, Protocol
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from matsm.data.exploration import ExplorationPolicy
+
+static = partial(struct.field, pytree_node=False)  # a policy's setting: part of its compiled program's structure
+
+
+class Policy(Protocol):
+    """``steps``: how many actions one decision gives (a planner's segment H; a per-step
+    policy's 1). ``init(key) -> state``. ``act(key, state, agent, past, now) -> (actions
+    [steps, U], state, info)``: ``agent`` is the acting agent's index, ``past`` [H, A, C]
+    the last H real steps of every agent (model features, then actions; multi-step
+    policies decide from it), ``now`` [A, D] every agent's observation at this step
+    (per-step policies act on it; None for multi-step ones); ``info`` is what the episode
+    keeps of the decision (a planner's plan and what it was chosen against, or None)."""
+
+    steps: int
+
+    def init(self, key) -> Any: ...
+
+    def act(self, key, state, agent: int, past, now) -> tuple[jax.Array, Any, Any]: ...
+
+
+@struct.dataclass
+class Explore:
+    """The data's exploration policy for one agent. Its state is the joint policy state of
+    all ``agents`` (of which this agent's row acts), so that agents exploring together with
+    the same keys move exactly as one joint exploration policy does."""
+
+    policy: ExplorationPolicy = static()
+    agents: int = static(default=2)
+    steps = 1
+
+    def init(self, key):
+        return self.policy.init(key, self.agents)
+
+    def act(self, key, ps, agent: int, past, now):
+        actions, ps = self.policy.act(key, ps, now[:, :2])
+        return actions[agent][None], ps, None
+
+
+@struct.dataclass
+class Evader:
+    """Predator-prey's scripted prey (agent 1), every step: away from the predator, plus
+    towards the safe zone's centre if there is one. ``env``: its ``PredatorPrey``."""
+
+    env: Any = static()
+    steps = 1
+
+    def init(self, key):
+        return None
+
+    def act(self, key, state, agent: int, past, now):
+        pos = now[:, :2]
+
+        def unit(v):
+            return v / jnp.maximum(jnp.linalg.norm(v), 1e-6)
+        d = unit(pos[1] - pos[0])
+        if self.env.config.safe_zone is not None:
+            d = d + unit(jnp.asarray(self.env.config.safe_zone.center) - pos[1])
+        return unit(d)[None], state, None
+
+
+@struct.dataclass
+class HeldTorques:
+    """The two-robot exploration's torques (``matsm.envs.two_robot.explore``) as a policy, one
+    decision per hold: uniform in [-scale, scale]^2, held ``hold`` steps. ``scale = 0``
+    holds the arms still."""
+
+    hold: int = static(default=5)
+    scale: float = static(default=1.0)
+
+    @property
+    def steps(self) -> int:
+        return self.hold
+
+    def init(self, key):
+        return None
+
+    def act(self, key, state, agent: int, past, now):
+        u = jax.random.uniform(key, (1, 2), minval=-self.scale, maxval=self.scale)
+        return jnp.repeat(u, self.hold, 0), state, None
