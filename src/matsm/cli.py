@@ -26,6 +26,15 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def env_name(text: str) -> str:
+    from matsm.envs import known
+
+    if not known(text):
+        raise argparse.ArgumentTypeError(f"unknown environment {text!r}; choose one of {', '.join(names())} "
+                                         "or jaxmarl:NAME")
+    return text
+
+
 def positive(text: str) -> int:
     try:
         value = int(text)
@@ -92,7 +101,10 @@ def cmd_plot(args) -> None:
     env = make_from_dict(data.meta["env"], data.meta["env_config"])
     named = args.target in jax_envs
     out = args.out or (Path(f"{args.target}.png") if named else Path(args.target).with_suffix(".png"))
-    print(f"wrote {plot_data(env, data.grid().obs, title, out, shown=args.show)}")
+    try:
+        print(f"wrote {plot_data(env, data.grid().obs, title, out, shown=args.show)}")
+    except ValueError as e:
+        raise UserError(str(e)) from None
 
 
 def describe(source: dict) -> str:
@@ -342,7 +354,7 @@ def parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("collect", help="collect an exploration dataset",
                        description="Run the paper's exploration policy and write a dataset file (.npz).")
-    c.add_argument("env", choices=names(), metavar="ENV", help=f"one of: {', '.join(names())}")
+    c.add_argument("env", type=env_name, metavar="ENV", help=f"one of: {', '.join(names())}, or jaxmarl:NAME")
     c.add_argument("--episodes", type=positive, default=30000, help="number of episodes (default: 30000, the paper's)")
     c.add_argument("--steps", type=positive, help="steps per episode, at most for the two-robot tasks (default: 50; "
                                                   "two-robot: 2000, the paper's)")

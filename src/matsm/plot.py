@@ -17,12 +17,27 @@ from matplotlib.patches import Rectangle  # noqa: E402
 from matsm.envs.particle import ParticleEnv  # noqa: E402
 from matsm.io import atomic_path  # noqa: E402
 
-AGENT_COLORS = ("tab:blue", "tab:red")  # agent x (predator) blue, agent y (prey) red, as in the paper
+# agent x (predator) blue, agent y (prey) red, as in the paper; then any others
+AGENT_COLORS = ("tab:blue", "tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:olive")
 MARK_EVERY = 10
 
 
-def draw_arena(ax, env: ParticleEnv) -> None:
-    a = env.arena
+def extent(env, positions: np.ndarray) -> float:
+    """The half size of the square to draw: a particle env's arena, else what the positions span."""
+    if isinstance(env, ParticleEnv):
+        return env.arena
+    return float(np.abs(positions).max()) if positions.size else 1.0
+
+
+def draw_arena(ax, env, a: float | None = None) -> None:
+    """The arena's square of half size ``a`` (a particle env's own by default); a particle
+    env's walls, safe zone and goal."""
+    if not isinstance(env, ParticleEnv):
+        ax.set_xlim(-a * 1.12, a * 1.12)
+        ax.set_ylim(-a * 1.12, a * 1.12)
+        ax.set_aspect("equal")
+        return
+    a = env.arena if a is None else a
     ax.add_patch(Rectangle((-a, -a), 2 * a, 2 * a, fill=False, lw=1.5, color="black"))
     for r in env.obstacles:
         ax.add_patch(Rectangle((r.center[0] - r.half[0], r.center[1] - r.half[1]), 2 * r.half[0], 2 * r.half[1],
@@ -53,23 +68,24 @@ def draw_trajectory(ax, xy: np.ndarray, color, radius: float, label: str | None 
     ax.add_patch(CirclePatch(path[0], radius, color=color, alpha=0.35, zorder=3))
 
 
-def draw_episodes(ax, env: ParticleEnv, positions: np.ndarray) -> None:
+def draw_episodes(ax, env, positions: np.ndarray, a: float | None = None) -> None:
     """positions: [episodes, T, agents, 2]."""
-    draw_arena(ax, env)
+    draw_arena(ax, env, extent(env, positions) if a is None else a)
     for e, traj in enumerate(positions):
         for i, agent in enumerate(env.agents):
-            draw_trajectory(ax, traj[:, i], AGENT_COLORS[i], env.scene.circles[i].size,
+            size = env.scene.circles[i].size if isinstance(env, ParticleEnv) else 0.05
+            draw_trajectory(ax, traj[:, i], AGENT_COLORS[i % len(AGENT_COLORS)], size,
                             label=agent if e == 0 else None, alpha=0.9)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=4, fontsize=8, frameon=False)
 
 
-def draw_occupancy(ax, env: ParticleEnv, positions: np.ndarray) -> None:
+def draw_occupancy(ax, env, positions: np.ndarray) -> None:
     """A log-scale histogram of where all agents were, over all of positions [..., 2]."""
-    a = env.arena
+    a = extent(env, positions)
     h, xe, ye = np.histogram2d(positions[..., 0].ravel(), positions[..., 1].ravel(), bins=60,
                                range=[[-a, a], [-a, a]])
     ax.imshow(np.log1p(h.T), origin="lower", extent=(xe[0], xe[-1], ye[0], ye[-1]), cmap="viridis")
-    draw_arena(ax, env)
+    draw_arena(ax, env, a)
     ax.set_title("where the agents were (log count)", fontsize=9)
 
 
@@ -83,11 +99,14 @@ def save_figure(fig, out: str | os.PathLike) -> Path:
     return Path(out)
 
 
-def plot_data(env: ParticleEnv, obs: np.ndarray, title: str, out, shown: int = 4) -> Path:
-    """Sample episodes next to the occupancy of the whole dataset. obs: [E, T + 1, A, D]."""
-    positions = obs[..., :2]
+def plot_data(env, obs: np.ndarray, title: str, out, shown: int = 4) -> Path:
+    """Sample episodes next to the occupancy of the whole dataset, at the spec's positions.
+    obs: [E, T + 1, A, D]."""
+    if len(env.spec.position) != 2:
+        raise ValueError(f"{env.name}'s spec names no 2-D position to plot (position: {env.spec.position})")
+    positions = obs[..., list(env.spec.position)]
     fig, (left, right) = plt.subplots(1, 2, figsize=(9.5, 4.8))
-    draw_episodes(left, env, positions[:shown])
+    draw_episodes(left, env, positions[:shown], extent(env, positions))
     left.set_title(f"{min(shown, len(obs))} episodes, dots every {MARK_EVERY} steps", fontsize=9)
     draw_occupancy(right, env, positions)
     fig.suptitle(title, fontsize=10)

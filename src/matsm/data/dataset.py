@@ -188,12 +188,12 @@ class Dataset:
 def check_env(meta: dict, spec: EnvSpec, source: str) -> None:
     """A registered env's config must load (its checks refuse a negative size, say) and
     agree with the spec; an env that is not registered here is described by its spec alone."""
-    from matsm.envs import names, spec_of
+    from matsm.envs import known, names, spec_of
 
-    if meta["env"] not in names():
+    if not known(meta["env"]):
         if meta["source"].get("kind") == "file":
             return
-        raise DatasetError(f"{source}: unknown environment {meta['env']!r} (known: {', '.join(names())})")
+        raise DatasetError(f"{source}: unknown environment {meta['env']!r} (known: {', '.join(names())}, jaxmarl:NAME)")
     try:
         expected = spec_of(meta["env"], meta["env_config"])
     except (ValueError, TypeError) as err:

@@ -13,6 +13,11 @@ vector and ``toward_other`` times the unit vector to the other agent (box bumper
 makes the agents meet and collide more often). With ``cardinal`` the direction is then
 rounded to the nearest of the four axis directions (the paper's box-bumper agents push
 "in one of the four cardinal directions"); the environment itself takes any 2-D force.
+
+Any number of agents, and actions of any size U: directions are uniform on the unit sphere
+of the action space (``init``'s ``action_dim``), and the actions lie in [-1, 1]^U
+(``to_box`` maps them into another box: coasting is its middle). ``toward_other`` needs
+two agents, ``cardinal`` 2-D actions (box bumper's).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 
@@ -39,10 +45,10 @@ class ExplorationPolicy:
         if not 0.0 <= self.force <= 1.0:
             raise ValueError(f"force must lie in [0, 1], got {self.force}")
 
-    def init(self, key, n_agents: int) -> PolicyState:
+    def init(self, key, n_agents: int, action_dim: int = 2) -> PolicyState:
         k_dir, k_phase = jax.random.split(key)
         coast = self.coast_length(jax.random.fold_in(key, 1), n_agents)
-        return PolicyState(direction=self.snap(random_unit(k_dir, n_agents)),
+        return PolicyState(direction=self.snap(random_unit(k_dir, n_agents, action_dim)),
                            phase=jax.random.randint(k_phase, (n_agents,), 0, self.push_steps + coast),
                            coast=coast)
 
@@ -56,13 +62,19 @@ class ExplorationPolicy:
         """With ``cardinal``, unit directions [n, 2] rounded to the nearest axis direction."""
         if not self.cardinal:
             return direction
+        if direction.shape[-1] != 2:
+            raise ValueError(f"cardinal directions are 2-D; these actions have {direction.shape[-1]} components")
         along_x = jnp.abs(direction[:, :1]) >= jnp.abs(direction[:, 1:])
         return jnp.sign(direction) * jnp.concatenate([along_x, ~along_x], -1)
 
     def act(self, key, ps: PolicyState, pos) -> tuple[jax.Array, PolicyState]:
-        """pos: [n_agents, 2] -> (actions [n_agents, 2], next policy state)."""
-        fresh = random_unit(key, pos.shape[0])
+        """pos: [n_agents, 2] (only ``toward_other`` reads it) -> (actions [n_agents, U], next policy state)."""
+        n, u = ps.direction.shape
+        fresh = random_unit(key, n, u)
         if self.toward_other:
+            if (n, u) != (2, pos.shape[-1]):
+                raise ValueError(f"toward_other pulls one of two agents to the other along its positions; "
+                                 f"got {n} agents with {u}-D actions")
             to_other = pos[::-1] - pos  # two agents: each one's partner is the other
             to_other = to_other / jnp.maximum(jnp.linalg.norm(to_other, axis=-1, keepdims=True), 1e-6)
             fresh = fresh + self.toward_other * to_other
@@ -71,14 +83,26 @@ class ExplorationPolicy:
         pushing = (ps.phase < self.push_steps)[:, None]
         action = jnp.where(pushing, self.force * direction, 0.0)
         ends = ps.phase + 1 >= self.push_steps + ps.coast
-        coast = jnp.where(ends, self.coast_length(jax.random.fold_in(key, 1), pos.shape[0]), ps.coast)
+        coast = jnp.where(ends, self.coast_length(jax.random.fold_in(key, 1), n), ps.coast)
         return action, PolicyState(direction=direction, phase=jnp.where(ends, 0, ps.phase + 1), coast=coast)
 
 
-def random_unit(key, n: int) -> jax.Array:
-    """n uniformly random 2-D unit vectors: [n, 2]."""
-    angle = jax.random.uniform(key, (n,), maxval=2 * jnp.pi)
-    return jnp.stack([jnp.cos(angle), jnp.sin(angle)], -1)
+def random_unit(key, n: int, dim: int = 2) -> jax.Array:
+    """n unit vectors uniform on the sphere of ``dim`` dimensions: [n, dim] (in 2-D by an angle)."""
+    if dim == 2:
+        angle = jax.random.uniform(key, (n,), maxval=2 * jnp.pi)
+        return jnp.stack([jnp.cos(angle), jnp.sin(angle)], -1)
+    v = jax.random.normal(key, (n, dim))
+    return v / jnp.maximum(jnp.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+
+
+def to_box(actions, low, high):
+    """Actions in [-1, 1]^U mapped into the box [low, high] (its middle for 0); unchanged
+    where the box is [-1, 1]^U. low, high: numbers or [U] (numpy: not traced)."""
+    low, high = np.broadcast_arrays(np.asarray(low, np.float32), np.asarray(high, np.float32))
+    if np.all(low == -1) and np.all(high == 1):
+        return actions
+    return (low + high) / 2 + (high - low) / 2 * actions
 
 
 @struct.dataclass

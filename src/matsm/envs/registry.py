@@ -3,7 +3,9 @@
 An ``Entry`` says how to build its env from a config (a frozen dataclass, which datasets
 record), whether the env steps in JAX (a JaxMARL-style ``MultiAgentEnv``) or on the host
 (a ``HostEnv``), the exploration policy that collects its data, the task cost its planners
-optimise, and its teams. ``make(name)`` builds any of them; ``register`` adds one.
+optimise, and its teams. ``make(name)`` builds any of them; ``register`` adds one. A name
+``jaxmarl:NAME`` is any JaxMARL env (``matsm.envs.jaxmarl``), registered when first asked for,
+its teams its agents grouped by name (``adversary_0``, ``adversary_1`` and ``agent_0``: two).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from matsm.config import from_dict
 from matsm.data.exploration import ExplorationPolicy
 from matsm.envs.box_bumper import BoxBumper
 from matsm.envs.config import SAFE_ZONE, BoxBumperConfig, PredatorPreyConfig
+from matsm.envs.jaxmarl import PREFIX, JaxMARL, JaxMARLConfig
 from matsm.envs.predator_prey import PredatorPrey
 from matsm.planning.policies import HeldTorques
 
@@ -99,9 +102,29 @@ def register(name: str, entry: Entry) -> None:
 
 
 def entry(name: str) -> Entry:
+    if name not in REGISTRY and name.startswith(PREFIX):
+        REGISTRY[name] = jaxmarl_entry(name)
     if name not in REGISTRY:
-        raise KeyError(f"unknown environment {name!r}; choose one of {', '.join(REGISTRY)}")
+        raise KeyError(f"unknown environment {name!r}; choose one of {', '.join(REGISTRY)} or {PREFIX}NAME")
     return REGISTRY[name]
+
+
+def known(name: str) -> bool:
+    try:
+        entry(name)
+    except (KeyError, ValueError, ImportError):
+        return False
+    return True
+
+
+def jaxmarl_entry(name: str) -> Entry:
+    """A JaxMARL env's entry: its agents' teams by name, the exploration policy in its action space."""
+    config = JaxMARLConfig(name=name[len(PREFIX):])
+    agents = JaxMARL(config).agents
+    teams = {}
+    for a in agents:
+        teams.setdefault(a.rsplit("_", 1)[0], []).append(a)
+    return Entry(JaxMARL, lambda: config, explore=ExplorationPolicy(), teams=tuple(map(tuple, teams.values())))
 
 
 def names(host: bool | None = None) -> list[str]:
