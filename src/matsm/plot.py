@@ -30,26 +30,23 @@ def extent(env, positions: np.ndarray) -> float:
 
 
 def draw_arena(ax, env, a: float | None = None) -> None:
-    """The arena's square of half size ``a`` (a particle env's own by default); a particle
-    env's walls, safe zone and goal."""
-    if not isinstance(env, ParticleEnv):
-        ax.set_xlim(-a * 1.12, a * 1.12)
-        ax.set_ylim(-a * 1.12, a * 1.12)
-        ax.set_aspect("equal")
-        return
-    a = env.arena if a is None else a
-    ax.add_patch(Rectangle((-a, -a), 2 * a, 2 * a, fill=False, lw=1.5, color="black"))
-    for r in env.obstacles:
-        ax.add_patch(Rectangle((r.center[0] - r.half[0], r.center[1] - r.half[1]), 2 * r.half[0], 2 * r.half[1],
-                               color="0.35", zorder=2))
-    zone = getattr(env.config, "safe_zone", None)
-    if zone is not None:
-        ax.add_patch(Rectangle((zone.center[0] - zone.half[0], zone.center[1] - zone.half[1]),
-                               2 * zone.half[0], 2 * zone.half[1], color="tab:green", alpha=0.25, lw=0,
-                               label="safe zone"))
-    goal = getattr(env.config, "goal", None)
-    if goal is not None:
-        ax.add_patch(CirclePatch(goal, env.config.goal_radius, color="tab:green", alpha=0.5, label="goal"))
+    """The arena's square of half size ``a`` (a particle env's own by default), and a
+    particle env's walls, safe zone and goal."""
+    if isinstance(env, ParticleEnv):
+        a = env.arena if a is None else a
+        ax.add_patch(Rectangle((-a, -a), 2 * a, 2 * a, fill=False, lw=1.5, color="black"))
+        for r in env.obstacles:
+            ax.add_patch(Rectangle((r.center[0] - r.half[0], r.center[1] - r.half[1]), 2 * r.half[0],
+                                   2 * r.half[1],
+                                   color="0.35", zorder=2))
+        zone = getattr(env.config, "safe_zone", None)
+        if zone is not None:
+            ax.add_patch(Rectangle((zone.center[0] - zone.half[0], zone.center[1] - zone.half[1]),
+                                   2 * zone.half[0], 2 * zone.half[1], color="tab:green", alpha=0.25, lw=0,
+                                   label="safe zone"))
+        goal = getattr(env.config, "goal", None)
+        if goal is not None:
+            ax.add_patch(CirclePatch(goal, env.config.goal_radius, color="tab:green", alpha=0.5, label="goal"))
     ax.set_xlim(-a * 1.12, a * 1.12)  # soft contacts let agents' centres sink a little into the sides
     ax.set_ylim(-a * 1.12, a * 1.12)
     ax.set_aspect("equal")

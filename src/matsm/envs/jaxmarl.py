@@ -1,6 +1,6 @@
 """Any JaxMARL environment by name (``jaxmarl:MPE_simple_spread_v3``), with a spec.
 
-``JaxMARL(config)`` wraps ``jaxmarl.make(config.name, **config.kwargs)``: the same
+``JaxMARL(config)`` wraps ``jaxmarl.make(config.name, max_steps=...)`` (MPE: with its action type): the same
 ``reset``, ``step_env`` and ``get_obs``, equal for equal configs (so compiled functions
 share it), and an ``EnvSpec`` read from its spaces. Of an MPE env (JaxMARL's particle
 envs, whose observations start with the agent's velocity and position) the model
