@@ -36,8 +36,8 @@ def draw_arena(ax, env, a: float | None = None) -> None:
         a = env.arena if a is None else a
         ax.add_patch(Rectangle((-a, -a), 2 * a, 2 * a, fill=False, lw=1.5, color="black"))
         for r in env.obstacles:
-            ax.add_patch(Rectangle((r.center[0] - r.half[0], r.center[1] - r.half[1]), 2 * r.half[0],
-                                   2 * r.half[1],
+            ax.add_patch(Rectangle((r.center[0] - r.half[0], r.center[1] - r.half[1]),
+                                   2 * r.half[0], 2 * r.half[1],
                                    color="0.35", zorder=2))
         zone = getattr(env.config, "safe_zone", None)
         if zone is not None:
