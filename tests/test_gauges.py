@@ -72,16 +72,16 @@ def test_a_true_plan_achieves_its_predicted_cost(episodes):
     env, obs, actions = episodes
     limit = depth_limit(env, obs[..., :2])
     steps = jnp.concatenate([obs[:, :-1, :, :6], actions], -1)  # [E, T, A, 8]
-    own, other = steps[2, T0:T0 + 2 * H, 0], steps[2, T0:T0 + 2 * H, 1]
+    own, other = steps[2, T0:T0 + 2 * H, 0], (steps[2, T0:T0 + 2 * H, 1],)  # [T, C], the prey's (a 1-tuple)
     cost = zero_sum(env.cost, 0)
     g = plan_gauges(env, cost, 0, limit, obs[2, T0, :, :2], obs[2, T0, :, 2:4], own, other)
     np.testing.assert_allclose(g["achieved_cost"], g["predicted_cost"], rtol=1e-5)
     assert not bool(g["through_wall"]) and float(g["consistency"]) < 1e-6
     # A plan that claims to stand on the prey, with the same actions, achieves far less.
-    liar = own.at[:, :2].set(other[:, :2])
+    liar = own.at[:, :2].set(other[0][:, :2])
     g = plan_gauges(env, cost, 0, limit, obs[2, T0, :, :2], obs[2, T0, :, 2:4], liar, other)
     assert float(g["predicted_cost"]) == 0.0 and float(g["achieved_cost"]) > 1.0
     for agent in (0, 1):  # the prey's plans are scored with its own (negated) cost
         g = plan_gauges(env, zero_sum(env.cost, agent), agent, limit, obs[2, T0, :, :2], obs[2, T0, :, 2:4],
-                        *((own, other) if agent == 0 else (other, own)))
+                        *((own, other) if agent == 0 else (other[0], (own,))))
         np.testing.assert_allclose(g["achieved_cost"], g["predicted_cost"], rtol=1e-5)

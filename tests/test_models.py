@@ -84,7 +84,7 @@ def test_step_by_step_generation_equals_whole_passes():
     h, agents, context = 6, 2, 5
     cfg = TSMConfig(horizon=h, decoder_channels=(8, 12, 8), residual=True, head=16, dynamics="steps")
     width = 6 * agents
-    dyn = tsm.Dynamics(cfg, width - 2 * agents, agents, "steps")
+    dyn = tsm.Dynamics(cfg, width - 2 * agents, agents, mode="steps")
     past = jax.random.normal(jax.random.PRNGKey(0), (3, h, width))
     actions = jax.random.uniform(jax.random.PRNGKey(1), (3, h, 2 * agents), minval=-1, maxval=1)
     ctx = jax.random.normal(jax.random.PRNGKey(3), (3, 2 * h, context)) if context else None

@@ -151,7 +151,7 @@ def test_fast_decoding_plans_as_the_models_definition(dynamics):
         if dynamics == "none":
             return out
         actions = jnp.clip(out, -1.0, 1.0)
-        dyn = tsm.Dynamics(cfg, c - 2, 1, "steps")
+        dyn = tsm.Dynamics(cfg, c - 2, 1, mode="steps")
         states = dynamics_by_whole_passes(dyn, {"params": params["params"]["dynamics"]}, past[None], actions[None])
         return tsm.merge_steps(states[0], actions, 1)
 
@@ -234,7 +234,7 @@ def test_mpc_executes_the_first_segment_of_each_plan(predator, prey):
     np.testing.assert_allclose(ep.pos[0], state.p_pos)
     for a, p in enumerate(policies):
         if isinstance(p, Planner):
-            assert ep.predicted[a].shape == ep.against[a].shape == (2, 20, 8)
+            assert ep.predicted[a].shape == ep.against[a][0].shape == (2, 20, 8) and len(ep.against[a]) == 1
             first = np.clip(np.asarray(ep.predicted[a][:, :10, -2:]), -1, 1).reshape(-1, 2)
             np.testing.assert_array_equal(ep.actions[:, a], first)
         else:
@@ -313,7 +313,7 @@ def both_agents_planner(model, cfg, env):
     from matsm.planning.mpc import Planner
 
     tc = TSMConfig(latent=3, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), delta=True, unroll=False)
-    m = JointTSM(tc, 10, (), JointConfig(noise=1)) if model == "joint" else ConditionalTSM(tc, 10)
+    m = JointTSM(tc, 10, (), joint=JointConfig(noise=1)) if model == "joint" else ConditionalTSM(tc, 10)
     zeros = jnp.zeros((1, 10, 2, 10))
     return Planner(m, m.init(jax.random.PRNGKey(0), zeros, zeros), env.cost, cfg)
 

@@ -73,12 +73,14 @@ def test_a_jax_env_on_the_host_steps_as_it_does_in_jax():
 
 
 def test_a_jaxmarl_env_by_name_is_collected_as_jaxmarl_steps_it(tmp_path):
-    """jaxmarl:MPE_simple_spread_v3: three agents, 5-D actions in [0, 1]; its spec reads
-    JaxMARL's spaces (the MPE layout: velocity, then position) and its team is all three.
-    The collected data are JaxMARL's own episodes under the recorded actions, exactly, and
-    the data figure draws them at the spec's positions."""
+    """jaxmarl:MPE_simple_spread_v3: three agents, 5-D actions (JaxMARL's in [0, 1], the
+    wrapper's in [-1, 1]); its spec reads JaxMARL's spaces (the MPE layout: velocity, then
+    position) and its team is all three. The collected data are JaxMARL's own episodes
+    under the recorded actions mapped into its box, exactly, and the data figure draws
+    them at the spec's positions."""
     pytest.importorskip("jaxmarl")
     from matsm.data import collect
+    from matsm.envs.jaxmarl import to_box
     from matsm.plot import plot_data
 
     name = "jaxmarl:MPE_simple_spread_v3"
@@ -87,18 +89,26 @@ def test_a_jaxmarl_env_by_name_is_collected_as_jaxmarl_steps_it(tmp_path):
     assert (spec.num_agents, spec.obs_dim, spec.action_dim, spec.position) == (3, 18, 5, (2, 3))
     assert entry(name).teams == (("agent_0", "agent_1", "agent_2"),)
     grid = data.grid()
-    assert 0.0 <= grid.actions.min() and grid.actions.max() <= 1.0
+    assert -1.0 <= grid.actions.min() < 0.0 and grid.actions.max() <= 1.0
     env = make(name, max_steps=12).env  # JaxMARL's own
     k_reset, _, k_run = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(0), 1), 3)  # episode 1's keys
     obs, state = env.reset(k_reset)
     seen = [np.stack([obs[a] for a in env.agents])]
     for t, k in enumerate(jax.random.split(k_run, 12)):
-        obs, state, *_ = env.step_env(jax.random.split(k)[1], state, dict(zip(env.agents, grid.actions[1, t])))
+        own = to_box(grid.actions[1, t], 0.0, 1.0)
+        obs, state, *_ = env.step_env(jax.random.split(k)[1], state, dict(zip(env.agents, own)))
         seen.append(np.stack([obs[a] for a in env.agents]))
     np.testing.assert_array_equal(np.stack(seen), grid.obs[1])
     assert plot_data(make(name), grid.obs, name, tmp_path / "spread.png").stat().st_size > 0
-    with pytest.raises(ValueError, match="different observation or action sizes are not supported yet"):
-        make("jaxmarl:MPE_simple_tag_v3")  # its predators observe 16 values, its prey 14
+    tag = make("jaxmarl:MPE_simple_tag_v3")  # its predators observe 16 values, its prey 14: padded with zeros
+    obs, state = tag.reset(jax.random.PRNGKey(0))
+    own = tag.env.get_obs(state)
+    assert tag.spec.obs_dim == 16 and entry("jaxmarl:MPE_simple_tag_v3").team == (0, 1, 2)
+    for a in tag.agents:
+        d = own[a].shape[0]
+        np.testing.assert_array_equal(obs[a][:d], own[a])
+        np.testing.assert_array_equal(obs[a][d:], 0.0)
+    assert own["agent_0"].shape == (14,)
     assert not known("jaxmarl:NoSuchEnv")
 
 
@@ -106,7 +116,8 @@ def test_exploration_in_any_action_size_and_with_any_number_of_agents():
     """Directions are unit vectors of the action space, for any number of agents; box
     bumper's pull and axis directions refuse what they cannot mean; to_box maps [-1, 1]
     into a box, and leaves [-1, 1] alone."""
-    from matsm.data.exploration import ExplorationPolicy, to_box
+    from matsm.data.exploration import ExplorationPolicy
+    from matsm.envs.jaxmarl import to_box
 
     ps = ExplorationPolicy().init(jax.random.PRNGKey(0), 4, 5)
     np.testing.assert_allclose(np.linalg.norm(ps.direction, axis=-1), 1.0, rtol=1e-6)

@@ -50,8 +50,8 @@ def test_fidelity_compares_each_plan_with_the_steps_it_predicted():
     predicted = jnp.concatenate([planned, jnp.zeros((r, s, (k - 1) * h, 2))], 2)  # k segments planned
     channels = jnp.concatenate([predicted, jnp.zeros((r, s, k * h, 6))], -1)
     features = jnp.concatenate([pos, jnp.zeros_like(pos)], -1)
-    exact = Episode(features=features, past=jnp.zeros((r, h, 2, 8)), actions=actions,
-                    predicted=(channels, None), against=(channels, None))
+    exact = Episode(features=features, past=jnp.zeros((r, h, 2, 8)), actions=actions, rewards=None,
+                    predicted=(channels, None), against=((channels,), None))
     f = table1.fidelity([exact])
     np.testing.assert_allclose([f["first_segment_error"], f["action_magnitude"]], [0.0, 1.0], atol=1e-6)
     shifted = exact.replace(predicted=(channels.at[:, :, :, :2].add(jnp.array([0.3, 0.4])), None))

@@ -51,9 +51,9 @@ def test_shared_objective_is_both_agents_and_zero_sum_negates_it():
     cost = PushCost.of(TwoRobotConfig())
     f0, f1 = features([(0.1, 0.0), (0.2, 0.1)])
     total = float(jnp.sum(cost(f0, f1)))
-    assert float(shared(cost, 0)(f0, f1)) == pytest.approx(total)
-    assert float(shared(cost, 1)(f1, f0)) == pytest.approx(total)  # agent 1's own features first
-    assert float(zero_sum(cost, 1)(f1, f0)) == pytest.approx(-total)
+    assert float(shared(cost, 0)(f0, (f1,))) == pytest.approx(total)
+    assert float(shared(cost, 1)(f1, (f0,))) == pytest.approx(total)  # agent 1's own features first
+    assert float(zero_sum(cost, 1)(f1, (f0,))) == pytest.approx(-total)
 
 
 @struct.dataclass
@@ -93,8 +93,8 @@ def test_gauges_of_a_prediction_that_comes_true_are_zero():
     steps = np.concatenate([real[:-1], actions], -1)  # [40, 2, 23]
     plans = steps.reshape(2, 20, 2, 23)
     own, other = jnp.asarray(plans[:, :, 0]), jnp.asarray(plans[:, :, 1])
-    ep = Episode(features=jnp.asarray(real), past=None, actions=jnp.asarray(actions), predicted=(own, None),
-                 against=(other, None))
+    ep = Episode(features=jnp.asarray(real), past=None, actions=jnp.asarray(actions), rewards=None,
+                 predicted=(own, None), against=((other,), None))
     cost = PushCost.of(TwoRobotConfig(), reach=1.0)
     g = two_robot.decision_gauges(cost, "shared", 0, ep, 20)
     np.testing.assert_allclose(g["predicted_cost"], g["achieved_cost"], rtol=1e-6)

@@ -343,6 +343,20 @@ def cmd_sweep(args) -> None:
     print("wrote " + ", ".join(str(p) for p in paths))
 
 
+def cmd_evaluate(args) -> None:
+    from matsm.experiments import evaluate
+
+    cfg = evaluate.load(args.config, out=args.out, rollouts=args.rollouts, seed=args.seed)
+    writable(Path(cfg.out))
+    try:
+        result = evaluate.run(cfg, progress=not args.quiet)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    paths = evaluate.write(result, cfg.out)
+    print(evaluate.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
+
+
 CONFIGS = {"table1": "configs/table1.toml", "box-bumper": "configs/box_bumper.toml",
            "maddpg": "configs/maddpg_checks.toml", **{t: "configs/two_robot_tables.toml"
                                                       for t in ("table2", "table3", "table4")}}
@@ -496,6 +510,18 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--summary", action="store_true", help="summarise the finished points only; play none")
     c.add_argument("--quiet", action="store_true", help="no progress bars")
     c.set_defaults(run=cmd_sweep)
+
+    c = sub.add_parser("evaluate", help="MPC on any registered JAX env, every agent planning, against baselines",
+                       description="Trains the config's models unless their runs are finished, then plays ours "
+                                   "(every agent of the first team plans on the model), the single-step planner, "
+                                   "the exploration policy and a MADDPG policy on the same starts and keys, and "
+                                   "compares each with ours, paired. Writes evaluate.{json,md,csv}.")
+    c.add_argument("config", help="evaluation config (TOML), e.g. configs/spread_small.toml")
+    c.add_argument("--out", help="output folder (default: the config's out)")
+    c.add_argument("--rollouts", type=positive, help="rollouts per column (default: the config's)")
+    c.add_argument("--seed", type=seed, help="seed of the starts and episodes (default: the config's)")
+    c.add_argument("--quiet", action="store_true", help="no progress bars")
+    c.set_defaults(run=cmd_evaluate)
 
     c = sub.add_parser("demo", help="the main job on a small default",
                        description="The pipeline on a small budget: collect a predator-prey exploration "

@@ -21,16 +21,15 @@ import numpy as np
 import matsm
 from matsm.config import to_dict
 from matsm.data.dataset import SCHEMA_VERSION, Dataset
-from matsm.data.exploration import ExplorationPolicy, to_box
+from matsm.data.exploration import ExplorationPolicy
 from matsm.progress import progress_bar
 
 
 def rollout(env, policy: ExplorationPolicy, key, steps: int):
     """One episode: (obs [T + 1, A, D], actions [T, A, U], rewards [T, A], dones [T, A]).
     The policy's pull towards another agent (``toward_other``) reads the particle state's
-    positions (ours and JaxMARL's MPE); its actions are mapped into the env's action box
-    (``to_box``)."""
-    box = env.action_space(env.agents[0])
+    positions (ours and JaxMARL's MPE). Its actions lie in [-1, 1]^U, as every env's here
+    (``matsm.envs.jaxmarl`` maps them into a JaxMARL env's box)."""
     k_reset, k_policy, k_run = jax.random.split(key, 3)
     obs, state = env.reset(k_reset)
     ps = policy.init(k_policy, env.num_agents, env.spec.action_dim)
@@ -40,7 +39,6 @@ def rollout(env, policy: ExplorationPolicy, key, steps: int):
         k_act, k_step = jax.random.split(k)
         pos = state.p_pos[:env.num_agents] if hasattr(state, "p_pos") else jnp.zeros((env.num_agents, 2))
         action, ps = policy.act(k_act, ps, pos)
-        action = to_box(action, box.low, box.high)
         obs, state, reward, done, _ = env.step_env(k_step, state, dict(zip(env.agents, action)))
         return (state, ps), (stack(env, obs), action, stack(env, reward), stack(env, done))
 

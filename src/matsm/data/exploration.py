@@ -16,7 +16,7 @@ rounded to the nearest of the four axis directions (the paper's box-bumper agent
 
 Any number of agents, and actions of any size U: directions are uniform on the unit sphere
 of the action space (``init``'s ``action_dim``), and the actions lie in [-1, 1]^U
-(``to_box`` maps them into another box: coasting is its middle). ``toward_other`` needs
+(``matsm.envs.jaxmarl.to_box`` maps them into another box: coasting is its middle). ``toward_other`` needs
 two agents, ``cardinal`` 2-D actions (box bumper's).
 """
 
@@ -26,7 +26,6 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
 
@@ -94,15 +93,6 @@ def random_unit(key, n: int, dim: int = 2) -> jax.Array:
         return jnp.stack([jnp.cos(angle), jnp.sin(angle)], -1)
     v = jax.random.normal(key, (n, dim))
     return v / jnp.maximum(jnp.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
-def to_box(actions, low, high):
-    """Actions in [-1, 1]^U mapped into the box [low, high] (its middle for 0); unchanged
-    where the box is [-1, 1]^U. low, high: numbers or [U] (numpy: not traced)."""
-    low, high = np.broadcast_arrays(np.asarray(low, np.float32), np.asarray(high, np.float32))
-    if np.all(low == -1) and np.all(high == 1):
-        return actions
-    return (low + high) / 2 + (high - low) / 2 * actions
 
 
 @struct.dataclass

@@ -143,8 +143,9 @@ class HostEnv:
     """An env stepped outside JAX, for ``matsm.planning.mpc.host_episode``: ``num_agents``, ``max_steps``,
     ``spec``, ``observe() -> [A, D]`` (numpy, every agent's current observation, whose leading
     ``spec.model_features`` are its model features),
-    ``step(actions [A, U], key)``, which moves it on one step, ``restart_clock()``,
-    which makes the current state the episode's first (after a warm-up), and ``done``,
-    true once the episode has ended (``host_episode`` stops there)."""
+    ``step(actions [A, U], key)``, which moves it on one step and sets ``rewards`` [A] (the
+    step's), ``restart_clock()``, which makes the current state the episode's first (after
+    a warm-up), and ``done``, true once the episode has ended (``host_episode`` stops there)."""
 
     done: bool = False
+    rewards = None

@@ -26,16 +26,16 @@ class JaxHost(HostEnv):
         self._observe = jax.jit(lambda s: jnp.stack([self.env.get_obs(s)[a] for a in agents]))
 
         def step(k, s, u):
-            _, s, _, dones, _ = self.env.step_env(k, s, dict(zip(agents, u)))
-            return s, dones["__all__"]
+            _, s, rewards, dones, _ = self.env.step_env(k, s, dict(zip(agents, u)))
+            return s, jnp.stack([rewards[a] for a in agents]), dones["__all__"]
         self._step = jax.jit(step)
 
     def observe(self) -> np.ndarray:
         return np.asarray(self._observe(self.state))
 
     def step(self, actions, key) -> None:
-        self.state, done = self._step(key, self.state, jnp.asarray(actions))
-        self.done = bool(done)
+        self.state, rewards, done = self._step(key, self.state, jnp.asarray(actions))
+        self.rewards, self.done = np.asarray(rewards), bool(done)
 
     def restart_clock(self) -> None:
         self.state, self.done = self.state.replace(step=jnp.zeros_like(self.state.step)), False

@@ -5,7 +5,8 @@ record), whether the env steps in JAX (a JaxMARL-style ``MultiAgentEnv``) or on 
 (a ``HostEnv``), the exploration policy that collects its data, the task cost its planners
 optimise, and its teams. ``make(name)`` builds any of them; ``register`` adds one. A name
 ``jaxmarl:NAME`` is any JaxMARL env (``matsm.envs.jaxmarl``), registered when first asked for,
-its teams its agents grouped by name (``adversary_0``, ``adversary_1`` and ``agent_0``: two).
+its teams its agents grouped by name (``adversary_0``, ``adversary_1`` and ``agent_0``: two);
+simple spread and simple tag are registered with their task costs (``matsm.envs.jaxmarl``).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from matsm.config import from_dict
 from matsm.data.exploration import ExplorationPolicy
 from matsm.envs.box_bumper import BoxBumper
 from matsm.envs.config import SAFE_ZONE, BoxBumperConfig, PredatorPreyConfig
-from matsm.envs.jaxmarl import PREFIX, JaxMARL, JaxMARLConfig
+from matsm.envs.jaxmarl import PREFIX, JaxMARL, JaxMARLConfig, SpreadCost, TagCost
 from matsm.envs.predator_prey import PredatorPrey
 from matsm.planning.policies import HeldTorques
 
@@ -30,7 +31,8 @@ class Entry:
     (``matsm.envs.base.HostEnv``), not in JAX. explore: the data's exploration policy.
     cost: env -> agent 0's task cost per step from both agents' model features (what the
     planners optimise; ``matsm.planning.mpc.Objective``). teams: the agents by team, in
-    agent order: teammates share a cost, teams play against each other. fixed: the config
+    agent order: teammates share a cost, teams play against each other (``team``: the first
+    team's agents, whose cost ``cost`` is). fixed: the config
     fields that make the entry what it is (a config read back must keep their defaults).
     spec: config -> the env's ``EnvSpec`` without building it (default: build it, ask it)."""
 
@@ -46,6 +48,10 @@ class Entry:
     @property
     def agents(self) -> tuple[str, ...]:
         return tuple(a for team in self.teams for a in team)
+
+    @property
+    def team(self) -> tuple[int, ...]:
+        return tuple(range(len(self.teams[0]))) if self.teams else (0,)
 
     def spec_of(self, config):
         return self.spec(config) if self.spec else self.build(config).spec
@@ -91,6 +97,14 @@ REGISTRY: dict[str, Entry] = {
                         cost=_particle_cost, teams=(("x",), ("y",))),
     "two_robot_coop": _two_robot("coop"),
     "two_robot_push_keep": _two_robot("push_keep"),
+    # its model features add the landmarks' relative positions, which its cost reads
+    "jaxmarl:MPE_simple_spread_v3": Entry(JaxMARL, lambda: JaxMARLConfig("MPE_simple_spread_v3", model_features=10),
+                                          explore=ExplorationPolicy(), cost=lambda env: SpreadCost(),
+                                          teams=(("agent_0", "agent_1", "agent_2"),)),
+    # 3 predators, 1 prey and 2 obstacles; its model features add the obstacles' relative positions
+    "jaxmarl:MPE_simple_tag_v3": Entry(JaxMARL, lambda: JaxMARLConfig("MPE_simple_tag_v3", model_features=8),
+                                       explore=ExplorationPolicy(), cost=lambda env: TagCost(),
+                                       teams=(("adversary_0", "adversary_1", "adversary_2"), ("agent_0",))),
 }
 
 

@@ -66,11 +66,12 @@ def gauges(env: ParticleEnv, pos, vel, positions, actions, limit) -> dict:
 
 
 def plan_gauges(env: ParticleEnv, cost, agent: int, limit, pos, vel, own, other) -> dict:
-    """A plan of ``agent`` made at the true state pos, vel [2, 2]: own, other [T, C] its
-    predicted trajectory and the opponent's it was chosen against (positions first, actions
-    last) -> its gauges (``agent``'s), whether any planned position lies inside a wall, and
-    its predicted and achieved cost. ``cost(own, other)``: the planner's summed cost."""
-    steps = jnp.stack([own, other] if agent == 0 else [other, own], 1)  # [T, 2, C]
+    """A plan of ``agent`` made at the true state pos, vel [2, 2]: own [T, C] its predicted
+    trajectory, other (a 1-tuple of [T, C]) the opponent's it was chosen against (positions
+    first, actions last) -> its gauges (``agent``'s), whether any planned position lies
+    inside a wall, and its predicted and achieved cost. ``cost(own, other)``: the planner's
+    summed cost (``mpc.Objective``)."""
+    steps = jnp.stack([own, other[0]] if agent == 0 else [other[0], own], 1)  # [T, 2, C]
     g = {k: v[agent] for k, v in gauges(env, pos, vel, steps[..., :2], steps[..., -2:], limit).items()}
     achieved = replay(env, pos, vel, steps[:-1, :, -2:])[:, agent]
     mine = own.at[0, :2].set(pos[agent]).at[1:, :2].set(achieved)

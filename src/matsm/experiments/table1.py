@@ -239,7 +239,7 @@ def figure3(cfg: Table1Config, env: PredatorPrey, predators: dict, plans: dict, 
         measured = [episode_plan_gauges(env, zero_sum(env.cost, 0), 0, deepest, e) for e in eps]
         gauges = summarize({k: np.concatenate([np.ravel(m[k]) for m in measured]) for k in measured[0]})
         chase[name] = {"predicted": np.asarray(ep.predicted[0][0, 0, :, :2]).tolist(),
-                       "predicted_prey": np.asarray(ep.against[0][0, 0, :, :2]).tolist(),
+                       "predicted_prey": np.asarray(ep.against[0][0][0, 0, :, :2]).tolist(),
                        "executed": np.asarray(ep.pos[0]).tolist(),
                        "plans": int(sum(np.size(m["through_wall"]) for m in measured)),
                        "gauges": gauges, **fidelity(eps)}
@@ -250,7 +250,7 @@ def figure3(cfg: Table1Config, env: PredatorPrey, predators: dict, plans: dict, 
     for case in ("worst", "best"):
         pc = dataclasses.replace(cfg.planner, aggregate=case)
         p = open_loop(ours.replace(cfg=pc), zero_sum(env.cost, 0), past, jax.random.PRNGKey(cfg.seed))
-        cases[case] = {"predator": np.asarray(p.x[:, :2]).tolist(), "prey": np.asarray(p.y[:, :2]).tolist(),
+        cases[case] = {"predator": np.asarray(p.x[:, :2]).tolist(), "prey": np.asarray(p.y[0][:, :2]).tolist(),
                        "cost": float(p.losses[p.i, p.j])}
     return {"chase": chase, "safe_zone": cases, "start": np.asarray(start).tolist(),
             "deepest_executed": np.asarray(deepest).tolist()}
@@ -259,8 +259,8 @@ def figure3(cfg: Table1Config, env: PredatorPrey, predators: dict, plans: dict, 
 @partial(jax.jit, static_argnames="objective")
 def open_loop(planner: Planner, objective, past, key):
     """Algorithm 1 once from ``past`` [H, 2, C], both agents on ``planner``'s model (of independent dynamics)."""
-    return plan(planner.cfg, lambda z: planner.rollout(past[:, 0], z), lambda z: planner.rollout(past[:, 1], z),
-                objective, planner.shape(), key)
+    return plan(planner.cfg, lambda z: planner.rollout(past[:, 0], z), lambda z: (planner.rollout(past[:, 1], z[0]),),
+                objective, planner.shape(), key, others=1)
 
 
 def fidelity(eps: list) -> dict:

@@ -264,10 +264,10 @@ def decision_gauges(cost, objective: str, agent: int, ep, h: int) -> dict:
     for d in range(ep.predicted[agent].shape[0]):
         steps = real[d * h:(d + 1) * h]  # the states at which the segment's actions were taken
         n = len(steps)
-        own, other = np.asarray(ep.predicted[agent][d, :n]), np.asarray(ep.against[agent][d, :n])
+        own, (other,) = np.asarray(ep.predicted[agent][d, :n]), (np.asarray(o[d, :n]) for o in ep.against[agent])
         f = own.shape[-1] - 2
-        out["predicted_cost"].append(float(obj(own[:, :f], other[:, :f])))
-        out["achieved_cost"].append(float(obj(steps[:, agent], steps[:, 1 - agent])))
+        out["predicted_cost"].append(float(obj(own[:, :f], (other[:, :f],))))
+        out["achieved_cost"].append(float(obj(steps[:, agent], (steps[:, 1 - agent],))))
         out["object_error"].append(float(np.linalg.norm(own[:, 16:18] - steps[:, agent, 16:18], axis=-1).mean()))
         out["hand_error"].append(float(np.linalg.norm(own[:, 12:14] - steps[:, agent, 12:14], axis=-1).mean()))
     return out

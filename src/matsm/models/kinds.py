@@ -52,9 +52,10 @@ def kind(name: str):
 
 def build(cfg: RunConfig, spec: EnvSpec):
     """The model of a run config, for data of this spec."""
-    if spec.action_dim != 2:
-        raise ValueError(f"the models take 2-D actions; this env's have {spec.action_dim} components")
-    return KINDS[cfg.model].build(cfg, spec)
+    cls = KINDS[cfg.model]
+    if cls.agents is not None and spec.num_agents != cls.agents:
+        raise ValueError(f"the {cfg.model} model is of {cls.agents} agents; this env has {spec.num_agents}")
+    return cls.build(cfg, spec)
 
 
 @dataclass(frozen=True)
@@ -62,11 +63,13 @@ class TSMBased:
     cfg: TSMConfig
     channels: int
     offset: tuple[int, ...] = ()  # the position features a segment is offset by (the spec's)
+    action_dim: int = 2  # U: an agent's action, the last channels of its step
     both_agents = True
+    agents = 2  # the agents it models (None: any number); a class attribute, not a field
 
     @classmethod
     def build(cls, cfg: RunConfig, spec: EnvSpec):
-        return cls(cfg.tsm, spec.channels, spec.offset_features)
+        return cls(cfg.tsm, spec.channels, spec.offset_features, spec.action_dim)
 
     @classmethod
     def windows(cls, cfg: RunConfig) -> tuple[int, bool]:
@@ -79,7 +82,7 @@ class TSMBased:
 
     @property
     def module(self) -> TSM:
-        return TSM(self.cfg, self.channels)
+        return TSM(self.cfg, self.channels, action_dim=self.action_dim)
 
     def plan_shape(self, segments: int, replan: int) -> tuple[int, int]:
         """The planner's variables for ``segments`` segments: one latent each."""
@@ -91,6 +94,7 @@ class TSMBased:
 class TSMModel(TSMBased):
     joint_windows = False
     both_agents = False
+    agents = None
 
     def rollout(self, params, past, z, agent: int = 0):
         """past [H, C], z [k, l] -> [k H, C], for any agent (one TSM serves all)."""
@@ -149,7 +153,7 @@ class ConditionalTSM(TSMBased):
         x = module.apply(params["x"], past[:, :, 0], z[:, :lat], method=TSM.decode)
         context = jnp.concatenate([past[:, :, 0], x], 1)
         y = module.apply(params["y"], past[:, :, 1], z[:, lat:], context, method=TSM.decode)
-        return x[..., -2:], y[..., -2:]
+        return x[..., -self.action_dim:], y[..., -self.action_dim:]
 
 
 @dataclass(frozen=True)
@@ -195,7 +199,7 @@ class JointTSM(TSMBased):
 
     @classmethod
     def build(cls, cfg: RunConfig, spec: EnvSpec):
-        return cls(cfg.tsm, spec.channels, spec.offset_features, cfg.joint)
+        return cls(cfg.tsm, spec.channels, spec.offset_features, spec.action_dim, cfg.joint)
 
     @property
     def latent(self) -> int:
@@ -203,7 +207,7 @@ class JointTSM(TSMBased):
 
     @property
     def module(self) -> TSM:
-        return TSM(replace(self.cfg, latent=self.latent), 2 * self.channels, agents=2)
+        return TSM(replace(self.cfg, latent=self.latent), 2 * self.channels, agents=2, action_dim=self.action_dim)
 
     @property
     def aux(self) -> Encoder:
@@ -217,16 +221,16 @@ class JointTSM(TSMBased):
         return slice(0, lat), slice(lat, 2 * lat)
 
     def flat_actions(self, params, past, z):
-        """(U, W), each [B, H, 2], decoded from flat pasts [B, H, 2C] and z [B, latent]."""
+        """(U, W), each [B, H, U], decoded from flat pasts [B, H, 2C] and z [B, latent]."""
         uw = self.module.apply(params["tsm"], past, z, method=TSM.decode_actions)
-        return uw[..., :2], uw[..., 2:]
+        return uw[..., :self.action_dim], uw[..., self.action_dim:]
 
     def actions(self, params, past, z):
-        """(U, W) [B, H, 2] each, from pasts [B, H, 2, C] in their frames and z = [z_x, z_y] [B, 2l]
+        """(U, W) [B, H, U] each, from pasts [B, H, 2, C] in their frames and z = [z_x, z_y] [B, 2l]
         (Z_n held at its prior mean, 0)."""
         z = jnp.concatenate([z, jnp.zeros((z.shape[0], self.joint.noise))], -1)
         out = self.decode(params, past, z)
-        return out[:, :, 0, -2:], out[:, :, 1, -2:]
+        return out[:, :, 0, -self.action_dim:], out[:, :, 1, -self.action_dim:]
 
     def rollout(self, params, past, z_x, z_y):
         """Segment i decodes [z_x_i, z_y_i, Z_n = 0 (its prior mean)] for both agents at once."""
@@ -246,7 +250,7 @@ class JointTSM(TSMBased):
         eps = jnp.zeros((b, self.latent))
         params = {"tsm": self.module.init(k_tsm, past.reshape(b, h, -1), future.reshape(b, h, -1), eps)}
         if self.joint.disentangle == "mutual_information":
-            u = jnp.zeros((b, h, 2))
+            u = jnp.zeros((b, h, self.action_dim))
             params |= {"aux_x": self.aux.init(kx, u), "aux_y": self.aux.init(ky, u)}
         return params
 
@@ -286,13 +290,15 @@ class SingleStepModel:
     cfg: single_step.SingleStepConfig
     channels: int
     offset: tuple[int, ...]
+    action_dim: int = 2
     horizon = 1
     joint_windows = False
     both_agents = False
+    agents = None
 
     @classmethod
     def build(cls, cfg: RunConfig, spec: EnvSpec):
-        return cls(cfg.single_step, spec.channels, spec.offset_features)
+        return cls(cfg.single_step, spec.channels, spec.offset_features, spec.action_dim)
 
     @classmethod
     def windows(cls, cfg: RunConfig) -> tuple[int, bool]:
@@ -300,21 +306,21 @@ class SingleStepModel:
 
     def plan_shape(self, segments: int, replan: int) -> tuple[int, int]:
         """The planner's variables: the segments' replan * segments actions (through tanh)."""
-        return (segments * replan, 2)
+        return (segments * replan, self.action_dim)
 
     def rollout(self, params, past, z, agent: int = 0):
-        """past [H, C], z [k H, 2] -> [k H, C], for any agent: as a TSM's, step h is the state before action
+        """past [H, C], z [k H, U] -> [k H, C], for any agent: as a TSM's, step h is the state before action
         h, and action h, with actions tanh(z) (in [-1, 1]). Like the TSM it sees only the
         past, so the current state is predicted too: the past's last step, then its action,
         then the planned ones."""
-        f = self.channels - 2
+        f = self.channels - self.action_dim
         u = jnp.tanh(z)
         x = single_step.rollout(self.module, params, past[-1, :f], jnp.concatenate([past[-1:, f:], u]), self.offset)
         return jnp.concatenate([x[:-1], u], -1)
 
     @property
     def module(self) -> single_step.MLP:
-        return single_step.MLP(self.cfg.hidden, self.channels - 2)
+        return single_step.MLP(self.cfg.hidden, self.channels - self.action_dim)
 
     def init(self, key, past, future):
         return self.module.init(key, past[:, 0])

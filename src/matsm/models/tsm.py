@@ -160,6 +160,7 @@ class Decoder(nn.Module):
     cfg: TSMConfig
     channels: int  # C, what it predicts per step
     agents: int = 1  # the channels are this many agents' blocks side by side, each ending in its action
+    action_dim: int = 2  # the size of an agent's action: the last channels of its block
 
     def __call__(self, past, z, context=None):
         """past [B, H, C], z [B, l] (context [B, 2H, Cc]) -> predicted future [B, H, C]."""
@@ -167,8 +168,8 @@ class Decoder(nn.Module):
         if context is not None:
             seq = jnp.concatenate([seq, context], -1)
         pred = self.stack(seq, z, past.shape[1])
-        if self.cfg.delta:  # the last two channels of each agent's block are its action
-            last = past[:, -1:].reshape(*past.shape[:1], 1, self.agents, -1).at[..., -2:].set(0.0)
+        if self.cfg.delta:  # the last channels of each agent's block are its action
+            last = past[:, -1:].reshape(*past.shape[:1], 1, self.agents, -1).at[..., -self.action_dim:].set(0.0)
             pred = pred + last.reshape(past[:, -1:].shape)
         return pred
 
@@ -277,13 +278,13 @@ class Dynamics(Decoder):
     mode: str = "segment"
 
     def __call__(self, past, actions, context=None, states=None):
-        """past [B, H, A * (F + 2)], actions [B, H, A * 2] (context [B, 2H, Cc]; states: the
+        """past [B, H, A * (F + U)], actions [B, H, A * U] (context [B, 2H, Cc]; states: the
         true future states [B, H, A * F], for teacher forcing) -> states [B, H, A * F]."""
         b, h = past.shape[:2]
-        last = split_steps(past[:, -1:], self.agents)[0]
+        last = split_steps(past[:, -1:], self.agents, self.action_dim)[0]
 
         def run(future_states):
-            seq = jnp.concatenate([past, merge_steps(future_states, actions, self.agents)], axis=1)
+            seq = jnp.concatenate([past, merge_steps(future_states, actions, self.agents, self.action_dim)], axis=1)
             if context is not None:
                 seq = jnp.concatenate([seq, context], -1)
             return self.stack(seq, None, h - 1)[:, :h]
@@ -295,7 +296,7 @@ class Dynamics(Decoder):
 
         def feed(state, change, x):  # the output at step h - 1 + t is state t's change; state t enters at h + t
             state = state + change
-            step = merge_steps(state, x[0], self.agents)
+            step = merge_steps(state, x[0], self.agents, self.action_dim)
             return state, step if context is None else jnp.concatenate([step, x[1]], -1), state
 
         seq = past if context is None else jnp.concatenate([past, context[:, :h]], -1)
@@ -303,32 +304,35 @@ class Dynamics(Decoder):
         return self.stack(seq, None, feed=(feed, last[:, 0], xs))
 
 
-def split_steps(steps, agents: int):
-    """Steps [..., A * (F + 2)] -> (states [..., A * F], actions [..., A * 2])."""
+def split_steps(steps, agents: int, action_dim: int = 2):
+    """Steps [..., A * (F + U)] -> (states [..., A * F], actions [..., A * U]), U = ``action_dim``."""
     per = steps.reshape(*steps.shape[:-1], agents, -1)
-    return per[..., :-2].reshape(*steps.shape[:-1], -1), per[..., -2:].reshape(*steps.shape[:-1], -1)
+    lead, u = steps.shape[:-1], action_dim
+    return per[..., :-u].reshape(*lead, -1), per[..., -u:].reshape(*lead, -1)
 
 
-def merge_steps(states, actions, agents: int):
+def merge_steps(states, actions, agents: int, action_dim: int = 2):
     """The inverse of ``split_steps``."""
     lead = states.shape[:-1]
-    per = jnp.concatenate([states.reshape(*lead, agents, -1), actions.reshape(*lead, agents, 2)], -1)
+    per = jnp.concatenate([states.reshape(*lead, agents, -1), actions.reshape(*lead, agents, action_dim)], -1)
     return per.reshape(*lead, -1)
 
 
 class TSM(nn.Module):
     cfg: TSMConfig
     channels: int
-    agents: int = 1  # of the joint model: its steps hold both agents' channels
+    agents: int = 1  # of the joint model: its steps hold every agent's channels
+    action_dim: int = 2  # U, the size of an agent's action
 
     def setup(self):
         self.encoder = Encoder(self.cfg)
         if self.cfg.dynamics != "none":
-            self.decoder = Decoder(self.cfg, 2 * self.agents, self.agents)
+            u = self.action_dim * self.agents
+            self.decoder = Decoder(self.cfg, u, self.agents, self.action_dim)
             wide = replace(self.cfg, decoder_channels=self.cfg.dynamics_channels or self.cfg.decoder_channels)
-            self.dynamics = Dynamics(wide, self.channels - 2 * self.agents, self.agents, self.cfg.dynamics)
+            self.dynamics = Dynamics(wide, self.channels - u, self.agents, self.action_dim, self.cfg.dynamics)
         else:
-            self.decoder = Decoder(self.cfg, self.channels, self.agents)
+            self.decoder = Decoder(self.cfg, self.channels, self.agents, self.action_dim)
 
     def __call__(self, past, future, eps, context=None):
         """Reconstruct: (prediction [B, H, C], mean, logvar) with z = mean + std * eps. With
@@ -338,8 +342,9 @@ class TSM(nn.Module):
         if self.cfg.dynamics == "none":
             return self.decode(past, z, context), mean, logvar
         actions = self.decoder(past, z, context)
-        states, true_actions = split_steps(future, self.agents)
-        return merge_steps(self.dynamics(past, true_actions, context, states), actions, self.agents), mean, logvar
+        states, true_actions = split_steps(future, self.agents, self.action_dim)
+        return merge_steps(self.dynamics(past, true_actions, context, states), actions, self.agents,
+                           self.action_dim), mean, logvar
 
     def encode(self, future, context=None):
         return self.encoder(future, context)
@@ -350,12 +355,12 @@ class TSM(nn.Module):
         if self.cfg.dynamics == "none":
             return self.decoder(past, z, context)
         actions = self.decode_actions(past, z, context)
-        return merge_steps(self.dynamics(past, actions, context), actions, self.agents)
+        return merge_steps(self.dynamics(past, actions, context), actions, self.agents, self.action_dim)
 
     def decode_actions(self, past, z, context=None):
-        """The decoded future's actions only, every agent's side by side: [B, H, A * 2]."""
+        """The decoded future's actions only, every agent's side by side: [B, H, A * U]."""
         if self.cfg.dynamics == "none":
-            return split_steps(self.decoder(past, z, context), self.agents)[1]
+            return split_steps(self.decoder(past, z, context), self.agents, self.action_dim)[1]
         return jnp.clip(self.decoder(past, z, context), -1.0, 1.0)
 
 

@@ -1,10 +1,11 @@
 """Multi-agent latent trajectory optimization: the paper's Algorithm 1 (appendix).
 
 The controlled agent x optimises N restarts of its k segment latents z_x [N, k, l],
-initialised from the prior, with Adam; the other agent y is represented by m latent
-sequences z_y [m, k, l] sampled from the prior. Every pair (i, j) is rolled out for k
-segments and scored: loss_ij = the controlled agent's cost (minus its reward) summed over
-the predicted steps. The gradient flows through an aggregate over j:
+initialised from the prior, with Adam; the other agent y (in the paper; with A agents the
+A - 1 others, ``matsm.planning.mpc``) is represented by m samples z_y from the prior
+(with others: m joint samples, a tuple of every other agent's [m, k, l]). Every pair (i,
+j) is rolled out for k segments and scored: loss_ij = the controlled agent's cost (minus
+its reward) summed over the predicted steps. The gradient flows through an aggregate over j:
 
 * ``worst``: max_j loss_ij (competitive: y plays against x),
 * ``soft_worst``: t log mean_j exp(loss_ij / t), between the mean and the worst case,
@@ -17,12 +18,13 @@ with the highest loss (competitive, max-min) or the lowest (cooperative). With
 i, adds lambda * 0.5 ||z_x||^2, minus the log prior up to a constant (not in the paper):
 it keeps the latents where the decoder was trained, against plans that exploit it.
 
-With independent dynamics (``plan``: the predator-prey TSM, where x's segments do not
-depend on y's), x's N rollouts and y's m rollouts are computed once each, N + m
-decodings instead of N x m, and only the N x m cost matrix couples them; y's rollouts do
-not depend on z_x at all, so they are computed once outside the optimisation loop. A
-model of both agents (``plan_joint``: the joint and conditional models) decodes every
-pair (z_x^i, z_y^j) together, N x m decodings per iteration.
+The cost of N agents, in decodings of one agent's k segments: with independent dynamics
+(``plan``: the predator-prey TSM, where x's segments do not depend on the others'), x's N
+rollouts per iteration, and the others' m (A - 1) once, outside the optimisation loop
+(they do not depend on z_x); only the N x m cost matrix couples them. A model of all
+agents (``plan_joint``: the joint and conditional models) decodes every pair (z_x^i,
+z_y^j) together: N x m decodings of all A agents per iteration, forward, and N
+differentiated (``search``).
 """
 
 from __future__ import annotations
@@ -66,7 +68,8 @@ class PlannerConfig:
 class Plan:
     z_x: jax.Array  # the chosen restart's variables: latents [k, l] (or raw actions)
     x: jax.Array  # [T, C] its predicted trajectory
-    y: jax.Array  # [T, C] the chosen opponent trajectory (worst or best case)
+    y: jax.Array | tuple  # the chosen sample of the other's trajectory (worst or best case) [T, C], or the others'
+    # (a tuple of [T, C])
     losses: jax.Array  # [N, m] final loss matrix
     i: jax.Array
     j: jax.Array
@@ -85,47 +88,55 @@ def aggregate(cfg: PlannerConfig, losses):
 
 
 def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Callable, shape: tuple[int, ...],
-         key, init=None) -> Plan:
+         key, init=None, others: int | None = None) -> Plan:
     """Algorithm 1 for independent dynamics.
 
-    rollout_x(z) -> x's trajectory [T, C] (its past already bound), likewise rollout_y;
-    cost(x [T, C], y [T, C]) -> the controlled agent's summed cost. z has ``shape`` and a
+    rollout_x(z) -> x's trajectory [T, C] (its past already bound), likewise rollout_y
+    (with ``others`` agents: from a tuple of their latents to the tuple of their
+    trajectories); cost(x, y) -> the controlled agent's summed cost. z has ``shape`` and a
     standard normal prior: a TSM's latents (k, l), or the single-step baseline's action
-    sequence before its squashing (k * H, 2). ``init`` (of ``shape``), if given, starts the
+    sequence before its squashing (k * H, U). ``init`` (of ``shape``), if given, starts the
     first restart instead of a prior sample (MPC's warm start). Pure and jittable.
     """
-    z_x, z_y = initial(cfg, shape, key, init)
+    z_x, z_y = initial(cfg, shape, key, init, others)
     ys = jax.vmap(rollout_y)(z_y)  # [m, T, C]: fixed while x optimises
     n, m = cfg.restarts, cfg.opponent_samples
 
     def pairs(z_x):
         xs = jax.vmap(rollout_x)(z_x)
         return (jnp.broadcast_to(xs[:, None], (n, m, *xs.shape[1:])),
-                jnp.broadcast_to(ys[None], (n, m, *ys.shape[1:])))
+                jax.tree.map(lambda y: jnp.broadcast_to(y[None], (n, m, *y.shape[1:])), ys))
 
     return search(cfg, pairs, cost, z_x)
 
 
 def plan_joint(cfg: PlannerConfig, rollout: Callable, cost: Callable, shape: tuple[int, ...], key,
-               init=None) -> Plan:
-    """Algorithm 1 for a model of both agents (joint or conditional): rollout(z_x, z_y) ->
-    (x [T, C], y [T, C]) decodes each pair (z_x^i, z_y^j) together, N x m decodings per
-    iteration. Otherwise as ``plan``."""
-    z_x, z_y = initial(cfg, shape, key, init)
+               init=None, others: int | None = None) -> Plan:
+    """Algorithm 1 for a model of all agents (joint or conditional): rollout(z_x, z_y) ->
+    (x [T, C], y) decodes each pair (z_x^i, z_y^j) together, N x m decodings per iteration.
+    Otherwise as ``plan``."""
+    z_x, z_y = initial(cfg, shape, key, init, others)
 
     def pairs(z_x):
         return jax.vmap(lambda a: jax.vmap(lambda b: rollout(a, b))(z_y))(z_x)
 
-    return search(cfg, pairs, cost, z_x, lambda z_x, j: jax.vmap(rollout)(z_x, z_y[j]))
+    return search(cfg, pairs, cost, z_x, lambda z_x, j: jax.vmap(rollout)(z_x, jax.tree.map(lambda z: z[j], z_y)))
 
 
-def initial(cfg: PlannerConfig, shape, key, init):
-    """x's N restarts (the first replaced by ``init`` if given) and y's m samples, from the prior."""
+def initial(cfg: PlannerConfig, shape, key, init, others: int | None = None):
+    """x's N restarts (the first replaced by ``init`` if given) and y's m samples, from the
+    prior; with ``others`` agents a tuple of their m samples each, the first drawn as y's,
+    the i-th from y's key folded with i."""
     kx, ky = jax.random.split(key)
     z_x = jax.random.normal(kx, (cfg.restarts, *shape))
     if init is not None:
         z_x = z_x.at[0].set(init)
-    return z_x, jax.random.normal(ky, (cfg.opponent_samples, *shape))
+
+    def draw(k):
+        return jax.random.normal(k, (cfg.opponent_samples, *shape))
+    if others is None:
+        return z_x, draw(ky)
+    return z_x, tuple(draw(jax.random.fold_in(ky, i) if i else ky) for i in range(others))
 
 
 def search(cfg: PlannerConfig, pairs: Callable, cost: Callable, z_x, chosen: Callable | None = None) -> Plan:
@@ -167,4 +178,4 @@ def search(cfg: PlannerConfig, pairs: Callable, cost: Callable, z_x, chosen: Cal
     losses, xs, ys = loss_matrix(z_x)
     i = jnp.argmin(penalized(losses, z_x))
     j = select(losses[i])
-    return Plan(z_x=z_x[i], x=xs[i, j], y=ys[i, j], losses=losses, i=i, j=j)
+    return Plan(z_x=z_x[i], x=xs[i, j], y=jax.tree.map(lambda y: y[i, j], ys), losses=losses, i=i, j=j)

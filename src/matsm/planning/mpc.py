@@ -50,29 +50,31 @@ from matsm.planning.policies import Explore, static
 
 @dataclass(frozen=True)
 class Objective:
-    """A planner's objective ``(own [T, C], other [T, C]) -> its summed cost``, from agent 0's
-    task cost per step (``cost`` takes agent 0's and agent 1's features): agent 0's cost, or
-    for agent 1 its negation (zero-sum) or the same cost (``shared``). A value, so that
+    """A planner's objective ``(own [T, C], others: the other agents' [T, C], a tuple) -> its summed cost``, from
+    the task cost per step of ``team`` (``cost`` takes every agent's features, in agent
+    order: predator-prey's cost(predator, prey)): that cost for the team's agents, and for
+    the others its negation (zero-sum) or the same cost (``shared``). A value, so that
     compiled functions take it as a static argument."""
 
     cost: Callable
     agent: int
     shared: bool = False
+    team: tuple[int, ...] = (0,)  # the agents whose cost it is
 
-    def __call__(self, own, other):
-        first, second = (own, other) if self.agent == 0 else (other, own)
-        c = jnp.sum(self.cost(first, second))
-        return c if self.agent == 0 or self.shared else -c
-
-
-def zero_sum(cost: Callable, agent: int) -> Objective:
-    """Agent 0's task cost, or its negation for agent 1."""
-    return Objective(cost, agent)
+    def __call__(self, own, others: tuple):
+        c = jnp.sum(self.cost(*others[:self.agent], own, *others[self.agent:]))
+        return c if self.agent in self.team or self.shared else -c
 
 
-def shared(cost: Callable, agent: int) -> Objective:
-    """The cooperative objective: agent 0's task cost, for either agent."""
-    return Objective(cost, agent, shared=True)
+def zero_sum(cost: Callable, agent: int, team: tuple[int, ...] = (0,)) -> Objective:
+    """The task cost of ``team``'s agents, its negation for the others."""
+    return Objective(cost, agent, team=team)
+
+
+def shared(cost: Callable, agent: int, team: tuple[int, ...] = (0,)) -> Objective:
+    """The cooperative objective: the task cost, for every agent."""
+    return Objective(cost, agent, shared=True, team=team)
+
 
 
 OBJECTIVES = {"zero_sum": zero_sum, "shared": shared}
@@ -86,11 +88,12 @@ class Planner:
 
     model: object = static()  # a kind of matsm.models.kinds
     params: dict = struct.field()
-    cost: Callable = static()  # the task's cost of agent 0 per step, from both agents' features
+    cost: Callable = static()  # the task's cost of ``team`` per step, from every agent's features
     cfg: PlannerConfig = static(default_factory=PlannerConfig)
     horizon: int | None = static(default=None)
     warm_start: bool = static(default=False)
-    objective: str = static(default="zero_sum")  # of OBJECTIVES: "shared" where both agents minimise the cost
+    objective: str = static(default="zero_sum")  # of OBJECTIVES: "shared" where every agent minimises the cost
+    team: tuple[int, ...] = static(default=(0,))  # the agents whose cost it is (the registry entry's first team)
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
@@ -115,24 +118,29 @@ class Planner:
         return jnp.concatenate([z[n:], jax.random.normal(key, z[:n].shape)])
 
     def plan(self, key, z_prev, agent: int, past):
-        """The plan of ``agent`` from ``past`` [H, A, C] (``latent.Plan``)."""
+        """The plan of ``agent`` from ``past`` [H, A, C] (``latent.Plan``), against the m joint
+        samples of the other A - 1 agents' latents (a tuple: the others' in agent order)."""
         k_warm, k_plan = jax.random.split(key)
         init = self.shifted(z_prev, k_warm) if self.warm_start else None
-        objective = OBJECTIVES[self.objective](self.cost, agent)
+        objective = OBJECTIVES[self.objective](self.cost, agent, self.team)
+        n = past.shape[1]
+        rest = [b for b in range(n) if b != agent]
         if self.model.both_agents:
-            def pair(mine, other):
-                traj = self.rollout(past, *((mine, other) if agent == 0 else (other, mine)))
-                return traj[:, agent], traj[:, 1 - agent]
-            return plan_joint(self.cfg, pair, objective, self.shape(), k_plan, init)
-        def alone(a):  # agent a's rollout from its own past
-            return lambda z: self.model.rollout(self.params, past[:, a], z, a)
-        return plan(self.cfg, alone(agent), alone(1 - agent), objective, self.shape(), k_plan, init)
+            def pair(mine, zs):  # decoded together: (mine [T, C], the others' ([T, C] each))
+                traj = self.rollout(past, *zs[:agent], mine, *zs[agent:])
+                return traj[:, agent], tuple(traj[:, b] for b in rest)
+            return plan_joint(self.cfg, pair, objective, self.shape(), k_plan, init, n - 1)
+
+        def alone(a, z):  # agent a's rollout from its own past
+            return self.model.rollout(self.params, past[:, a], z, a)
+        return plan(self.cfg, partial(alone, agent), lambda zs: tuple(alone(b, z) for b, z in zip(rest, zs)),
+                    objective, self.shape(), k_plan, init, n - 1)
 
     def act(self, key, z_prev, agent: int, past, now):
-        """The first planned segment's actions [H, 2] (clipped to the action space), the
-        solution, and (the plan, the opponent trajectory it was chosen against)."""
+        """The first planned segment's actions [H, U] (clipped to the action space), the
+        solution, and (the plan, the others' trajectories it was chosen against: a tuple)."""
         result = self.plan(key, z_prev, agent, past)
-        return jnp.clip(result.x[:self.steps, -2:], -1.0, 1.0), result.z_x, (result.x, result.y)
+        return jnp.clip(result.x[:self.steps, -self.model.action_dim:], -1.0, 1.0), result.z_x, (result.x, result.y)
 
 
 @struct.dataclass
@@ -140,8 +148,9 @@ class Episode:
     features: jax.Array  # [T + 1, A, F] every agent's model features, the start included
     past: jax.Array  # [H, A, C] the first decision's past (the warm-up, or agents at rest)
     actions: jax.Array  # [T, A, U] executed actions
+    rewards: jax.Array | None  # [T, A] the env's rewards for them (a JAX env's only if asked: ``rewards``)
     predicted: tuple  # per agent: [segments, k * H, C] its chosen plan at each decision (None if scripted)
-    against: tuple  # per agent: [segments, k * H, C] the opponent trajectory it was chosen against
+    against: tuple  # per agent: the others' trajectories it was chosen against, a tuple of [segments, k * H, C]
 
     @property
     def pos(self):
@@ -187,9 +196,9 @@ def initial_states(policies, k_policy, k_agents):
     return [p.init(k_policy if p.steps == 1 else k) for p, k in zip(policies, k_agents)]
 
 
-def at_rest(now, h: int):
-    """The past segment [H, A, C] of agents at rest: their features repeated, zero actions."""
-    return jnp.concatenate([jnp.broadcast_to(now, (h, *now.shape)), jnp.zeros((h, now.shape[0], 2))], -1)
+def at_rest(now, h: int, actions: int = 2):
+    """The past segment [H, A, C] of agents at rest: their features repeated, zero actions (of size ``actions``)."""
+    return jnp.concatenate([jnp.broadcast_to(now, (h, *now.shape)), jnp.zeros((h, now.shape[0], actions))], -1)
 
 
 def decide(policies, states, past, key):
@@ -219,15 +228,16 @@ def step_actions(policies, decided, states, t, key, past, now):
 def warm_action(guide: Explore, ps, key, now):
     """A warm-up step's actions: every agent follows the exploration policy. -> (actions, ps, the env's key)."""
     k_policy, k_env = jax.random.split(key)
-    action, ps = guide.policy.act(k_policy, ps, now[:, :2])
+    action, ps = guide.policy.act(k_policy, ps, guide.positions(now))
     return action, ps, k_env
 
 
 def episode(env, policies: tuple, key, state, warmup: bool = False, explore: ExplorationPolicy | None = None,
-            horizon: int | None = None) -> Episode:
+            horizon: int | None = None, rewards: bool = False) -> Episode:
     """One episode of a JAX env's ``max_steps`` from ``state`` (after H steps of warm-up
     with ``warmup``), agent a following ``policies[a]``. ``explore``: the data's exploration
-    policy (needed for the warm-up). ``horizon``: H where every policy is scripted. Pure
+    policy (needed for the warm-up). ``horizon``: H where every policy is scripted.
+    ``rewards``: record the env's rewards (an output more, so a program of its own). Pure
     and jittable."""
     n, f = env.num_agents, env.spec.model_features
     h = check(policies, horizon, env.max_steps, warmup, explore)
@@ -240,25 +250,25 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
         return observe(state)[:, :f]
 
     def step(state, action, k_env):
-        _, state, _, _, _ = env.step_env(k_env, state, dict(zip(env.agents, action)))
-        return state
+        _, state, r, _, _ = env.step_env(k_env, state, dict(zip(env.agents, action)))
+        return state, jnp.stack([r[a] for a in env.agents]) if rewards else None
 
     k_policy, k_agents, k_run, k_warm = keys(key, n)
     states = initial_states(policies, k_policy, k_agents)
     if warmup:
-        guide = Explore(explore, n)
+        guide = Explore.of(explore, env.spec)
 
         def warm(carry, k):
             state, ps = carry
             now = observe(state)
             action, ps, k_env = warm_action(guide, ps, k, now)
-            return (step(state, action, k_env), ps), jnp.concatenate([now[:, :f], action], -1)
+            return (step(state, action, k_env)[0], ps), jnp.concatenate([now[:, :f], action], -1)
 
         (state, ps), past = jax.lax.scan(warm, (state, guide.init(k_policy)), jax.random.split(k_warm, h))
         state = state.replace(step=jnp.zeros_like(state.step))
         states = [ps if p == guide else s for p, s in zip(policies, states)]
     else:
-        past = at_rest(features(state), h)
+        past = at_rest(features(state), h, env.spec.action_dim)
 
     def segment(carry, key):
         state, past, states = carry
@@ -269,43 +279,43 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
             t, k = xs
             now = observe(state)
             action, states, k_env = step_actions(policies, decided, states, t, k, past, now)
-            state = step(state, action, k_env)
-            return (state, states), (jnp.concatenate([now[:, :f], action], -1), features(state))
+            state, r = step(state, action, k_env)
+            return (state, states), (jnp.concatenate([now[:, :f], action], -1), features(state), r)
 
-        (state, states), (steps, after) = jax.lax.scan(inner, (state, states),
-                                                       (jnp.arange(h), jax.random.split(k_steps, h)))
+        (state, states), (steps, after, r) = jax.lax.scan(inner, (state, states),
+                                                          (jnp.arange(h), jax.random.split(k_steps, h)))
         plans = tuple(None if d is None else d[1] for d in decided)
-        return (state, steps, states), (after, steps[:, :, f:], plans)
+        return (state, steps, states), (after, steps[:, :, f:], r, plans)
 
     start = features(state)
-    _, (after, actions, plans) = jax.lax.scan(segment, (state, past, states),
-                                              jax.random.split(k_run, env.max_steps // h))
+    _, (after, actions, r, plans) = jax.lax.scan(segment, (state, past, states),
+                                                 jax.random.split(k_run, env.max_steps // h))
     return Episode(features=jnp.concatenate([start[None], after.reshape(-1, n, f)]), past=past,
-                   actions=actions.reshape(-1, n, actions.shape[-1]),
+                   actions=actions.reshape(-1, n, actions.shape[-1]), rewards=None if r is None else r.reshape(-1, n),
                    predicted=tuple(None if p is None else p[0] for p in plans),
                    against=tuple(None if p is None else p[1] for p in plans))
 
 
-@partial(jax.jit, static_argnames=("env", "warmup", "explore", "horizon"))
+@partial(jax.jit, static_argnames=("env", "warmup", "explore", "horizon", "rewards"))
 def rollouts(env, policies: tuple, keys, states, warmup: bool = False, explore: ExplorationPolicy | None = None,
-             horizon: int | None = None) -> Episode:
+             horizon: int | None = None, rewards: bool = False) -> Episode:
     """``episode`` for each of keys [R] and start states [R], as one vmapped program: compiled
     once per structure (env, the policies' kinds and settings, R), whatever their parameters."""
-    return jax.vmap(lambda k, s: episode(env, policies, k, s, warmup, explore, horizon))(keys, states)
+    return jax.vmap(lambda k, s: episode(env, policies, k, s, warmup, explore, horizon, rewards))(keys, states)
 
 
 def play(env, policies: tuple, keys, states, warmup: bool = False, explore: ExplorationPolicy | None = None,
-         horizon: int | None = None, chunk: int = 0) -> Episode:
+         horizon: int | None = None, chunk: int = 0, rewards: bool = False) -> Episode:
     """``rollouts`` of keys [R] and start states [R] in chunks of ``chunk`` (0: all at once),
     the last padded with repeats of the final rollout so that every chunk runs one program."""
     r = keys.shape[0]
     if not 0 < chunk < r:
-        return rollouts(env, policies, keys, states, warmup, explore, horizon)
+        return rollouts(env, policies, keys, states, warmup, explore, horizon, rewards)
     parts = []
     for i in range(0, r, chunk):
         rows = np.minimum(np.arange(i, i + chunk), r - 1)
         k, s = jax.tree.map(lambda x: x[rows], (keys, states))
-        parts.append(rollouts(env, policies, k, s, warmup, explore, horizon))
+        parts.append(rollouts(env, policies, k, s, warmup, explore, horizon, rewards))
     return jax.tree.map(lambda *x: jnp.concatenate(x)[:r], *parts)
 
 
@@ -327,7 +337,7 @@ def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
     k_policy, k_agents, k_run, k_warm = keys(key, n)
     states = initial_states(policies, k_policy, k_agents)
     if warmup:
-        guide = Explore(explore, n)
+        guide = Explore.of(explore, env.spec)
         ps, rows = guide.init(k_policy), []
         for k in jax.random.split(k_warm, h):
             now = env.observe()
@@ -338,8 +348,8 @@ def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
         env.restart_clock()
         states = [ps if p == guide else s for p, s in zip(policies, states)]
     else:
-        past = at_rest(jnp.asarray(env.observe()[:, :f]), h)
-    first_past, features, actions, plans = past, [env.observe()[:, :f]], [], []
+        past = at_rest(jnp.asarray(env.observe()[:, :f]), h, env.spec.action_dim)
+    first_past, features, actions, rewards, plans = past, [env.observe()[:, :f]], [], [], []
     for seg_key in jax.random.split(k_run, env.max_steps // h):
         if env.done:
             break
@@ -354,6 +364,7 @@ def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
             env.step(action, k_env)
             features.append(env.observe()[:, :f])
             actions.append(action)
+            rewards.append(np.asarray(env.rewards, np.float32))
             if env.done:
                 break
         past = jnp.asarray(np.stack(rows))
@@ -361,7 +372,7 @@ def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
                else None
                for a in range(n)]
     return Episode(features=jnp.asarray(np.stack(features)), past=first_past,
-                   actions=jnp.asarray(np.stack(actions)),
+                   actions=jnp.asarray(np.stack(actions)), rewards=jnp.asarray(np.stack(rewards)),
                    predicted=tuple(None if s is None else s[0] for s in stacked),
                    against=tuple(None if s is None else s[1] for s in stacked))
 

@@ -48,6 +48,7 @@ class Oracle:
     env: ParticleEnv
     prior: object | None = None  # plan over this model's latents and decoded actions; None: raw actions
     steps: int = 10  # H, for raw actions (a prior's is its own)
+    action_dim = 2  # the particles' accelerations
 
     @property
     def name(self) -> str:

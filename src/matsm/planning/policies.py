@@ -45,13 +45,27 @@ class Explore:
 
     policy: ExplorationPolicy = static()
     agents: int = static(default=2)
+    actions: int = static(default=2)  # U
+    position: tuple[int, ...] = static(default=(0, 1))  # the observation's position features (``EnvSpec.position``)
     steps = 1
 
+    @classmethod
+    def of(cls, policy: ExplorationPolicy, spec) -> Explore:
+        """For the agents of an ``EnvSpec``."""
+        return cls(policy, spec.num_agents, spec.action_dim, spec.position)
+
     def init(self, key):
-        return self.policy.init(key, self.agents)
+        return self.policy.init(key, self.agents, self.actions)
+
+    def positions(self, now):
+        """Every agent's position [A, P] in its observation [A, D] (what ``toward_other`` reads)."""
+        lo = self.position[0] if self.position else 0
+        if self.position != tuple(range(lo, lo + len(self.position))):
+            return now[:, jnp.asarray(self.position)]
+        return now[:, lo:lo + len(self.position)]
 
     def act(self, key, ps, agent: int, past, now):
-        actions, ps = self.policy.act(key, ps, now[:, :2])
+        actions, ps = self.policy.act(key, ps, self.positions(now))
         return actions[agent][None], ps, None
 
 

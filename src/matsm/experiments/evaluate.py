@@ -1,0 +1,169 @@
+"""MPC on any registered JAX env, every agent planning: ours against the baselines, paired.
+
+``matsm evaluate CONFIG`` trains the config's models unless their runs are finished, then
+plays each column on the same start states and episode keys: ``ours`` (every agent plans
+with Algorithm 1 on the config's model, ``matsm.planning.mpc.Planner``), ``single_step``
+(the same planner on the single-step model), ``random`` (the data's exploration policy)
+and ``maddpg`` (a MADDPG run's policy), each for every agent of the first team; the other
+teams play ``opponent`` (the same column, or one fixed column for every row). A planner's
+objective follows the registry entry's teams: one team shares its task cost (simple
+spread); two teams play it zero-sum, the first minimising it.
+
+The score of an episode is the first team's return: its agents' rewards summed over the
+episode, averaged over them (higher is better). Every column is compared with ours pair
+by pair (``stats.paired``: ours minus the column, its interval, tests and MDE).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from matsm.data.exploration import policy_of
+from matsm.envs import entry, make_from_dict
+from matsm.experiments import report, stats
+from matsm.planning.latent import PlannerConfig
+from matsm.planning.mpc import Planner, play
+from matsm.planning.policies import Explore
+from matsm.progress import progress_bar
+
+COLUMNS = ("ours", "single_step", "random", "maddpg")
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """One evaluation. ``ours`` and ``single_step`` are run configs (trained first unless
+    finished; the same env), ``maddpg`` a MADDPG run config and ``maddpg_policy`` its
+    policy (trained first unless it exists); an empty one leaves its column out."""
+
+    out: str = "runs/evaluate"
+    ours: str = ""
+    single_step: str = ""
+    maddpg: str = ""
+    maddpg_policy: str = "final"
+    rollouts: int = 100
+    seed: int = 0  # of the start states and episode keys
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    warmup: bool = True  # H steps of the data's exploration policy before the first plan
+    opponent: str = "same"  # the teams after the first: "same" (the column's policy) or a column
+    horizon: int = 0  # steps per decision where ours is a single-step model (0: ours' segment length)
+    chunk: int = 0  # rollouts per compiled batch (mpc.play; 0: all at once)
+
+    def __post_init__(self):
+        if not self.ours:
+            raise ValueError("ours must name a run config (the model every agent plans on)")
+        if self.rollouts < 2:
+            raise ValueError("rollouts must be at least 2 (a standard deviation needs two)")
+        if self.opponent != "same" and self.opponent not in COLUMNS:
+            raise ValueError(f"opponent must be 'same' or one of {', '.join(COLUMNS)}, got {self.opponent!r}")
+        if self.chunk < 0 or self.horizon < 0:
+            raise ValueError(f"chunk and horizon must be >= 0, got {self.chunk} and {self.horizon}")
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        given = {"ours": True, "single_step": bool(self.single_step), "random": True, "maddpg": bool(self.maddpg)}
+        return tuple(c for c in COLUMNS if given[c])
+
+
+def load(path: str | Path, **overrides) -> EvaluateConfig:
+    """An EvaluateConfig from a TOML file; keyword arguments that are not None replace its fields."""
+    from matsm.config import load_toml
+
+    return load_toml(EvaluateConfig, path, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[object, dict]:
+    """(the env, {column: its policy}), the models trained first where needed."""
+    from matsm.experiments.runs import trained_model
+
+    model, params, data = trained_model(cfg.ours, progress)
+    name = data.meta["env"]
+    e = entry(name)
+    if e.host:
+        raise ValueError(f"evaluate plays JAX envs; {name} steps on the host (matsm reproduce table2-4 plays it)")
+    if e.cost is None:
+        raise ValueError(f"{name} has no task cost in the registry, which its planners would minimise")
+    env = make_from_dict(name, data.meta["env_config"])
+    objective = "shared" if len(e.teams) < 2 else "zero_sum"
+    cost = e.cost(env)
+    if model.horizon == 1 and cfg.horizon < 1:
+        raise ValueError("ours is a single-step model: set horizon, the steps it executes per decision")
+    ours = Planner(model, params, cost, cfg.planner, None if model.horizon > 1 else cfg.horizon, objective=objective,
+                   team=e.team)
+    out = {"ours": ours}
+    if cfg.single_step:
+        ss, ss_params, ss_data = trained_model(cfg.single_step, progress)
+        if (ss_data.meta["env"], ss_data.meta["env_config"]) != (name, data.meta["env_config"]):
+            raise ValueError("ours and single_step were trained on different environments")
+        out["single_step"] = Planner(ss, ss_params, cost, cfg.planner, ours.steps, objective=objective, team=e.team)
+    out["random"] = Explore.of(policy_of(data.meta), env.spec)
+    if cfg.maddpg:
+        from matsm.experiments.two_robot import maddpg_actor
+
+        out["maddpg"] = maddpg_actor(cfg.maddpg, cfg.maddpg_policy, progress)
+    return env, out
+
+
+def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
+    """Every column's episodes on the same starts and keys, their first team's returns, and
+    each column against ours, paired."""
+    env, columns = policies(cfg, progress)
+    e = entry(env.name)
+    team = e.team
+    if cfg.opponent not in ("same", *columns):
+        raise ValueError(f"opponent {cfg.opponent!r} is not among the columns played ({', '.join(columns)})")
+    explore = columns["random"].policy
+    horizon = columns["ours"].steps
+    k_start, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
+    states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, cfg.rollouts))
+    keys = jax.random.split(k_run, cfg.rollouts)
+    cells = {}
+    with progress_bar("evaluate", total=len(columns), unit="columns", enabled=progress) as bar:
+        for name, policy in columns.items():
+            other = policy if cfg.opponent == "same" else columns[cfg.opponent]
+            agents = tuple(policy if a in team else other for a in range(env.num_agents))
+            start = time.perf_counter()
+            ep = play(env, agents, keys, states, cfg.warmup, explore, horizon, cfg.chunk, rewards=True)
+            returns = np.asarray(ep.rewards[:, :, np.asarray(team)].sum(1).mean(-1))
+            cells[name] = stats.describe(returns) | {"values": returns.tolist(),
+                                                    "seconds": time.perf_counter() - start}
+            bar.advance(1, column=name, mean=cells[name]["mean"])
+    compared = {c: stats.paired(cells["ours"]["values"], cells[c]["values"]) for c in columns if c != "ours"}
+    return {"config": dataclasses.asdict(cfg), "env": env.name, "agents": list(env.agents), "team": list(team),
+            "horizon": int(horizon), "cells": cells, "ours_minus": compared}
+
+
+def markdown(result: dict) -> str:
+    cfg, pc = result["config"], result["config"]["planner"]
+    lines = [f"# MPC on {result['env']}: every agent of the first team plans ({cfg['rollouts']} paired rollouts, "
+             f"seed {cfg['seed']})", "",
+             f"Agents {', '.join(result['agents'])}; first team {result['team']}; opponents: {cfg['opponent']}. "
+             f"Planner: N = {pc['restarts']} restarts, m = {pc['opponent_samples']} samples of the others, "
+             f"k = {pc['segments']} segments of H = {result['horizon']}, {pc['iterations']} Adam iterations, "
+             f"aggregate {pc['aggregate']}. Score: the first team's return (higher is better).", "",
+             "| column | mean [95% CI] | IQM | sd | ours - column [95% CI] | MDE | paired t p | seconds |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, c in result["cells"].items():
+        d = result["ours_minus"].get(name)
+        diff = "" if d is None else f"{d['diff']:+.3f} [{d['diff_ci'][0]:+.3f}, {d['diff_ci'][1]:+.3f}]"
+        lines.append(f"| {name} | {c['mean']:.3f} [{c['mean_ci'][0]:.3f}, {c['mean_ci'][1]:.3f}] | {c['iqm']:.3f} | "
+                     f"{c['std']:.3f} | {diff} | {'' if d is None else format(d['mde'], '.3f')} | "
+                     f"{'' if d is None else format(d['p_t'], '.2g')} | {c['seconds']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def write(result: dict, out: str | Path) -> list[Path]:
+    """evaluate.{json,md,csv} in out."""
+    rows = [["column", "mean", "mean_lo", "mean_hi", "std", "iqm", "n", "diff_ours", "diff_lo", "diff_hi", "p_paired_t",
+             "p_wilcoxon", "mde", "seconds"]]
+    for name, c in result["cells"].items():
+        d = result["ours_minus"].get(name)
+        vs = [f"{x:.6g}" for x in (d["diff"], *d["diff_ci"], d["p_t"], d["p_wilcoxon"], d["mde"])] if d else [""] * 6
+        rows.append([name, *(f"{x:.6f}" for x in (c["mean"], *c["mean_ci"], c["std"], c["iqm"])), c["n"], *vs,
+                     f"{c['seconds']:.1f}"])
+    return report.write(out, "evaluate", result, markdown(result), rows)

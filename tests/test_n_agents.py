@@ -1,0 +1,172 @@
+"""N agents and any action size: the planner's objectives for teams, its plans against the
+others' joint samples, the models on U-D actions, and MPC on JaxMARL's simple spread."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from matsm.planning import PlannerConfig
+from matsm.planning.mpc import Planner, shared, zero_sum
+
+
+def test_objectives_insert_the_planner_among_the_others_and_sign_by_team():
+    """cost(f0, f1, f2) sees every agent in agent order whoever plans; the first team's
+    agents minimise it, the others its negation, and under shared every agent."""
+    def cost(f0, f1, f2):
+        return f0[:, 0] + 10 * f1[:, 0] + 100 * f2[:, 0]
+    f = [jnp.full((2, 1), float(a + 1)) for a in range(3)]  # agent a's features: a + 1
+    total = float(jnp.sum(cost(*f)))
+    for agent in range(3):
+        rest = tuple(f[b] for b in range(3) if b != agent)
+        assert float(zero_sum(cost, agent, team=(0, 1))(f[agent], rest)) == (total if agent < 2 else -total)
+        assert float(shared(cost, agent)(f[agent], rest)) == total
+
+
+@dataclasses.dataclass(frozen=True)
+class Walker:
+    """A toy kind of independent dynamics: each segment's latent (2-D) moves the agent by it;
+    a step is [position (2), action (2)], the action the latent."""
+
+    horizon: int = 1
+    action_dim: int = 2
+    both_agents = False
+
+    def plan_shape(self, segments, replan):
+        return (segments, 2)
+
+    def rollout(self, params, past, z, agent=0):
+        pos = past[-1, :2] + jnp.cumsum(z, 0)
+        return jnp.concatenate([pos, z], -1)
+
+
+def test_each_of_three_agents_plans_against_the_others_joint_samples():
+    """Agent 1 of three is scored by its distance to a goal, the others by nothing: its plan
+    reaches the goal, the trajectories it was chosen against are the two others' (A - 1 of
+    them, from their own pasts), and the loss matrix is N x m."""
+    goal = jnp.array([1.0, -0.5])
+
+    def cost(f0, f1, f2):
+        return jnp.sum(jnp.square(f1[:, :2] - goal), -1)
+    cfg = PlannerConfig(restarts=3, opponent_samples=4, segments=2, iterations=300, learning_rate=0.05)
+    planner = Planner(Walker(), {}, cost, cfg, objective="shared")
+    past = jnp.stack([jnp.zeros((1, 4)), jnp.ones((1, 4)), 2 * jnp.ones((1, 4))], 1)  # [H, A, C]: agent a at a
+    p = jax.jit(planner.plan, static_argnums=2)(jax.random.PRNGKey(0), None, 1, past)
+    np.testing.assert_allclose(p.x[-1, :2], goal, atol=1e-3)
+    assert [y.shape for y in p.y] == [(2, 4), (2, 4)] and p.losses.shape == (3, 4)
+    np.testing.assert_allclose(p.y[0][0, :2] - p.y[0][0, 2:], 0.0, atol=1e-6)  # agent 0 starts from 0
+    np.testing.assert_allclose(p.y[1][0, :2] - p.y[1][0, 2:], 2.0, atol=1e-6)  # agent 2 from 2
+
+
+def test_models_take_any_action_size():
+    """The TSM (with the "steps" dynamics, and with delta outputs) and the single-step model
+    on 5-D actions: a finite loss, decoded segments of F + 5 channels, the dynamics' actions
+    clipped to [-1, 1], and with delta the past's last state as the zero output's."""
+    from matsm.baselines.single_step import SingleStepConfig
+    from matsm.models.kinds import SingleStepModel, TSMModel
+    from matsm.models.tsm import TSM, TSMConfig
+
+    h, f, u = 5, 10, 5
+    batch = jax.random.normal(jax.random.PRNGKey(0), (4, h, f + u))
+    z = 3 * jax.random.normal(jax.random.PRNGKey(3), (2, 3))
+    for extra in ({"dynamics": "steps"}, {"delta": True}):
+        cfg = TSMConfig(horizon=h, latent=3, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), **extra)
+        model = TSMModel(cfg, f + u, (2, 3), u)
+        params = model.init(jax.random.PRNGKey(1), batch, batch)
+        assert np.isfinite(float(model.loss(params, batch, batch, jax.random.PRNGKey(2))[0]))
+        out = model.rollout(params, batch[0], z)
+        assert out.shape == (2 * h, f + u) and model.plan_shape(2, h) == (2, 3)
+        if "dynamics" in extra:
+            assert float(jnp.abs(out[:, f:]).max()) <= 1.0
+    zero = jax.tree.map(jnp.zeros_like, params)  # delta: every output zero, so the states stay the last past's
+    pred = model.module.apply(zero, batch[:1], z[:1], method=TSM.decode)
+    np.testing.assert_array_equal(pred[0, :, :f], jnp.broadcast_to(batch[0, -1, :f], (h, f)))
+    np.testing.assert_array_equal(pred[0, :, f:], 0.0)
+    ss = SingleStepModel(SingleStepConfig(hidden=(8, 8)), f + u, (2, 3), u)
+    ss_params = ss.init(jax.random.PRNGKey(4), batch[:, :1], batch[:, :1])
+    assert ss.plan_shape(2, h) == (2 * h, u)
+    path = ss.rollout(ss_params, batch[0], jnp.zeros((2 * h, u)))
+    assert path.shape == (2 * h, f + u) and np.all(np.asarray(path[:, f:]) == 0.0)
+
+
+def test_a_model_of_two_agents_refuses_three():
+    from matsm.envs import spec_of
+    from matsm.models.kinds import build
+    from matsm.runs import RunConfig
+
+    pytest.importorskip("jaxmarl")
+    spec = spec_of("jaxmarl:MPE_simple_spread_v3")
+    assert (spec.num_agents, spec.action_dim, spec.model_features) == (3, 5, 10)
+    for kind in ("joint", "conditional"):
+        with pytest.raises(ValueError, match=f"the {kind} model is of 2 agents; this env has 3"):
+            build(RunConfig(model=kind), spec)
+    assert build(RunConfig(model="tsm"), spec).action_dim == 5
+
+
+def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp_path):
+    """`matsm evaluate` on simple spread, every agent planning on a single-step model trained
+    for seconds: the planners cover the landmarks far better than the exploration policy on
+    the same starts and keys, and the returns scored are JaxMARL's own rewards for the
+    executed actions (replayed through the raw env, mapped into its box)."""
+    pytest.importorskip("jaxmarl")
+    from pathlib import Path
+
+    from matsm.config import load_toml
+    from matsm.envs.jaxmarl import to_box
+    from matsm.experiments import evaluate
+    from matsm.planning.mpc import play
+
+    (tmp_path / "ss.toml").write_text(f'base = "{Path("configs/small_spread_single_step.toml").absolute()}"\n'
+                                      f'out = "{tmp_path / "ss"}"\n[data]\nepisodes = 300\n'
+                                      f'[train]\nepochs = 3\ncheckpoint_every = 3\n')
+    cfg = dataclasses.replace(load_toml(evaluate.EvaluateConfig, "configs/spread_small.toml"),
+                              out=str(tmp_path / "eval"), ours=str(tmp_path / "ss.toml"), single_step="", rollouts=6,
+                              warmup=False, planner=PlannerConfig(restarts=3, opponent_samples=2, segments=2,
+                                                                  iterations=8, aggregate="best"))
+    with pytest.raises(ValueError, match="ours is a single-step model: set horizon"):
+        evaluate.run(cfg, progress=False)
+    cfg = dataclasses.replace(cfg, horizon=5)
+    result = evaluate.run(cfg, progress=False)
+    d = result["ours_minus"]["random"]
+    assert d["diff"] > 5.0 and d["diff_ci"][0] > 0, d  # measured: +13.7 [+11.6, +16.3]
+    assert {p.name for p in evaluate.write(result, cfg.out)} == {"evaluate.json", "evaluate.md", "evaluate.csv"}
+
+    env, columns = evaluate.policies(cfg, progress=False)
+    k_start, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
+    states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, cfg.rollouts))
+    keys = jax.random.split(k_run, cfg.rollouts)
+    ep = play(env, (columns["ours"],) * 3, keys, states, horizon=5)
+    raw = env.env  # JaxMARL's own
+    for r in (0, 5):
+        state, total = jax.tree.map(lambda x: x[r], states), 0.0
+        for t in range(env.max_steps):
+            act = {a: to_box(ep.actions[r, t, i], 0.0, 1.0) for i, a in enumerate(raw.agents)}
+            _, state, rewards, _, _ = raw.step_env(jax.random.PRNGKey(0), state, act)
+            total += np.mean([float(rewards[a]) for a in raw.agents])
+        assert total == pytest.approx(result["cells"]["ours"]["values"][r], rel=1e-4)
+
+
+def test_the_add_your_environment_page_registers_simple_spreads_entry():
+    """The docs page's example runs, and its cost is the registry's simple spread cost."""
+    import re
+    from pathlib import Path
+
+    from matsm.envs import registry
+    from matsm.envs.jaxmarl import SpreadCost
+
+    pytest.importorskip("jaxmarl")
+    page = (Path(__file__).parents[1] / "docs" / "add_your_environment.md").read_text()
+    code = re.findall(r"```python\n(.*?)```", page, re.S)[0]
+    assert len(code.splitlines()) <= 40
+    registry.REGISTRY.pop("my_spread", None)
+    scope = {}
+    exec(code, scope)
+    try:
+        mine, ours = registry.entry("my_spread"), registry.entry("jaxmarl:MPE_simple_spread_v3")
+        assert mine.config() == ours.config() and mine.teams == ours.teams
+        f = [jax.random.normal(jax.random.PRNGKey(a), (7, 10)) * 0.3 for a in range(3)]
+        np.testing.assert_allclose(mine.cost(None)(*f), SpreadCost()(*f), rtol=1e-6)
+    finally:
+        registry.REGISTRY.pop("my_spread")
