@@ -133,6 +133,8 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
     assert d["diff"] > 5.0 and d["diff_ci"][0] > 0, d  # measured: +13.7 [+11.6, +16.3]
     assert {p.name for p in evaluate.write(result, cfg.out)} == {"evaluate.json", "evaluate.md", "evaluate.csv"}
 
+    with pytest.raises(ValueError, match="a MADDPG column on jaxmarl:MPE_simple_spread_v3 is not supported yet"):
+        evaluate.policies(dataclasses.replace(cfg, maddpg="configs/maddpg_simple_spread.toml"), progress=False)
     env, columns = evaluate.policies(cfg, progress=False)
     k_start, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
     states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, cfg.rollouts))

@@ -26,6 +26,7 @@ import numpy as np
 
 from matsm.data.exploration import policy_of
 from matsm.envs import entry, make_from_dict
+from matsm.envs.jaxmarl import PREFIX
 from matsm.experiments import report, stats
 from matsm.planning.latent import PlannerConfig
 from matsm.planning.mpc import Planner, play
@@ -104,6 +105,9 @@ def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[object, dict]:
     out["random"] = Explore.of(policy_of(data.meta), env.spec)
     if cfg.maddpg:
         from matsm.experiments.two_robot import maddpg_actor
+
+        if name.startswith(PREFIX):  # MADDPG steps JaxMARL's own env, its actions in the env's box, not [-1, 1]
+            raise ValueError(f"a MADDPG column on {name} is not supported yet: MADDPG trains on JaxMARL's own env")
 
         out["maddpg"] = maddpg_actor(cfg.maddpg, cfg.maddpg_policy, progress)
     return env, out

@@ -1,0 +1,115 @@
+"""PettingZoo faces: the two-robot scene as a ``ParallelEnv``, and any ``ParallelEnv`` with
+Box spaces as a host env.
+
+``TwoRobotParallel(config)`` is one MuJoCo scene of a two-robot task (``TwoRobot`` with one
+scene) behind PettingZoo's parallel API: ``reset(seed, options) -> (observations, infos)``
+and ``step(actions) -> (observations, rewards, terminations, truncations, infos)``, dicts per
+agent. An episode terminates when the object falls off the platform and is truncated
+after ``max_steps``; the seed of ``reset`` picks the starts (the scene's own seeding: episode
+e of seed s starts where ``TwoRobot`` with seed s starts its e-th). It passes PettingZoo's
+``parallel_api_test`` (tests/test_registry.py).
+
+``ParallelHost(env, spec)`` plays any PettingZoo parallel env whose spaces are Boxes (mpe2's
+particle envs, say) as a ``matsm.envs.base.HostEnv``, so ``matsm.planning.mpc.host_episode``
+runs planners in it: actions in [-1, 1]^U mapped into the env's boxes (``jaxmarl.to_box``),
+observations stacked in agent order, the episode done once any agent terminates or is
+truncated, or after ``max_steps``. ``spec`` says which observation features the models see
+(default: all of them, no positions).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from matsm.envs.base import HostEnv
+from matsm.envs.jaxmarl import to_box
+from matsm.envs.spec import EnvSpec
+
+try:
+    from gymnasium import spaces
+    from pettingzoo import ParallelEnv
+except ImportError:  # the faces need pettingzoo (the test extra has it, through mpe2)
+    ParallelEnv, spaces = object, None
+
+
+class TwoRobotParallel(ParallelEnv):
+    metadata = {"name": "matsm_two_robot_v0", "render_modes": []}
+
+    def __init__(self, config=None):
+        from matsm.envs.two_robot import TwoRobot, TwoRobotConfig
+
+        if spaces is None:
+            raise ImportError("the PettingZoo face needs pettingzoo: pip install pettingzoo")
+        self.config = config or TwoRobotConfig()
+        self.scene, self.fresh = TwoRobot(self.config, scenes=1, nthread=1), True
+        self.possible_agents = list(self.scene.agents)
+        self.agents = []
+        d, u = self.scene.spec.obs_dim, self.scene.spec.action_dim
+        self._obs = {a: spaces.Box(-np.inf, np.inf, (d,), np.float32) for a in self.possible_agents}
+        self._act = {a: spaces.Box(-1.0, 1.0, (u,), np.float32) for a in self.possible_agents}
+
+    def observation_space(self, agent):
+        return self._obs[agent]
+
+    def action_space(self, agent):
+        return self._act[agent]
+
+    def observations(self, obs) -> dict:
+        return {a: obs[0, i].astype(np.float32) for i, a in enumerate(self.possible_agents)}
+
+    def reset(self, seed=None, options=None):
+        from matsm.envs.two_robot import TwoRobot
+
+        if seed is not None:
+            self.scene, self.fresh = TwoRobot(self.config, scenes=1, seed=seed, nthread=1), True
+        obs = self.scene.obs() if self.fresh else self.scene.reset()  # a new scene has started its first episode
+        self.agents, self.fresh = list(self.possible_agents), False
+        return self.observations(obs), {a: {} for a in self.agents}
+
+    def step(self, actions):
+        u = np.stack([np.asarray(actions[a], np.float64) for a in self.possible_agents])[None]
+        obs, rewards, _ = self.scene.step(u)
+        fell, late = bool(self.scene.fell[0]), bool(self.scene.t[0] >= self.config.max_steps)
+        agents = self.agents
+        out = (self.observations(obs), {a: float(rewards[0, i]) for i, a in enumerate(self.possible_agents)},
+               {a: fell for a in agents}, {a: late and not fell for a in agents}, {a: {} for a in agents})
+        if fell or late:
+            self.agents = []
+        return out
+
+
+class ParallelHost(HostEnv):
+    """A PettingZoo parallel env (reset already or not) as a host env; ``reset(seed)`` starts an episode."""
+
+    def __init__(self, env, spec: EnvSpec | None = None, max_steps: int | None = None):
+        self.env, self.names = env, list(env.possible_agents)
+        boxes = [env.action_space(a) for a in self.names]
+        dims = {env.observation_space(a).shape for a in self.names} | {b.shape for b in boxes}
+        if len({env.observation_space(a).shape for a in self.names}) > 1 or len({b.shape for b in boxes}) > 1 or \
+                any(len(s) != 1 for s in dims):
+            raise ValueError("ParallelHost needs every agent's observation and action to be a 1-D Box of one size")
+        self.boxes = boxes
+        (d,), (u,) = env.observation_space(self.names[0]).shape, boxes[0].shape
+        self.spec = spec or EnvSpec(agents=tuple(self.names), obs_dim=d, action_dim=u, model_features=d,
+                                    offset_features=(), position=(), max_step=(1.0,) * len(self.names))
+        self.num_agents = len(self.names)
+        self.max_steps = max_steps or getattr(env.unwrapped, "max_cycles", None) or 25
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        obs, _ = self.env.reset(seed=seed)
+        self._obs, self.t, self.done, self.rewards = obs, 0, False, np.zeros(self.num_agents, np.float32)
+
+    def observe(self) -> np.ndarray:
+        return np.stack([np.asarray(self._obs[a], np.float32) for a in self.names])
+
+    def step(self, actions, key=None) -> None:
+        acts = {a: np.asarray(to_box(np.asarray(actions[i], np.float32), b.low, b.high), np.float32)
+                for i, (a, b) in enumerate(zip(self.names, self.boxes))}
+        self._obs, rewards, terminations, truncations, _ = self.env.step(acts)
+        self.rewards = np.array([rewards[a] for a in self.names], np.float32)
+        self.t += 1
+        self.done = any(terminations.values()) or any(truncations.values()) or self.t >= self.max_steps
+
+    def restart_clock(self) -> None:
+        self.t = 0

@@ -1,0 +1,62 @@
+"""The PettingZoo faces: the two-robot scene as a ParallelEnv (PettingZoo's own API test, and
+the scene's episodes), and a PettingZoo env with Box spaces (mpe2's simple spread) played
+as a host env (the env's own episodes under the executed actions)."""
+
+import jax
+import numpy as np
+import pytest
+
+pytest.importorskip("pettingzoo")
+
+
+def test_the_two_robot_scene_passes_pettingzoos_parallel_api_test():
+    """PettingZoo's parallel_api_test passes; reset(seed) starts the scene's own episode of
+    that seed, and steps are the scene's; an episode is truncated at max_steps."""
+    from pettingzoo.test import parallel_api_test
+
+    from matsm.envs.pettingzoo import TwoRobotParallel
+    from matsm.envs.two_robot import TwoRobot, TwoRobotConfig
+
+    parallel_api_test(TwoRobotParallel(), num_cycles=50)
+    cfg = TwoRobotConfig(max_steps=6)
+    env, scene = TwoRobotParallel(cfg), TwoRobot(cfg, scenes=1, seed=3)
+    obs, _ = env.reset(seed=3)
+    np.testing.assert_allclose(obs["left"], scene.obs()[0, 0], rtol=1e-6)
+    rng = np.random.default_rng(0)
+    for t in range(6):
+        u = rng.uniform(-1, 1, (2, 2))
+        obs, rewards, terminated, truncated, _ = env.step(dict(zip(env.possible_agents, u)))
+        want, want_rewards, _ = scene.step(u[None])
+        np.testing.assert_allclose(obs["right"], want[0, 1], rtol=1e-6)
+        assert rewards["left"] == want_rewards[0, 0]
+        assert truncated["left"] == (t == 5) and not terminated["left"]
+    assert env.agents == []
+
+
+def test_a_pettingzoo_env_with_box_spaces_is_played_as_a_host_env():
+    """mpe2's simple spread (continuous actions in [0, 1]^5) through ParallelHost: an MPC
+    episode of the exploration policy records the env's own observations and rewards for
+    the executed actions mapped into its box, replayed on a fresh env of the same seed."""
+    from mpe2 import simple_spread_v4
+
+    from matsm.data.exploration import ExplorationPolicy
+    from matsm.envs.jaxmarl import to_box
+    from matsm.envs.pettingzoo import ParallelHost
+    from matsm.planning.mpc import host_episode
+    from matsm.planning.policies import Explore
+
+    host = ParallelHost(simple_spread_v4.parallel_env(continuous_actions=True, max_cycles=25))
+    host.reset(seed=4)
+    assert (host.spec.num_agents, host.spec.obs_dim, host.spec.action_dim, host.max_steps) == (3, 18, 5, 25)
+    explore = Explore.of(ExplorationPolicy(), host.spec)
+    ep = host_episode(host, (explore,) * 3, jax.random.PRNGKey(0), horizon=5)
+    assert ep.actions.shape == (25, 3, 5) and float(np.abs(ep.actions).max()) <= 1.0
+    env = simple_spread_v4.parallel_env(continuous_actions=True, max_cycles=25)
+    obs, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(ep.features[0], np.stack([obs[a] for a in env.possible_agents]))
+    for t in range(25):
+        acts = {a: np.asarray(to_box(np.asarray(ep.actions[t, i]), 0.0, 1.0), np.float32)
+                for i, a in enumerate(env.possible_agents)}
+        obs, rewards, *_ = env.step(acts)
+        np.testing.assert_allclose(ep.features[t + 1], np.stack([obs[a] for a in env.possible_agents]), rtol=1e-6)
+        np.testing.assert_allclose(ep.rewards[t], [rewards[a] for a in env.possible_agents], rtol=1e-6)
