@@ -17,6 +17,7 @@ from matsm.envs.config import SAFE_ZONE, BoxBumperConfig, PredatorPreyConfig
 from matsm.envs.physics import Circle
 from matsm.experiments import two_robot
 from matsm.experiments.box_bumper import BoxBumperExperiment
+from matsm.experiments.evaluate import EvaluateConfig
 from matsm.experiments.maddpg import MADDPGChecksConfig
 from matsm.experiments.sweep import SweepConfig
 from matsm.experiments.table1 import Table1Config
@@ -53,7 +54,7 @@ def test_every_shipped_config_resolves_to_one_class_and_round_trips(tmp_path):
     for path in paths:
         fits = []
         for cls in (RunConfig, Table1Config, BoxBumperExperiment, MADDPGRunConfig, MADDPGChecksConfig,
-                    TwoRobotTablesConfig, SweepConfig):  # try each
+                    TwoRobotTablesConfig, SweepConfig, EvaluateConfig):  # try each
             try:
                 fits.append(load_toml(cls, path))
             except ConfigError:
@@ -67,6 +68,8 @@ def test_every_shipped_config_resolves_to_one_class_and_round_trips(tmp_path):
             assert loaded[cfg.tsm].data == loaded[cfg.single_step].data
         elif isinstance(cfg, BoxBumperExperiment):
             assert loaded[cfg.conditional].data == loaded[cfg.disentangled].data
+        elif isinstance(cfg, EvaluateConfig):
+            assert loaded[cfg.ours].data == loaded[cfg.single_step].data
         elif isinstance(cfg, SweepConfig):  # its points' configs build
             from matsm.experiments import sweep
             assert len(sweep.check(cfg)) == len(sweep.points(cfg))

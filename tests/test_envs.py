@@ -9,7 +9,10 @@ from matsm.config import to_dict
 from matsm.envs import make, make_from_dict, names
 
 
-@pytest.mark.parametrize("name", names(host=False))
+PARTICLE = [n for n in names(host=False) if not n.startswith("jaxmarl:")]  # ours; JaxMARL's are its own
+
+
+@pytest.mark.parametrize("name", PARTICLE)
 def test_jaxmarl_log_wrapper_runs_our_envs_with_auto_reset(name):
     """JaxMARL's own wrapper drives our env under jit and vmap; episodes end and restart."""
     baselines = pytest.importorskip("jaxmarl.wrappers.baselines")
@@ -55,7 +58,7 @@ def test_box_bumper_rewards_and_goal():
     assert float(reward["x"]) == -float(reward["y"]) and -0.06 < float(reward["x"]) < 0
 
 
-@pytest.mark.parametrize("name", names(host=False))
+@pytest.mark.parametrize("name", PARTICLE)
 def test_random_starts_are_free_and_spread(name):
     env = make(name)
     states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(jax.random.PRNGKey(0), 2000))

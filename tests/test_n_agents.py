@@ -121,7 +121,7 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
     (tmp_path / "ss.toml").write_text(f'base = "{Path("configs/small_spread_single_step.toml").absolute()}"\n'
                                       f'out = "{tmp_path / "ss"}"\n[data]\nepisodes = 300\n'
                                       f'[train]\nepochs = 3\ncheckpoint_every = 3\n')
-    cfg = dataclasses.replace(load_toml(evaluate.EvaluateConfig, "configs/spread_small.toml"),
+    cfg = dataclasses.replace(load_toml(evaluate.EvaluateConfig, "configs/evaluate_spread_small.toml"),
                               out=str(tmp_path / "eval"), ours=str(tmp_path / "ss.toml"), single_step="", rollouts=6,
                               warmup=False, planner=PlannerConfig(restarts=3, opponent_samples=2, segments=2,
                                                                   iterations=8, aggregate="best"))
@@ -139,13 +139,14 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
     k_start, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
     states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, cfg.rollouts))
     keys = jax.random.split(k_run, cfg.rollouts)
-    ep = play(env, (columns["ours"],) * 3, keys, states, horizon=5)
+    ep = play(env, (columns["ours"],) * 3, keys, states, horizon=5, rewards=True)  # evaluate's program
     raw = env.env  # JaxMARL's own
+    step = jax.jit(raw.step_env)
     for r in (0, 5):
         state, total = jax.tree.map(lambda x: x[r], states), 0.0
         for t in range(env.max_steps):
             act = {a: to_box(ep.actions[r, t, i], 0.0, 1.0) for i, a in enumerate(raw.agents)}
-            _, state, rewards, _, _ = raw.step_env(jax.random.PRNGKey(0), state, act)
+            _, state, rewards, _, _ = step(jax.random.PRNGKey(0), state, act)
             total += np.mean([float(rewards[a]) for a in raw.agents])
         assert total == pytest.approx(result["cells"]["ours"]["values"][r], rel=1e-4)
 

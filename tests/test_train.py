@@ -137,7 +137,7 @@ def test_the_shipped_configs_load():
     bumpers = sorted(root.glob("configs/box_bumper*.toml"))
     agents = sorted(root.glob("configs/maddpg_*.toml"))
     tables = sorted(root.glob("configs/two_robot_tables*.toml"))
-    sweeps = set(root.glob("configs/sweep_*.toml"))  # test_config checks them
+    sweeps = set(root.glob("configs/sweep_*.toml")) | set(root.glob("configs/evaluate_*.toml"))  # test_config's
     configs = sorted(set(root.glob("configs/*.toml")) - set(experiments) - set(bumpers) - set(agents) - set(tables)
                      - sweeps)
     assert len(tables) >= 3

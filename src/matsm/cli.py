@@ -516,7 +516,7 @@ def parser() -> argparse.ArgumentParser:
                                    "(every agent of the first team plans on the model), the single-step planner, "
                                    "the exploration policy and a MADDPG policy on the same starts and keys, and "
                                    "compares each with ours, paired. Writes evaluate.{json,md,csv}.")
-    c.add_argument("config", help="evaluation config (TOML), e.g. configs/spread_small.toml")
+    c.add_argument("config", help="evaluation config (TOML), e.g. configs/evaluate_spread_small.toml")
     c.add_argument("--out", help="output folder (default: the config's out)")
     c.add_argument("--rollouts", type=positive, help="rollouts per column (default: the config's)")
     c.add_argument("--seed", type=seed, help="seed of the starts and episodes (default: the config's)")
