@@ -8,7 +8,6 @@ import pytest
 from matsm.config import to_dict
 from matsm.envs import make, make_from_dict, names
 
-
 PARTICLE = [n for n in names(host=False) if not n.startswith("jaxmarl:")]  # ours; JaxMARL's are its own
 
 
