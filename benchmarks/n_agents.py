@@ -4,8 +4,9 @@
 
 With independent dynamics (the TSM, the single-step model) an agent's plan decodes its own N
 restarts per iteration and the others' m (A - 1) samples once, outside the optimisation
-loop: the time should grow little with A. The planner is the paper's predator-prey one (N =
-m = 10, k = 5 segments of H = 10, 30 Adam iterations) on the paper-sized TSM with random
+loop; the cost of the N x m pairs, which sees every agent, grows with A too. The planner is
+the paper's predator-prey one (N = m = 10, k = 5 segments of H = 10, 30 Adam iterations)
+on the paper-sized TSM with random
 weights (speed does not depend on them) and simple spread's cost generalised to A agents
 (``SpreadCost``, its landmark features zero). Printed: compile seconds, the median decision
 in ms and its ratio to A = 2, measured in the same process.
