@@ -133,8 +133,8 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
     assert d["diff"] > 5.0 and d["diff_ci"][0] > 0, d  # measured: +13.7 [+11.6, +16.3]
     assert {p.name for p in evaluate.write(result, cfg.out)} == {"evaluate.json", "evaluate.md", "evaluate.csv"}
 
-    with pytest.raises(ValueError, match="a MADDPG column on jaxmarl:MPE_simple_spread_v3 is not supported yet"):
-        evaluate.policies(dataclasses.replace(cfg, maddpg="configs/maddpg_simple_spread.toml"), progress=False)
+    with pytest.raises(ValueError, match="trains on predator_prey, ours on jaxmarl:MPE_simple_spread_v3"):
+        evaluate.policies(dataclasses.replace(cfg, maddpg="configs/maddpg_predator_prey.toml"), progress=False)
     env, columns = evaluate.policies(cfg, progress=False)
     k_start, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
     states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, cfg.rollouts))
@@ -149,6 +149,35 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
             _, state, rewards, _, _ = step(jax.random.PRNGKey(0), state, act)
             total += np.mean([float(rewards[a]) for a in raw.agents])
         assert total == pytest.approx(result["cells"]["ours"]["values"][r], rel=1e-4)
+
+
+def test_maddpg_trains_on_simple_tag_through_the_wrapper_and_its_replay_is_a_dataset(tmp_path):
+    """MADDPG steps JaxMARL's simple tag through the registry's wrapper: 4 agents of two teams,
+    the prey's 14 observed values padded to the predators' 16, actions in [-1, 1] mapped into
+    MPE's [0, 1]; its replay is a dataset of the registry's spec, and its actors play as a
+    policy of the planners' episodes."""
+    pytest.importorskip("jaxmarl")
+    from matsm.baselines.maddpg import Actor, MADDPGConfig
+    from matsm.baselines.maddpg_run import MADDPGRunConfig, load_policy, replay_dataset, train
+    from matsm.envs import make, spec_of
+    from matsm.planning.mpc import play
+
+    cfg = MADDPGRunConfig(out=str(tmp_path / "tag"), env="jaxmarl:MPE_simple_tag_v3", max_steps=25, steps=1000,
+                          scenes=4, checkpoint_every=500, log_every=500, named=(500,), names=("half",),
+                          maddpg=MADDPGConfig(batch_size=32, updates=4, buffer=1000, learning_starts=200))
+    run = train(cfg, progress=False)
+    data = replay_dataset(run, "half")
+    assert data.spec == spec_of("jaxmarl:MPE_simple_tag_v3", max_steps=25)
+    assert (data.spec.num_agents, data.spec.obs_dim, data.spec.action_dim) == (4, 16, 5)
+    assert int(data.lengths.sum()) == 500 and np.abs(data.actions).max() <= 1
+    prey = data.grid().obs[..., 3, 14:]  # the prey's padding
+    assert not prey.any()
+    env = make("jaxmarl:MPE_simple_tag_v3")
+    actor = Actor(*load_policy(run))
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    states = jax.vmap(lambda k: env.reset(k)[1])(keys)
+    ep = play(env, (actor,) * 4, keys, states, horizon=5, rewards=True)
+    assert ep.rewards.shape == (2, 25, 4) and np.isfinite(np.asarray(ep.rewards)).all()
 
 
 def test_the_add_your_environment_page_registers_simple_spreads_entry():

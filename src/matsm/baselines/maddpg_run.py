@@ -2,8 +2,9 @@
 
 The env is stepped in rounds of ``maddpg.round`` transitions: ``scenes`` episodes at once,
 ``round / scenes`` steps each, then one learning phase (``MADDPG.learn``). Two steppers play
-the rounds: ``JaxStepper`` for JAX envs with the JaxMARL interface (ours, or JaxMARL's own as
-``jaxmarl:NAME``), one compiled function per round, and ``HostStepper`` for the two-robot
+the rounds: ``JaxStepper`` for JAX envs with the JaxMARL interface (ours, or any of JaxMARL's
+through the registry's wrapper, ``jaxmarl:NAME``: actions in [-1, 1], observations padded to one
+size), one compiled function per round, and ``HostStepper`` for the two-robot
 tasks, a Python loop over ``TwoRobot``'s batched MuJoCo steps around a jitted actor. With
 several scenes the updates see the same number of transitions per update as the paper's
 single scene, but consecutive transitions come from ``scenes`` episodes, each of which
@@ -77,12 +78,16 @@ class MADDPGRunConfig:
                if v < 1 or v % r]
         if bad:
             raise ValueError(f"{', '.join(bad)} must be positive multiples of maddpg.round ({r})")
-        if len(self.names) != len(self.named) or len(set(self.names)) != len(self.names):
-            raise ValueError(f"names {self.names} must be distinct, one for each of named {self.named}")
+        if len(self.names) != len(self.named) or len(set(self.names)) != len(self.names) or "final" in self.names:
+            raise ValueError(f"names {self.names} must be distinct, one for each of named {self.named}, "
+                             "and not 'final' (the run's last step)")
         if not re.fullmatch(r"(jaxmarl:\w+|\w+)", self.env):
             raise ValueError(f"env {self.env!r}: a matsm env name or jaxmarl:NAME")
-        if self.replay and self.env.startswith("jaxmarl:"):
-            raise ValueError("replay datasets need a matsm env (its spec); set replay = false for jaxmarl envs")
+
+
+    def step_of(self, name: str) -> int | None:
+        """The env step of a policy's name: one of ``names``, or "final" for ``steps``."""
+        return self.steps if name == "final" else dict(zip(self.names, self.named)).get(name)
 
 
 def load_config(path, **overrides) -> MADDPGRunConfig:
@@ -93,11 +98,12 @@ class MADDPGRun(RunFolder):
     config_type = MADDPGRunConfig
 
     def policy_step(self, name: str | int | None = None) -> int:
-        """The env step of a saved policy: a name of ``named``, a step, or None for the last."""
+        """The env step of a saved policy: a name of ``named`` or "final" (the run's last
+        step), a step, or None for the last saved."""
         if isinstance(name, str):
-            if name not in self.cfg.names:
-                raise TrainError(f"{self.out}: no policy named {name!r} (named: {', '.join(self.cfg.names)})")
-            return self.cfg.named[self.cfg.names.index(name)]
+            if (step := self.cfg.step_of(name)) is None:
+                raise TrainError(f"{self.out}: no policy named {name!r} (named: {', '.join(self.cfg.names)}, final)")
+            return step
         step = self.latest("policies") if name is None else name
         if step is None or not (self.out / "policies" / str(step)).exists():
             raise TrainError(f"{self.out}: no policy saved at step {step}; train the run further")
@@ -108,18 +114,16 @@ class MADDPGRun(RunFolder):
 
 
 def make_env(cfg: MADDPGRunConfig, scenes: int | None = None, seed: int | None = None):
-    """The env of a run: a JAX env, or a two-robot ``TwoRobot`` of ``scenes`` scenes (default: the
-    run's) whose episodes start from ``seed`` (default: the run's)."""
+    """The env of a run: a JAX env (the registry's, JaxMARL's through its wrapper), or a two-robot
+    ``TwoRobot`` of ``scenes`` scenes (default: the run's) whose episodes start from ``seed``
+    (default: the run's)."""
     from matsm.envs import config_of, entry, make, names
 
-    if cfg.env.startswith("jaxmarl:"):
-        try:
-            import jaxmarl
-        except ImportError:
-            raise TrainError(f"{cfg.env} needs jaxmarl: pip install jaxmarl") from None
-        return jaxmarl.make(cfg.env.split(":", 1)[1], action_type="Continuous", max_steps=cfg.max_steps)
-    if cfg.env not in names():
-        raise TrainError(f"unknown env {cfg.env!r}: choose one of {', '.join(names())} or jaxmarl:NAME")
+    try:
+        entry(cfg.env)
+    except (KeyError, ValueError, ImportError) as err:
+        raise TrainError(f"{cfg.env}: {err.args[0]}" if cfg.env.startswith("jaxmarl:") else
+                         f"unknown env {cfg.env!r}: choose one of {', '.join(names())} or jaxmarl:NAME") from None
     if entry(cfg.env).host:
         from matsm.envs.two_robot import TwoRobot
 

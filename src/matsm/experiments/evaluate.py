@@ -26,7 +26,6 @@ import numpy as np
 
 from matsm.data.exploration import policy_of
 from matsm.envs import entry, make_from_dict
-from matsm.envs.jaxmarl import PREFIX
 from matsm.experiments import report, stats
 from matsm.planning.latent import PlannerConfig
 from matsm.planning.mpc import Planner, play
@@ -104,11 +103,11 @@ def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[object, dict]:
         out["single_step"] = Planner(ss, ss_params, cost, cfg.planner, ours.steps, objective=objective, team=e.team)
     out["random"] = Explore.of(policy_of(data.meta), env.spec)
     if cfg.maddpg:
+        from matsm.baselines.maddpg_run import load_config
         from matsm.experiments.two_robot import maddpg_actor
 
-        if name.startswith(PREFIX):  # MADDPG steps JaxMARL's own env, its actions in the env's box, not [-1, 1]
-            raise ValueError(f"a MADDPG column on {name} is not supported yet: MADDPG trains on JaxMARL's own env")
-
+        if (trained_on := load_config(cfg.maddpg).env) != name:
+            raise ValueError(f"the MADDPG run {cfg.maddpg} trains on {trained_on}, ours on {name}")
         out["maddpg"] = maddpg_actor(cfg.maddpg, cfg.maddpg_policy, progress)
     return env, out
 

@@ -72,7 +72,9 @@ def trained(config: str, progress: bool = True) -> MADDPGRun:
 
 
 SPREAD_POLICIES = {"maddpg": lambda alg, actor, k, o: alg.policy(actor, o),
-                   "random": lambda alg, actor, k, o: jax.random.uniform(k, (o.shape[0], alg.action_dim)),
+                   "random": lambda alg, actor, k, o: jax.random.uniform(k, (o.shape[0], alg.action_dim),
+                                                                         minval=jnp.asarray(alg.low),
+                                                                         maxval=jnp.asarray(alg.high)),
                    "still": lambda alg, actor, k, o: jnp.zeros((o.shape[0], alg.action_dim))}
 
 
@@ -80,6 +82,7 @@ SPREAD_POLICIES = {"maddpg": lambda alg, actor, k, o: alg.policy(actor, o),
 def spread_episodes(env, alg, policy: str, steps: int, actor, keys):
     """Per key, one simple-spread episode of ``SPREAD_POLICIES[policy]``: (distance, collisions, return)."""
     n, agents, act = env.num_agents, env.agents, SPREAD_POLICIES[policy]
+    rad = env.env.rad  # the JaxMARL env inside the registry's wrapper
 
     def episode(key):
         k_reset, k_run = jax.random.split(key)
@@ -93,7 +96,7 @@ def spread_episodes(env, alg, policy: str, steps: int, actor, keys):
             pos = state.p_pos
             to_landmarks = jnp.linalg.norm(pos[:n, None] - pos[None, n:], axis=-1)  # [agents, landmarks]
             apart = jnp.linalg.norm(pos[:n, None] - pos[None, :n], axis=-1)
-            touch = (apart < env.rad[:n, None] + env.rad[None, :n]) & ~jnp.eye(n, dtype=bool)
+            touch = (apart < rad[:n, None] + rad[None, :n]) & ~jnp.eye(n, dtype=bool)
             return (obs, state), (to_landmarks.min(0).sum(), touch.sum() / 2, rewards[agents[0]])
 
         _, (dist, coll, reward) = jax.lax.scan(body, (obs, state), jax.random.split(k_run, steps))

@@ -163,9 +163,8 @@ def maddpg_run(config: str, policy: str, progress: bool = True):
 
     cfg = load_config(config)
     started = (Path(cfg.out) / "config.json").exists()
-    need = cfg.named[cfg.names.index(policy)] if policy in cfg.names else None
-    if need is None:
-        raise ValueError(f"{config}: no policy named {policy!r} (named: {', '.join(cfg.names)})")
+    if (need := cfg.step_of(policy)) is None:
+        raise ValueError(f"{config}: no policy named {policy!r} (named: {', '.join(cfg.names)}, final)")
     upto = min(cfg.steps, -(-need // cfg.checkpoint_every) * cfg.checkpoint_every)
     done = MADDPGRun.open(cfg.out).latest() if started else None
     if done is None or done < upto:
