@@ -21,8 +21,8 @@ import optax
 
 from matsm.data import Segments, collect
 from matsm.models.kinds import ConditionalTSM, JointTSM
+from matsm.models.run import load_config
 from matsm.models.train import make_epoch
-from matsm.runs import load_config
 
 
 def main() -> None:

@@ -33,13 +33,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from matsm.baselines.single_step import SingleStepConfig
 from matsm.envs import make
 from matsm.envs.two_robot import PushCost, TwoRobotConfig, spec
 from matsm.models.kinds import SingleStepModel, TSMModel, build
+from matsm.models.run import load_config
+from matsm.models.single_step import SingleStepConfig
 from matsm.planning import PlannerConfig
 from matsm.planning.mpc import Planner
-from matsm.runs import load_config
 
 
 def matmul_rate() -> float:

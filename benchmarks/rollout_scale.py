@@ -26,9 +26,9 @@ from matsm.data.exploration import ExplorationPolicy
 from matsm.envs import make
 from matsm.experiments.table1 import load
 from matsm.models.kinds import build
+from matsm.models.run import load_config
 from matsm.planning.mpc import Planner, play, rollouts
 from matsm.planning.policies import Evader
-from matsm.runs import load_config
 
 
 def cell(steps: int = 50):

@@ -31,8 +31,8 @@ from matsm.data import Segments, collect
 from matsm.data.collect import collect_host
 from matsm.data.segments import gather
 from matsm.models.kinds import TSMModel, build
+from matsm.models.run import load_config
 from matsm.models.train import make_epoch
-from matsm.runs import load_config
 
 
 def timed(fn, repeats):

@@ -21,8 +21,8 @@ import numpy as np
 from matsm.data import Segments
 from matsm.envs import make_from_dict
 from matsm.experiments.prediction import held_out
+from matsm.models.run import Run
 from matsm.models.tsm import TSM
-from matsm.runs import Run
 
 
 def main() -> None:

@@ -104,7 +104,7 @@ def test_disentanglement_measures_match_a_direct_jacobian(demo):
 
     from matsm.data import Segments
     from matsm.models.disentangle import cross_ratios, jacobian_norms
-    from matsm.runs import Run
+    from matsm.models.run import Run
 
     model, params, data = Run.open(demo / "box_bumper" / "disentangled").model_and_params()
     past, _ = Segments(data, model.horizon, joint=True).batch(jnp.arange(5))

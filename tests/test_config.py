@@ -23,7 +23,7 @@ from matsm.experiments.sweep import SweepConfig
 from matsm.experiments.table1 import Table1Config
 from matsm.experiments.two_robot import TwoRobotTablesConfig
 from matsm.io import atomic_path
-from matsm.runs import RunConfig, load_config
+from matsm.models.run import RunConfig, load_config
 
 ROOT = Path(__file__).parent.parent
 

@@ -63,7 +63,7 @@ def test_a_nonsensical_env_config_in_a_dataset_is_refused(tmp_path):
 
 
 def test_eval_model_on_an_untrained_run_leaves_it_as_it_was(tmp_path, capsys):
-    from matsm.runs import Run, RunConfig
+    from matsm.models.run import Run, RunConfig
 
     run = Run.start(RunConfig(out=str(tmp_path / "r")), resume=False)
     before = sorted(p.name for p in run.out.iterdir())
@@ -75,7 +75,7 @@ def test_eval_model_on_an_untrained_run_leaves_it_as_it_was(tmp_path, capsys):
 def test_eval_model_refuses_either_runs_training_seed(tmp_path, capsys):
     from dataclasses import replace
 
-    from matsm.runs import DataConfig, Run, RunConfig
+    from matsm.models.run import DataConfig, Run, RunConfig
 
     tsm = Run.start(RunConfig(out=str(tmp_path / "tsm"), data=DataConfig(seed=1)), resume=False)
     ss = Run.start(RunConfig(out=str(tmp_path / "ss"), model="single_step", data=replace(DataConfig(), seed=7)),

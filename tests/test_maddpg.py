@@ -163,9 +163,9 @@ def test_the_replay_dataset_up_to_a_step_is_what_the_buffer_had_seen(straight, t
     # a TSM trains on exactly these data (matsm maddpg-data, then data.file)
     from matsm.cli import main
     from matsm.data import load
+    from matsm.models.run import DataConfig, RunConfig, TrainConfig
     from matsm.models.train import train as train_model
     from matsm.models.tsm import TSMConfig
-    from matsm.runs import DataConfig, RunConfig, TrainConfig
 
     assert main(["maddpg-data", str(straight.out), "--upto", "short", "--out", str(tmp_path / "d.npz")]) == 0
     cfg = RunConfig(out=str(tmp_path / "tsm"), data=DataConfig(file=str(tmp_path / "d.npz")),

@@ -64,8 +64,8 @@ def test_models_take_any_action_size():
     """The TSM (with the "steps" dynamics, and with delta outputs) and the single-step model
     on 5-D actions: a finite loss, decoded segments of F + 5 channels, the dynamics' actions
     clipped to [-1, 1], and with delta the past's last state as the zero output's."""
-    from matsm.baselines.single_step import SingleStepConfig
     from matsm.models.kinds import SingleStepModel, TSMModel
+    from matsm.models.single_step import SingleStepConfig
     from matsm.models.tsm import TSM, TSMConfig
 
     h, f, u = 5, 10, 5
@@ -94,7 +94,7 @@ def test_models_take_any_action_size():
 def test_a_model_of_two_agents_refuses_three():
     from matsm.envs import spec_of
     from matsm.models.kinds import build
-    from matsm.runs import RunConfig
+    from matsm.models.run import RunConfig
 
     pytest.importorskip("jaxmarl")
     spec = spec_of("jaxmarl:MPE_simple_spread_v3")

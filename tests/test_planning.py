@@ -192,9 +192,9 @@ def test_warm_start_shifts_the_previous_solution_by_one_segment():
 
 def small_planner(model, cfg=PlannerConfig(), warm_start=False, env=None):
     """An untrained predator-prey TSM or single-step model's planner (C = 8 channels)."""
-    from matsm.baselines.single_step import SingleStepConfig
     from matsm.envs import make
     from matsm.models.kinds import SingleStepModel, TSMModel
+    from matsm.models.single_step import SingleStepConfig
     from matsm.models.tsm import TSMConfig
     from matsm.planning.mpc import Planner
 

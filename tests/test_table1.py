@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from matsm.baselines.single_step import SingleStepConfig
 from matsm.data import collect
 from matsm.experiments import table1
 from matsm.models.kinds import SingleStepModel, TSMModel
+from matsm.models.single_step import SingleStepConfig
 from matsm.models.tsm import TSMConfig
 from matsm.planning import PlannerConfig
 

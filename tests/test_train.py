@@ -14,10 +14,11 @@ import jax
 import numpy as np
 import pytest
 
+from matsm.folder import TrainError
 from matsm.models import train as train_module
+from matsm.models.run import DataConfig, Run, RunConfig, TrainConfig, load_config
 from matsm.models.train import train
 from matsm.models.tsm import TSMConfig
-from matsm.runs import DataConfig, Run, RunConfig, TrainConfig, TrainError, load_config
 
 TINY_TSM = TSMConfig(latent=4, encoder_channels=(16, 16), decoder_channels=(16, 16, 16))
 

@@ -11,8 +11,8 @@ from pathlib import Path
 from matsm.config import ConfigError
 from matsm.data.dataset import DatasetError
 from matsm.envs import entry, names
+from matsm.folder import TrainError
 from matsm.io import shown
-from matsm.runs import TrainError
 
 
 class UserError(Exception):
@@ -131,11 +131,11 @@ def cmd_demo(args) -> None:
     from matsm.experiments import box_bumper, disentanglement, prediction, table1
     from matsm.experiments.runs import pair
     from matsm.models.kinds import JointConfig
+    from matsm.models.run import DataConfig, Run, RunConfig, TrainConfig
     from matsm.models.train import train
     from matsm.models.tsm import TSMConfig
     from matsm.planning import PlannerConfig
     from matsm.plot import plot_data
-    from matsm.runs import DataConfig, Run, RunConfig, TrainConfig
 
     out = writable(Path(args.out))
     prey = {"prey": tuple(args.prey.split(","))}
@@ -210,8 +210,8 @@ def cmd_demo(args) -> None:
 
 
 def cmd_train(args) -> None:
+    from matsm.models.run import load_config
     from matsm.models.train import train
-    from matsm.runs import load_config
 
     overrides = {"out": args.out} if args.out else {}
     cfg = load_config(args.config, **overrides)

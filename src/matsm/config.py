@@ -44,13 +44,15 @@ def from_dict(cls, data: dict, where: str = ""):
 
 
 def load_toml(cls, path, **overrides):
-    """Dataclass ``cls`` from a TOML file; keyword arguments replace top-level fields.
+    """Dataclass ``cls`` from a TOML file; keyword arguments that are not None replace
+    top-level fields (a command line's options that were not given pass None).
 
     A top-level ``base = "other.toml"`` (relative to the file's folder) names a config to
     start from: the base, resolved the same way, is deep-merged under this file (tables merge
     key by key; any other value, lists included, replaces the base's).
     """
-    return from_dict(cls, _read_toml(Path(path)) | overrides, where=str(path))
+    given = {k: v for k, v in overrides.items() if v is not None}
+    return from_dict(cls, _read_toml(Path(path)) | given, where=str(path))
 
 
 def _read_toml(path: Path, chain: tuple[Path, ...] = ()) -> dict:

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from matsm.baselines.single_step import MLP
+from matsm.models.single_step import MLP
 
 
 @dataclass(frozen=True)

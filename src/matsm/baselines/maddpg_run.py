@@ -45,9 +45,9 @@ import numpy as np
 import matsm
 from matsm.baselines.maddpg import MADDPG, Buffer, Learner, MADDPGConfig
 from matsm.config import load_toml, to_dict
+from matsm.folder import Metrics, RunFolder, TrainError
 from matsm.io import atomic_path
 from matsm.progress import progress_bar
-from matsm.runs import Metrics, RunFolder, TrainError
 
 TRANSITION = ("obs", "actions", "rewards", "next_obs", "over", "terminal")
 

@@ -102,13 +102,13 @@ def load(path: str | Path, **overrides) -> BoxBumperExperiment:
     """A BoxBumperExperiment from a TOML file; keyword arguments that are not None replace its fields."""
     from matsm.config import load_toml
 
-    return load_toml(BoxBumperExperiment, path, **{k: v for k, v in overrides.items() if v is not None})
+    return load_toml(BoxBumperExperiment, path, **overrides)
 
 
 def experiment_env(data_meta: dict, steps: int) -> BoxBumper:
     """The training data's box bumper with both agents starting above the wall."""
     if data_meta["env"] != "box_bumper":
-        from matsm.runs import TrainError
+        from matsm.folder import TrainError
         raise TrainError(f"the box-bumper experiment needs models of box_bumper, not {data_meta['env']}")
     env = make_from_dict("box_bumper", data_meta["env_config"])
     return BoxBumper(dataclasses.replace(env.config, start="above_wall", max_steps=steps))
@@ -127,7 +127,7 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
     for name, (model, _, _) in models.items():
         expected = "conditional" if name == "conditional" else "joint"
         if model.name != expected:
-            from matsm.runs import TrainError
+            from matsm.folder import TrainError
             raise TrainError(f"{name}: expected a {expected} model, got {model.name}")
     data = models["conditional"][2]
     env = experiment_env(data.meta, cfg.steps)

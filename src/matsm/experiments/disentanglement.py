@@ -31,9 +31,10 @@ from matsm.data import Segments
 from matsm.envs import make_from_dict
 from matsm.experiments import report
 from matsm.experiments.prediction import held_out
+from matsm.folder import TrainError
 from matsm.models.disentangle import cross_ratios, jacobian_norms
+from matsm.models.run import Run
 from matsm.models.train import evaluate
-from matsm.runs import Run, TrainError
 
 SPREADS = ("actions_x", "actions_y", "positions_x", "positions_y")
 

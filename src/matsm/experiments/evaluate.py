@@ -74,7 +74,7 @@ def load(path: str | Path, **overrides) -> EvaluateConfig:
     """An EvaluateConfig from a TOML file; keyword arguments that are not None replace its fields."""
     from matsm.config import load_toml
 
-    return load_toml(EvaluateConfig, path, **{k: v for k, v in overrides.items() if v is not None})
+    return load_toml(EvaluateConfig, path, **overrides)
 
 
 def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[object, dict]:
@@ -104,7 +104,7 @@ def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[object, dict]:
     out["random"] = Explore.of(policy_of(data.meta), env.spec)
     if cfg.maddpg:
         from matsm.baselines.maddpg_run import load_config
-        from matsm.experiments.two_robot import maddpg_actor
+        from matsm.experiments.runs import maddpg_actor
 
         if (trained_on := load_config(cfg.maddpg).env) != name:
             raise ValueError(f"the MADDPG run {cfg.maddpg} trains on {trained_on}, ours on {name}")

@@ -28,9 +28,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from matsm.baselines.maddpg import Actor
-from matsm.baselines.maddpg_run import MADDPGRun, evaluate, load_config, load_policy, make_env, train
+from matsm.baselines.maddpg_run import MADDPGRun, evaluate, load_policy, make_env
 from matsm.config import load_toml
 from matsm.experiments import report, stats
+from matsm.experiments.runs import maddpg_run
 from matsm.progress import progress_bar
 
 PAPER_CURVE = {650_000: -1.79, 3_300_000: -0.79}  # Table 2, MADDPG (the appendix's table drops the long one's sign)
@@ -56,16 +57,12 @@ class MADDPGChecksConfig:
 
 
 def load(path, **overrides) -> MADDPGChecksConfig:
-    return load_toml(MADDPGChecksConfig, path, **{k: v for k, v in overrides.items() if v is not None})
+    return load_toml(MADDPGChecksConfig, path, **overrides)
 
 
 def trained(config: str, progress: bool = True) -> MADDPGRun:
     """The run of a MADDPG config, trained first (or to its end) unless it is finished."""
-    cfg = load_config(config)
-    started = (Path(cfg.out) / "config.json").exists()
-    if started and MADDPGRun.open(cfg.out).latest() == cfg.steps:
-        return MADDPGRun.open(cfg.out)
-    return train(cfg, resume=started, progress=progress)
+    return maddpg_run(config, "final", progress)
 
 
 # -- simple spread ---------------------------------------------------------------------------

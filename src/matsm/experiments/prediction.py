@@ -24,17 +24,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from matsm.baselines import single_step
 from matsm.data import Segments, collect
 from matsm.data.exploration import policy_of
 from matsm.envs import make_from_dict
 from matsm.experiments import report
 from matsm.experiments.gauges import GAUGES, depth_limit, gauges, summarize
 from matsm.experiments.runs import pair
-from matsm.models import tsm
+from matsm.folder import TrainError
+from matsm.models import single_step, tsm
 from matsm.models.kinds import SingleStepModel, TSMModel
+from matsm.models.run import Run
 from matsm.models.train import evaluate
-from matsm.runs import Run, TrainError
 
 STEPS = 50
 TABLE_STEPS = (1, 5, 10, 20, 30, 40, 50)

@@ -1,11 +1,12 @@
-"""The trained models an experiment compares, each trained first unless its run is finished."""
+"""The trained models and MADDPG runs an experiment compares, each trained first unless its run is finished."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from matsm.folder import TrainError
+from matsm.models.run import Run, RunConfig, load_config
 from matsm.models.train import train
-from matsm.runs import Run, RunConfig, TrainError, load_config
 
 
 def pair(tsm_run: str | Path, single_step_run: str | Path):
@@ -37,3 +38,40 @@ def trained_pair(tsm_config: str | Path, single_step_config: str | Path, progres
 def trained_model(config: str | Path, progress: bool = True):
     """(model, params, data) of a run config, trained first unless its run is finished."""
     return Run.open(trained(config, progress)).model_and_params()
+
+
+def maddpg_run(config: str, policy: str, progress: bool = True):
+    """The MADDPG run of ``config`` with ``policy`` saved and its replay data flushed past it:
+    trained (or resumed) up to the first checkpoint at or after the policy's step, if needed."""
+    from matsm.baselines.maddpg_run import MADDPGRun, load_config, train
+
+    cfg = load_config(config)
+    started = (Path(cfg.out) / "config.json").exists()
+    if (need := cfg.step_of(policy)) is None:
+        raise ValueError(f"{config}: no policy named {policy!r} (named: {', '.join(cfg.names)}, final)")
+    upto = min(cfg.steps, -(-need // cfg.checkpoint_every) * cfg.checkpoint_every)
+    done = MADDPGRun.open(cfg.out).latest() if started else None
+    if done is None or done < upto:
+        train(cfg, resume=started, progress=progress, stop_after=upto - (done or 0))
+    return MADDPGRun.open(cfg.out)
+
+
+def replay_model(config: str, maddpg: str, policy: str, progress: bool = True):
+    """(model, params, data) of a model config, its data file first written from the MADDPG
+    run's replay data up to ``policy`` if missing, then trained unless its run is finished."""
+    from matsm.baselines.maddpg_run import replay_dataset
+    from matsm.data import save
+    from matsm.experiments.runs import trained_model
+    from matsm.models.run import load_config
+
+    file = Path(load_config(config).data.file)
+    if not file.exists():
+        save(file, replay_dataset(maddpg_run(maddpg, policy, progress), policy))
+    return trained_model(config, progress)
+
+
+def maddpg_actor(config: str, policy: str, progress: bool = True):
+    from matsm.baselines.maddpg import Actor
+    from matsm.baselines.maddpg_run import load_policy
+
+    return Actor(*load_policy(maddpg_run(config, policy, progress), policy))

@@ -82,7 +82,7 @@ class SweepConfig:
 
 
 def load(path: str | Path, **overrides) -> SweepConfig:
-    return load_toml(SweepConfig, path, **{k: v for k, v in overrides.items() if v is not None})
+    return load_toml(SweepConfig, path, **overrides)
 
 
 def points(cfg: SweepConfig) -> list[dict]:
@@ -118,7 +118,7 @@ def merged(config, flat: dict, where: str):
 def run_configs(cfg: SweepConfig, exp, values: dict) -> dict:
     """The point's run configs, by the experiment field that names each, with the grid's
     (and the fixed) model fields applied and ``out`` the folder their content names."""
-    from matsm.runs import load_config
+    from matsm.models.run import load_config
 
     values = cfg.fixed | values
     out = {}

@@ -120,13 +120,13 @@ def load(path: str | Path, **overrides) -> Table1Config:
     """A Table1Config from a TOML file; keyword arguments that are not None replace its fields."""
     from matsm.config import load_toml
 
-    return load_toml(Table1Config, path, **{k: v for k, v in overrides.items() if v is not None})
+    return load_toml(Table1Config, path, **overrides)
 
 
 def table_env(data_meta: dict, start: str, steps: int) -> PredatorPrey:
     """The training data's predator-prey physics with the safe zone, a named start and episodes of ``steps``."""
     if data_meta["env"] not in ("predator_prey", "predator_prey_safe_zone"):
-        from matsm.runs import TrainError
+        from matsm.folder import TrainError
         raise TrainError(f"Table 1 needs models of predator-prey, these were trained on {data_meta['env']}")
     env = make_from_dict(data_meta["env"], data_meta["env_config"])
     return PredatorPrey(dataclasses.replace(env.config, safe_zone=SAFE_ZONE, start=start, max_steps=steps))

@@ -15,7 +15,7 @@ its past's frame (``tsm.chain``).
 * ``JointTSM`` ("joint"): one TSM over both agents' steps side by side, P(X+, U+, Y+, W+ |
   Z_x, Z_y, Z_n), optionally disentangled (``matsm.models.disentangle``).
 * ``SingleStepModel`` ("single_step"): the single-step MLP baseline
-  (``matsm.baselines.single_step``); its planner's variables are the actions themselves.
+  (``matsm.models.single_step``); its planner's variables are the actions themselves.
 
 Models of both agents (``both_agents``) roll out rollout(past [H, 2, C], z_x, z_y [k, l])
 -> [k H, 2, C] and have ``actions(params, past, z) -> (U, W)``.
@@ -29,14 +29,13 @@ from typing import TYPE_CHECKING, Literal
 import jax
 import jax.numpy as jnp
 
-from matsm.baselines import single_step
-from matsm.models import tsm
+from matsm.models import single_step, tsm
 from matsm.models.disentangle import block_tangents, jacobian_sq_norms, mi_lower_bound
 from matsm.models.tsm import TSM, Encoder, TSMConfig
 
 if TYPE_CHECKING:
     from matsm.envs.spec import EnvSpec
-    from matsm.runs import RunConfig
+    from matsm.models.run import RunConfig
 
 KINDS: dict[str, type] = {}
 

@@ -1,4 +1,4 @@
-"""Training a run (``matsm.runs``): one jitted function per epoch.
+"""Training a run (``matsm.models.run``): one jitted function per epoch.
 
 Every random choice is a function of the seed and the epoch (the shuffle and the
 reparameterization noise of epoch e use ``seed`` and ``e`` only), so a run killed at any
@@ -18,9 +18,10 @@ import optax
 
 from matsm.data import Segments
 from matsm.data.segments import gather
+from matsm.folder import Metrics, TrainError
 from matsm.models.kinds import build
+from matsm.models.run import Run, RunConfig, TrainConfig, preflight, split_episodes
 from matsm.progress import progress_bar
-from matsm.runs import Metrics, Run, RunConfig, TrainConfig, TrainError, preflight, split_episodes
 
 
 def make_epoch(model, optimizer, segments: Segments):

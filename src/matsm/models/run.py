@@ -1,15 +1,14 @@
-"""Runs: a run is a config (TOML) and a folder.
+"""A model's run: a config (TOML) and a folder.
 
 A run folder holds ``config.json`` (the resolved config), ``data.npz`` (the data, collected
 on the first start), ``checkpoints/`` (Orbax: parameters and optimizer state after every
 ``checkpoint_every`` epochs and at the end), ``metrics.jsonl`` (one line per epoch) and
-``tb/`` (TensorBoard events). Training itself is ``matsm.models.train``. ``RunFolder`` and
-``Metrics`` are what every kind of run shares (MADDPG's too: ``matsm.baselines.maddpg_run``).
+``tb/`` (TensorBoard events): ``matsm.folder.RunFolder``. Training itself is
+``matsm.models.train``.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -20,16 +19,12 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from matsm.baselines.single_step import SingleStepConfig
-from matsm.config import from_dict, load_toml, to_dict
+from matsm.config import load_toml
 from matsm.data import Dataset, Segments, collect, load, save
-from matsm.io import atomic_path
+from matsm.folder import RunFolder, TrainError
 from matsm.models.kinds import KINDS, JointConfig, build
+from matsm.models.single_step import SingleStepConfig
 from matsm.models.tsm import TSMConfig
-
-
-class TrainError(Exception):
-    """A run that cannot start or go on; the message says why and what to do."""
 
 
 @dataclass(frozen=True)
@@ -120,96 +115,6 @@ def preflight(cfg: RunConfig) -> None:
     if n_train < 1 or windows < t.batch_size:
         raise TrainError(f"{n_train} training episodes give {windows} windows, fewer than batch_size "
                          f"{t.batch_size}: collect more episodes, hold out fewer or use smaller batches")
-
-
-class RunFolder:
-    """A run's folder: its config (``config.json``, of type ``config_type``), Orbax checkpoints
-    and metrics. ``Run`` (a model) and ``matsm.baselines.maddpg_run.MADDPGRun`` build on it."""
-
-    config_type: type = None  # the dataclass of config.json; it has an ``out`` field
-
-    def __init__(self, cfg):
-        self.cfg = cfg
-        self.out = Path(cfg.out)
-        self.ckpt_dir = (self.out / "checkpoints").absolute()
-        self.config_path = self.out / "config.json"
-
-    @classmethod
-    def open(cls, out: str | Path):
-        """An existing run folder (for evaluation or resuming)."""
-        path = Path(out) / "config.json"
-        if not path.is_file():
-            raise TrainError(f"{out}: not a training run (no config.json)")
-        cfg = from_dict(cls.config_type, json.loads(path.read_text()), where=str(path))
-        return cls(replace(cfg, out=str(out)))
-
-    @classmethod
-    def start(cls, cfg, resume: bool):
-        """The run folder of ``cfg``: a new one (refused where a run exists), or with
-        ``resume`` the existing one, refused unless it was started with the same config."""
-        run = cls(cfg)
-        saved = run.config_path
-        if resume:
-            if not saved.exists():
-                raise TrainError(f"{run.out}: nothing to resume (no config.json); start without --resume")
-            if json.loads(saved.read_text()) != json.loads(json.dumps(to_dict(cfg))):
-                raise TrainError(f"{run.out}: the config differs from the one this run started with ({saved}); "
-                                 f"resume with that config, or start the new one in another out folder")
-        elif saved.exists() or run.ckpt_dir.exists():
-            raise TrainError(f"{run.out} already holds a run; pass --resume to continue it, choose another out, "
-                             f"or delete the folder to start over")
-        else:
-            run.out.mkdir(parents=True, exist_ok=True)
-            with atomic_path(saved) as tmp:
-                tmp.write_text(json.dumps(to_dict(cfg), indent=2))
-        return run
-
-    def manager(self, folder: str = "checkpoints", keep: int | None = 2):
-        """Orbax's manager of ``folder`` (``keep``: how many of the latest to keep; None: all)."""
-        import orbax.checkpoint as ocp
-
-        return ocp.CheckpointManager((self.out / folder).absolute(), options=ocp.CheckpointManagerOptions(
-            max_to_keep=keep, enable_async_checkpointing=False))
-
-    def latest(self, folder: str = "checkpoints") -> int | None:
-        """The latest checkpoint's step (an epoch, or env steps), None if there is none."""
-        return self.manager(folder).latest_step() if (self.out / folder).exists() else None
-
-    def restore(self, target, step: int | None = None, folder: str = "checkpoints"):
-        """Checkpoint ``step`` (default: the latest) in the structure of ``target``."""
-        import orbax.checkpoint as ocp
-
-        step = self.latest(folder) if step is None else step
-        if step is None:  # checked before a manager would create the folder
-            raise TrainError(f"{self.out}: no checkpoint to restore; train the run first")
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
-        return self.manager(folder).restore(step, args=ocp.args.StandardRestore(abstract))
-
-
-class Metrics:
-    """metrics.jsonl and TensorBoard events of a run folder, indexed by ``index`` (an epoch or an
-    env step), cut back to ``start`` when resuming."""
-
-    def __init__(self, out: Path, start: int, index: str = "epoch"):
-        from tensorboardX import SummaryWriter
-
-        path, self.index = out / "metrics.jsonl", index
-        lines = path.read_text().splitlines() if path.exists() else []
-        with atomic_path(path) as tmp:
-            tmp.write_text("".join(ln + "\n" for ln in lines if json.loads(ln)[index] <= start))
-        self.file = open(path, "a")
-        self.writer = SummaryWriter(str(out / "tb"), purge_step=start + 1)
-
-    def write(self, record: dict) -> None:
-        self.file.write(json.dumps(record) + "\n")
-        self.file.flush()
-        for k, v in record.items():
-            if k != self.index:
-                self.writer.add_scalar(k, v, record[self.index])
-
-    def close(self) -> None:
-        self.file.close()
-        self.writer.close()
 
 
 class Run(RunFolder):

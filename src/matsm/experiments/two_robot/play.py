@@ -1,0 +1,130 @@
+"""Playing a cell's episodes on the host, and what they measure: returns, the planners' gauges
+of every decision, the statistics against MADDPG's cell, and a model's decodings of held-out windows."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from functools import partial
+
+import jax
+import numpy as np
+
+from matsm.experiments import stats
+from matsm.experiments.two_robot.config import Cell, TwoRobotTablesConfig
+from matsm.planning.mpc import OBJECTIVES, Planner, host_episode
+from matsm.progress import progress_bar
+
+
+def decision_gauges(cost, objective: str, agent: int, ep, h: int) -> dict:
+    """Per planned decision of ``agent`` in a host episode: its first segment's predicted cost
+    and the cost the executed steps achieved (both as the agent's objective: negated for the
+    keeper), and the mean distance between predicted and real object and own hand over them."""
+    obj = OBJECTIVES[objective](cost, agent)
+    real = np.asarray(ep.features)
+    out = {"predicted_cost": [], "achieved_cost": [], "object_error": [], "hand_error": []}
+    for d in range(ep.predicted[agent].shape[0]):
+        steps = real[d * h:(d + 1) * h]  # the states at which the segment's actions were taken
+        n = len(steps)
+        own, (other,) = np.asarray(ep.predicted[agent][d, :n]), (np.asarray(o[d, :n]) for o in ep.against[agent])
+        f = own.shape[-1] - 2
+        out["predicted_cost"].append(float(obj(own[:, :f], (other[:, :f],))))
+        out["achieved_cost"].append(float(obj(steps[:, agent], (steps[:, 1 - agent],))))
+        out["object_error"].append(float(np.linalg.norm(own[:, 16:18] - steps[:, agent, 16:18], axis=-1).mean()))
+        out["hand_error"].append(float(np.linalg.norm(own[:, 12:14] - steps[:, agent, 12:14], axis=-1).mean()))
+    return out
+
+
+def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: bool = True) -> dict:
+    """The cell's episodes: both agents' returns, lengths, falls and, for each planning agent, its gauges."""
+    from matsm.envs import config_of
+    from matsm.envs.two_robot import TwoRobotHost
+
+    env_cfg = config_of(f"two_robot_{cell.task}", max_steps=cfg.max_steps)
+    returns, lengths, fell, gauges, episodes = [], [], [], {}, []
+    with progress_bar(f"{cell.table} {cell.group} {cell.row}", total=cfg.episodes, unit="episodes",
+                      enabled=progress) as bar:
+        for e in range(cfg.episodes):
+            host = TwoRobotHost(env_cfg, seed=cfg.seed + e)
+            ep = host_episode(host, pols, jax.random.PRNGKey(cfg.seed + e))
+            returns.append(host.returns.tolist())
+            lengths.append(int(ep.actions.shape[0]))
+            fell.append(bool(host.env.fell[0]))
+            episodes.append({"qpos": np.stack(host.trace), "features": np.asarray(ep.features)})
+            for a, p in enumerate(pols):
+                if isinstance(p, Planner):
+                    g = decision_gauges(cost, p.objective, a, ep, p.steps)
+                    for k, v in g.items():
+                        gauges.setdefault(f"{a}/{k}", []).extend(v)
+            bar.advance(1)
+    return {"returns": returns, "lengths": lengths, "fell": fell, "gauges": gauges}, episodes
+
+
+def cell_stats(values, against=None) -> dict:
+    """A cell's ``stats.describe``; against its baseline's scores (MADDPG's, from the same
+    episode seeds, so episode e of each starts alike) the paired comparison of the two
+    (``vs``: this cell minus the baseline), and Welch's and Student's p (the paper's kind)."""
+    from scipy import stats as st
+
+    v = np.asarray(values, float)
+    out = stats.describe(v)
+    if against is not None:
+        a = np.asarray(against, float)
+        with warnings.catch_warnings():  # scores of no spread give NaN, which the tables print as such
+            warnings.simplefilter("ignore", RuntimeWarning)
+            out["welch_p"] = float(st.ttest_ind(v, a, equal_var=False).pvalue)
+            out["student_p"] = float(st.ttest_ind(v, a).pvalue)
+            if v.shape == a.shape:
+                out["vs"] = stats.paired(v, a)
+    return out
+
+
+def summarize_gauges(gauges: dict) -> dict:
+    out = {}
+    for key, v in gauges.items():
+        out[key] = float(np.mean(v)) if v else math.nan
+    for a in (0, 1):
+        if f"{a}/predicted_cost" in gauges:
+            gap = np.subtract(gauges[f"{a}/achieved_cost"], gauges[f"{a}/predicted_cost"])
+            out[f"{a}/cost_gap"] = float(gap.mean())
+            out[f"{a}/decisions"] = len(gap)
+    return out
+
+
+def prior_errors(model, params, data, episodes, windows: int = 256, seed: int = 0) -> dict:
+    """Do a joint model's decodings continue the past they are given? On ``windows`` windows
+    of the held-out ``episodes``: the mean distance over the segment between the decoded and
+    the true object and hands (arm 0's view of the object, both hands), decoding the
+    encoder's latent, the prior's mean (0) and prior samples; and how far the object truly
+    moved. Prior decodings that miss by far more than the encoder's mean a model whose latent
+    carries the future rather than what the past leaves open: planning from the prior then
+    exploits it."""
+    from matsm.data import Segments
+
+    seg = Segments(data, model.horizon, joint=True, episodes=episodes)
+    idx = np.random.default_rng(seed).choice(len(seg), min(windows, len(seg)), replace=False)
+    past, future = seg.batch(np.asarray(idx))
+    f = np.asarray(future)
+
+    def errors(out):
+        out = np.asarray(out)
+        return {"object": float(np.linalg.norm(out[:, :, 0, 16:18] - f[:, :, 0, 16:18], axis=-1).mean()),
+                "hands": float(np.linalg.norm(out[:, :, :, 12:14] - f[:, :, :, 12:14], axis=-1).mean())}
+
+    decoded = three_decodings(model, params, past, future, jax.random.PRNGKey(seed))
+    return {k: errors(v) for k, v in decoded.items()} | {
+        "object_moved": float(np.linalg.norm(f[:, :, 0, 16:18] - np.asarray(past)[:, -1:, 0, 16:18], axis=-1).mean())}
+
+
+@partial(jax.jit, static_argnames="model")
+def three_decodings(model, params, past, future, key) -> dict:
+    """A joint model's futures [B, H, 2, C] from pasts [B, H, 2, C]: decoded from the encoder's
+    latent of the true future, the prior's mean (0) and a prior sample."""
+    from matsm.models import tsm
+
+    b, h = past.shape[:2]
+    k_eps, k_prior = jax.random.split(key)
+    eps = jax.random.normal(k_eps, (b, model.latent))
+    _, z = tsm.elbo_terms(model.module, params["tsm"], past.reshape(b, h, -1), future.reshape(b, h, -1), eps)
+    return {"posterior": model.decode(params, past, z), "zero": model.decode(params, past, 0 * z),
+            "prior": model.decode(params, past, jax.random.normal(k_prior, z.shape))}

@@ -1,0 +1,112 @@
+"""A table's claims and its files: JSON, markdown and CSV (``report.write``), with its figures."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from matsm.experiments import report, stats
+from matsm.experiments.two_robot.artifacts import curve, figure4
+from matsm.experiments.two_robot.config import PAPER
+
+
+def claim(result: dict) -> dict:
+    """Per group and row of ours: the verdict (``stats.verdict``) of its paired difference from
+    MADDPG's cell against the paper's (its two cells' means), or, where the paper has no such
+    cell (a curve's other budgets), of its direction (ours at least MADDPG's). With a ceiling
+    row: the headroom it leaves MADDPG (the ceiling's mean minus MADDPG's) and ours' share."""
+    out = {}
+    for g, rows_ in result["groups"].items():
+        paper = PAPER[result["table"]].get(g, {})
+        for r, cell in rows_.items():
+            if r in ("maddpg", "ceiling") or "vs" not in cell["stats"]:
+                continue
+            d, known = cell["stats"]["vs"], r in paper and "maddpg" in paper
+            effect = paper[r][0] - paper["maddpg"][0] if known else 1.0
+            c = {"diff": d["diff"], "diff_ci": d["diff_ci"], "mde": d["mde"], "paper": effect if known else None,
+                 "verdict": stats.verdict(d, effect, sign_only=not known)}
+            if "ceiling" in rows_:  # higher returns are better: stats.headroom's costs are their negatives
+                m = {k: rows_[k]["stats"]["mean"] for k in ("maddpg", "ceiling")}
+                c |= stats.headroom(-m["maddpg"], -cell["stats"]["mean"], -m["ceiling"])
+            out.setdefault(g, {})[r] = c
+    return out
+
+
+def fmt(s: dict) -> str:
+    return f"{s['mean']:.2f} ± {s['std']:.2f}"
+
+
+def markdown(result: dict) -> str:
+    table, c = result["table"], result["config"]
+    paper = PAPER[table]
+    lines = [f"## {table}: {c['episodes']} episodes per cell of at most {c['max_steps']} steps, seed {c['seed']}",
+             f"planner: N = {c['planner']['restarts']}, m = {c['planner']['opponent_samples']}, "
+             f"k = {c['planner']['segments']}, {c['planner']['iterations']} iterations; reach {c['reach']}",
+             *([] if "env_steps" not in result else ["budgets (MADDPG's env steps): " + ", ".join(
+                 f"{g} {n:,}" for g, n in result["env_steps"].items())]), "",
+             "| group | row | ours (mean ± std) | paper | minus MADDPG, paired [95% CI] | Welch p | Student p | fell | "
+             "mean steps | predicted / achieved cost | object err (m) | hand err (m) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for g, rows in result["groups"].items():
+        for r, cell in rows.items():
+            s, gs = cell["stats"], cell["gauges_summary"]
+            p = paper.get(g, {}).get(r)
+            a = "0" if "0/predicted_cost" in gs else "1" if "1/predicted_cost" in gs else None
+            gauge = (f"{gs[a + '/predicted_cost']:.2f} / {gs[a + '/achieved_cost']:.2f} | "
+                     f"{gs[a + '/object_error']:.3f} | {gs[a + '/hand_error']:.3f}") if a else "- | - | -"
+            pw = "-" if "welch_p" not in s or math.isnan(s["welch_p"]) else f"{s['welch_p']:.3g}"
+            ps = "-" if "student_p" not in s or math.isnan(s["student_p"]) else f"{s['student_p']:.3g}"
+            d = s.get("vs")
+            vs = f"{d['diff']:+.2f} [{d['diff_ci'][0]:+.2f}, {d['diff_ci'][1]:+.2f}]" if d else "-"
+            paper_cell = "-" if p is None else f"{p[0]:.2f} ± {p[1]:.2f}"
+            lines.append(f"| {g} | {r} | {fmt(s)} | {paper_cell} | {vs} | {pw} | {ps} | "
+                         f"{cell['fell_share']:.2f} | {cell['mean_length']:.0f} | {gauge} |")
+    if result.get("claim"):
+        lines += ["", "Claims: ours minus MADDPG, paired [95% CI], against the paper's difference (its direction "
+                  "where the paper has no such cell)" + (f"; the ceiling is MADDPG's {result['ceiling']['policy']} "
+                  f"policy ({result['ceiling']['env_steps']:,} env steps)" if "ceiling" in result else ""), ""]
+        for g, rows_ in result["claim"].items():
+            for r, c in rows_.items():
+                paper_d = "its direction" if c["paper"] is None else f"{c['paper']:+.2f}"
+                room = "" if "headroom" not in c else (
+                    f"; headroom (ceiling minus MADDPG) {c['headroom']:+.2f}, ours' share "
+                    + ("-" if math.isnan(c["share"]) else f"{c['share']:.0%}"))
+                lines.append(f"- {g}, {r}: {c['diff']:+.2f} [{c['diff_ci'][0]:+.2f}, {c['diff_ci'][1]:+.2f}] "
+                             f"(MDE {c['mde']:.2f}; paper {paper_d}): **{c['verdict']}**{room}")
+    if any(result.get("models", {}).values()):
+        lines += ["", "Decodings of held-out windows (mean distance over a segment, m; the object truly moved "
+                  "the last column): the encoder's latent, the prior's mean, prior samples", "",
+                  "| model | posterior: object / hands | z = 0 | prior samples | object moved |", "|---|---|---|---|---|"]
+        for name, e in result["models"].items():
+            if e:
+                lines.append(f"| {name} | " + " | ".join(f"{e[k]['object']:.3f} / {e[k]['hands']:.3f}"
+                                                         for k in ("posterior", "zero", "prior"))
+                             + f" | {e['object_moved']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def rows(result: dict) -> list[list]:
+    out = [["table", "group", "row", "mean", "std", "n", "welch_p", "student_p", "fell_share", "mean_length"]]
+    for g, cells_ in result["groups"].items():
+        for r, cell in cells_.items():
+            s = cell["stats"]
+            out.append([result["table"], g, r, s["mean"], s["std"], s["n"], s.get("welch_p", ""), s.get("student_p", ""),
+                        cell["fell_share"], cell["mean_length"]])
+    return out
+
+
+def write(result: dict, out: str | Path, episodes: dict | None = None) -> list[Path]:
+    """The table (JSON, markdown, CSV); with ``episodes``, them (TABLE_episodes.npz) and Figure 4's
+    panels; Table 2 of several budgets also as a curve (``curve``)."""
+    from matsm.io import atomic_path
+
+    paths = [curve(result, out)] if result["table"] == "table2" and len(result["groups"]) > 1 else []
+    if episodes:
+        paths += figure4(result, episodes, out)
+        path = Path(out) / f"{result['table']}_episodes.npz"
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **{f"{k}/{part}": v for k, ep in episodes.items() for part, v in ep.items()})
+        paths.append(path)
+    return report.write(out, result["table"], result, markdown(result), rows(result)) + paths
