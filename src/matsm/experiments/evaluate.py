@@ -133,8 +133,7 @@ def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
             start = time.perf_counter()
             ep = play(env, agents, keys, states, cfg.warmup, explore, horizon, cfg.chunk, rewards=True)
             returns = np.asarray(ep.rewards[:, :, np.asarray(team)].sum(1).mean(-1))
-            cells[name] = stats.describe(returns) | {"values": returns.tolist(),
-                                                    "seconds": time.perf_counter() - start}
+            cells[name] = stats.sample(returns) | {"seconds": time.perf_counter() - start}
             bar.advance(1, column=name, mean=cells[name]["mean"])
     compared = {c: stats.paired(cells["ours"]["values"], cells[c]["values"]) for c in columns if c != "ours"}
     return {"config": dataclasses.asdict(cfg), "env": env.name, "agents": list(env.agents), "team": list(team),

@@ -112,16 +112,10 @@ def spread(run: MADDPGRun, episodes: int, seed: int, steps: int = 25) -> dict:
     out = {}
     for name in SPREAD_POLICIES:
         dist, coll, ret = (np.asarray(x) for x in spread_episodes(env, alg, name, steps, actor, keys))
-        out[name] = {"distance": cell(dist), "collisions": cell(coll), "return": cell(ret)}
+        out[name] = {"distance": stats.sample(dist), "collisions": stats.sample(coll), "return": stats.sample(ret)}
     out["distance_maddpg_vs_random"] = stats.paired(out["maddpg"]["distance"]["values"],
                                                     out["random"]["distance"]["values"])
     return out
-
-
-def cell(values) -> dict:
-    """``stats.describe`` of the values, and the values."""
-    values = np.asarray(values, float)
-    return stats.describe(values) | {"values": values.tolist()}
 
 
 # -- predator-prey ---------------------------------------------------------------------------
@@ -144,7 +138,7 @@ def predator(run: MADDPGRun, episodes: int, seed: int) -> dict:
     for name, first in (("maddpg", Actor(alg, actor)), ("random", explore)):
         eps = rollouts(env, (first, explore), keys, states, horizon=10)
         dist = np.asarray(jnp.linalg.norm(eps.pos[:, 1:, 0] - eps.pos[:, 1:, 1], axis=-1).mean(-1))
-        out[name] = cell(dist)
+        out[name] = stats.sample(dist)
     out["maddpg_vs_random"] = stats.paired(out["maddpg"]["values"], out["random"]["values"])
     out["claim"] = {"maddpg_closer": out["maddpg_vs_random"]["diff_ci"][1] < 0}  # the paired interval below 0
     return out
@@ -160,7 +154,7 @@ def curve(run: MADDPGRun, episodes: int, seed: int, progress: bool = True) -> di
     points = []
     with progress_bar("MADDPG policies", total=len(steps), unit="policies", enabled=progress) as bar:
         for step in steps:
-            points.append({"step": step, **cell(evaluate(run, step, episodes, seed)[:, 0])})
+            points.append({"step": step, **stats.sample(evaluate(run, step, episodes, seed)[:, 0])})
             bar.advance(1, step=step, mean=points[-1]["mean"])
     agent = make_env(run.cfg).agents[0]
     training = [(r["step"], r[f"return/{agent}"]) for r in map(json.loads, (run.out / "metrics.jsonl").open())

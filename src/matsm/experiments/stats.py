@@ -80,6 +80,12 @@ def describe(values) -> dict:
     return out
 
 
+def sample(values) -> dict:
+    """``describe`` of the values, and the values (a cell that later comparisons pair)."""
+    values = np.asarray(values, float)
+    return describe(values) | {"values": values.tolist()}
+
+
 def wilson(hits) -> list[float]:
     """Wilson's 95% score interval of a proportion, from 0/1 values (unlike the bootstrap it
     does not collapse to a point when every value is 0 or every value is 1)."""
