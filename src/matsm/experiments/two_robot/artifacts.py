@@ -87,17 +87,17 @@ def curve(result: dict, out: str | Path) -> Path:
         x, m, lo, hi = (np.array(v) for v in zip(*((x, s["mean"], *s["mean_ci"]) for x, s in pts)))
         top.errorbar(x, m, [m - lo, hi - m], fmt="o-", ms=3, capsize=3, color=color,
                      label={"maddpg": "MADDPG", "mi": "ours (MPC on the mutual-information model)"}[row])
-    for g, n in PAPER_STEPS.items():  # the paper's points, where a budget is the paper's
+    papers = [g for g, n in PAPER_STEPS.items() if steps.get(g) == n]  # budgets that are the paper's
+    for g in papers:
         for row, color in (("maddpg", "C1"), ("mi", "C0")):
-            if steps.get(g) == n:
-                top.plot(n, PAPER["table2"][g][row][0], "x", color=color, ms=7)
+            top.plot(PAPER_STEPS[g], PAPER["table2"][g][row][0], "x", color=color, ms=7)
     if "ceiling" in result:  # the same episodes in every group
         c = next(iter(result["groups"].values()))["ceiling"]["stats"]
         top.axhline(c["mean"], color="C2", ls="--", lw=1,
                     label=f"ceiling: MADDPG at {result['ceiling']['env_steps']:,} steps")
         top.axhspan(*c["mean_ci"], color="C2", alpha=0.15, lw=0)
     top.set_ylabel(f"return of agent 0 ({result['config']['episodes']} episodes)")
-    top.legend(fontsize=8, title="x: the paper's", title_fontsize=8)
+    top.legend(fontsize=8, title="x: the paper's" if papers else None, title_fontsize=8)
     vs = [(steps[g], rows["mi"]["stats"]["vs"]) for g, rows in result["groups"].items()
           if "vs" in rows.get("mi", {}).get("stats", {})]
     if vs:
