@@ -43,16 +43,18 @@ def trained_model(config: str | Path, progress: bool = True):
 def maddpg_run(config: str, policy: str, progress: bool = True):
     """The MADDPG run of ``config`` with ``policy`` saved and its replay data flushed past it:
     trained (or resumed) up to the first checkpoint at or after the policy's step, if needed."""
-    from matsm.baselines.maddpg_run import MADDPGRun, load_config, train
+    from matsm.baselines.maddpg_run import MADDPGRun
+    from matsm.baselines.maddpg_run import load_config as maddpg_config
+    from matsm.baselines.maddpg_run import train as train_maddpg
 
-    cfg = load_config(config)
+    cfg = maddpg_config(config)
     started = (Path(cfg.out) / "config.json").exists()
     if (need := cfg.step_of(policy)) is None:
         raise ValueError(f"{config}: no policy named {policy!r} (named: {', '.join(cfg.names)}, final)")
     upto = min(cfg.steps, -(-need // cfg.checkpoint_every) * cfg.checkpoint_every)
     done = MADDPGRun.open(cfg.out).latest() if started else None
     if done is None or done < upto:
-        train(cfg, resume=started, progress=progress, stop_after=upto - (done or 0))
+        train_maddpg(cfg, resume=started, progress=progress, stop_after=upto - (done or 0))
     return MADDPGRun.open(cfg.out)
 
 
@@ -61,8 +63,6 @@ def replay_model(config: str, maddpg: str, policy: str, progress: bool = True):
     run's replay data up to ``policy`` if missing, then trained unless its run is finished."""
     from matsm.baselines.maddpg_run import replay_dataset
     from matsm.data import save
-    from matsm.experiments.runs import trained_model
-    from matsm.models.run import load_config
 
     file = Path(load_config(config).data.file)
     if not file.exists():
@@ -71,6 +71,7 @@ def replay_model(config: str, maddpg: str, policy: str, progress: bool = True):
 
 
 def maddpg_actor(config: str, policy: str, progress: bool = True):
+    """A MADDPG run's saved actors as a policy of the planners' episodes (``maddpg_run`` first)."""
     from matsm.baselines.maddpg import Actor
     from matsm.baselines.maddpg_run import load_policy
 
