@@ -122,9 +122,10 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
                                       f'out = "{tmp_path / "ss"}"\n[data]\nepisodes = 300\n'
                                       f'[train]\nepochs = 3\ncheckpoint_every = 3\n')
     cfg = dataclasses.replace(load_toml(evaluate.EvaluateConfig, "configs/evaluate_spread_small.toml"),
-                              out=str(tmp_path / "eval"), ours=str(tmp_path / "ss.toml"), single_step="", rollouts=6,
-                              warmup=False, planner=PlannerConfig(restarts=3, opponent_samples=2, segments=2,
-                                                                  iterations=8, aggregate="best"))
+                              out=str(tmp_path / "eval"), ours=str(tmp_path / "ss.toml"), single_step="", maddpg="",
+                              rollouts=6, warmup=False,
+                              planner=PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=8,
+                                                    aggregate="best"))
     with pytest.raises(ValueError, match="ours is a single-step model: set horizon"):
         evaluate.run(cfg, progress=False)
     cfg = dataclasses.replace(cfg, horizon=5)
