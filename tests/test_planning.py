@@ -124,7 +124,8 @@ def test_joint_planning_differentiates_only_the_chosen_pairs_to_the_same_plan():
         every = latent.search(cfg, pairs, chase_cost, z_x)
         chosen = latent.search(cfg, pairs, chase_cost, z_x, lambda z, j: jax.vmap(coupled)(z, z_y[j]))
         assert int(every.i) == int(chosen.i) and int(every.j) == int(chosen.j)
-        for field in ("z_x", "losses", "x", "y"):  # two float32 paths, 25 Adam steps apart: 1e-4 without XLA's optimisations
+        # two float32 paths, 25 Adam steps apart: 1e-4 without XLA's optimisations
+        for field in ("z_x", "losses", "x", "y"):
             np.testing.assert_allclose(getattr(chosen, field), getattr(every, field), rtol=1e-3, atol=1e-5)
         assert not np.allclose(every.z_x, z_x[every.i]), "the optimisation moved the plan"
 

@@ -3,6 +3,7 @@ host episodes that end at the fall, the gauges and the tables' rows; the whole p
 in the demo (tests/test_cli.py)."""
 
 import dataclasses
+import json
 from functools import partial
 
 import jax
@@ -249,3 +250,29 @@ def test_the_ceiling_is_a_maddpg_policy_played_once_for_every_group():
     with pytest.raises(ConfigError, match="names no policy '1M'"):
         two_robot.env_steps(dataclasses.replace(cfg, ceiling="1M"))
 
+
+def test_a_table_is_rescored_from_its_json_and_table4_decides_each_ablation(tmp_path):
+    """A table's JSON with its statistics dropped (as one written before them) scores again to
+    the statistics of its cells' scores, paired against its group's MADDPG row; in Table 4 each
+    full planner is also decided against its own ablation: ours 0.5 above choosing among prior
+    samples fails, since the paper's difference is -0.01 (its row without optimisation a little
+    better)."""
+    rng = np.random.default_rng(1)
+    base = rng.normal(-1.0, 0.3, 12)
+    scores = {"maddpg": base, "mi": base + 0.5 + rng.normal(0, 0.05, 12), "mi_no_opt": base + rng.normal(0, 0.05, 12)}
+    table = {"table": "table4", "config": {}, "env_steps": {"short": 650_000},
+             "groups": {"short": {r: {"scores": s.tolist()} for r, s in scores.items()}}}
+    path = tmp_path / "table4.json"
+    path.write_text(json.dumps(table))
+    result = two_robot.rescore(path)
+    short = result["groups"]["short"]
+    assert "vs" not in short["maddpg"]["stats"]
+    assert short["mi"]["stats"] == two_robot.cell_stats(scores["mi"], base)
+    ablation = result["claim"]["short"]["mi - mi_no_opt"]
+    assert ablation["diff"] == pytest.approx(np.mean(scores["mi"] - scores["mi_no_opt"]))
+    assert ablation["paper"] == pytest.approx(-0.72 - -0.71) and ablation["verdict"] == "fails"
+    # 0.5 above MADDPG holds the paper's claim (its direction) though its 1.07 lies outside the interval
+    assert result["claim"]["short"]["mi"]["verdict"] == "holds"
+    path.write_text(json.dumps({"table": "table9"}))
+    with pytest.raises(ValueError, match="not a two-robot table"):
+        two_robot.rescore(path)

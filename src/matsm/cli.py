@@ -187,8 +187,9 @@ def cmd_demo(args) -> None:
               "disentangled": ("joint", JointConfig(disentangle="mutual_information", gamma=1.0))}
     bumper_data = dataset("box_bumper", out / "box_bumper" / "box_bumper.npz")
     for name, (model, joint) in bumper.items():
-        cfg = RunConfig(out=str(out / "box_bumper" / name), model=model, tsm=TSMConfig(dynamics="segment", unroll=False),
-                        joint=joint, train=fit, data=DataConfig("box_bumper", file=str(bumper_data)))
+        cfg = RunConfig(out=str(out / "box_bumper" / name), model=model,
+                        tsm=TSMConfig(dynamics="segment", unroll=False), joint=joint, train=fit,
+                        data=DataConfig("box_bumper", file=str(bumper_data)))
         train(cfg, resume=Path(cfg.out, "config.json").exists())
     folders = [str(out / "box_bumper" / name) for name in bumper]
     result = box_bumper.run(bumper_cfg, {name: Run.open(f).model_and_params() for name, f in zip(bumper, folders)})
@@ -326,6 +327,22 @@ def cmd_eval_disentanglement(args) -> None:
     print("wrote " + ", ".join(str(p) for p in paths))
 
 
+def cmd_rescore(args) -> None:
+    from matsm.experiments import two_robot
+
+    path = Path(args.table)
+    if not path.is_file():
+        raise UserError(f"no table at {path}")
+    try:
+        result = two_robot.rescore(path)
+    except (ValueError, UnicodeDecodeError) as e:
+        raise UserError(f"{path}: not a two-robot table's JSON ({e})" if not str(e).startswith(str(path)) else str(e))
+    out = writable(Path(args.out) if args.out else path.parent)
+    paths = two_robot.write(result, out)
+    print(two_robot.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
+
+
 def cmd_sweep(args) -> None:
     from matsm.experiments import sweep
 
@@ -457,7 +474,8 @@ def parser() -> argparse.ArgumentParser:
                                    "finished.")
     c.add_argument("experiment", choices=list(CONFIGS), help="which one")
     c.add_argument("--config", help="experiment config (default: configs/table1.toml, the paper's models, "
-                                    "configs/box_bumper.toml, configs/maddpg_checks.toml or configs/two_robot_tables.toml; "
+                                    "configs/box_bumper.toml, "
+                                    "configs/maddpg_checks.toml or configs/two_robot_tables.toml; "
                                     "configs/table1_medium.toml trains in ~30 min on 2 cores, "
                                     "configs/two_robot_tables_medium.toml in a few hours)")
     c.add_argument("--out", help="output folder (default: the config's out)")
@@ -497,6 +515,14 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=seed, default=4321, help="seed of the held-out episodes (default: 4321)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(run=cmd_eval_disentanglement)
+
+    c = sub.add_parser("rescore", help="a two-robot table scored again from its JSON, with today's statistics",
+                       description="Reads a table written by matsm reproduce table2/table3/table4 (TABLE.json) and "
+                                   "writes it again from its cells' scores: each row's statistics against its "
+                                   "group's MADDPG row (paired by episode), and the claims. Plays nothing.")
+    c.add_argument("table", help="a table's JSON, e.g. docs/two_robot_tables_medium/table3.json")
+    c.add_argument("--out", help="output folder (default: the JSON's folder)")
+    c.set_defaults(run=cmd_rescore)
 
     c = sub.add_parser("sweep", help="an experiment over a grid of budgets or settings",
                        description="Plays the sweep config's experiment (table1) at every point of its grid "

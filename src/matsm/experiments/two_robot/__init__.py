@@ -55,8 +55,9 @@ from matsm.experiments.two_robot.config import (
     planner_config,
 )
 from matsm.experiments.two_robot.play import cell_stats, decision_gauges, play, prior_errors
-from matsm.experiments.two_robot.report import claim, markdown, rows, write
+from matsm.experiments.two_robot.report import claim, markdown, rescore, rows, scored, write
 
 __all__ = ["FIGURE4", "KINDS", "PAPER", "TABLES", "Cell", "TwoRobotTablesConfig", "cell_key", "cell_stats", "cells",
-           "claim", "curve", "decision_gauges", "env_steps", "figure4", "load", "markdown", "model_check", "model_config",
-           "moved", "planner_config", "play", "policies", "prior_errors", "rows", "run", "write"]
+           "claim", "curve", "decision_gauges", "env_steps", "figure4", "load", "markdown", "model_check",
+           "model_config", "moved", "planner_config", "play", "policies", "prior_errors", "rescore",
+           "rows", "run", "scored", "write"]

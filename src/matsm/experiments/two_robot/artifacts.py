@@ -12,7 +12,8 @@ from matsm.experiments.two_robot.config import PAPER, PAPER_STEPS
 FIGURE4 = {  # panel -> (table, group, row, what the episode shows)
     "together": ("table2", None, "mi", "both of our arms touch the cube at once, and it falls"),
     "in_turn": ("table2", None, "mi", "each of our arms touches the cube, never both at once, and it falls"),
-    "alone": ("table2", None, "mi", "one of our arms pushes the cube off, the other never touches it (not the paper's)"),
+    "alone": ("table2", None, "mi",
+              "one of our arms pushes the cube off, the other never touches it (not the paper's)"),
     "out_of_reach": ("table3", "push", "maddpg", "neither arm touches the cube, which stays on"),
     "push_back": ("table3", "keep", "comp", "our keeper touches the cube while the pusher does, and it stays on"),
 }
@@ -23,7 +24,8 @@ def touches(model, qpos) -> np.ndarray:
     import mujoco
 
     data, cube = mujoco.MjData(model), model.geom("object").id
-    arm = {model.geom(f"{a}_{part}").id: i for i, a in enumerate(("left", "right")) for part in ("upper", "lower", "hand")}
+    arm = {model.geom(f"{a}_{part}").id: i
+           for i, a in enumerate(("left", "right")) for part in ("upper", "lower", "hand")}
     out = np.zeros((len(qpos), 2), bool)
     for t, q in enumerate(np.asarray(qpos)):
         data.qpos[:] = q

@@ -20,8 +20,8 @@ from matsm.experiments.two_robot.config import (
     env_steps,
     planner_config,
 )
-from matsm.experiments.two_robot.play import cell_stats, play, prior_errors, summarize_gauges
-from matsm.experiments.two_robot.report import claim
+from matsm.experiments.two_robot.play import play, prior_errors, summarize_gauges
+from matsm.experiments.two_robot.report import scored
 from matsm.io import shown
 from matsm.planning.mpc import Planner
 
@@ -36,7 +36,8 @@ def cells(cfg: TwoRobotTablesConfig, table: str) -> list[Cell]:
                 *(f"{k}_no_restarts" for k in kinds if k != "gradient"))  # the paper has no gradient row here
         return [Cell(table, b, r, "coop", 0) for b in cfg.budgets for r in rows]
     if table == "table3":
-        return [Cell(table, g, r, "push_keep", a) for g, a in (("push", 0), ("keep", 1)) for r in ("maddpg", "coop", "comp")]
+        return [Cell(table, g, r, "push_keep", a)
+                for g, a in (("push", 0), ("keep", 1)) for r in ("maddpg", "coop", "comp")]
     raise ValueError(f"unknown table {table!r}; choose one of {', '.join(TABLES)}")
 
 
@@ -148,11 +149,8 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
             played, eps = play(cfg, cell, policies(cfg, cell, cost, progress), cost, progress)
             save_cell(saved, key, played, eps)
         episodes |= {f"{cell.group}/{cell.row}/{e}": ep for e, ep in enumerate(eps)}
-        group = result["groups"].setdefault(cell.group, {})
-        base = group.get(cell.baseline)
-        played = {**played, "scores": [r[cell.scored] for r in played["returns"]]}
-        group[cell.row] = {**played, "stats": cell_stats(played["scores"], base and base["scores"]),
-                           "fell_share": float(np.mean(played["fell"])), "mean_length": float(np.mean(played["lengths"])),
-                           "gauges_summary": summarize_gauges(played["gauges"])}
-    result["claim"] = claim(result)
-    return result, episodes
+        result["groups"].setdefault(cell.group, {})[cell.row] = {
+            **played, "scores": [r[cell.scored] for r in played["returns"]],
+            "fell_share": float(np.mean(played["fell"])), "mean_length": float(np.mean(played["lengths"])),
+            "gauges_summary": summarize_gauges(played["gauges"])}
+    return scored(result), episodes

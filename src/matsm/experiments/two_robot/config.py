@@ -86,14 +86,14 @@ class TwoRobotTablesConfig:
 
 @dataclass(frozen=True)
 class Cell:
-    """One row of a table: the task, each agent's policy, the scored agent and the MADDPG cell it is tested against."""
+    """One row of a table: the task, each agent's policy and the scored agent (tested against its
+    group's MADDPG row)."""
 
     table: str
     group: str  # Tables 2 and 4: the budget; Table 3: "push" or "keep"
     row: str
     task: str  # "coop" or "push_keep"
     scored: int
-    baseline: str = "maddpg"  # the row of the same group that the t-tests compare with
 
 
 def load(path: str | Path, **overrides) -> TwoRobotTablesConfig:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -10,13 +11,48 @@ import numpy as np
 from matsm.experiments import report, stats
 from matsm.experiments.two_robot.artifacts import curve, figure4
 from matsm.experiments.two_robot.config import PAPER
+from matsm.experiments.two_robot.play import cell_stats
+
+ABLATIONS = ("_no_opt", "_no_restarts")  # Table 4's rows of a kind without a part of the planner
+
+
+def scored(result: dict) -> dict:
+    """``result`` with each cell's statistics recomputed from its scores (``cell_stats``: every
+    row against its group's MADDPG cell, episode e of both from the same start) and its claims:
+    how a table is scored when played, and how a table written before today's statistics is
+    rescored from its JSON (``matsm rescore``)."""
+    groups = {}
+    for g, rows_ in result["groups"].items():
+        base = rows_.get("maddpg")
+        groups[g] = {r: {**cell, "stats": cell_stats(cell["scores"], None if r == "maddpg" or base is None
+                                                      else base["scores"])} for r, cell in rows_.items()}
+    out = {**result, "groups": groups}
+    return out | {"claim": claim(out)}
+
+
+def rescore(path: str | Path) -> dict:
+    """A table's JSON (``write``'s) scored again (``scored``); a table written before the budgets'
+    env steps were recorded gets them from its config's MADDPG run."""
+    from matsm.config import from_dict
+    from matsm.experiments.two_robot.config import TABLES, TwoRobotTablesConfig, env_steps
+
+    result = json.loads(Path(path).read_text())
+    if not isinstance(result, dict) or result.get("table") not in TABLES or not all(
+            "scores" in c for rows_ in result.get("groups", {}).values() for c in rows_.values()):
+        raise ValueError(f"{path} is not a two-robot table's JSON (matsm reproduce {'/'.join(TABLES)} writes them)")
+    if result["table"] != "table3" and "env_steps" not in result:
+        steps = env_steps(from_dict(TwoRobotTablesConfig, result["config"]))
+        result["env_steps"] = {g: steps[g] for g in result["groups"]}
+    return scored(result)
 
 
 def claim(result: dict) -> dict:
     """Per group and row of ours: the verdict (``stats.verdict``) of its paired difference from
     MADDPG's cell against the paper's (its two cells' means), or, where the paper has no such
     cell (a curve's other budgets), of its direction (ours at least MADDPG's). With a ceiling
-    row: the headroom it leaves MADDPG (the ceiling's mean minus MADDPG's) and ours' share."""
+    row: the headroom it leaves MADDPG (the ceiling's mean minus MADDPG's) and ours' share.
+    In Table 4 also each ablation's claim, "KIND - KIND_no_opt": the full planner minus the
+    same model without that part, paired, against the paper's difference of the two."""
     out = {}
     for g, rows_ in result["groups"].items():
         paper = PAPER[result["table"]].get(g, {})
@@ -31,6 +67,13 @@ def claim(result: dict) -> dict:
                 m = {k: rows_[k]["stats"]["mean"] for k in ("maddpg", "ceiling")}
                 c |= stats.headroom(-m["maddpg"], -cell["stats"]["mean"], -m["ceiling"])
             out.setdefault(g, {})[r] = c
+        for r in rows_:
+            full = next((r.removesuffix(a) for a in ABLATIONS if r.endswith(a)), None)
+            if full in rows_ and full in paper and r in paper:
+                d = stats.paired(rows_[full]["scores"], rows_[r]["scores"])
+                effect = paper[full][0] - paper[r][0]
+                out.setdefault(g, {})[f"{full} - {r}"] = {"diff": d["diff"], "diff_ci": d["diff_ci"], "mde": d["mde"],
+                                                          "paper": effect, "verdict": stats.verdict(d, effect)}
     return out
 
 
@@ -64,8 +107,9 @@ def markdown(result: dict) -> str:
             lines.append(f"| {g} | {r} | {fmt(s)} | {paper_cell} | {vs} | {pw} | {ps} | "
                          f"{cell['fell_share']:.2f} | {cell['mean_length']:.0f} | {gauge} |")
     if result.get("claim"):
-        lines += ["", "Claims: ours minus MADDPG, paired [95% CI], against the paper's difference (its direction "
-                  "where the paper has no such cell)" + (f"; the ceiling is MADDPG's {result['ceiling']['policy']} "
+        lines += ["", "Claims: ours minus MADDPG (in Table 4 also each full planner minus its ablation), paired "
+                  "[95% CI], against the paper's difference (its direction where the paper has no such cell)"
+                  + (f"; the ceiling is MADDPG's {result['ceiling']['policy']} "
                   f"policy ({result['ceiling']['env_steps']:,} env steps)" if "ceiling" in result else ""), ""]
         for g, rows_ in result["claim"].items():
             for r, c in rows_.items():
@@ -78,7 +122,8 @@ def markdown(result: dict) -> str:
     if any(result.get("models", {}).values()):
         lines += ["", "Decodings of held-out windows (mean distance over a segment, m; the object truly moved "
                   "the last column): the encoder's latent, the prior's mean, prior samples", "",
-                  "| model | posterior: object / hands | z = 0 | prior samples | object moved |", "|---|---|---|---|---|"]
+                  "| model | posterior: object / hands | z = 0 | prior samples | object moved |",
+                  "|---|---|---|---|---|"]
         for name, e in result["models"].items():
             if e:
                 lines.append(f"| {name} | " + " | ".join(f"{e[k]['object']:.3f} / {e[k]['hands']:.3f}"
@@ -92,8 +137,8 @@ def rows(result: dict) -> list[list]:
     for g, cells_ in result["groups"].items():
         for r, cell in cells_.items():
             s = cell["stats"]
-            out.append([result["table"], g, r, s["mean"], s["std"], s["n"], s.get("welch_p", ""), s.get("student_p", ""),
-                        cell["fell_share"], cell["mean_length"]])
+            out.append([result["table"], g, r, s["mean"], s["std"], s["n"], s.get("welch_p", ""),
+                        s.get("student_p", ""), cell["fell_share"], cell["mean_length"]])
     return out
 
 
