@@ -57,11 +57,20 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys):
     assert "no such config file" in capsys.readouterr().err
     assert main(["demo", "--out", str(tmp_path / "d"), "--prey", "evader,wolf"]) == 2
     assert "prey must be distinct names" in capsys.readouterr().err
+    assert main(["rescore", str(tmp_path / "none.json")]) == 2
+    assert "no table at" in capsys.readouterr().err
+    (tmp_path / "t.json").write_text('{"table": "table1"}')
+    assert main(["rescore", str(tmp_path / "t.json")]) == 2
+    assert "not a two-robot table's JSON" in capsys.readouterr().err
+    (tmp_path / "t.json").write_text('{"table": ')
+    assert main(["rescore", str(tmp_path / "t.json")]) == 2
+    err = capsys.readouterr().err
+    assert "not a two-robot table's JSON" in err and err.count("\n") == 1
 
 
 def test_help_for_every_subcommand(capsys):
     for cmd in ([], ["collect"], ["plot"], ["info"], ["train"], ["eval-model"], ["reproduce"],
-                ["eval-disentanglement"], ["demo"]):
+                ["eval-disentanglement"], ["demo"], ["rescore"]):
         with pytest.raises(SystemExit) as e:
             main([*cmd, "--help"])
         assert e.value.code == 0 and "usage: matsm" in capsys.readouterr().out
