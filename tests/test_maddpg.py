@@ -105,6 +105,33 @@ def test_maddpg_learns_the_optimum_of_a_one_step_game(tmp_path, monkeypatch):
     np.testing.assert_allclose(actions, BEST, atol=0.05)
 
 
+def test_a_diverging_maddpg_stops_at_its_first_non_finite_record_and_keeps_its_finite_checkpoints(tmp_path,
+                                                                                                  monkeypatch):
+    """The bandit at learning rate 1e30: its losses turn NaN once learning starts; the run stops
+    in one line naming the last good checkpoint, every saved policy and checkpoint is finite,
+    and metrics.jsonl is valid JSON (the NaN written as "nan") that still holds the losses."""
+    from matsm.folder import TrainError
+
+    monkeypatch.setattr(maddpg_run, "make_env", lambda cfg, **_: Bandit())
+    cfg = MADDPGRunConfig(out=str(tmp_path / "bandit"), env="bandit", max_steps=1, steps=4000, scenes=20,
+                          checkpoint_every=1000, log_every=1000, named=(2000,), names=("short",), replay=False,
+                          maddpg=MADDPGConfig(hidden=(8, 8), learning_rate=1e30, batch_size=64, updates=2,
+                                              learning_starts=1500, buffer=4000))
+    with pytest.raises(TrainError, match=r"step 2000: .* not finite; training stopped, the last good "
+                                         r"checkpoint is step 1000 in .*bandit"):
+        train(cfg, progress=False)
+    run = MADDPGRun.open(cfg.out)
+    assert run.latest() == 1000 and run.latest("policies") == 1000  # not the NaN policy named at 2000
+    assert bool(maddpg_run.finite(saved_state(run)["learner"]))
+
+    def strict(line):
+        return json.loads(line, parse_constant=lambda c: pytest.fail(f"bare {c} in metrics.jsonl"))
+    records = [strict(line) for line in (tmp_path / "bandit" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records] == [1000, 2000]
+    assert "critic_loss/a" not in records[0]  # no loss before learning starts
+    assert records[1]["critic_loss/a"] in ("nan", "inf") and records[1]["return/a"] == "nan"
+
+
 def tiny(out, env="predator_prey", **fields):
     """Rounds of 20 updates on batches of 256: slow enough (some 10 ms) for a kill to land mid-run."""
     maddpg = MADDPGConfig(hidden=(32, 32), batch_size=256, updates=20, buffer=10_000, learning_starts=300)

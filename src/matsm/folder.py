@@ -2,16 +2,18 @@
 
 ``RunFolder`` and ``Metrics`` are what every kind of run shares: a model's
 (``matsm.models.run.Run``) and MADDPG's (``matsm.baselines.maddpg_run.MADDPGRun``).
-``TrainError`` is a run that cannot start or go on.
+``TrainError`` is a run that cannot start or go on; ``diverged`` is the NaN guard's.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 
 from matsm.config import from_dict, to_dict
 from matsm.io import atomic_path
@@ -19,6 +21,19 @@ from matsm.io import atomic_path
 
 class TrainError(Exception):
     """A run that cannot start or go on; the message says why and what to do."""
+
+
+def all_finite(tree) -> jax.Array:
+    """Whether every value of a pytree of arrays is finite (traced into the caller's program,
+    or jitted alone)."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
+
+
+def diverged(where: str, bad: list[str], last: int | None, ckpt_dir: Path, unit: str) -> TrainError:
+    """The NaN guard's error: what was not finite, and the last good checkpoint to go on from."""
+    kept = (f"the last good checkpoint is {unit} {last} in {ckpt_dir}" if last is not None
+            else "no checkpoint was saved before it")
+    return TrainError(f"{where}: {', '.join(bad)} not finite; training stopped, {kept}")
 
 
 class RunFolder:
@@ -100,7 +115,10 @@ class Metrics:
         self.writer = SummaryWriter(str(out / "tb"), purge_step=start + 1)
 
     def write(self, record: dict) -> None:
-        self.file.write(json.dumps(record) + "\n")
+        """One line of JSON: a value that is not finite is written as the string "nan", "inf" or
+        "-inf" (JSON has no such numbers), and as itself to TensorBoard."""
+        valid = {k: str(v) if isinstance(v, float) and not math.isfinite(v) else v for k, v in record.items()}
+        self.file.write(json.dumps(valid, allow_nan=False) + "\n")
         self.file.flush()
         for k, v in record.items():
             if k != self.index:

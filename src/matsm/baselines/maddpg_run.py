@@ -32,6 +32,7 @@ original MADDPG bootstraps too.
 
 from __future__ import annotations
 
+import math
 import re
 import time
 from dataclasses import dataclass, field
@@ -45,7 +46,7 @@ import numpy as np
 import matsm
 from matsm.baselines.maddpg import MADDPG, Buffer, Learner, MADDPGConfig
 from matsm.config import load_toml, to_dict
-from matsm.folder import Metrics, RunFolder, TrainError
+from matsm.folder import Metrics, RunFolder, TrainError, all_finite, diverged
 from matsm.io import atomic_path
 from matsm.progress import progress_bar
 
@@ -305,6 +306,9 @@ def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
 # -- training ----------------------------------------------------------------------------------
 
 
+finite = jax.jit(all_finite)  # the NaN guard's check of the learner, before anything is saved
+
+
 @cache  # one compilation for every run of the same algorithm in a process
 def learn_fn(alg: MADDPG):
     @partial(jax.jit, donate_argnums=(0, 1))  # updated in place: no copy of the buffer per round
@@ -359,11 +363,17 @@ def train(cfg: MADDPGRunConfig, resume: bool = False, progress: bool = True, sto
                 window["returns"].append(np.asarray(trans["returns"])[over])
                 for k in ("critic_loss", "actor_loss"):
                     window[k].append(np.asarray(losses[k]))
+                bad = []
                 if step % cfg.log_every == 0 or step == cfg.steps:
-                    record = summary(step, window, env)
+                    record = summary(step, window, env, alg.cfg.learning_starts)
                     metrics.write(record)
                     window = fresh()
                     bar.advance(0, **{k.split("/")[-1]: v for k, v in record.items() if k.startswith("return/")})
+                    bad = [k for k, v in record.items() if isinstance(v, float) and not math.isfinite(v)]
+                saving = step in cfg.named or step % cfg.checkpoint_every == 0 or step == cfg.steps
+                if bad or (saving and not bool(finite(state["learner"]))):
+                    raise diverged(f"step {step}", bad or ["the parameters"], mngr.latest_step(), run.ckpt_dir,
+                                   "step")
                 if step in cfg.named or step % cfg.checkpoint_every == 0 or step == cfg.steps:
                     policies.save(step, args=ocp.args.StandardSave(
                         {"actor": state["learner"].actor, "critic": state["learner"].critic}))
@@ -379,8 +389,9 @@ def train(cfg: MADDPGRunConfig, resume: bool = False, progress: bool = True, sto
     return run
 
 
-def summary(step: int, window: dict, env) -> dict:
-    """A metrics record of the rounds in ``window``."""
+def summary(step: int, window: dict, env, learning_starts: int) -> dict:
+    """A metrics record of the rounds in ``window``: its losses are NaN before learning starts
+    (then left out) or when learning diverged (then kept, for the NaN guard)."""
     returns = np.concatenate(window["returns"]) if window["returns"] else np.zeros((0, len(env.agents)))
     record = {"step": step, "episodes": int(returns.shape[0])}
     for i, a in enumerate(env.agents):
@@ -390,6 +401,8 @@ def summary(step: int, window: dict, env) -> dict:
             v = np.stack(window[k])[:, i]
             if np.isfinite(v).any():
                 record[f"{k}/{a}"] = float(np.nanmean(v))
+            elif step >= learning_starts:
+                record[f"{k}/{a}"] = float(np.mean(v))
     record["steps_per_second"] = round(window["steps"] / (time.perf_counter() - window["began"]), 1)
     return record
 

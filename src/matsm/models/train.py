@@ -18,7 +18,7 @@ import optax
 
 from matsm.data import Segments
 from matsm.data.segments import gather
-from matsm.folder import Metrics, TrainError
+from matsm.folder import Metrics, TrainError, all_finite, diverged
 from matsm.models.kinds import build
 from matsm.models.run import Run, RunConfig, TrainConfig, preflight, split_episodes
 from matsm.progress import progress_bar
@@ -41,7 +41,7 @@ def make_epoch(model, optimizer, segments: Segments):
 
         keys = jax.random.split(key, idx.shape[0])
         (params, opt_state), terms = jax.lax.scan(update, (params, opt_state), (idx, keys))
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(params)]))
+        finite = all_finite(params)
         return params, opt_state, jax.tree.map(jnp.mean, terms) | {"parameters": jnp.where(finite, 0.0, jnp.nan)}
 
     return epoch
@@ -110,8 +110,7 @@ def train(cfg: RunConfig, resume: bool = False, progress: bool = True, stop_afte
                     record |= {f"val/{k}": float(v) for k, v in val.items()}
                 bad = not_finite(record, finite)
                 if bad:
-                    raise TrainError(f"epoch {epoch}: {', '.join(bad)} not finite; training stopped, "
-                                     f"the last good checkpoint is epoch {mngr.latest_step()} in {run.ckpt_dir}")
+                    raise diverged(f"epoch {epoch}", bad, mngr.latest_step(), run.ckpt_dir, "epoch")
                 state = {"params": params, "opt_state": opt_state}
                 record["seconds"] = round(time.perf_counter() - began, 3)
                 metrics.write(record)
