@@ -126,6 +126,17 @@ def test_numbers_fit_float_fields_and_infinity_reads_back():
     assert to_dict(pp)["predator"]["max_speed"] == "inf"
 
 
+@pytest.mark.parametrize("rate", [math.inf, math.nan, 0.0])
+def test_a_learning_rate_must_be_positive_and_finite(rate):
+    from matsm.baselines.maddpg import MADDPGConfig
+    from matsm.models.run import TrainConfig
+    from matsm.planning import PlannerConfig
+
+    for cls in (MADDPGConfig, TrainConfig, PlannerConfig):
+        with pytest.raises(ValueError, match="learning_rate.*positive and finite|finite learning_rate > 0"):
+            cls(learning_rate=rate)
+
+
 def test_atomic_path_removes_only_stale_partial_files_of_its_target(tmp_path):
     target = tmp_path / "x.json"
     stale, fresh = tmp_path / ".x.json.abc_1234.partial", tmp_path / ".x.json.def_5678.partial"

@@ -67,8 +67,8 @@ class TrainConfig:
             raise ValueError("epochs, batch_size, validation_windows and checkpoint_every must be positive")
         if self.batches < 0:
             raise ValueError("batches must be >= 0")
-        if not self.learning_rate > 0 or not 0 <= self.validation < 1:
-            raise ValueError("learning_rate must be positive and validation in [0, 1)")
+        if not 0 < self.learning_rate < float("inf") or not 0 <= self.validation < 1:
+            raise ValueError("learning_rate must be positive and finite, and validation in [0, 1)")
         if not 0 <= self.seed < 2 ** 32:
             raise ValueError("the seed must lie in [0, 2**32)")
 

@@ -54,8 +54,8 @@ class PlannerConfig:
             raise ValueError("restarts, opponent_samples and segments must be positive, iterations >= 0")
         if self.aggregate not in ("worst", "soft_worst", "mean", "best"):
             raise ValueError(f"unknown aggregate {self.aggregate!r}")
-        if not self.temperature > 0 or not self.learning_rate > 0:
-            raise ValueError("temperature and learning_rate must be positive")
+        if not 0 < self.temperature < float("inf") or not 0 < self.learning_rate < float("inf"):
+            raise ValueError("temperature and learning_rate must be positive and finite")
         if not self.prior_weight >= 0:
             raise ValueError("prior_weight must be >= 0")
 
