@@ -203,6 +203,42 @@ def test_the_replay_dataset_up_to_a_step_is_what_the_buffer_had_seen(straight, t
 
 
 @pytest.mark.xdist_group("maddpg")
+def test_replay_files_missing_overlapping_truncated_or_stray_are_refused_before_any_data(straight, tmp_path,
+                                                                                          capsys):
+    """maddpg-data on a copy of the run with each fault: one line, exit 2, no dataset written."""
+    import shutil
+
+    from matsm.cli import main
+
+    out = tmp_path / "d.npz"
+
+    def refused(run, message, upto="short"):
+        assert main(["maddpg-data", str(run), "--upto", upto, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1 and not out.exists(), err
+
+    for fault in ("missing", "overlap", "truncated", "stray"):
+        run = tmp_path / fault
+        shutil.copytree(straight.out, run)
+        replay = run / "replay"
+        if fault == "missing":  # the first file: the rest would pass for steps 0 on
+            (replay / "0000000000.npz").unlink()
+            refused(run, "the replay data of steps 0 to 1,000 are missing (before 0000001000.npz)")
+            refused(run, "are missing", upto="1000")
+        elif fault == "overlap":
+            shutil.copy(replay / "0000001000.npz", replay / "0000000500.npz")
+            refused(run, "the replay data of steps 500 to 1,000 are in two files (0000000500.npz and")
+        elif fault == "truncated":
+            data = (replay / "0000001000.npz").read_bytes()
+            (replay / "0000001000.npz").write_bytes(data[: len(data) // 2])
+            refused(run, "0000001000.npz: not a readable replay file")
+        else:
+            (replay / "notes.npz").write_bytes(b"")
+            refused(run, "notes.npz: not one of the run's replay files")
+    refused(straight.out, "must be a positive multiple", upto="-5")
+
+
+@pytest.mark.xdist_group("maddpg")
 def test_a_killed_maddpg_process_resumes_to_the_same_state(straight, tmp_path):
     """SIGKILL a real `matsm maddpg` once it has written a checkpoint, resume it, compare."""
     from test_train import killed_after_a_checkpoint, to_toml

@@ -233,7 +233,7 @@ def cmd_maddpg_data(args) -> None:
     from matsm.baselines.maddpg_run import MADDPGRun, replay_dataset
     from matsm.data import save
 
-    upto = int(args.upto) if args.upto and args.upto.isdigit() else args.upto
+    upto = int(args.upto) if args.upto and args.upto.lstrip("-").isdigit() else args.upto
     data = replay_dataset(MADDPGRun.open(args.folder), upto)
     save(writable(args.out), data)
     print(f"wrote {args.out}: {data.episodes} episodes, {int(data.lengths.sum())} steps of {args.folder}")

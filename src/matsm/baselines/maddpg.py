@@ -65,8 +65,8 @@ class MADDPGConfig:
         if not self.round <= self.buffer or not self.learning_starts <= self.buffer:
             raise ValueError(f"the buffer ({self.buffer}) must hold a round ({self.round}) and learning_starts "
                              f"({self.learning_starts}) transitions, or learning would never start")
-        if not (0 < self.learning_rate < float("inf") and 0 <= self.gamma <= 1 and 0 < self.tau <= 1 and self.grad_clip > 0
-                and self.actor_reg >= 0 and self.noise >= 0):
+        if not (0 < self.learning_rate < float("inf") and 0 <= self.gamma <= 1 and 0 < self.tau <= 1
+                and self.grad_clip > 0 and self.actor_reg >= 0 and self.noise >= 0):
             raise ValueError("need a finite learning_rate > 0, gamma in [0, 1], tau in (0, 1], grad_clip > 0, "
                              "actor_reg >= 0 and noise >= 0")
 

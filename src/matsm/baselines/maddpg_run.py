@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 import re
 import time
+import zipfile
 from dataclasses import dataclass, field
 from functools import cache, partial
 from pathlib import Path
@@ -240,22 +241,53 @@ class ReplayLog:
     def discard_from(self, step: int) -> None:
         """Remove the files of steps from ``step`` on (written after the checkpoint resumed from)."""
         for f in self.files():
-            if int(f.stem) >= step:
+            if first_step(f) >= step:
                 f.unlink()
 
     def files(self) -> list[Path]:
         return sorted(self.folder.glob("*.npz")) if self.folder.exists() else []
 
+    def read(self, scenes: int, upto: int | None = None) -> list[dict]:
+        """The arrays of the files up to the one that holds step ``upto`` (None: all), checked to
+        follow on from step 0 without a gap or an overlap before any is used: one line names the
+        fault."""
+        parts, expected, files = [], 0, self.files()
+        for f, start in zip(files, [first_step(f) for f in files]):  # every name checked first
+            if upto is not None and expected >= upto:
+                break
+            if start > expected:
+                raise TrainError(f"{self.folder}: the replay data of steps {expected:,} to {start:,} are missing "
+                                 f"(before {f.name}); the run's data are incomplete")
+            if start < expected:
+                raise TrainError(f"{self.folder}: the replay data of steps {start:,} to {expected:,} are in two "
+                                 f"files ({f.name} and the one before it); remove the one that is not this run's")
+            try:
+                with np.load(f) as z:
+                    part = {k: z[k] for k in TRANSITION}
+            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+                raise TrainError(f"{f}: not a readable replay file ({type(err).__name__}: {err})") from None
+            parts.append(part)
+            expected += part["over"].shape[0] * scenes
+        return parts
+
     def append(self, trans: dict) -> None:
         self.parts.append({k: np.asarray(trans[k]) for k in TRANSITION})
 
-    def flush(self, first_step: int) -> None:
+    def flush(self, start: int) -> None:
         if not self.parts:
             return
         self.folder.mkdir(parents=True, exist_ok=True)
-        with atomic_path(self.folder / f"{first_step:010d}.npz") as tmp, open(tmp, "wb") as f:
+        with atomic_path(self.folder / f"{start:010d}.npz") as tmp, open(tmp, "wb") as f:
             np.savez(f, **{k: np.concatenate([p[k] for p in self.parts]) for k in TRANSITION})
         self.parts = []
+
+
+def first_step(f: Path) -> int:
+    """The env step a replay file starts at (its name)."""
+    if not f.stem.isdigit():
+        raise TrainError(f"{f}: not one of the run's replay files (each is named by the env step it starts at); "
+                         "move it out of replay/")
+    return int(f.stem)
 
 
 def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
@@ -266,13 +298,13 @@ def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
     from matsm.envs import config_of, entry
 
     cfg = run.cfg
-    files = ReplayLog(run.out).files()
-    if not files:
+    log = ReplayLog(run.out)
+    if not log.files():
         raise TrainError(f"{run.out}: no replay data (train the run first, with replay = true)")
     upto = run.policy_step(upto) if isinstance(upto, str) else upto
     if upto is not None and (upto < cfg.scenes or upto % cfg.scenes):
         raise TrainError(f"upto ({upto}) must be a positive multiple of the run's {cfg.scenes} scenes")
-    parts = [np.load(f) for f in files if upto is None or int(f.stem) < upto]
+    parts = log.read(cfg.scenes, upto)
     arrays = {k: np.concatenate([p[k] for p in parts]) for k in TRANSITION}
     rows = arrays["over"].shape[0] if upto is None else upto // cfg.scenes
     if rows > arrays["over"].shape[0]:
