@@ -120,6 +120,44 @@ def test_a_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp
     assert run.latest() == 2
 
 
+def test_a_flipped_bit_or_a_truncated_file_in_a_checkpoint_stops_its_restore_in_one_line(tmp_path):
+    """Every single-bit flip in a checkpoint's files is caught by its manifest on restore and on
+    resume, naming the earlier checkpoint to fall back on; without a manifest (a checkpoint of
+    before them) a truncated file is still one line; manifests of dropped checkpoints go."""
+    import shutil
+
+    cfg = tiny(tmp_path / "run", epochs=3)
+    train(cfg, progress=False)
+    run = Run.open(cfg.out)
+    ckpt = run.ckpt_dir / "3"
+    assert sorted(p.name for p in (run.out / "manifests" / "checkpoints").iterdir()) == ["2.json", "3.json"]
+    good = leaves(run.model_and_params()[1])
+    files = sorted(p for p in ckpt.rglob("*") if p.is_file())
+    rng = np.random.default_rng(0)
+    for f in files:  # one flip in each file, at a random bit
+        data = bytearray(f.read_bytes())
+        if not data:
+            continue
+        i = int(rng.integers(len(data) * 8))
+        data[i // 8] ^= 1 << (i % 8)
+        original = f.read_bytes()
+        f.write_bytes(bytes(data))
+        with pytest.raises(TrainError, match=r"/3: checkpoint damaged \(.+ changed since it was saved\); to go on "
+                                             r"from checkpoint 2, move .*/3 out of checkpoints/"):
+            run.model_and_params()
+        f.write_bytes(original)
+    assert [np.array_equal(a, b) for a, b in zip(leaves(run.model_and_params()[1]), good)] == [True] * len(good)
+    (ckpt / "default" / "_sharding").write_bytes(b"{")
+    with pytest.raises(TrainError, match="checkpoint damaged"):
+        train(cfg, resume=True, progress=False)
+    shutil.rmtree(run.out / "manifests")  # as a checkpoint written before manifests
+    meta = ckpt / "_CHECKPOINT_METADATA"
+    meta.write_bytes(meta.read_bytes()[:5])
+    with pytest.raises(TrainError, match=r"/3: checkpoint unreadable \(") as e:
+        run.model_and_params()
+    assert "\n" not in str(e.value)
+
+
 def test_starting_over_an_existing_run_or_resuming_a_changed_config_is_refused(tmp_path):
     cfg = tiny(tmp_path / "run", epochs=1)
     train(cfg, progress=False)

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import replace
@@ -36,9 +37,24 @@ def diverged(where: str, bad: list[str], last: int | None, ckpt_dir: Path, unit:
     return TrainError(f"{where}: {', '.join(bad)} not finite; training stopped, {kept}")
 
 
+def checksums(folder: Path) -> dict[str, str]:
+    """{path relative to ``folder``: sha256} of every file under it."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        if p.is_file():
+            with open(p, "rb") as f:
+                out[p.relative_to(folder).as_posix()] = hashlib.file_digest(f, "sha256").hexdigest()
+    return out
+
+
 class RunFolder:
     """A run's folder: its config (``config.json``, of type ``config_type``), Orbax checkpoints
-    and metrics. ``Run`` (a model) and ``matsm.baselines.maddpg_run.MADDPGRun`` build on it."""
+    and metrics. ``Run`` (a model) and ``matsm.baselines.maddpg_run.MADDPGRun`` build on it.
+
+    Orbax keeps no checksums, so ``save`` writes one manifest per checkpoint
+    (``manifests/FOLDER/STEP.json``: every file's sha256), and ``restore`` verifies it first: a
+    flipped bit or a truncated file stops a restore in one line instead of loading wrong values.
+    A checkpoint without a manifest (written before them) is restored unverified."""
 
     config_type: type = None  # the dataclass of config.json; it has an ``out`` field
 
@@ -85,6 +101,43 @@ class RunFolder:
         return ocp.CheckpointManager((self.out / folder).absolute(), options=ocp.CheckpointManagerOptions(
             max_to_keep=keep, enable_async_checkpointing=False))
 
+    def save(self, mngr, step: int, state, folder: str = "checkpoints") -> None:
+        """Checkpoint ``state`` at ``step`` with ``mngr`` (``manager(folder)``), then its manifest;
+        manifests of the checkpoints that the manager dropped go with them."""
+        import orbax.checkpoint as ocp
+
+        mngr.save(step, args=ocp.args.StandardSave(state))
+        mngr.wait_until_finished()
+        path = self.manifest(folder, step)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(checksums(self.out / folder / str(step)), indent=1))
+        kept = {str(s) for s in mngr.all_steps()}
+        for old in path.parent.glob("*.json"):
+            if old.stem not in kept:
+                old.unlink()
+
+    def manifest(self, folder: str, step: int) -> Path:
+        return self.out / "manifests" / folder / f"{step}.json"
+
+    def verify(self, step: int, folder: str = "checkpoints") -> None:
+        """Checkpoint ``step`` against its manifest; a difference stops here in one line that
+        says how to fall back on an earlier checkpoint."""
+        path, ckpt = self.manifest(folder, step), self.out / folder / str(step)
+        if not path.exists():
+            return
+        try:
+            recorded = json.loads(path.read_text())
+        except (ValueError, UnicodeDecodeError):
+            raise TrainError(f"{path}: unreadable checksum manifest; delete it to restore {ckpt} unverified") from None
+        now = checksums(ckpt)
+        if bad := sorted(k for k in recorded.keys() | now.keys() if recorded.get(k) != now.get(k)):
+            earlier = [s for s in self.manager(folder).all_steps() if s < step]
+            fallback = (f"to go on from checkpoint {max(earlier)}, move {ckpt} out of {folder}/" if earlier
+                        else "no earlier checkpoint is kept: train the run again")
+            more = f" and {len(bad) - 1} more files" if len(bad) > 1 else ""
+            raise TrainError(f"{ckpt}: checkpoint damaged ({bad[0]}{more} changed since it was saved); {fallback}")
+
     def latest(self, folder: str = "checkpoints") -> int | None:
         """The latest checkpoint's step (an epoch, or env steps), None if there is none."""
         return self.manager(folder).latest_step() if (self.out / folder).exists() else None
@@ -96,8 +149,14 @@ class RunFolder:
         step = self.latest(folder) if step is None else step
         if step is None:  # checked before a manager would create the folder
             raise TrainError(f"{self.out}: no checkpoint to restore; train the run first")
+        self.verify(step, folder)
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
-        return self.manager(folder).restore(step, args=ocp.args.StandardRestore(abstract))
+        try:
+            return self.manager(folder).restore(step, args=ocp.args.StandardRestore(abstract))
+        except Exception as err:  # Orbax's and TensorStore's many kinds of unreadable: one line
+            first = str(err).strip().splitlines()[0][:200] if str(err).strip() else ""
+            raise TrainError(f"{self.out / folder / str(step)}: checkpoint unreadable ({type(err).__name__}: "
+                             f"{first})") from None
 
 
 class Metrics:

@@ -364,7 +364,6 @@ def initial_state(cfg: MADDPGRunConfig, alg: MADDPG, play) -> dict:
 def train(cfg: MADDPGRunConfig, resume: bool = False, progress: bool = True, stop_after: int | None = None):
     """Train (or resume) the run; returns its folder. ``stop_after``: end this call after that
     many env steps (for tests of resuming)."""
-    import orbax.checkpoint as ocp
 
     run = MADDPGRun.start(cfg, resume)
     env = make_env(cfg)
@@ -407,12 +406,12 @@ def train(cfg: MADDPGRunConfig, resume: bool = False, progress: bool = True, sto
                     raise diverged(f"step {step}", bad or ["the parameters"], mngr.latest_step(), run.ckpt_dir,
                                    "step")
                 if step in cfg.named or step % cfg.checkpoint_every == 0 or step == cfg.steps:
-                    policies.save(step, args=ocp.args.StandardSave(
-                        {"actor": state["learner"].actor, "critic": state["learner"].critic}))
+                    run.save(policies, step, {"actor": state["learner"].actor, "critic": state["learner"].critic},
+                             "policies")
                 if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                     log.flush(flushed)
                     flushed = step
-                    mngr.save(step, args=ocp.args.StandardSave(state))
+                    run.save(mngr, step, state)
                 bar.advance(per_round)
     finally:
         metrics.close()

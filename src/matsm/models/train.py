@@ -115,9 +115,7 @@ def train(cfg: RunConfig, resume: bool = False, progress: bool = True, stop_afte
                 record["seconds"] = round(time.perf_counter() - began, 3)
                 metrics.write(record)
                 if epoch % t.checkpoint_every == 0 or epoch == t.epochs:
-                    import orbax.checkpoint as ocp
-
-                    mngr.save(epoch, args=ocp.args.StandardSave(state))
+                    run.save(mngr, epoch, state)
                 bar.advance(1, **{k.split("/")[-1] if k.startswith("train") else k: v
                                   for k, v in record.items() if k.startswith(("train/", "val/"))})
     finally:
