@@ -13,8 +13,10 @@ import pytest
 from matsm.baselines import maddpg_run
 from matsm.baselines.maddpg import MADDPG, Buffer, MADDPGConfig
 from matsm.baselines.maddpg_run import MADDPGRun, MADDPGRunConfig, replay_dataset, train
+from matsm.config import ConfigError
 from matsm.data import Segments
 from matsm.envs.base import Box, MultiAgentEnv, State
+from matsm.folder import TrainError
 
 BEST = jnp.array([[0.5, -0.3], [-0.6, 0.2]])  # the bandit's optimal actions of agents 0 and 1
 
@@ -159,6 +161,11 @@ def test_the_replay_dataset_up_to_a_step_is_what_the_buffer_had_seen(straight, t
     ep, start = np.asarray(seg.windows[:, 0]), np.asarray(seg.windows[:, 1]) - data.first[seg.windows[:, 0]]
     assert (start >= 0).all() and (start + 10 <= data.lengths[ep]).all()  # windows never cross an episode's end
     assert replay_dataset(straight).source["step"] == 8000
+    assert straight.cfg.step_of("short") == 2000 and straight.cfg.step_of("final") == 8000
+    with pytest.raises(TrainError, match=r"no policy named '1M' \(named: .*short.*, final\)"):
+        replay_dataset(straight, "1M")  # one message for an unknown name, wherever it is asked
+    with pytest.raises(ConfigError, match="no policy named '1M'"):
+        straight.cfg.step_of("1M")
 
     # a TSM trains on exactly these data (matsm maddpg-data, then data.file)
     from matsm.cli import main

@@ -174,7 +174,7 @@ def test_a_curve_trains_one_model_per_budget_on_its_own_data(tmp_path):
     assert len({o for o, _ in runs.values()}) == len({f for _, f in runs.values()}) == 2
     assert all(str(tmp_path) in o and str(tmp_path) in f for o, f in runs.values())
     bad = dataclasses.replace(cfg, budgets=("short", "1M"))
-    with pytest.raises(ConfigError, match="names no policy '1M'"):
+    with pytest.raises(ConfigError, match="no policy named '1M'"):
         two_robot.env_steps(bad)
     with pytest.raises(ValueError, match="distinct"):
         dataclasses.replace(cfg, budgets=("short", "short"))
@@ -247,7 +247,7 @@ def test_the_ceiling_is_a_maddpg_policy_played_once_for_every_group():
     assert key(cells["short", "ceiling"]) != key(cells["short", "maddpg"])
     assert ("short", "ceiling") in {(c.group, c.row) for c in two_robot.cells(cfg, "table4")}
     assert all(c.row != "ceiling" for c in two_robot.cells(cfg, "table3"))
-    with pytest.raises(ConfigError, match="names no policy '1M'"):
+    with pytest.raises(ConfigError, match="no policy named '1M'"):
         two_robot.env_steps(dataclasses.replace(cfg, ceiling="1M"))
 
 

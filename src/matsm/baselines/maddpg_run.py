@@ -44,7 +44,7 @@ import numpy as np
 
 import matsm
 from matsm.baselines.maddpg import MADDPG, Buffer, Learner, MADDPGConfig
-from matsm.config import load_toml, to_dict
+from matsm.config import ConfigError, load_toml, to_dict
 from matsm.folder import Metrics, RunFolder, TrainError
 from matsm.io import atomic_path
 from matsm.progress import progress_bar
@@ -85,9 +85,12 @@ class MADDPGRunConfig:
             raise ValueError(f"env {self.env!r}: a matsm env name or jaxmarl:NAME")
 
 
-    def step_of(self, name: str) -> int | None:
-        """The env step of a policy's name: one of ``names``, or "final" for ``steps``."""
-        return self.steps if name == "final" else dict(zip(self.names, self.named)).get(name)
+    def step_of(self, name: str) -> int:
+        """The env step of a policy's name: one of ``names``, or "final" for ``steps``; any
+        other name fails here, in one line."""
+        if name != "final" and name not in self.names:
+            raise ConfigError(f"no policy named {name!r} (named: {', '.join(self.names)}, final)")
+        return self.steps if name == "final" else self.named[self.names.index(name)]
 
 
 def load_config(path, **overrides) -> MADDPGRunConfig:
@@ -101,9 +104,10 @@ class MADDPGRun(RunFolder):
         """The env step of a saved policy: a name of ``named`` or "final" (the run's last
         step), a step, or None for the last saved."""
         if isinstance(name, str):
-            if (step := self.cfg.step_of(name)) is None:
-                raise TrainError(f"{self.out}: no policy named {name!r} (named: {', '.join(self.cfg.names)}, final)")
-            return step
+            try:
+                return self.cfg.step_of(name)
+            except ConfigError as err:
+                raise TrainError(f"{self.out}: {err}") from None
         step = self.latest("policies") if name is None else name
         if step is None or not (self.out / "policies" / str(step)).exists():
             raise TrainError(f"{self.out}: no policy saved at step {step}; train the run further")

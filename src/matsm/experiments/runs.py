@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from matsm.config import ConfigError
 from matsm.folder import TrainError
 from matsm.models.run import Run, RunConfig, load_config
 from matsm.models.train import train
@@ -49,8 +50,10 @@ def maddpg_run(config: str, policy: str, progress: bool = True):
 
     cfg = maddpg_config(config)
     started = (Path(cfg.out) / "config.json").exists()
-    if (need := cfg.step_of(policy)) is None:
-        raise ValueError(f"{config}: no policy named {policy!r} (named: {', '.join(cfg.names)}, final)")
+    try:
+        need = cfg.step_of(policy)
+    except ConfigError as err:
+        raise ConfigError(f"{config}: {err}") from None
     upto = min(cfg.steps, -(-need // cfg.checkpoint_every) * cfg.checkpoint_every)
     done = MADDPGRun.open(cfg.out).latest() if started else None
     if done is None or done < upto:

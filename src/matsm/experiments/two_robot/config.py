@@ -152,7 +152,7 @@ def env_steps(cfg: TwoRobotTablesConfig) -> dict:
     from matsm.config import ConfigError
 
     m = load_config(cfg.maddpg)
-    policies_ = [*cfg.budgets, *([cfg.ceiling] if cfg.ceiling else [])]
-    if missing := [b for b in policies_ if b not in m.names]:
-        raise ConfigError(f"{cfg.maddpg} names no policy {', '.join(map(repr, missing))} (named: {', '.join(m.names)})")
-    return {b: m.named[m.names.index(b)] for b in policies_}
+    try:
+        return {b: m.step_of(b) for b in [*cfg.budgets, *([cfg.ceiling] if cfg.ceiling else [])]}
+    except ConfigError as err:
+        raise ConfigError(f"{cfg.maddpg}: {err}") from None
