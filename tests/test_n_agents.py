@@ -91,18 +91,52 @@ def test_models_take_any_action_size():
     assert path.shape == (2 * h, f + u) and np.all(np.asarray(path[:, f:]) == 0.0)
 
 
-def test_a_model_of_two_agents_refuses_three():
+def test_the_conditional_model_chains_three_agents_and_the_joint_model_refuses_them():
+    """On simple spread (3 agents, 5-D actions) the conditional model is the chain rule: agent
+    i's TSM reads agents 0 .. i - 1's steps, so a rollout's agent a depends on the latents of
+    agents 0 .. a and on no later one's (exact Jacobians); ``actions`` decodes what the
+    rollout's first segment does; each agent plans on it against the other two's samples."""
+    from matsm.data import Segments, collect
     from matsm.envs import spec_of
-    from matsm.models.kinds import build
+    from matsm.models.kinds import ConditionalTSM, build
     from matsm.models.run import RunConfig
+    from matsm.models.tsm import TSMConfig
 
     pytest.importorskip("jaxmarl")
-    spec = spec_of("jaxmarl:MPE_simple_spread_v3")
+    env = "jaxmarl:MPE_simple_spread_v3"
+    spec = spec_of(env)
     assert (spec.num_agents, spec.action_dim, spec.model_features) == (3, 5, 10)
-    for kind in ("joint", "conditional"):
-        with pytest.raises(ValueError, match=f"the {kind} model is of 2 agents; this env has 3"):
-            build(RunConfig(model=kind), spec)
+    with pytest.raises(ValueError, match="the joint model is of 2 agents; this env has 3"):
+        build(RunConfig(model="joint"), spec)
     assert build(RunConfig(model="tsm"), spec).action_dim == 5
+    cfg = TSMConfig(horizon=4, latent=2, encoder_channels=(8, 8), decoder_channels=(8, 8, 8), unroll=False)
+    model = build(RunConfig(model="conditional", tsm=cfg), spec)
+    assert isinstance(model, ConditionalTSM) and model.action_dim == 5
+    seg = Segments(collect(env, 3, 12, seed=0, progress=False), cfg.horizon, joint=True)
+    past, future = seg.batch(jnp.arange(4))
+    assert past.shape == (4, 4, 3, 15)
+    params = model.init(jax.random.PRNGKey(0), past, future)
+    loss, terms = model.loss(params, past, future, jax.random.PRNGKey(1))
+    assert set(terms) == {f"{t}_{a}" for t in ("recon", "kl") for a in ("x", "y", "y2")} and np.isfinite(float(loss))
+    first = lambda p: p["params"]["decoder"]["Gated_0"]["CausalConv_0"]["Dense_0"]["kernel"].shape[0]  # noqa: E731
+    assert [first(params[a]) // (cfg.kernel * 15) for a in ("x", "y", "y2")] == [1, 2, 3]
+
+    z = [jax.random.normal(jax.random.PRNGKey(2 + a), (2, 2)) for a in range(3)]
+    jac = jax.jit(jax.jacobian(lambda *z: model.rollout(params, past[0], *z), argnums=(0, 1, 2)))(*z)
+    for a in range(3):  # jac[b]: d rollout / d z_b, [T, A, C, k, l]
+        for b in range(3):
+            moved = float(jnp.abs(jac[b][:, a]).sum())
+            assert (moved > 0) == (b <= a), (a, b, moved)
+    one = dataclasses.replace(model, offset=())  # pasts in their own frames: rollout and actions alike
+    traj = one.rollout(params, past[0], *(z_a[:1] for z_a in z))
+    acts = one.actions(params, past[:1], jnp.concatenate([z_a[:1] for z_a in z], -1))
+    for a in range(3):
+        np.testing.assert_allclose(acts[a][0], traj[:, a, -5:], rtol=1e-5, atol=1e-6)
+
+    planner = Planner(model, params, lambda f0, f1, f2: jnp.sum(jnp.square(f0[:, :2] - f2[:, :2]), -1),
+                      PlannerConfig(restarts=2, opponent_samples=3, segments=2, iterations=2), objective="shared")
+    p = jax.jit(planner.plan, static_argnums=2)(jax.random.PRNGKey(9), None, 2, past[0])
+    assert p.x.shape == (8, 15) and [y.shape for y in p.y] == [(8, 15), (8, 15)] and p.losses.shape == (2, 3)
 
 
 def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp_path):

@@ -11,14 +11,15 @@ its past's frame (``tsm.chain``).
   past it is: a model of the true physics, ``matsm.planning.oracle``, needs it).
 * ``ConditionalTSM`` ("conditional"): the conditional model for agents that interact: a
   TSM for agent x and one for agent y that also sees x's past and future steps (joint
-  windows).
+  windows); with A > 2 agents the chain rule goes on, P(X_0) P(X_1 | X_0) ... P(X_A-1 |
+  X_0 ... X_A-2): each agent's TSM sees every earlier agent's steps.
 * ``JointTSM`` ("joint"): one TSM over both agents' steps side by side, P(X+, U+, Y+, W+ |
   Z_x, Z_y, Z_n), optionally disentangled (``matsm.models.disentangle``).
 * ``SingleStepModel`` ("single_step"): the single-step MLP baseline
   (``matsm.models.single_step``); its planner's variables are the actions themselves.
 
-Models of both agents (``both_agents``) roll out rollout(past [H, 2, C], z_x, z_y [k, l])
--> [k H, 2, C] and have ``actions(params, past, z) -> (U, W)``.
+Models of both agents (``both_agents``) roll out rollout(past [H, A, C], *z [k, l] each, one
+per agent) -> [k H, A, C] and have ``actions(params, past, z) -> (U, W, ...)``, one per agent.
 """
 
 from __future__ import annotations
@@ -110,49 +111,70 @@ class TSMModel(TSMBased):
 @kind("conditional")
 @dataclass(frozen=True)
 class ConditionalTSM(TSMBased):
-    """params: {"x": TSM params, "y": TSM params}; y's inputs carry x's steps as context."""
+    """params: {"x": agent 0's TSM, "y": agent 1's, then "y2", "y3", ...}: agent i's inputs
+    carry the steps of agents 0 .. i - 1 as context, side by side (each in its own frame)."""
 
     joint_windows = True
+    agents = None
 
-    def init(self, key, past, future):
-        kx, ky = jax.random.split(key)
-        eps = jax.numpy.zeros((past.shape[0], self.cfg.latent))
-        x_past, x_future, y_past, y_future, context = self.split(past, future)
-        return {"x": self.module.init(kx, x_past, x_future, eps),
-                "y": self.module.init(ky, y_past, y_future, eps, context)}
+    @classmethod
+    def build(cls, cfg: RunConfig, spec: EnvSpec):
+        if spec.num_agents < 2:
+            raise ValueError(f"the conditional model is of 2 or more agents; this env has {spec.num_agents}")
+        return super().build(cfg, spec)
 
     @staticmethod
-    def split(past, future):
-        """Joint windows [B, H, 2, C] -> x's past and future, y's past and future, and y's
-        context: x's whole window [B, 2H, C]."""
-        x_past, y_past = past[:, :, 0], past[:, :, 1]
-        x_future, y_future = future[:, :, 0], future[:, :, 1]
-        return x_past, x_future, y_past, y_future, jax.numpy.concatenate([x_past, x_future], 1)
+    def names(agents: int) -> tuple[str, ...]:
+        return ("x", "y", *(f"y{i}" for i in range(2, agents)))
+
+    @staticmethod
+    def contexts(past, future):
+        """Joint windows [B, H, A, C] -> each agent i >= 1's context: agents 0 .. i - 1's
+        whole windows [B, 2H, i C]."""
+        windows = jnp.concatenate([past, future], 1)
+        return [windows[:, :, :i].reshape(*windows.shape[:2], -1) for i in range(1, past.shape[2])]
+
+    def init(self, key, past, future):
+        n = past.shape[2]
+        eps = jnp.zeros((past.shape[0], self.cfg.latent))
+        contexts = [None, *self.contexts(past, future)]
+        return {name: self.module.init(k, past[:, :, a], future[:, :, a], eps, contexts[a])
+                for a, (name, k) in enumerate(zip(self.names(n), jax.random.split(key, n)))}
 
     def loss(self, params, past, future, key):
-        kx, ky = jax.random.split(key)
-        x_past, x_future, y_past, y_future, context = self.split(past, future)
-        loss_x, tx = tsm.loss(self.module, params["x"], x_past, x_future, kx)
-        loss_y, ty = tsm.loss(self.module, params["y"], y_past, y_future, ky, context)
-        return loss_x + loss_y, {"recon_x": tx["recon"], "kl_x": tx["kl"], "recon_y": ty["recon"], "kl_y": ty["kl"]}
+        n = past.shape[2]
+        contexts = [None, *self.contexts(past, future)]
+        losses, terms = [], {}
+        for a, (name, k) in enumerate(zip(self.names(n), jax.random.split(key, n))):
+            loss, t = tsm.loss(self.module, params[name], past[:, :, a], future[:, :, a], k, contexts[a])
+            losses.append(loss)
+            terms |= {f"recon_{name}": t["recon"], f"kl_{name}": t["kl"]}
+        return sum(losses[1:], losses[0]), terms
 
-    def rollout(self, params, past, z_x, z_y):
-        """x's segments from z_x alone, then y's from z_y and x's steps."""
-        module, h = self.module, self.horizon
-        x = tsm.rollout(module, params["x"], past[:, 0], z_x, self.offset)
-        seq = jnp.concatenate([past[:, 0], x])
-        windows = jnp.stack([seq[i * h:(i + 2) * h] for i in range(z_x.shape[0])])  # [k, 2H, C]
-        context = windows - tsm.offset_frame(windows[:, :1], self.offset)  # in x's frame, as in training
-        y = tsm.rollout(module, params["y"], past[:, 1], z_y, self.offset, context)
-        return jnp.stack([x, y], 1)
+    def rollout(self, params, past, *z):
+        """Agent 0's segments from its latents alone, then each next agent's from its own and
+        the earlier agents' steps."""
+        module, h, names = self.module, self.horizon, self.names(len(z))
+        trajs, windows = [], []
+        for a, z_a in enumerate(z):
+            context = jnp.concatenate(windows, -1) if windows else None
+            trajs.append(tsm.rollout(module, params[names[a]], past[:, a], z_a, self.offset, context))
+            seq = jnp.concatenate([past[:, a], trajs[-1]])
+            w = jnp.stack([seq[i * h:(i + 2) * h] for i in range(z_a.shape[0])])  # [k, 2H, C]
+            windows.append(w - tsm.offset_frame(w[:, :1], self.offset))  # in its frame, as in training
+        return jnp.stack(trajs, 1)
 
     def actions(self, params, past, z):
-        """(U, W) [B, H, 2] each, from pasts [B, H, 2, C] in their frames and z = [z_x, z_y] [B, 2l]."""
+        """Each agent's actions [B, H, U], from pasts [B, H, A, C] in their frames and z = the
+        agents' latents side by side [B, A l]."""
         module, lat = self.module, self.cfg.latent
-        x = module.apply(params["x"], past[:, :, 0], z[:, :lat], method=TSM.decode)
-        context = jnp.concatenate([past[:, :, 0], x], 1)
-        y = module.apply(params["y"], past[:, :, 1], z[:, lat:], context, method=TSM.decode)
-        return x[..., -self.action_dim:], y[..., -self.action_dim:]
+        windows, actions = [], []
+        for a, name in enumerate(self.names(past.shape[2])):
+            context = jnp.concatenate(windows, -1) if windows else None
+            x = module.apply(params[name], past[:, :, a], z[:, a * lat:(a + 1) * lat], context, method=TSM.decode)
+            windows.append(jnp.concatenate([past[:, :, a], x], 1))  # [B, 2H, C]
+            actions.append(x[..., -self.action_dim:])
+        return tuple(actions)
 
 
 @dataclass(frozen=True)
