@@ -158,6 +158,39 @@ def test_a_flipped_bit_or_a_truncated_file_in_a_checkpoint_stops_its_restore_in_
     assert "\n" not in str(e.value)
 
 
+def test_one_trainer_a_folder_and_a_resume_survives_a_cut_metrics_line_or_another_spelling_of_out(tmp_path,
+                                                                                                   monkeypatch):
+    """A second process's start on a folder being trained is refused in one line (an flock, so
+    a killed trainer leaves no stale lock); a metrics line cut short is dropped on resume; ./x
+    and x are one folder; a truncated config.json is one line; a start that failed before any
+    training is redone after the fix, not refused as an existing run."""
+    cfg = tiny(tmp_path / "run", epochs=2)
+    train(dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, epochs=2)), progress=False)
+    held = Run.start(cfg, resume=True)  # as another process would hold it: flocks are per open file
+    with pytest.raises(TrainError, match=rf"run is being trained by another process \(pid {os.getpid()}\)"):
+        train(cfg, resume=True, progress=False)
+    held.release()
+    metrics = tmp_path / "run" / "metrics.jsonl"
+    metrics.write_text(metrics.read_text() + '{"epoch": 3, "train/kl": 1.2')  # killed mid-write
+    monkeypatch.chdir(tmp_path)
+    longer = dataclasses.replace(cfg, out="./run", train=dataclasses.replace(cfg.train, epochs=3))
+    with pytest.raises(TrainError, match="config differs"):  # epochs differ; out's spelling does not count
+        train(longer, resume=True, progress=False)
+    train(dataclasses.replace(cfg, out="./run"), resume=True, progress=False)
+    assert [json.loads(ln)["epoch"] for ln in metrics.read_text().splitlines()] == [1, 2]
+    config = tmp_path / "run" / "config.json"
+    config.write_text(config.read_text()[:40])
+    with pytest.raises(TrainError, match=r"config.json: unreadable \(JSONDecodeError"):
+        Run.open(tmp_path / "run")
+
+    bad = dataclasses.replace(cfg, out=str(tmp_path / "retry"), data=DataConfig(file=str(tmp_path / "none.npz")))
+    with pytest.raises(Exception):
+        train(bad, progress=False)
+    assert (tmp_path / "retry" / "config.json").exists()
+    train(dataclasses.replace(cfg, out=str(tmp_path / "retry")), progress=False)  # fixed: the retry goes through
+    assert Run.open(tmp_path / "retry").latest() == 2
+
+
 def test_starting_over_an_existing_run_or_resuming_a_changed_config_is_refused(tmp_path):
     cfg = tiny(tmp_path / "run", epochs=1)
     train(cfg, progress=False)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -35,6 +36,15 @@ def diverged(where: str, bad: list[str], last: int | None, ckpt_dir: Path, unit:
     kept = (f"the last good checkpoint is {unit} {last} in {ckpt_dir}" if last is not None
             else "no checkpoint was saved before it")
     return TrainError(f"{where}: {', '.join(bad)} not finite; training stopped, {kept}")
+
+
+def read_config(path: Path) -> dict:
+    """A run folder's config.json, or one line saying it is unreadable."""
+    try:
+        return json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as err:
+        raise TrainError(f"{path}: unreadable ({type(err).__name__}: {err}); restore it from a copy, or start "
+                         "the run in a new folder") from None
 
 
 def checksums(folder: Path) -> dict[str, str]:
@@ -63,6 +73,7 @@ class RunFolder:
         self.out = Path(cfg.out)
         self.ckpt_dir = (self.out / "checkpoints").absolute()
         self.config_path = self.out / "config.json"
+        self.held = None  # the lock file while this process trains the run (``start``)
 
     @classmethod
     def open(cls, out: str | Path):
@@ -70,29 +81,58 @@ class RunFolder:
         path = Path(out) / "config.json"
         if not path.is_file():
             raise TrainError(f"{out}: not a training run (no config.json)")
-        cfg = from_dict(cls.config_type, json.loads(path.read_text()), where=str(path))
+        cfg = from_dict(cls.config_type, read_config(path), where=str(path))
         return cls(replace(cfg, out=str(out)))
 
     @classmethod
     def start(cls, cfg, resume: bool):
-        """The run folder of ``cfg``: a new one (refused where a run exists), or with
-        ``resume`` the existing one, refused unless it was started with the same config."""
+        """The run folder of ``cfg``, locked for this process until ``release``: a new one
+        (refused where a run exists; a start that failed before any training is redone), or with
+        ``resume`` the existing one, refused unless it was started with the same config (its
+        ``out`` aside: the folder itself, however it is spelled)."""
         run = cls(cfg)
         saved = run.config_path
+        started = run.ckpt_dir.exists() or (run.out / "metrics.jsonl").exists()
         if resume:
             if not saved.exists():
                 raise TrainError(f"{run.out}: nothing to resume (no config.json); start without --resume")
-            if json.loads(saved.read_text()) != json.loads(json.dumps(to_dict(cfg))):
+            if read_config(saved) | {"out": None} != json.loads(json.dumps(to_dict(cfg))) | {"out": None}:
                 raise TrainError(f"{run.out}: the config differs from the one this run started with ({saved}); "
                                  f"resume with that config, or start the new one in another out folder")
-        elif saved.exists() or run.ckpt_dir.exists():
+            run.lock()
+        elif started:
             raise TrainError(f"{run.out} already holds a run; pass --resume to continue it, choose another out, "
                              f"or delete the folder to start over")
         else:
             run.out.mkdir(parents=True, exist_ok=True)
+            run.lock()
+            (run.out / "data.npz").unlink(missing_ok=True)  # of a start that failed: its config may have changed
             with atomic_path(saved) as tmp:
                 tmp.write_text(json.dumps(to_dict(cfg), indent=2))
         return run
+
+    def lock(self) -> None:
+        """Hold ``.lock`` (an flock, gone with the process however it ends): one trainer a folder."""
+        import fcntl
+
+        self.held = open(self.out / ".lock", "a+")
+        try:
+            fcntl.flock(self.held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.held.seek(0)
+            pid = self.held.read().strip() or "unknown"
+            self.held.close()
+            self.held = None
+            raise TrainError(f"{self.out} is being trained by another process (pid {pid}); wait for it to end, "
+                             "or stop it first") from None
+        self.held.truncate(0)
+        self.held.write(str(os.getpid()))
+        self.held.flush()
+
+    def release(self) -> None:
+        if self.held is not None:
+            self.held.close()  # closing drops the flock
+            self.held = None
 
     def manager(self, folder: str = "checkpoints", keep: int | None = 2):
         """Orbax's manager of ``folder`` (``keep``: how many of the latest to keep; None: all)."""
@@ -167,9 +207,16 @@ class Metrics:
         from tensorboardX import SummaryWriter
 
         path, self.index = out / "metrics.jsonl", index
-        lines = path.read_text().splitlines() if path.exists() else []
+        lines = path.read_text(errors="replace").splitlines() if path.exists() else []
+        records = []
+        for i, ln in enumerate(lines):
+            try:
+                records.append((json.loads(ln)[index], ln))
+            except (ValueError, KeyError, TypeError):
+                if i < len(lines) - 1:  # a last line cut short by a kill is dropped; any other is damage
+                    raise TrainError(f"{path}, line {i + 1}: not a metrics record; remove it to go on") from None
         with atomic_path(path) as tmp:
-            tmp.write_text("".join(ln + "\n" for ln in lines if json.loads(ln)[index] <= start))
+            tmp.write_text("".join(ln + "\n" for step, ln in records if step <= start))
         self.file = open(path, "a")
         self.writer = SummaryWriter(str(out / "tb"), purge_step=start + 1)
 

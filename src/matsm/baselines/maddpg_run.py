@@ -370,6 +370,15 @@ def train(cfg: MADDPGRunConfig, resume: bool = False, progress: bool = True, sto
     many env steps (for tests of resuming)."""
 
     run = MADDPGRun.start(cfg, resume)
+    try:
+        return fit(run, resume, progress, stop_after)
+    finally:
+        run.release()
+
+
+def fit(run: MADDPGRun, resume: bool, progress: bool, stop_after: int | None) -> MADDPGRun:
+    """``train``'s work, in the folder it holds."""
+    cfg = run.cfg
     env = make_env(cfg)
     alg = algorithm(cfg, env)
     play, learn = stepper(env, alg, cfg.scenes, alg.cfg.round // cfg.scenes), learn_fn(alg)

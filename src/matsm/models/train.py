@@ -75,6 +75,15 @@ def train(cfg: RunConfig, resume: bool = False, progress: bool = True, stop_afte
     that many epochs of this call (for tests of resuming)."""
     preflight(cfg)
     run = Run.start(cfg, resume)
+    try:
+        return fit(run, resume, progress, stop_after)
+    finally:
+        run.release()
+
+
+def fit(run: Run, resume: bool, progress: bool, stop_after: int | None):
+    """``train``'s work, in the folder it holds."""
+    cfg = run.cfg
     t = cfg.train
     data = run.data(progress)
     model = build(cfg, data.spec)
