@@ -191,6 +191,30 @@ def test_one_trainer_a_folder_and_a_resume_survives_a_cut_metrics_line_or_anothe
     assert Run.open(tmp_path / "retry").latest() == 2
 
 
+def test_a_full_disk_during_a_checkpoint_is_one_line_and_resume_goes_on_from_the_last(tmp_path, monkeypatch):
+    """ENOSPC while Orbax writes epoch 2's checkpoint: one line naming the intact checkpoint 1;
+    with the space back, --resume ends where an uninterrupted run does, bit for bit."""
+    import errno
+
+    import orbax.checkpoint as ocp
+
+    cfg = tiny(tmp_path / "run", epochs=2)
+    real = ocp.CheckpointManager.save
+
+    def full(self, step, *a, **k):
+        if step == 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, step, *a, **k)
+    monkeypatch.setattr(ocp.CheckpointManager, "save", full)
+    with pytest.raises(TrainError, match=r"checkpoint 2 not written \(No space left on device\); checkpoint 1 is "
+                                         r"intact: free the space and resume with --resume"):
+        train(cfg, progress=False)
+    monkeypatch.setattr(ocp.CheckpointManager, "save", real)
+    _, resumed = train(cfg, resume=True, progress=False)
+    _, straight = train(dataclasses.replace(cfg, out=str(tmp_path / "straight")), progress=False)
+    assert all(np.array_equal(a, b) for a, b in zip(leaves(resumed), leaves(straight)))
+
+
 def test_starting_over_an_existing_run_or_resuming_a_changed_config_is_refused(tmp_path):
     cfg = tiny(tmp_path / "run", epochs=1)
     train(cfg, progress=False)

@@ -146,12 +146,18 @@ class RunFolder:
         manifests of the checkpoints that the manager dropped go with them."""
         import orbax.checkpoint as ocp
 
-        mngr.save(step, args=ocp.args.StandardSave(state))
-        mngr.wait_until_finished()
         path = self.manifest(folder, step)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(path) as tmp:
-            tmp.write_text(json.dumps(checksums(self.out / folder / str(step)), indent=1))
+        try:
+            mngr.save(step, args=ocp.args.StandardSave(state))
+            mngr.wait_until_finished()
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_path(path) as tmp:
+                tmp.write_text(json.dumps(checksums(self.out / folder / str(step)), indent=1))
+        except OSError as err:  # a full disk, above all: Orbax commits a checkpoint whole or not at all
+            last = max((s for s in mngr.all_steps() if s != step), default=None)
+            kept = f"checkpoint {last} is intact" if last is not None else "no checkpoint was saved before it"
+            raise TrainError(f"{self.out / folder}: checkpoint {step} not written ({err.strerror or err}); "
+                             f"{kept}: free the space and resume with --resume") from None
         kept = {str(s) for s in mngr.all_steps()}
         for old in path.parent.glob("*.json"):
             if old.stem not in kept:
