@@ -27,7 +27,7 @@ def test_collect_info_plot(tmp_path, capsys):
     assert (tmp_path / "bb.png").stat().st_size > 10_000
 
 
-def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys):
+def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys, monkeypatch):
     (tmp_path / "junk.npz").write_text("nope")
     assert main(["info", str(tmp_path / "junk.npz")]) == 2
     err = capsys.readouterr().err
@@ -57,6 +57,13 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys):
     assert "no such config file" in capsys.readouterr().err
     assert main(["demo", "--out", str(tmp_path / "d"), "--prey", "evader,wolf"]) == 2
     assert "prey must be distinct names" in capsys.readouterr().err
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # the demo reads configs/: refused before any work, not after 8 minutes
+    assert main(["demo", "--out", str(tmp_path / "d")]) == 2
+    assert "run matsm demo from the repository's root" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
+    monkeypatch.undo()
     assert main(["rescore", str(tmp_path / "none.json")]) == 2
     assert "no table at" in capsys.readouterr().err
     (tmp_path / "t.json").write_text('{"table": "table1"}')

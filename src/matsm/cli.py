@@ -147,6 +147,12 @@ def cmd_demo(args) -> None:
                                                     planner=planner)
     except ValueError as e:
         raise UserError(str(e)) from None
+    from matsm.experiments import two_robot
+
+    try:  # every config file the two-robot part reads, found before any work
+        robot_cfg = two_robot.moved("configs/two_robot_tables_small.toml", out / "two_robot")
+    except ValueError as e:
+        raise UserError(f"{e}; run matsm demo from the repository's root (it reads its configs/)") from None
 
     def dataset(env_name: str, path: Path) -> Path:
         """The domain's exploration data, collected once: every model of it trains on the file."""
@@ -201,9 +207,6 @@ def cmd_demo(args) -> None:
     print("wrote " + ", ".join(str(p) for p in paths))
 
     # two-robot: Table 2 on a MADDPG run and a model of seconds (configs/two_robot_tables_small.toml)
-    from matsm.experiments import two_robot
-
-    robot_cfg = two_robot.moved("configs/two_robot_tables_small.toml", out / "two_robot")
     result, episodes = two_robot.run(robot_cfg, "table2")
     paths = two_robot.write(result, robot_cfg.out, episodes)
     print(two_robot.markdown(result))

@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from matsm.config import load_toml
+from matsm.config import ConfigError, load_toml
 from matsm.planning import PlannerConfig
 
 TABLES = ("table2", "table3", "table4")
@@ -111,6 +111,8 @@ def moved(path: str | Path, out: str | Path) -> TwoRobotTablesConfig:
     (out / "configs").mkdir(parents=True, exist_ok=True)
 
     def move(name: str, data: bool) -> str:
+        if not Path(name).is_file():
+            raise ConfigError(f"{path} names {name}, which is not a file here ({Path.cwd()})")
         stem = Path(name).stem
         text = f'base = "{Path(name).absolute()}"\nout = "{out / stem}"\n'
         if data:
