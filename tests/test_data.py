@@ -165,6 +165,11 @@ def test_interrupted_write_leaves_nothing_that_looks_complete(small, tmp_path, m
     (lambda d: d.lengths.__setitem__(0, 31), "obs has shape .* 1201 steps in all"),
     (lambda d: d.meta.__setitem__("steps", 29), r"lengths must lie in \[1, 29\]"),
     (lambda d: d.lengths.__setitem__(slice(0, 2), [0, 60]), "lengths must be at least 1, got 0"),
+    (lambda d: d.meta.__setitem__("steps", "30"), "metadata's steps should be an integer, got '30'"),
+    (lambda d: d.meta.__setitem__("steps", None), "metadata's steps should be an integer, got None"),
+    (lambda d: d.meta.__setitem__("steps", 1e30), "metadata's steps should be an integer, got 1e"),
+    (lambda d: d.meta.__setitem__("schema_version", "3"), "metadata's schema_version should be an integer, got '3'"),
+    (lambda d: d.dones.__setitem__((3, 1), True), "dones ends an episode before its last step .*first at step 3"),
 ])
 def test_loading_names_the_problem(small, tmp_path, damage, message):
     import copy
@@ -175,6 +180,16 @@ def test_loading_names_the_problem(small, tmp_path, damage, message):
     np.savez(path, meta=np.array(json.dumps(bad.meta)), **arrays)  # bypass save()'s own check
     with pytest.raises(DatasetError, match=message):
         load(path)
+
+
+def test_a_grid_too_large_for_memory_is_refused_before_it_is_made(small):
+    import copy
+
+    bad = copy.deepcopy(small)
+    bad.meta["steps"] = 10 ** 12  # the longest an episode may be: an integer, and lengths fit it
+    assert bad.validate() is bad
+    with pytest.raises(DatasetError, match="episodes of up to 1,000,000,000,000 steps .* would take"):
+        bad.grid()
 
 
 def test_loading_junk_or_missing_files(tmp_path):

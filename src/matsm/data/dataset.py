@@ -87,6 +87,10 @@ class Dataset:
 
     def grid(self) -> Grid:
         """The episodes padded with zeros to the longest an episode may be (``steps``)."""
+        per_step = self.obs.shape[1] * (self.obs.shape[2] + self.actions.shape[2] + 2) * 4  # bytes, all arrays
+        if (size := self.episodes * (self.steps + 1) * per_step) > 2 ** 35:
+            raise DatasetError(f"the padded grid of {self.episodes} episodes of up to {self.steps:,} steps (metadata's "
+                               f"steps) would take {size / 2 ** 30:,.0f} GiB")
         steps, seen = masks(self.lengths, self.steps)
 
         def pad(a, mask):
@@ -155,6 +159,9 @@ class Dataset:
         missing = [k for k in META_KEYS if k not in self.meta]
         if missing:
             raise DatasetError(f"{source}: metadata lacks {', '.join(missing)}")
+        for key in ("schema_version", "episodes", "steps"):
+            if not isinstance(self.meta[key], int) or isinstance(self.meta[key], bool):
+                raise DatasetError(f"{source}: metadata's {key} should be an integer, got {self.meta[key]!r}")
         if self.meta["schema_version"] != SCHEMA_VERSION:
             raise DatasetError(f"{source}: schema version {self.meta['schema_version']}, this matsm "
                                f"reads versions 1 to {SCHEMA_VERSION}; collect the data again")
@@ -176,6 +183,11 @@ class Dataset:
             raise DatasetError(f"{source}: source should be a table whose kind is one of {', '.join(SOURCES)}, "
                                f"got {src!r}")
         check_env(self.meta, spec, source)
+        early = self.dones.copy()
+        early[np.cumsum(self.lengths) - 1] = False
+        if early.any():
+            raise DatasetError(f"{source}: dones ends an episode before its last step (lengths), first at step "
+                               f"{int(np.argwhere(early)[0, 0])}")
         for key in ("obs", "actions", "rewards"):
             bad = ~np.isfinite(getattr(self, key))
             if bad.any():
