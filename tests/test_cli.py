@@ -8,7 +8,7 @@ import pytest
 from conftest import DEMO
 
 from matsm.cli import main
-from matsm.data import load
+from matsm.data import load, save
 
 
 def test_collect_info_plot(tmp_path, capsys):
@@ -25,6 +25,13 @@ def test_collect_info_plot(tmp_path, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["plot", "box_bumper", "--episodes", "5", "--out", str(tmp_path / "bb.png")]) == 0
     assert (tmp_path / "bb.png").stat().st_size > 10_000
+    robots = tmp_path / "robots.npz"  # a host env's dataset (the hands' positions)
+    assert main(["collect", "two_robot_coop", "--episodes", "2", "--steps", "10", "--out", str(robots), "--quiet"]) == 0
+    assert main(["plot", str(robots)]) == 0 and robots.with_suffix(".png").stat().st_size > 10_000
+    data.meta |= {"env": "my_env", "source": {"kind": "file", "path": "mine.csv"}}  # a user's own env
+    save(tmp_path / "mine.npz", data)
+    assert main(["plot", str(tmp_path / "mine.npz")]) == 2
+    assert "its environment 'my_env' is not registered here" in capsys.readouterr().err
 
 
 def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys, monkeypatch):

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from matsm.config import ConfigError
 from matsm.data.dataset import DatasetError
-from matsm.envs import entry, names
+from matsm.envs import entry, known, names
 from matsm.folder import TrainError
 from matsm.io import shown
 
@@ -27,8 +27,6 @@ class Parser(argparse.ArgumentParser):
 
 
 def env_name(text: str) -> str:
-    from matsm.envs import known
-
     if not known(text):
         raise argparse.ArgumentTypeError(f"unknown environment {text!r}; choose one of {', '.join(names())} "
                                          "or jaxmarl:NAME")
@@ -98,6 +96,9 @@ def cmd_plot(args) -> None:
         title = f"{Path(args.target).name}: {data.meta['env']}, {data.episodes} episodes, {describe(data.source)}"
     else:
         raise UserError(f"{args.target!r} is neither an environment ({', '.join(jax_envs)}) nor a dataset file")
+    if not known(data.meta["env"]):  # a file-source dataset may name any env: plot needs its geometry
+        raise UserError(f"{args.target}: its environment {data.meta['env']!r} is not registered here; plot draws "
+                        "the datasets of registered environments")
     env = make_from_dict(data.meta["env"], data.meta["env_config"])
     named = args.target in jax_envs
     out = args.out or (Path(f"{args.target}.png") if named else Path(args.target).with_suffix(".png"))

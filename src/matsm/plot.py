@@ -69,7 +69,7 @@ def draw_episodes(ax, env, positions: np.ndarray, a: float | None = None) -> Non
     """positions: [episodes, T, agents, 2]."""
     draw_arena(ax, env, extent(env, positions) if a is None else a)
     for e, traj in enumerate(positions):
-        for i, agent in enumerate(env.agents):
+        for i, agent in enumerate(env.spec.agents):  # the spec: host envs too
             size = env.scene.circles[i].size if isinstance(env, ParticleEnv) else 0.05
             draw_trajectory(ax, traj[:, i], AGENT_COLORS[i % len(AGENT_COLORS)], size,
                             label=agent if e == 0 else None, alpha=0.9)
