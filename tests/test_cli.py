@@ -64,6 +64,14 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys, monkeypatch)
     assert "no such config file" in capsys.readouterr().err
     assert main(["demo", "--out", str(tmp_path / "d"), "--prey", "evader,wolf"]) == 2
     assert "prey must be distinct names" in capsys.readouterr().err
+    for huge in (["--episodes", "1000000000"], ["--steps", "1000000000"]):  # estimated, refused before any work
+        assert main(["collect", "predator_prey", *huge, "--out", str(tmp_path / "x.npz"), "--quiet"]) == 2
+        assert "GiB, more than this machine's" in capsys.readouterr().err
+    from matsm.baselines.maddpg import Buffer
+    from matsm.io import TooLarge
+
+    with pytest.raises(TooLarge, match=r"a replay buffer of 1,000,000,000,000 would take [\d,.]+ GiB"):
+        Buffer.empty(10 ** 12, 2, 8, 2)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)  # the demo reads configs/: refused before any work, not after 8 minutes

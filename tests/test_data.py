@@ -188,7 +188,7 @@ def test_a_grid_too_large_for_memory_is_refused_before_it_is_made(small):
     bad = copy.deepcopy(small)
     bad.meta["steps"] = 10 ** 12  # the longest an episode may be: an integer, and lengths fit it
     assert bad.validate() is bad
-    with pytest.raises(DatasetError, match="episodes of up to 1,000,000,000,000 steps .* would take"):
+    with pytest.raises(DatasetError, match=r"up to 1,000,000,000,000 steps .* would take .* GiB, more than"):
         bad.grid()
 
 

@@ -12,7 +12,7 @@ from matsm.config import ConfigError
 from matsm.data.dataset import DatasetError
 from matsm.envs import entry, known, names
 from matsm.folder import TrainError
-from matsm.io import shown
+from matsm.io import TooLarge, shown
 
 
 class UserError(Exception):
@@ -584,7 +584,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         args.run(args)
-    except (UserError, DatasetError, ConfigError, TrainError, OSError) as e:
+    except (UserError, DatasetError, ConfigError, TrainError, TooLarge, OSError) as e:
         print(f"matsm {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

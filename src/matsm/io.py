@@ -1,4 +1,5 @@
-"""Atomic file writes: a temporary file beside the target, renamed into place when complete."""
+"""Atomic file writes (a temporary file beside the target, renamed into place when complete),
+and the memory check of a request before it is allocated."""
 
 from __future__ import annotations
 
@@ -7,6 +8,22 @@ import tempfile
 import time
 from contextlib import contextmanager, suppress
 from pathlib import Path
+
+
+def memory() -> int:
+    """This machine's physical memory, in bytes."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+class TooLarge(ValueError):
+    """A request that would take more memory than this machine has (one line on the command line)."""
+
+
+def fits(nbytes: int, what: str) -> None:
+    """Refuse, in one line that names the size, ``what`` would take more memory than the machine has."""
+    if nbytes > memory():
+        raise TooLarge(f"{what} would take {nbytes / 2 ** 30:,.1f} GiB, more than this machine's "
+                         f"{memory() / 2 ** 30:,.1f} GiB")
 
 
 def _umask() -> int:

@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from matsm.io import fits
 from matsm.models.single_step import MLP
 
 
@@ -85,6 +86,7 @@ class Buffer:
 
     @classmethod
     def empty(cls, capacity: int, agents: int, obs_dim: int, action_dim: int) -> Buffer:
+        fits(capacity * (agents * (2 * obs_dim + action_dim + 1) * 4 + 1), f"a replay buffer of {capacity:,}")
         z = jnp.zeros
         data = {"obs": z((capacity, agents, obs_dim)), "actions": z((capacity, agents, action_dim)),
                 "rewards": z((capacity, agents)), "next_obs": z((capacity, agents, obs_dim)),

@@ -22,6 +22,7 @@ import matsm
 from matsm.config import to_dict
 from matsm.data.dataset import SCHEMA_VERSION, Dataset
 from matsm.data.exploration import ExplorationPolicy
+from matsm.io import fits
 from matsm.progress import progress_bar
 
 
@@ -63,6 +64,9 @@ def collect(env_name: str, episodes: int, steps: int, seed: int, policy: Explora
     from matsm.envs import entry, make
 
     env = make(env_name, max_steps=steps, **env_overrides)
+    spec = env.spec
+    fits(episodes * (steps + 1) * spec.num_agents * (spec.obs_dim + spec.action_dim + 2) * 4,
+         f"{episodes:,} episodes of {steps:,} steps")
     policy = policy or entry(env_name).explore
     root = jax.random.PRNGKey(seed)
     size = min(chunk, episodes)
@@ -93,12 +97,15 @@ def collect_host(env_name: str, episodes: int, steps: int, seed: int, scenes: in
                  progress: bool = True) -> Dataset:
     """Exploration data of a two-robot task: random torques held ``hold`` steps
     (``two_robot.explore``); an episode ends when the object falls off, or after ``steps``."""
-    from matsm.envs import config_of
+    from matsm.envs import config_of, entry
     from matsm.envs.two_robot import TwoRobot, explore
 
     if episodes < 1 or steps < 1 or scenes < 1:
         raise ValueError(f"episodes, steps and scenes must be positive, got {episodes}, {steps} and {scenes}")
     cfg = config_of(env_name, max_steps=steps)
+    spec = entry(env_name).spec_of(cfg)
+    fits(episodes * (steps + 1) * spec.num_agents * (spec.obs_dim + spec.action_dim + 2) * 4,
+         f"{episodes:,} episodes of {steps:,} steps")
     b = min(scenes, episodes)
     env = TwoRobot(cfg, scenes=b, seed=seed)
     a, d = env.spec.num_agents, env.spec.obs_dim

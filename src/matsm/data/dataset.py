@@ -42,7 +42,7 @@ from typing import NamedTuple
 import numpy as np
 
 from matsm.envs.spec import EnvSpec
-from matsm.io import atomic_path
+from matsm.io import atomic_path, fits
 
 SCHEMA_VERSION = 3
 ARRAYS = {"obs": np.float32, "actions": np.float32, "rewards": np.float32, "dones": np.bool_, "lengths": np.int32}
@@ -88,9 +88,11 @@ class Dataset:
     def grid(self) -> Grid:
         """The episodes padded with zeros to the longest an episode may be (``steps``)."""
         per_step = self.obs.shape[1] * (self.obs.shape[2] + self.actions.shape[2] + 2) * 4  # bytes, all arrays
-        if (size := self.episodes * (self.steps + 1) * per_step) > 2 ** 35:
-            raise DatasetError(f"the padded grid of {self.episodes} episodes of up to {self.steps:,} steps (metadata's "
-                               f"steps) would take {size / 2 ** 30:,.0f} GiB")
+        try:
+            fits(self.episodes * (self.steps + 1) * per_step,
+                 f"the padded grid of {self.episodes} episodes of up to {self.steps:,} steps (metadata's steps)")
+        except ValueError as err:
+            raise DatasetError(str(err)) from None
         steps, seen = masks(self.lengths, self.steps)
 
         def pad(a, mask):
