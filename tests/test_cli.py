@@ -62,6 +62,9 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys, monkeypatch)
     assert "prey must be distinct names" in capsys.readouterr().err
     assert main(["reproduce", "table1", "--config", str(tmp_path / "none.toml")]) == 2
     assert "no such config file" in capsys.readouterr().err
+    (tmp_path / "latin1.toml").write_bytes('out = "f\u00fcr"\n'.encode("latin-1"))
+    assert main(["train", str(tmp_path / "latin1.toml")]) == 2
+    assert "latin1.toml: not valid TOML ('utf-8' codec" in capsys.readouterr().err
     assert main(["demo", "--out", str(tmp_path / "d"), "--prey", "evader,wolf"]) == 2
     assert "prey must be distinct names" in capsys.readouterr().err
     for huge in (["--episodes", "1000000000"], ["--steps", "1000000000"]):  # estimated, refused before any work

@@ -67,7 +67,7 @@ def _read_toml(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     except FileNotFoundError:
         referrer = f" (the base of {chain[-1]})" if chain else ""
         raise ConfigError(f"{path}: no such config file{referrer}") from None
-    except tomllib.TOMLDecodeError as e:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:  # TOML is UTF-8
         raise ConfigError(f"{path}: not valid TOML ({e})") from None
     base = raw.pop("base", None)
     if base is None:
