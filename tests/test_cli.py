@@ -51,6 +51,12 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys, monkeypatch)
     assert "afile is a file" in capsys.readouterr().err
     assert main(["info", str(tmp_path)]) == 2
     assert "is a folder, not a dataset file" in capsys.readouterr().err
+    # an existing file where a folder is the output: refused before the work
+    assert main(["eval-model", str(tmp_path / "none"), str(tmp_path / "none"), "--out", str(tmp_path / "afile")]) == 2
+    assert "afile is a file; the output is a folder" in capsys.readouterr().err
+    assert main(["reproduce", "table2", "--config", "configs/two_robot_tables_small.toml",
+                 "--out", str(tmp_path / "afile")]) == 2
+    assert "afile is a file; the output is a folder" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         main(["collect", "predator_prey", "--seed", str(2 ** 32), "--out", str(tmp_path / "x.npz")])
     assert e.value.code == 2 and "seeds lie in [0, 2**32)" in capsys.readouterr().err
@@ -91,6 +97,19 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys, monkeypatch)
     assert main(["rescore", str(tmp_path / "t.json")]) == 2
     err = capsys.readouterr().err
     assert "not a two-robot table's JSON" in err and err.count("\n") == 1
+
+
+def test_a_mujoco_gl_without_a_backend_or_a_context_is_one_line(tmp_path):
+    """MUJOCO_GL is read when mujoco is imported: a value it does not know fails any two-robot
+    command, and glx with no display fails the renderer; each is one line and exit 2."""
+    import os
+
+    for gl, message in (("bogus", "invalid value for environment variable MUJOCO_GL: bogus; unset it"),
+                        ("glx", "no OpenGL context with MUJOCO_GL='glx'")):
+        env = {k: v for k, v in os.environ.items() if k != "DISPLAY"} | {"MUJOCO_GL": gl}
+        r = subprocess.run([sys.executable, "-m", "matsm.cli", "render", "two_robot_coop", "--steps", "5", "--out",
+                            str(tmp_path / "r.mp4")], capture_output=True, text=True, env=env)
+        assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 def test_help_for_every_subcommand(capsys):

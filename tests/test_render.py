@@ -56,3 +56,7 @@ def test_render_writes_the_episodes_frames(tmp_path, capsys):
     assert strip.shape[:2] == (240, 6 * 320)
     assert main(["render", "two_robot_coop", "--steps", "42", "--out", str(out)]) == 2
     assert "multiple of the policy's 5-step holds" in capsys.readouterr().err
+    folder = tmp_path / "videos"
+    folder.mkdir()
+    assert main(["render", "two_robot_coop", "--steps", "5", "--out", str(folder)]) == 0
+    assert (folder / "two_robot_coop.mp4").exists() and not (tmp_path / "videos.mp4").exists()

@@ -54,8 +54,14 @@ def seed(text: str) -> int:
     return value
 
 
-def writable(path: Path) -> Path:
-    """Fail before the work, not after it, when an output path cannot be written."""
+def writable(path: Path, folder: bool = True) -> Path:
+    """Fail before the work, not after it, when an output path cannot be written: an existing
+    file where a folder (``folder``) is to be, a folder where a file is, or no permission."""
+    path = Path(path)
+    if folder and path.exists() and not path.is_dir():
+        raise UserError(f"{path} is a file; the output is a folder")
+    if not folder and path.is_dir():
+        raise UserError(f"{path} is a folder; give a file name such as {path / 'data.npz'}")
     for parent in [path, *path.parents]:
         if parent.exists():
             if parent != path and not parent.is_dir():
@@ -69,9 +75,7 @@ def writable(path: Path) -> Path:
 def cmd_collect(args) -> None:
     from matsm.data import collect, collect_host, save
 
-    if Path(args.out).is_dir():
-        raise UserError(f"{args.out} is a folder; give a file name such as {Path(args.out) / 'data.npz'}")
-    writable(Path(args.out))
+    writable(Path(args.out), folder=False)
     started = time.perf_counter()
     if entry(args.env).host:
         data = collect_host(args.env, args.episodes, args.steps or 2000, args.seed, progress=not args.quiet)
@@ -238,8 +242,9 @@ def cmd_maddpg_data(args) -> None:
     from matsm.data import save
 
     upto = int(args.upto) if args.upto and args.upto.lstrip("-").isdigit() else args.upto
+    out = writable(args.out, folder=False)
     data = replay_dataset(MADDPGRun.open(args.folder), upto)
-    save(writable(args.out), data)
+    save(out, data)
     print(f"wrote {args.out}: {data.episodes} episodes, {int(data.lengths.sum())} steps of {args.folder}")
 
 
@@ -312,7 +317,8 @@ def cmd_render(args) -> None:
     policy = HeldTorques(scale=1.0 if args.policy == "explore" else 0.0)
     if args.steps % policy.hold:
         raise UserError(f"--steps must be a multiple of the policy's {policy.hold}-step holds, got {args.steps}")
-    out = writable(Path(args.out or f"runs/render/{args.env}.mp4"))
+    out = Path(args.out or f"runs/render/{args.env}.mp4")
+    out = writable(out / f"{args.env}.mp4" if out.is_dir() else out, folder=False)  # a folder: the video inside it
     host = TwoRobotHost(config_of(args.env, max_steps=args.steps), seed=args.seed)
     host_episode(host, (policy, policy), jax.random.PRNGKey(args.seed))
     images = frames(host.env.model, host.trace, camera=args.camera)

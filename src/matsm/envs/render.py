@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from matsm.config import ConfigError
 from matsm.envs.two_robot import mujoco  # imported there, after choosing the GL backend
 from matsm.io import atomic_path
 
@@ -24,7 +25,11 @@ FLAGS_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
 def frames(model: mujoco.MjModel, qpos, camera: str = "view", height: int = 240, width: int = 320) -> np.ndarray:
     """The scene at each row of qpos [T, nq], uint8 [T, height, width, 3]."""
     data = mujoco.MjData(model)
-    renderer = mujoco.Renderer(model, height, width)
+    try:
+        renderer = mujoco.Renderer(model, height, width)
+    except mujoco.FatalError as err:  # no OpenGL context for the backend MUJOCO_GL names
+        raise ConfigError(f"no OpenGL context with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} ({err}); without a "
+                          "display use MUJOCO_GL=egl or osmesa") from None
     try:
         out = []
         for q in np.asarray(qpos):

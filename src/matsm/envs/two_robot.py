@@ -40,8 +40,13 @@ from importlib.resources import files
 from string import Template
 from typing import Literal
 
+from matsm.config import ConfigError
+
 os.environ.setdefault("MUJOCO_GL", "egl")  # read once, when mujoco is imported: headless rendering (envs.render)
-import mujoco  # noqa: E402
+try:
+    import mujoco
+except RuntimeError as err:  # a MUJOCO_GL that names no backend: mujoco refuses to import at all
+    raise ConfigError(f"{err}; unset it, or set MUJOCO_GL=egl (headless) or osmesa") from None
 import numpy as np  # noqa: E402
 from mujoco.batch import Batch  # noqa: E402
 
