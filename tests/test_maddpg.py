@@ -224,7 +224,7 @@ def test_replay_files_missing_overlapping_truncated_or_stray_are_refused_before_
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1 and not out.exists(), err
 
-    for fault in ("missing", "overlap", "truncated", "stray"):
+    for fault in ("missing", "overlap", "truncated", "stray", "shape"):
         run = tmp_path / fault
         shutil.copytree(straight.out, run)
         replay = run / "replay"
@@ -239,9 +239,14 @@ def test_replay_files_missing_overlapping_truncated_or_stray_are_refused_before_
             data = (replay / "0000001000.npz").read_bytes()
             (replay / "0000001000.npz").write_bytes(data[: len(data) // 2])
             refused(run, "0000001000.npz: not a readable replay file")
-        else:
+        elif fault == "stray":
             (replay / "notes.npz").write_bytes(b"")
             refused(run, "notes.npz: not one of the run's replay files")
+        else:  # another run's file: 5 scenes, not 10
+            with np.load(replay / "0000001000.npz") as z:
+                arrays = {k: z[k][:, :5] for k in z.files}
+            np.savez(replay / "0000001000.npz", **arrays)
+            refused(run, "0000001000.npz: not this run's replay file")
     refused(straight.out, "must be a positive multiple", upto="-5")
 
 

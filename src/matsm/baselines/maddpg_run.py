@@ -270,6 +270,9 @@ class ReplayLog:
                     part = {k: z[k] for k in TRANSITION}
             except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
                 raise TrainError(f"{f}: not a readable replay file ({type(err).__name__}: {err})") from None
+            if len({(a.shape[:2] if a.ndim >= 2 else None) for a in part.values()} | {(len(part["over"]), scenes)}) > 1:
+                raise TrainError(f"{f}: not this run's replay file (its arrays are not [rounds x steps, {scenes} "
+                                 f"scenes, ...]: {', '.join(f'{k} {v.shape}' for k, v in part.items())})")
             parts.append(part)
             expected += part["over"].shape[0] * scenes
         return parts
