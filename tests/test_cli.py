@@ -7,6 +7,7 @@ import sys
 import pytest
 from conftest import DEMO
 
+from matsm import cli
 from matsm.cli import main
 from matsm.data import load, save
 
@@ -81,6 +82,12 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys, monkeypatch)
 
     with pytest.raises(TooLarge, match=r"a replay buffer of 1,000,000,000,000 would take [\d,.]+ GiB"):
         Buffer.empty(10 ** 12, 2, 8, 2)
+    def exhausted(args):
+        raise RuntimeError("INTERNAL: Error dispatching computation: Out of memory allocating 67200000048064 bytes.")
+    monkeypatch.setattr(cli, "cmd_info", exhausted)
+    assert main(["info", str(tmp_path / "junk.npz")]) == 2  # XLA's out-of-memory: one line
+    assert "out of memory (" in capsys.readouterr().err
+    monkeypatch.undo()
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)  # the demo reads configs/: refused before any work, not after 8 minutes

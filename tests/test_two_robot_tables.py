@@ -273,6 +273,9 @@ def test_a_table_is_rescored_from_its_json_and_table4_decides_each_ablation(tmp_
     assert ablation["paper"] == pytest.approx(-0.72 - -0.71) and ablation["verdict"] == "fails"
     # 0.5 above MADDPG holds the paper's claim (its direction) though its 1.07 lies outside the interval
     assert result["claim"]["short"]["mi"]["verdict"] == "holds"
-    path.write_text(json.dumps({"table": "table9"}))
-    with pytest.raises(ValueError, match="not a two-robot table"):
-        two_robot.rescore(path)
+    for bad in ({"table": "table9"}, {"table": "table4", "config": {}}, {**table, "groups": [1]},
+                {k: v for k, v in table.items() if k != "config"},
+                {**table, "groups": {"short": {"mi": {"scores": 1}}}}):
+        path.write_text(json.dumps(bad))
+        with pytest.raises(ValueError, match="not a two-robot table"):
+            two_robot.rescore(path)

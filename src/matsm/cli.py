@@ -596,6 +596,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"matsm {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:  # XLA's out-of-memory (JaxRuntimeError) for a request no estimate caught first
+        said = str(e).strip().splitlines()
+        if not said or not any(m in said[0] for m in ("RESOURCE_EXHAUSTED", "Out of memory")):
+            raise
+        print(f"matsm {args.command}: error: out of memory ({said[0][-120:]}); ask for less (fewer samples, "
+              "episodes, rollouts or a smaller batch)", file=sys.stderr)
+        return 2
     return 0
 
 

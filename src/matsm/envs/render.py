@@ -27,7 +27,7 @@ def frames(model: mujoco.MjModel, qpos, camera: str = "view", height: int = 240,
     data = mujoco.MjData(model)
     try:
         renderer = mujoco.Renderer(model, height, width)
-    except mujoco.FatalError as err:  # no OpenGL context for the backend MUJOCO_GL names
+    except Exception as err:  # no OpenGL context for MUJOCO_GL's backend: MuJoCo's and PyOpenGL's many errors
         raise ConfigError(f"no OpenGL context with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} ({err}); without a "
                           "display use MUJOCO_GL=egl or osmesa") from None
     try:

@@ -143,9 +143,16 @@ def experiment_config(cfg: SweepConfig, values: dict):
 
 
 def check(cfg: SweepConfig) -> list[dict]:
-    """Every point's configs built before any work (a bad field fails here, in one line)."""
+    """Every point's configs built before any work (a bad field fails here, in one line), and
+    with ``commit`` the results folder inside a git work tree."""
     for values in points(cfg):
         run_configs(cfg, experiment_config(cfg, values), values)
+    if cfg.commit:
+        where = next(p for p in [cfg.results_dir, *cfg.results_dir.absolute().parents] if p.exists())
+        inside = subprocess.run(["git", "-C", str(where), "rev-parse", "--is-inside-work-tree"], capture_output=True)
+        if inside.returncode:
+            raise ConfigError(f"commit = true, but {cfg.results_dir} is not inside a git work tree (set commit = "
+                              "false, or results to a folder of a repository)")
     return points(cfg)
 
 
@@ -198,10 +205,15 @@ def commit(cfg: SweepConfig, folder: Path, what: str) -> None:
     """With ``commit``, git-commit what is new in ``folder`` (nothing else)."""
     if cfg.commit:
         git = ["git", "-C", str(folder)]
-        subprocess.run([*git, "add", "."], check=True, capture_output=True)
-        if subprocess.run([*git, "diff", "--cached", "--quiet", "--", "."]).returncode:  # something new to commit
-            subprocess.run([*git, "commit", "-q", "-m", f"sweep {Path(cfg.out).name}: {what}", "--", "."],
-                           check=True, capture_output=True)
+        try:
+            subprocess.run([*git, "add", "."], check=True, capture_output=True)
+            if subprocess.run([*git, "diff", "--cached", "--quiet", "--", "."]).returncode:  # something new
+                subprocess.run([*git, "commit", "-q", "-m", f"sweep {Path(cfg.out).name}: {what}", "--", "."],
+                               check=True, capture_output=True)
+        except subprocess.CalledProcessError as err:  # the results are written; only the commit failed
+            said = err.stderr.decode(errors="replace").strip().splitlines()
+            raise OSError(f"git could not commit {folder} ({said[-1] if said else err}); the results are "
+                          "there: commit them by hand") from None
 
 
 def done(cfg: SweepConfig, values: dict) -> dict | None:

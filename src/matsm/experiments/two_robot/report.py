@@ -37,13 +37,19 @@ def rescore(path: str | Path) -> dict:
     from matsm.experiments.two_robot.config import TABLES, TwoRobotTablesConfig, env_steps
 
     result = json.loads(Path(path).read_text())
-    if not isinstance(result, dict) or result.get("table") not in TABLES or not all(
-            "scores" in c for rows_ in result.get("groups", {}).values() for c in rows_.values()):
+    groups = result.get("groups") if isinstance(result, dict) else None
+    if (not isinstance(groups, dict) or not groups or result.get("table") not in TABLES
+            or not isinstance(result.get("config"), dict)
+            or not all(isinstance(rows_, dict) and all(isinstance(c, dict) and isinstance(c.get("scores"), list)
+                                                       for c in rows_.values()) for rows_ in groups.values())):
         raise ValueError(f"{path} is not a two-robot table's JSON (matsm reproduce {'/'.join(TABLES)} writes them)")
     if result["table"] != "table3" and "env_steps" not in result:
         steps = env_steps(from_dict(TwoRobotTablesConfig, result["config"]))
-        result["env_steps"] = {g: steps[g] for g in result["groups"]}
-    return scored(result)
+        result["env_steps"] = {g: steps[g] for g in groups}
+    try:
+        return scored(result)
+    except (KeyError, TypeError, ValueError) as err:  # a cell whose fields are not a table's
+        raise ValueError(f"{path} is not a two-robot table's JSON ({type(err).__name__}: {err})") from None
 
 
 def claim(result: dict) -> dict:
