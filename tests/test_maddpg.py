@@ -224,7 +224,7 @@ def test_replay_files_missing_overlapping_truncated_or_stray_are_refused_before_
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1 and not out.exists(), err
 
-    for fault in ("missing", "overlap", "truncated", "stray", "shape"):
+    for fault in ("missing", "overlap", "truncated", "stray", "shape", "last", "swapped"):
         run = tmp_path / fault
         shutil.copytree(straight.out, run)
         replay = run / "replay"
@@ -232,6 +232,8 @@ def test_replay_files_missing_overlapping_truncated_or_stray_are_refused_before_
             (replay / "0000000000.npz").unlink()
             refused(run, "the replay data of steps 0 to 1,000 are missing (before 0000001000.npz)")
             refused(run, "are missing", upto="1000")
+            with pytest.raises(TrainError, match="are missing"):  # and a resume goes on from no gap either
+                train(dataclasses.replace(straight.cfg, out=str(run)), resume=True, progress=False)
         elif fault == "overlap":
             shutil.copy(replay / "0000001000.npz", replay / "0000000500.npz")
             refused(run, "the replay data of steps 500 to 1,000 are in two files (0000000500.npz and")
@@ -242,9 +244,17 @@ def test_replay_files_missing_overlapping_truncated_or_stray_are_refused_before_
         elif fault == "stray":
             (replay / "notes.npz").write_bytes(b"")
             refused(run, "notes.npz: not one of the run's replay files")
+        elif fault == "last":  # all of them, not up to a step: the data must reach the last checkpoint
+            (replay / "0000007000.npz").unlink()
+            assert main(["maddpg-data", str(run), "--out", str(out)]) == 2
+            assert "reach step 7,000, not the run's last checkpoint 8,000" in capsys.readouterr().err
+        elif fault == "swapped":  # each file holds the steps its name says
+            a, b = replay / "0000000000.npz", replay / "0000001000.npz"
+            a.rename(tmp_path / "x.npz"), b.rename(a), (tmp_path / "x.npz").rename(b)
+            refused(run, "0000000000.npz: holds the steps from 1,000, not from 0 (its name)")
         else:  # another run's file: 5 scenes, not 10
             with np.load(replay / "0000001000.npz") as z:
-                arrays = {k: z[k][:, :5] for k in z.files}
+                arrays = {k: z[k][:, :5] if z[k].ndim else z[k] for k in z.files}
             np.savez(replay / "0000001000.npz", **arrays)
             refused(run, "0000001000.npz: not this run's replay file")
     refused(straight.out, "must be a positive multiple", upto="-5")

@@ -147,6 +147,10 @@ def test_a_flipped_bit_or_a_truncated_file_in_a_checkpoint_stops_its_restore_in_
             run.model_and_params()
         f.write_bytes(original)
     assert [np.array_equal(a, b) for a, b in zip(leaves(run.model_and_params()[1]), good)] == [True] * len(good)
+    shutil.copytree(run.ckpt_dir / "2", run.ckpt_dir / "7")  # a stray checkpoint: the latest, with no manifest
+    with pytest.raises(TrainError, match="/7: a checkpoint without a manifest in a run whose checkpoints have them"):
+        run.model_and_params()
+    shutil.rmtree(run.ckpt_dir / "7")
     (ckpt / "default" / "_sharding").write_bytes(b"{")
     with pytest.raises(TrainError, match="checkpoint damaged"):
         train(cfg, resume=True, progress=False)
@@ -183,6 +187,8 @@ def test_one_trainer_a_folder_and_a_resume_survives_a_cut_metrics_line_or_anothe
     with pytest.raises(TrainError, match=r"config.json: unreadable \(JSONDecodeError"):
         Run.open(tmp_path / "run")
 
+    with pytest.raises(TrainError, match="out is '': name a folder of its own"):
+        train(dataclasses.replace(cfg, out=""), progress=False)
     bad = dataclasses.replace(cfg, out=str(tmp_path / "retry"), data=DataConfig(file=str(tmp_path / "none.npz")))
     with pytest.raises(Exception):
         train(bad, progress=False)

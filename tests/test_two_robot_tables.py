@@ -275,7 +275,9 @@ def test_a_table_is_rescored_from_its_json_and_table4_decides_each_ablation(tmp_
     assert result["claim"]["short"]["mi"]["verdict"] == "holds"
     for bad in ({"table": "table9"}, {"table": "table4", "config": {}}, {**table, "groups": [1]},
                 {k: v for k, v in table.items() if k != "config"},
-                {**table, "groups": {"short": {"mi": {"scores": 1}}}}):
+                {**table, "groups": {"short": {"mi": {"scores": 1}}}},
+                {**table, "groups": {"short": {"maddpg": {"scores": [1.0, 2.0]}, "mi": {"scores": [1.0, None]}}}},
+                {**table, "groups": {"short": {"maddpg": {"scores": [1.0, 2.0]}, "mi": {"scores": [1.0]}}}}):
         path.write_text(json.dumps(bad))
-        with pytest.raises(ValueError, match="not a two-robot table"):
+        with pytest.raises(ValueError, match="not a two-robot table|finite scores, one per episode"):
             two_robot.rescore(path)

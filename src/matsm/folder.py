@@ -90,6 +90,8 @@ class RunFolder:
         (refused where a run exists; a start that failed before any training is redone), or with
         ``resume`` the existing one, refused unless it was started with the same config (its
         ``out`` aside: the folder itself, however it is spelled)."""
+        if Path(cfg.out) == Path("."):  # "" too: a run's files would land among the working folder's own
+            raise TrainError(f"out is {cfg.out!r}: name a folder of its own for the run")
         run = cls(cfg)
         saved = run.config_path
         started = run.ckpt_dir.exists() or (run.out / "metrics.jsonl").exists()
@@ -171,6 +173,9 @@ class RunFolder:
         says how to fall back on an earlier checkpoint."""
         path, ckpt = self.manifest(folder, step), self.out / folder / str(step)
         if not path.exists():
+            if any(path.parent.glob("*.json")):  # this run writes manifests: a checkpoint without one is not its own
+                raise TrainError(f"{ckpt}: a checkpoint without a manifest in a run whose checkpoints have them "
+                                 f"(not written by it?); move it out of {folder}/ to go on from the others")
             return
         try:
             recorded = json.loads(path.read_text())

@@ -91,7 +91,7 @@ class MADDPGRunConfig:
         """The env step of a policy's name: one of ``names``, or "final" for ``steps``; any
         other name fails here, in one line."""
         if name != "final" and name not in self.names:
-            raise ConfigError(f"no policy named {name!r} (named: {', '.join(self.names)}, final)")
+            raise ConfigError(f"no policy named {name!r} (named: {', '.join([*self.names, 'final'])})")
         return self.steps if name == "final" else self.named[self.names.index(name)]
 
 
@@ -251,10 +251,10 @@ class ReplayLog:
     def files(self) -> list[Path]:
         return sorted(self.folder.glob("*.npz")) if self.folder.exists() else []
 
-    def read(self, scenes: int, upto: int | None = None) -> list[dict]:
-        """The arrays of the files up to the one that holds step ``upto`` (None: all), checked to
-        follow on from step 0 without a gap or an overlap before any is used: one line names the
-        fault."""
+    def read(self, scenes: int, upto: int | None = None, keys: tuple[str, ...] = TRANSITION) -> list[dict]:
+        """The arrays ``keys`` of the files up to the one that holds step ``upto`` (None: all),
+        checked to follow on from step 0 without a gap or an overlap, each holding the steps its
+        name says, before any is used: one line names the fault."""
         parts, expected, files = [], 0, self.files()
         for f, start in zip(files, [first_step(f) for f in files]):  # every name checked first
             if upto is not None and expected >= upto:
@@ -267,9 +267,13 @@ class ReplayLog:
                                  f"files ({f.name} and the one before it); remove the one that is not this run's")
             try:
                 with np.load(f) as z:
-                    part = {k: z[k] for k in TRANSITION}
+                    part = {k: z[k] for k in keys}
+                    held = int(z["first"]) if "first" in z.files else start  # files before "first": unchecked
             except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
                 raise TrainError(f"{f}: not a readable replay file ({type(err).__name__}: {err})") from None
+            if held != start:
+                raise TrainError(f"{f}: holds the steps from {held:,}, not from {start:,} (its name): a copied or "
+                                 "renamed file; restore the run's own")
             if len({(a.shape[:2] if a.ndim >= 2 else None) for a in part.values()} | {(len(part["over"]), scenes)}) > 1:
                 raise TrainError(f"{f}: not this run's replay file (its arrays are not [rounds x steps, {scenes} "
                                  f"scenes, ...]: {', '.join(f'{k} {v.shape}' for k, v in part.items())})")
@@ -285,7 +289,7 @@ class ReplayLog:
             return
         self.folder.mkdir(parents=True, exist_ok=True)
         with atomic_path(self.folder / f"{start:010d}.npz") as tmp, open(tmp, "wb") as f:
-            np.savez(f, **{k: np.concatenate([p[k] for p in self.parts]) for k in TRANSITION})
+            np.savez(f, first=np.array(start), **{k: np.concatenate([p[k] for p in self.parts]) for k in TRANSITION})
         self.parts = []
 
 
@@ -313,6 +317,9 @@ def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
         raise TrainError(f"upto ({upto}) must be a positive multiple of the run's {cfg.scenes} scenes")
     parts = log.read(cfg.scenes, upto)
     arrays = {k: np.concatenate([p[k] for p in parts]) for k in TRANSITION}
+    if upto is None and (last := run.latest()) and arrays["over"].shape[0] * cfg.scenes < last:
+        raise TrainError(f"{log.folder}: the replay data reach step {arrays['over'].shape[0] * cfg.scenes:,}, not "
+                         f"the run's last checkpoint {last:,}: the last files are missing")
     rows = arrays["over"].shape[0] if upto is None else upto // cfg.scenes
     if rows > arrays["over"].shape[0]:
         raise TrainError(f"{run.out}: replay data reach step {arrays['over'].shape[0] * cfg.scenes}, not {upto}")
@@ -391,6 +398,11 @@ def fit(run: MADDPGRun, resume: bool, progress: bool, stop_after: int | None) ->
         state = run.restore(state, start)
     log = ReplayLog(run.out)
     log.discard_from(start)
+    if cfg.replay and start:  # the replay log must reach the checkpoint it goes on from
+        reached = sum(len(p["over"]) for p in log.read(cfg.scenes, start, keys=("over",))) * cfg.scenes
+        if reached < start:
+            raise TrainError(f"{log.folder}: the replay data reach step {reached:,}, not the checkpoint's {start:,}; "
+                             "the run's data are incomplete")
     root, per_round = jax.random.PRNGKey(cfg.seed), alg.cfg.round
     end = cfg.steps if stop_after is None else min(cfg.steps, start + stop_after)
     metrics, mngr, policies = Metrics(run.out, start, "step"), run.manager(), run.manager("policies", None)

@@ -43,6 +43,13 @@ def rescore(path: str | Path) -> dict:
             or not all(isinstance(rows_, dict) and all(isinstance(c, dict) and isinstance(c.get("scores"), list)
                                                        for c in rows_.values()) for rows_ in groups.values())):
         raise ValueError(f"{path} is not a two-robot table's JSON (matsm reproduce {'/'.join(TABLES)} writes them)")
+    for g, rows_ in groups.items():  # paired rows: one finite score per episode, as many in every row
+        scores = [c["scores"] for c in rows_.values()]
+        finite = all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                     for s in scores for x in s)
+        if not scores or len({len(s) for s in scores}) > 1 or len(scores[0]) < 2 or not finite:
+            raise ValueError(f"{path}: group {g}'s rows must hold the same number (2 or more) of finite scores, "
+                             "one per episode")
     if result["table"] != "table3" and "env_steps" not in result:
         steps = env_steps(from_dict(TwoRobotTablesConfig, result["config"]))
         result["env_steps"] = {g: steps[g] for g in groups}
