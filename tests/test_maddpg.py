@@ -234,6 +234,9 @@ def test_replay_files_missing_overlapping_truncated_or_stray_are_refused_before_
             refused(run, "are missing", upto="1000")
             with pytest.raises(TrainError, match="are missing"):  # and a resume goes on from no gap either
                 train(dataclasses.replace(straight.cfg, out=str(run)), resume=True, progress=False)
+            shutil.rmtree(run / "policies" / "2000")  # a resume checks the policies it has saved, too
+            with pytest.raises(TrainError, match="the policies of steps 2,000 are missing"):
+                train(dataclasses.replace(straight.cfg, out=str(run)), resume=True, progress=False)
         elif fault == "overlap":
             shutil.copy(replay / "0000001000.npz", replay / "0000000500.npz")
             refused(run, "the replay data of steps 500 to 1,000 are in two files (0000000500.npz and")

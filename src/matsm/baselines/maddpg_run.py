@@ -396,6 +396,14 @@ def fit(run: MADDPGRun, resume: bool, progress: bool, stop_after: int | None) ->
     start = run.latest() if resume and run.latest() is not None else 0
     if start:
         state = run.restore(state, start)
+        every = set(range(cfg.checkpoint_every, start + 1, cfg.checkpoint_every))
+        saved = {s for s in cfg.named if s <= start} | every | ({cfg.steps} if start >= cfg.steps else set())
+        kept = set(run.manager("policies", None).all_steps()) if (run.out / "policies").exists() else set()
+        if missing := sorted(saved - kept):
+            raise TrainError(f"{run.out}/policies: the policies of steps {', '.join(f'{s:,}' for s in missing)} are "
+                             "missing; restore them, or train the run again")
+        for s in sorted(saved):
+            run.verify(s, "policies")
     log = ReplayLog(run.out)
     log.discard_from(start)
     if cfg.replay and start:  # the replay log must reach the checkpoint it goes on from
