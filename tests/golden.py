@@ -54,7 +54,7 @@ def results(folder: str | Path) -> dict:
         "data": {"predator_prey": digest(folder / "predator_prey.npz"),
                  "box_bumper": digest(folder / "box_bumper" / "conditional" / "data.npz")},
         "eval": {k: eval_[k] for k in ("per_step", "held_out", "gauges")},
-        "table1": {"values": {prey: {row: {col: c["values"] for col, c in cells.items()}
+        "table1": {"values": {prey: {row: {col: c.values for col, c in cells.items()}
                                      for row, cells in rows.items()} for prey, rows in table["cells"].items()},
                    "chase": {name: {k: v for k, v in c.items()} for name, c in
                                                       table["figure3"]["chase"].items()}},

@@ -8,7 +8,7 @@ import pytest
 
 from matsm.cli import main
 from matsm.envs import make_from_dict
-from matsm.experiments import box_bumper, disentanglement
+from matsm.experiments import box_bumper, disentanglement, stats
 from matsm.planning import PlannerConfig
 
 
@@ -39,9 +39,9 @@ def test_box_bumper_experiment_counts_what_its_episodes_show(demo):
         s = r["stats"]
         assert s["predicted_ci"][0] <= r["predicted"] <= s["predicted_ci"][1]
         assert s["over_optimism"]["diff"] == pytest.approx(np.mean(predicted.astype(float) - executed))
-    reach = result["reach_disentangled_vs_conditional"]
+    reach = stats.Paired(**result["reach_disentangled_vs_conditional"])  # the JSON as the record
     executed = {m: np.array(r["per_start"]["executed"], float) for m, r in result["models"].items()}
-    assert reach["diff"] == pytest.approx(np.mean(executed["disentangled"] - executed["conditional"]))
+    assert reach.diff == pytest.approx(np.mean(executed["disentangled"] - executed["conditional"]))
     assert result["claim"] == box_bumper.claim(result["models"], reach)
     assert tuple(result["models"]) == (*box_bumper.MODELS, *box_bumper.CEILINGS)
     for c in box_bumper.CEILINGS:  # x planning on the true physics: its plans do what they predict
@@ -58,7 +58,7 @@ def test_mcnemar_and_the_claim():
     over = {"predicted": 1.0, "executed": 0.2, "p_over_optimistic": 0.001}
     fair = {"predicted": 0.3, "executed": 0.3, "p_over_optimistic": 0.6}
     # disentangled minus conditional reach, paired over 40 starts
-    more, less = {"diff_ci": [0.1, 0.4], "n": 40}, {"diff_ci": [-0.4, -0.1], "n": 40}
+    more, less = stats.Paired(40, diff_ci=(0.1, 0.4)), stats.Paired(40, diff_ci=(-0.4, -0.1))
     assert box_bumper.claim({"conditional": over, "disentangled": fair}, more) == {
         "conditional_over_optimistic": True, "disentangled_not_over_optimistic": True,
         "conditional_more_optimistic": True, "disentangled_reaches_more": "holds"}

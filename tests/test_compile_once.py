@@ -38,7 +38,7 @@ def test_a_second_table1_on_other_parameters_compiles_nothing():
         second = table1.run(cfg, other, progress=False)
     assert c.of("compile") == []
     for column in ("ours", "oracle_prior"):  # the oracle plans on the TSM's action prior: its parameters too
-        cells = [(first, second)[i]["cells"]["exploration"]["different_sides"][column]["values"] for i in (0, 1)]
+        cells = [(first, second)[i]["cells"]["exploration"]["different_sides"][column].values for i in (0, 1)]
         assert not np.allclose(*cells, equal_nan=True)
 
 

@@ -165,7 +165,7 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
     cfg = dataclasses.replace(cfg, horizon=5)
     result = evaluate.run(cfg, progress=False)
     d = result["ours_minus"]["random"]
-    assert d["diff"] > 5.0 and d["diff_ci"][0] > 0, d  # measured: +13.7 [+11.6, +16.3]
+    assert d.diff > 5.0 and d.diff_ci[0] > 0, d  # measured: +13.7 [+11.6, +16.3]
     assert {p.name for p in evaluate.write(result, cfg.out)} == {"evaluate.json", "evaluate.md", "evaluate.csv"}
 
     with pytest.raises(ValueError, match="trains on predator_prey, ours on jaxmarl:MPE_simple_spread_v3"):
@@ -183,7 +183,7 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
             act = {a: to_box(ep.actions[r, t, i], 0.0, 1.0) for i, a in enumerate(raw.agents)}
             _, state, rewards, _, _ = step(jax.random.PRNGKey(0), state, act)
             total += np.mean([float(rewards[a]) for a in raw.agents])
-        assert total == pytest.approx(result["cells"]["ours"]["values"][r], rel=1e-4)
+        assert total == pytest.approx(result["cells"]["ours"].values[r], rel=1e-4)
 
 
 def test_maddpg_trains_on_simple_tag_through_the_wrapper_and_its_replay_is_a_dataset(tmp_path):

@@ -45,7 +45,7 @@ def test_paired_tests_are_more_powerful_than_welch_on_correlated_samples_and_kee
             start = rng.normal(1.0, 0.3, 40)
             a, b = start + rng.normal(effect, 0.1, 40), start + rng.normal(0.0, 0.1, 40)
             r = stats.paired(a, b)
-            hits += np.array([r["p_t"], r["p_wilcoxon"], r["p_welch"]]) < 0.05
+            hits += np.array([r.p_t, r.p_wilcoxon, r.p_welch]) < 0.05
         return hits / trials
     t, wilcoxon, welch = rates(0.1)
     assert t > 0.95 and wilcoxon > 0.95 and welch < 0.45
@@ -69,19 +69,19 @@ def test_minimal_detectable_difference_has_its_power_and_rollouts_for_inverts_it
 def test_describe_and_paired_leave_out_missing_values():
     values = [1.0, np.nan, 3.0, 2.0, 4.0]
     c = stats.describe(values)
-    assert (c["n"], c["missing"]) == (4, 1) and c["mean"] == 2.5
-    np.testing.assert_allclose(c["std"], np.std([1, 3, 2, 4], ddof=1))
-    assert c["mean_ci"][0] <= 2.5 <= c["mean_ci"][1] and c["iqm_ci"][0] <= c["iqm"] <= c["iqm_ci"][1]
+    assert (c.n, c.missing) == (4, 1) and c.mean == 2.5
+    np.testing.assert_allclose(c.std, np.std([1, 3, 2, 4], ddof=1))
+    assert c.mean_ci[0] <= 2.5 <= c.mean_ci[1] and c.iqm_ci[0] <= c.iqm <= c.iqm_ci[1]
     r = stats.paired([1.0, 2.0, np.nan, 4.0], [0.5, np.nan, 1.0, 3.0])  # pairs 0 and 3 remain
-    assert r["n"] == 2 and r["diff"] == pytest.approx(0.75)
-    assert math.isnan(stats.describe([1.0])["std"])
+    assert r.n == 2 and r.diff == pytest.approx(0.75)
+    assert math.isnan(stats.describe([1.0]).std)
     with pytest.raises(ValueError):
         stats.paired([1.0, 2.0], [1.0])
 
 
 def test_verdicts_and_headroom():
     def vs(lo, hi, n=20):
-        return {"diff_ci": [lo, hi], "n": n}
+        return stats.Paired(n, diff_ci=(lo, hi))
     assert stats.verdict(vs(-0.3, -0.1, n=9), -0.2) == "undecided"  # too few pairs
     assert stats.verdict(vs(-0.3, -0.1), -0.2) == "holds"  # excludes 0 on the paper's side
     assert stats.verdict(vs(-0.05, 0.04), -0.2) == "fails"  # excludes the paper's effect
@@ -91,7 +91,7 @@ def test_verdicts_and_headroom():
     assert stats.verdict(vs(0.01, 0.3), 1.0, sign_only=True) == "holds"
     assert stats.verdict(vs(-0.05, 0.3), 1.0, sign_only=True) == "undecided"  # a size claim would fail here
     assert stats.verdict(vs(-0.3, -0.05), 1.0, sign_only=True) == "fails"
-    assert stats.headroom(1.0, 0.8, 0.6) == pytest.approx({"headroom": 0.4, "share": 0.5})
+    assert vars(stats.headroom(1.0, 0.8, 0.6)) == pytest.approx({"headroom": 0.4, "share": 0.5})
 
 
 def test_wilson_interval_matches_its_formula_and_covers_proportions():

@@ -11,6 +11,7 @@ from scipy import stats
 
 from matsm.data import collect
 from matsm.experiments import table1
+from matsm.experiments.stats import Paired, jsonable
 from matsm.models.kinds import SingleStepModel, TSMModel
 from matsm.models.single_step import SingleStepConfig
 from matsm.models.tsm import TSMConfig
@@ -31,7 +32,7 @@ def test_claim_is_decided_by_the_paired_interval_against_the_papers_difference()
     """Paper: ours - single step = -0.20 (same side), -0.31 (different sides); ours - random
     -0.83, -0.77."""
     def vs(lo, hi):
-        return {"diff_ci": [lo, hi], "n": 20}
+        return Paired(20, diff_ci=(lo, hi))
     comparisons = {"same_side": {"single_step": vs(-0.3, -0.1), "random": vs(-0.2, 0.1)},
                    "different_sides": {"single_step": vs(-0.4, 0.05), "random": vs(-1.0, -0.5)}}
     assert table1.claim(comparisons) == {"same_side": {"single_step": "holds", "random": "fails"},
@@ -73,35 +74,36 @@ def test_table1_cells_statistics_and_files(tmp_path):
     paths = table1.write(result, tmp_path)
     assert {p.name for p in paths} == {"table1.json", "table1.csv", "table1.md", "table1.png", "figure3_chase.png",
                                        "figure3_safe_zone.png"}
-    assert json.loads((tmp_path / "table1.json").read_text())["cells"] == result["cells"]
+    assert json.loads((tmp_path / "table1.json").read_text())["cells"] == json.loads(
+        json.dumps(result["cells"], default=jsonable))
     columns = (*table1.COLUMNS, *table1.CEILINGS)
     for prey in cfg.prey:
         for row in table1.ROWS:
             c = result["cells"][prey][row]
             assert tuple(c) == columns
             for col in columns:
-                values = np.array(c[col]["values"])
+                values = np.array(c[col].values)
                 assert values.shape == (3,) and np.all((values > 0) | np.isnan(values))
-                np.testing.assert_allclose(c[col]["mean"], np.nanmean(values), rtol=1e-6)
-            ours = np.array(c["ours"]["values"])
+                np.testing.assert_allclose(c[col].mean, np.nanmean(values), rtol=1e-6)
+            ours = np.array(c["ours"].values)
             for col in columns[1:]:
-                other = np.array(c[col]["values"])
+                other = np.array(c[col].values)
                 d = result["comparisons"][prey][row][col]
                 keep = ~(np.isnan(ours) | np.isnan(other))
-                np.testing.assert_allclose(d["diff"], np.mean(ours[keep] - other[keep]), rtol=1e-6)
-                np.testing.assert_allclose(d["p_t"], stats.ttest_rel(ours[keep], other[keep]).pvalue, rtol=1e-6)
-                np.testing.assert_allclose(d["p_welch"], stats.ttest_ind(ours[keep], other[keep],
+                np.testing.assert_allclose(d.diff, np.mean(ours[keep] - other[keep]), rtol=1e-6)
+                np.testing.assert_allclose(d.p_t, stats.ttest_rel(ours[keep], other[keep]).pvalue, rtol=1e-6)
+                np.testing.assert_allclose(d.p_welch, stats.ttest_ind(ours[keep], other[keep],
                                                                          equal_var=False).pvalue, rtol=1e-6)
             for col in table1.CEILINGS:
                 d = result["comparisons"][prey][row][col]
-                np.testing.assert_allclose(d["headroom"], c["single_step"]["mean"] - c[col]["mean"], rtol=1e-6)
+                np.testing.assert_allclose(d.headroom, c["single_step"].mean - c[col].mean, rtol=1e-6)
     assert result["claim"].keys() == {"same_side", "different_sides"}
     with open(tmp_path / "table1.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == len(cfg.prey) * len(table1.ROWS) * len(columns)
     first = rows[0]
     assert first["prey"] == "exploration" and first["column"] == "ours" and float(first["paper"]) == 0.7204
-    np.testing.assert_allclose(float(first["mean"]), result["cells"]["exploration"]["same_side"]["ours"]["mean"],
+    np.testing.assert_allclose(float(first["mean"]), result["cells"]["exploration"]["same_side"]["ours"].mean,
                                rtol=1e-5)
     md = (tmp_path / "table1.md").read_text()
     assert "## Prey: exploration (headline)" in md and "| same side | single step |" in md
@@ -133,7 +135,7 @@ def test_the_mirror_prey_plays_each_columns_own_policy(tmp_path):
     cells = table1.run(cfg, tiny_models(), progress=False)["cells"]
     for row in table1.ROWS:
         assert tuple(cells["mirror"][row]) == ("ours", "random")
-        np.testing.assert_array_equal(cells["mirror"][row]["ours"]["values"], cells["planner"][row]["ours"]["values"])
-        np.testing.assert_array_equal(cells["mirror"][row]["random"]["values"],
-                                      cells["exploration"][row]["random"]["values"])
-        assert cells["mirror"][row]["ours"]["values"] != cells["exploration"][row]["ours"]["values"]
+        np.testing.assert_array_equal(cells["mirror"][row]["ours"].values, cells["planner"][row]["ours"].values)
+        np.testing.assert_array_equal(cells["mirror"][row]["random"].values,
+                                      cells["exploration"][row]["random"].values)
+        assert cells["mirror"][row]["ours"].values != cells["exploration"][row]["ours"].values

@@ -123,13 +123,13 @@ def test_t_tests_are_scipys():
 
     a, b = [-1.0, -0.5, -0.7, -1.2], [0.2, -0.1, 0.4, 0.0, 0.1]
     s = two_robot.cell_stats(a, b)
-    assert "vs" not in s  # unequal counts: no pairs
-    paired = two_robot.cell_stats(a, b[:4])["vs"]
-    assert paired["diff"] == pytest.approx(np.mean(np.subtract(a, b[:4])))
-    assert paired["p_t"] == pytest.approx(stats.ttest_rel(a, b[:4]).pvalue)
-    assert s["welch_p"] == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue)
-    assert s["student_p"] == pytest.approx(stats.ttest_ind(a, b).pvalue)
-    assert (s["mean"], s["n"]) == (pytest.approx(np.mean(a)), 4) and s["std"] == pytest.approx(np.std(a, ddof=1))
+    assert s.vs is None  # unequal counts: no pairs
+    paired = two_robot.cell_stats(a, b[:4]).vs
+    assert paired.diff == pytest.approx(np.mean(np.subtract(a, b[:4])))
+    assert paired.p_t == pytest.approx(stats.ttest_rel(a, b[:4]).pvalue)
+    assert s.welch_p == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    assert s.student_p == pytest.approx(stats.ttest_ind(a, b).pvalue)
+    assert (s.mean, s.n) == (pytest.approx(np.mean(a)), 4) and s.std == pytest.approx(np.std(a, ddof=1))
 
 
 def test_the_demos_table2_scores_are_its_episodes(demo):
@@ -202,13 +202,13 @@ def test_table2_of_several_budgets_is_also_a_curve(tmp_path):
     assert tmp_path / "table2_curve.png" in paths
     md = (tmp_path / "table2.md").read_text()
     assert "short 650,000, long 3,300,000" in md and "MADDPG's best policy (5,000,000 env steps)" in md
-    assert result["groups"]["long"]["mi"]["stats"]["vs"]["diff"] == pytest.approx(0.2)
+    assert result["groups"]["long"]["mi"]["stats"].vs.diff == pytest.approx(0.2)
     short, long = result["claim"]["short"]["mi"], result["claim"]["long"]["mi"]
     # the paper's differences: -0.72 - -1.79 at the short budget, -0.68 - -0.79 at the long one
-    assert short["paper"] == pytest.approx(1.07) and long["paper"] == pytest.approx(0.11)
-    assert short["diff"] == pytest.approx(0.2) and short["verdict"] == "undecided"  # 3 pairs: too few to decide
+    assert short.paper == pytest.approx(1.07) and long.paper == pytest.approx(0.11)
+    assert short.diff == pytest.approx(0.2) and short.verdict == "undecided"  # 3 pairs: too few to decide
     # the ceiling leaves MADDPG its mean minus MADDPG's; ours closes 0.2 of it
-    assert short["headroom"] == pytest.approx(-0.1 - -0.9) and short["share"] == pytest.approx(0.2 / 0.8)
+    assert short.headroom == pytest.approx(-0.1 - -0.9) and short.share == pytest.approx(0.2 / 0.8)
     assert set(result["claim"]) == {"short", "long"} and "ceiling" not in result["claim"]["short"]
 
 
@@ -227,9 +227,9 @@ def test_claims_are_decided_against_the_papers_difference_or_direction():
     result = {"table": "table2", "groups": {"short": group(-0.05), "long": group(0.11), "50k": group(-0.3),
                                             "100k": group(0.0, np.tile([0.1, -0.1], 5))}}
     c = two_robot.claim(result)
-    assert c["long"]["mi"]["verdict"] == "holds" and c["short"]["mi"]["verdict"] == "fails"
-    assert c["50k"]["mi"]["paper"] is None and c["50k"]["mi"]["verdict"] == "fails"
-    assert c["100k"]["mi"]["verdict"] == "undecided"
+    assert c["long"]["mi"].verdict == "holds" and c["short"]["mi"].verdict == "fails"
+    assert c["50k"]["mi"].paper is None and c["50k"]["mi"].verdict == "fails"
+    assert c["100k"]["mi"].verdict == "undecided"
 
 
 def test_the_ceiling_is_a_maddpg_policy_played_once_for_every_group():
@@ -266,13 +266,13 @@ def test_a_table_is_rescored_from_its_json_and_table4_decides_each_ablation(tmp_
     path.write_text(json.dumps(table))
     result = two_robot.rescore(path)
     short = result["groups"]["short"]
-    assert "vs" not in short["maddpg"]["stats"]
+    assert short["maddpg"]["stats"].vs is None
     assert short["mi"]["stats"] == two_robot.cell_stats(scores["mi"], base)
     ablation = result["claim"]["short"]["mi - mi_no_opt"]
-    assert ablation["diff"] == pytest.approx(np.mean(scores["mi"] - scores["mi_no_opt"]))
-    assert ablation["paper"] == pytest.approx(-0.72 - -0.71) and ablation["verdict"] == "fails"
+    assert ablation.diff == pytest.approx(np.mean(scores["mi"] - scores["mi_no_opt"]))
+    assert ablation.paper == pytest.approx(-0.72 - -0.71) and ablation.verdict == "fails"
     # 0.5 above MADDPG holds the paper's claim (its direction) though its 1.07 lies outside the interval
-    assert result["claim"]["short"]["mi"]["verdict"] == "holds"
+    assert result["claim"]["short"]["mi"].verdict == "holds"
     for bad in ({"table": "table9"}, {"table": "table4", "config": {}}, {**table, "groups": [1]},
                 {k: v for k, v in table.items() if k != "config"},
                 {**table, "groups": {"short": {"mi": {"scores": 1}}}},

@@ -98,6 +98,16 @@ class BoxBumperExperiment:
             raise ValueError("x plays against a blocker: planner.aggregate cannot be 'best'")
 
 
+@dataclass(frozen=True)
+class Reach(stats.Record):
+    """How often a model's first plan predicts the goal and how often x reaches it (Wilson's
+    intervals), and predicted minus executed over the starts, paired (the over-optimism)."""
+
+    predicted_ci: list
+    executed_ci: list
+    over_optimism: stats.Paired
+
+
 def load(path: str | Path, **overrides) -> BoxBumperExperiment:
     """A BoxBumperExperiment from a TOML file; keyword arguments that are not None replace its fields."""
     from matsm.config import load_toml
@@ -167,8 +177,7 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
                 "predicted_final_distance": float(jnp.mean(env.goal_distance(plans[:, 0, -1, :2]))),
                 "executed_final_distance": float(jnp.mean(env.goal_distance(ep.pos[:, -1, 0]))),
                 "per_start": {"predicted": predicted.tolist(), "executed": executed.tolist()},
-                "stats": {"predicted_ci": stats.wilson(predicted), "executed_ci": stats.wilson(executed),
-                          "over_optimism": stats.paired(predicted, executed)}}
+                "stats": Reach(stats.wilson(predicted), stats.wilson(executed), stats.paired(predicted, executed))}
             s = cfg.figure_start
             figure[name] = {"predicted_x": np.asarray(plans[s, 0, :, :2]).tolist(),
                             "predicted_y": np.asarray(against[s, 0, :, :2]).tolist(),
@@ -187,12 +196,13 @@ def ceilings(results: dict) -> dict:
     def reach(m):
         return np.asarray(results[m]["per_start"]["executed"], float)
 
-    return {c: stats.paired(reach(c), reach("disentangled"))
-            | stats.headroom(-reach("conditional").mean(), -reach("disentangled").mean(), -reach(c).mean())
+    return {c: stats.Ceiling.of(stats.paired(reach(c), reach("disentangled")),
+                                stats.headroom(-reach("conditional").mean(), -reach("disentangled").mean(),
+                                               -reach(c).mean()))
             for c in CEILINGS if c in results}
 
 
-def claim(results: dict, reach: dict) -> dict:
+def claim(results: dict, reach: stats.Paired) -> dict:
     """The paper's Figure 5 claims, each decided: the conditional model over-optimistic
     (McNemar), the disentangled not; the conditional's over-optimism (predicted minus executed
     reach, paired over starts) greater; x reaching the goal more often on the disentangled
@@ -217,7 +227,7 @@ def markdown(result: dict) -> str:
              "| executed reach, y exploring |",
              "|---|---|---|---|---|---|---|---|---|"]
     for name, r in result["models"].items():
-        ci = {k: "[{:.0%}, {:.0%}]".format(*r["stats"][f"{k}_ci"]) for k in ("predicted", "executed")}
+        ci = {k: "[{:.0%}, {:.0%}]".format(*getattr(r["stats"], f"{k}_ci")) for k in ("predicted", "executed")}
         lines.append(f"| {name} | {r['predicted']:.0%} {ci['predicted']} | {r['executed']:.0%} {ci['executed']} | "
                      f"{r['optimistic']} / "
                      f"{r['pessimistic']} | {r['p_over_optimistic']:.3g} | {r['every_decision']:.0%} | "
@@ -240,13 +250,13 @@ def markdown(result: dict) -> str:
               f"{'yes' if c['disentangled_not_over_optimistic'] else 'no'}; conditional more optimistic "
               f"{'yes' if c['conditional_more_optimistic'] else 'no'}; x reaches the goal more often on the "
               f"disentangled model: {c['disentangled_reaches_more']} (paired over starts, disentangled minus "
-              f"conditional: {reach['diff']:+.0%} [{reach['diff_ci'][0]:+.0%}, {reach['diff_ci'][1]:+.0%}]).",
+              f"conditional: {reach.diff:+.0%} [{reach.diff_ci[0]:+.0%}, {reach.diff_ci[1]:+.0%}]).",
               "", "Intervals: Wilson's 95% for the reach rates; the paired bootstrap 95% for the difference."]
     for c, d in result.get("ceilings", {}).items():
-        lines.append(f"- Ceiling {c}: x reaches the goal {d['diff']:+.0%} [{d['diff_ci'][0]:+.0%}, "
-                     f"{d['diff_ci'][1]:+.0%}] more often than on the disentangled model (paired); headroom over "
-                     f"the conditional model {d['headroom']:+.0%}, the disentangled model's share of it "
-                     + ("- (no headroom)." if np.isnan(d["share"]) else f"{d['share']:.0%}."))
+        lines.append(f"- Ceiling {c}: x reaches the goal {d.diff:+.0%} [{d.diff_ci[0]:+.0%}, "
+                     f"{d.diff_ci[1]:+.0%}] more often than on the disentangled model (paired); headroom over "
+                     f"the conditional model {d.headroom:+.0%}, the disentangled model's share of it "
+                     + ("- (no headroom)." if np.isnan(d.share) else f"{d.share:.0%}."))
     return "\n".join(lines) + "\n"
 
 

@@ -36,6 +36,13 @@ COLUMNS = ("ours", "single_step", "random", "maddpg")
 
 
 @dataclass(frozen=True)
+class Column(stats.Sample):
+    """A column's returns, and the seconds its episodes took."""
+
+    seconds: float = 0.0
+
+
+@dataclass(frozen=True)
 class EvaluateConfig:
     """One evaluation. ``ours`` and ``single_step`` are run configs (trained first unless
     finished; the same env), ``maddpg`` a MADDPG run config and ``maddpg_policy`` its
@@ -133,9 +140,9 @@ def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
             start = time.perf_counter()
             ep = play(env, agents, keys, states, cfg.warmup, explore, horizon, cfg.chunk, rewards=True)
             returns = np.asarray(ep.rewards[:, :, np.asarray(team)].sum(1).mean(-1))
-            cells[name] = stats.sample(returns) | {"seconds": time.perf_counter() - start}
-            bar.advance(1, column=name, mean=cells[name]["mean"])
-    compared = {c: stats.paired(cells["ours"]["values"], cells[c]["values"]) for c in columns if c != "ours"}
+            cells[name] = Column(**vars(stats.sample(returns)), seconds=time.perf_counter() - start)
+            bar.advance(1, column=name, mean=cells[name].mean)
+    compared = {c: stats.paired(cells["ours"].values, cells[c].values) for c in columns if c != "ours"}
     return {"config": dataclasses.asdict(cfg), "env": env.name, "agents": list(env.agents), "team": list(team),
             "horizon": int(horizon), "cells": cells, "ours_minus": compared}
 
@@ -152,10 +159,10 @@ def markdown(result: dict) -> str:
              "|---|---|---|---|---|---|---|---|"]
     for name, c in result["cells"].items():
         d = result["ours_minus"].get(name)
-        diff = "" if d is None else f"{d['diff']:+.3f} [{d['diff_ci'][0]:+.3f}, {d['diff_ci'][1]:+.3f}]"
-        lines.append(f"| {name} | {c['mean']:.3f} [{c['mean_ci'][0]:.3f}, {c['mean_ci'][1]:.3f}] | {c['iqm']:.3f} | "
-                     f"{c['std']:.3f} | {diff} | {'' if d is None else format(d['mde'], '.3f')} | "
-                     f"{'' if d is None else format(d['p_t'], '.2g')} | {c['seconds']:.0f} |")
+        diff = "" if d is None else f"{d.diff:+.3f} [{d.diff_ci[0]:+.3f}, {d.diff_ci[1]:+.3f}]"
+        lines.append(f"| {name} | {c.mean:.3f} [{c.mean_ci[0]:.3f}, {c.mean_ci[1]:.3f}] | {c.iqm:.3f} | "
+                     f"{c.std:.3f} | {diff} | {'' if d is None else format(d.mde, '.3f')} | "
+                     f"{'' if d is None else format(d.p_t, '.2g')} | {c.seconds:.0f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -165,7 +172,6 @@ def write(result: dict, out: str | Path) -> list[Path]:
              "p_wilcoxon", "mde", "seconds"]]
     for name, c in result["cells"].items():
         d = result["ours_minus"].get(name)
-        vs = [f"{x:.6g}" for x in (d["diff"], *d["diff_ci"], d["p_t"], d["p_wilcoxon"], d["mde"])] if d else [""] * 6
-        rows.append([name, *(f"{x:.6f}" for x in (c["mean"], *c["mean_ci"], c["std"], c["iqm"])), c["n"], *vs,
-                     f"{c['seconds']:.1f}"])
+        vs = [f"{x:.6g}" for x in (d.diff, *d.diff_ci, d.p_t, d.p_wilcoxon, d.mde)] if d else [""] * 6
+        rows.append([name, *(f"{x:.6f}" for x in (c.mean, *c.mean_ci, c.std, c.iqm)), c.n, *vs, f"{c.seconds:.1f}"])
     return report.write(out, "evaluate", result, markdown(result), rows)

@@ -42,6 +42,14 @@ LOWE = {"distance": 1.767, "collisions": 0.209, "source": "Lowe et al. 2017, app
 
 
 @dataclass(frozen=True)
+class Point(stats.Record):
+    """A saved policy's returns: its env step, and its sample of episodes."""
+
+    step: int
+    sample: stats.Sample = stats.merged()
+
+
+@dataclass(frozen=True)
 class MADDPGChecksConfig:
     out: str = "runs/maddpg/checks"
     spread: str = "configs/maddpg_simple_spread.toml"
@@ -113,8 +121,7 @@ def spread(run: MADDPGRun, episodes: int, seed: int, steps: int = 25) -> dict:
     for name in SPREAD_POLICIES:
         dist, coll, ret = (np.asarray(x) for x in spread_episodes(env, alg, name, steps, actor, keys))
         out[name] = {"distance": stats.sample(dist), "collisions": stats.sample(coll), "return": stats.sample(ret)}
-    out["distance_maddpg_vs_random"] = stats.paired(out["maddpg"]["distance"]["values"],
-                                                    out["random"]["distance"]["values"])
+    out["distance_maddpg_vs_random"] = stats.paired(out["maddpg"]["distance"].values, out["random"]["distance"].values)
     return out
 
 
@@ -139,8 +146,8 @@ def predator(run: MADDPGRun, episodes: int, seed: int) -> dict:
         eps = rollouts(env, (first, explore), keys, states, horizon=10)
         dist = np.asarray(jnp.linalg.norm(eps.pos[:, 1:, 0] - eps.pos[:, 1:, 1], axis=-1).mean(-1))
         out[name] = stats.sample(dist)
-    out["maddpg_vs_random"] = stats.paired(out["maddpg"]["values"], out["random"]["values"])
-    out["claim"] = {"maddpg_closer": out["maddpg_vs_random"]["diff_ci"][1] < 0}  # the paired interval below 0
+    out["maddpg_vs_random"] = stats.paired(out["maddpg"].values, out["random"].values)
+    out["claim"] = {"maddpg_closer": out["maddpg_vs_random"].diff_ci[1] < 0}  # the paired interval below 0
     return out
 
 
@@ -154,8 +161,8 @@ def curve(run: MADDPGRun, episodes: int, seed: int, progress: bool = True) -> di
     points = []
     with progress_bar("MADDPG policies", total=len(steps), unit="policies", enabled=progress) as bar:
         for step in steps:
-            points.append({"step": step, **stats.sample(evaluate(run, step, episodes, seed)[:, 0])})
-            bar.advance(1, step=step, mean=points[-1]["mean"])
+            points.append(Point(step, stats.sample(evaluate(run, step, episodes, seed)[:, 0])))
+            bar.advance(1, step=step, mean=points[-1].sample.mean)
     agent = make_env(run.cfg).agents[0]
     training = [(r["step"], r[f"return/{agent}"]) for r in map(json.loads, (run.out / "metrics.jsonl").open())
                 if f"return/{agent}" in r]
@@ -174,24 +181,24 @@ def run(cfg: MADDPGChecksConfig, progress: bool = True) -> dict:
             "runs": {k: str(r.out) for k, r in runs.items()}, "lowe": LOWE}
 
 
-def fmt(s: dict, digits: int = 3) -> str:
-    return f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f}"
+def fmt(s: stats.Estimate, digits: int = 3) -> str:
+    return f"{s.mean:.{digits}f} ± {s.std:.{digits}f}"
 
 
-def paired(d: dict) -> str:
-    """A paired comparison (``stats.paired``) in words."""
-    return (f"{d['diff']:+.3f} [{d['diff_ci'][0]:.3f}, {d['diff_ci'][1]:.3f}], paired t p = {d['p_t']:.2g}, "
-            f"Wilcoxon p = {d['p_wilcoxon']:.2g}, Welch p = {d['p_welch']:.2g}, MDE {d['mde']:.3f}")
+def paired(d: stats.Paired) -> str:
+    """A paired comparison in words."""
+    return (f"{d.diff:+.3f} [{d.diff_ci[0]:.3f}, {d.diff_ci[1]:.3f}], paired t p = {d.p_t:.2g}, "
+            f"Wilcoxon p = {d.p_wilcoxon:.2g}, Welch p = {d.p_welch:.2g}, MDE {d.mde:.3f}")
 
 
 def markdown(result: dict) -> str:
     sp, pr, cu = result["spread"], result["predator"], result["curve"]
     lines = ["## MADDPG checks", "",
-             f"### Simple spread (JaxMARL MPE, continuous), {sp['maddpg']['distance']['n']} episodes of 25 steps",
+             f"### Simple spread (JaxMARL MPE, continuous), {sp['maddpg']['distance'].n} episodes of 25 steps",
              "", "| policy | landmark distance (sum of nearest, mean over steps) | collisions per episode | "
                  "return of agent 0 |", "|---|---|---|---|"]
     for name in ("maddpg", "random", "still"):
-        per_step = sp[name]["collisions"]["mean"] / 25
+        per_step = sp[name]["collisions"].mean / 25
         lines.append(f"| {name} | {fmt(sp[name]['distance'])} | {fmt(sp[name]['collisions'])} ({per_step:.3f} "
                      f"per step) | {fmt(sp[name]['return'], 2)} |")
     lines += [f"| Lowe et al., MADDPG (unit unknown; indicative only) | {LOWE['distance']} | {LOWE['collisions']} | |",
@@ -199,18 +206,18 @@ def markdown(result: dict) -> str:
               f"MADDPG minus random, distance, paired on the same keys: {paired(sp['distance_maddpg_vs_random'])}. "
               f"{LOWE['source']}",
               "", f"### Predator-prey: the predator's mean distance to the exploration prey, "
-                  f"{pr['maddpg']['n']} episodes", "",
+                  f"{pr['maddpg'].n} episodes", "",
               "| predator | distance |", "|---|---|",
               f"| MADDPG | {fmt(pr['maddpg'])} |", f"| random (exploration policy) | {fmt(pr['random'])} |", "",
               f"MADDPG minus random, paired: {paired(pr['maddpg_vs_random'])}; MADDPG closer: "
               f"{pr['claim']['maddpg_closer']}.", "",
-              f"### Two-robot cooperative task: return over {cu['policies'][0]['n']} episodes without noise "
+              f"### Two-robot cooperative task: return over {cu['policies'][0].sample.n} episodes without noise "
               f"(budget {cu['budget']:,} env steps)", "", "| env steps | MADDPG (ours) | paper's MADDPG |",
               "|---|---|---|"]
     for p in cu["policies"]:
-        key = str(p["step"])
+        key = str(p.step)
         paper = f"{cu['paper'][key]} ± {cu['paper_std'][key]}" if key in cu["paper"] else ""
-        lines.append(f"| {p['step']:,} | {fmt(p, 2)} | {paper} |")
+        lines.append(f"| {p.step:,} | {fmt(p.sample, 2)} | {paper} |")
     return "\n".join(lines) + "\n"
 
 
@@ -225,8 +232,8 @@ def plot_curve(result: dict, out) -> Path:
         s, r = zip(*cu["training"])
         ax.plot(s, r, color="0.6", lw=1, label="training episodes (with noise)")
     p = cu["policies"]
-    ax.errorbar([x["step"] for x in p], [x["mean"] for x in p], [x["std"] for x in p], fmt="o-", ms=3,
-                color="tab:blue", capsize=2, label=f"policies, {p[0]['n']} episodes without noise")
+    ax.errorbar([x.step for x in p], [x.sample.mean for x in p], [x.sample.std for x in p], fmt="o-", ms=3,
+                color="tab:blue", capsize=2, label=f"policies, {p[0].sample.n} episodes without noise")
     ax.errorbar([int(k) for k in cu["paper"]], list(cu["paper"].values()), list(cu["paper_std"].values()), fmt="s",
                 color="tab:red", capsize=3, label="paper's MADDPG (Table 2)")
     ax.axhline(-0.005 * 2000, color="k", ls=":", lw=0.8, label="the object never falls (-10)")
@@ -239,8 +246,8 @@ def plot_curve(result: dict, out) -> Path:
 
 def write(result: dict, out) -> list[Path]:
     Path(out).mkdir(parents=True, exist_ok=True)
-    rows = [["step", "mean", "std", "n"]] + [[p["step"], p["mean"], p["std"], p["n"]] for p in result["curve"]
-                                              ["policies"]]
+    rows = [["step", "mean", "std", "n"]] + [[p.step, p.sample.mean, p.sample.std, p.sample.n]
+                                              for p in result["curve"]["policies"]]
     return report.write(out, "maddpg_checks", result, markdown(result), rows, figures=(plot_curve,))
 
 

@@ -8,17 +8,19 @@ import json
 from pathlib import Path
 from typing import Callable, Iterable
 
+from matsm.experiments.stats import jsonable
 from matsm.io import atomic_path
 
 
 def write(out: str | Path, name: str, result: dict, markdown: str, rows: list[list] | None = None,
           figures: Iterable[Callable] = ()) -> list[Path]:
-    """The result as JSON, its markdown, ``rows`` (a header, then one list per line) as CSV,
-    and each figure(result, out) -> a PNG path or a list of them. Returns every path written."""
+    """The result as JSON (records as theirs: ``stats.jsonable``), its markdown, ``rows`` (a
+    header, then one list per line) as CSV, and each figure(result, out) -> a PNG path or a
+    list of them. Returns every path written."""
     out = Path(out)
     paths = [out / f"{name}.json", out / f"{name}.md"]
     with atomic_path(paths[0]) as tmp:
-        tmp.write_text(json.dumps(result, indent=2))
+        tmp.write_text(json.dumps(result, indent=2, default=jsonable))
     with atomic_path(paths[1]) as tmp:
         tmp.write_text(markdown)
     if rows is not None:

@@ -1,6 +1,9 @@
 """The statistics of every table: a cell's estimates with bootstrap intervals, the paired
 comparison of two policies played on the same starts and keys, power, and verdicts.
 
+Results are typed (``Estimate``, ``Sample``, ``Paired``, ``Headroom``, frozen dataclasses):
+attributes in code, and in JSON the plain objects of their fields (``jsonable``).
+
 * ``describe(values)``: mean, sample standard deviation and interquartile mean (IQM, the
   mean of the middle 50%, robust to a few outlying episodes), each with a 95% percentile
   bootstrap interval. The bootstrap is rliable's (Agarwal et al. 2021) stratified one:
@@ -28,6 +31,7 @@ Every function is deterministic: its resamples come from a fixed seed.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from scipy import stats
@@ -68,22 +72,81 @@ def finite(values) -> np.ndarray:
     return x[~np.isnan(x)]
 
 
-def describe(values) -> dict:
-    """A cell: n (values that are not NaN), missing (NaN), mean, std and iqm, each with its
-    interval (``*_ci``). Fewer than two values give NaNs."""
+@dataclass(frozen=True)
+class Record:
+    """A typed result. Its JSON (``json``) is the object of its fields in order, intervals as
+    lists, nested records as theirs (a ``merged`` one's fields in its place); an ``omitted``
+    field is left out while it is None."""
+
+    def json(self) -> dict:
+        out = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None and f.metadata.get("omit"):
+                continue
+            v = v.json() if isinstance(v, Record) else list(v) if isinstance(v, tuple) else v
+            out |= v if f.metadata.get("merge") else {f.name: v}
+        return out
+
+
+def omitted():
+    """A field that a record has only sometimes (absent from its JSON while None)."""
+    return field(default=None, metadata={"omit": True})
+
+
+def merged():
+    """A record's field whose fields its JSON holds in its place."""
+    return field(metadata={"merge": True})
+
+
+def jsonable(obj):
+    """``json.dumps``'s ``default``: a record as its JSON."""
+    if isinstance(obj, Record):
+        return obj.json()
+    raise TypeError(f"{type(obj).__name__} is not JSON serializable")
+
+
+Interval = tuple[float, float]
+NO_INTERVAL = (math.nan, math.nan)
+
+
+@dataclass(frozen=True)
+class Estimate(Record):
+    """A cell: n values that are not NaN, ``missing`` NaNs, mean, sample sd and IQM, each with
+    its bootstrap interval."""
+
+    n: int
+    missing: int
+    mean: float
+    mean_ci: Interval
+    std: float
+    std_ci: Interval
+    iqm: float
+    iqm_ci: Interval
+
+
+@dataclass(frozen=True)
+class Sample(Estimate):
+    """An ``Estimate`` with its values (a cell that later comparisons pair)."""
+
+    values: list
+
+
+def describe(values) -> Estimate:
+    """A cell's ``Estimate``. Fewer than two values give NaNs."""
     x = finite(values)
-    out = {"n": int(len(x)), "missing": int(np.size(values) - len(x))}
+    ok = len(x) > 1
+    est = {}
     for name, f in STATISTICS.items():
-        ok = len(x) > 1
-        out[name] = float(f(x)) if ok else math.nan
-        out[f"{name}_ci"] = list(bootstrap(x, f)) if ok else [math.nan, math.nan]
-    return out
+        est[name] = float(f(x)) if ok else math.nan
+        est[f"{name}_ci"] = bootstrap(x, f) if ok else NO_INTERVAL
+    return Estimate(n=int(len(x)), missing=int(np.size(values) - len(x)), **est)
 
 
-def sample(values) -> dict:
-    """``describe`` of the values, and the values (a cell that later comparisons pair)."""
+def sample(values) -> Sample:
+    """``describe`` of the values, and the values."""
     values = np.asarray(values, float)
-    return describe(values) | {"values": values.tolist()}
+    return Sample(**vars(describe(values)), values=values.tolist())
 
 
 def wilson(hits) -> list[float]:
@@ -119,10 +182,24 @@ def rollouts_for(sd: float, effect: float, power: float = POWER, alpha: float = 
     return n
 
 
-def paired(a, b) -> dict:
-    """a - b for two policies on the same episodes (pairs where either is NaN are dropped):
-    n, the mean difference with its interval, its sd, the paired t-test's and Wilcoxon's p,
-    the MDE of the pairs, and Welch's p on the same values unpaired (with its own MDE)."""
+@dataclass(frozen=True)
+class Paired(Record):
+    """a - b over n pairs: the mean difference with its interval, its sd, the paired t-test's
+    and Wilcoxon's p, the pairs' MDE, and Welch's p and MDE of the same values unpaired."""
+
+    n: int
+    diff: float = math.nan
+    diff_ci: Interval = NO_INTERVAL
+    sd: float = math.nan
+    p_t: float = math.nan
+    p_wilcoxon: float = math.nan
+    mde: float = math.nan
+    p_welch: float = math.nan
+    mde_welch: float = math.nan
+
+
+def paired(a, b) -> Paired:
+    """a - b for two policies on the same episodes (pairs where either is NaN are dropped)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     if a.shape != b.shape:
         raise ValueError(f"paired samples need equal shapes, got {a.shape} and {b.shape}")
@@ -130,30 +207,27 @@ def paired(a, b) -> dict:
     a, b = a[keep], b[keep]
     d = a - b
     n = len(d)
-    out = {"n": n, "diff": math.nan, "diff_ci": [math.nan, math.nan], "sd": math.nan, "p_t": math.nan,
-           "p_wilcoxon": math.nan, "mde": math.nan, "p_welch": math.nan, "mde_welch": math.nan}
     if n < 2:
-        return out
+        return Paired(n)
     sd = float(np.std(d, ddof=1))
-    out.update(diff=float(d.mean()), diff_ci=list(bootstrap(d, STATISTICS["mean"])), sd=sd, mde=mde(sd, n),
-               mde_welch=mde(math.hypot(np.std(a, ddof=1), np.std(b, ddof=1)), n))
+    tests = {}
     if sd > 0:
-        out["p_t"] = float(stats.ttest_rel(a, b).pvalue)
-        out["p_wilcoxon"] = float(stats.wilcoxon(d).pvalue)
+        tests |= {"p_t": float(stats.ttest_rel(a, b).pvalue), "p_wilcoxon": float(stats.wilcoxon(d).pvalue)}
     if np.std(a) + np.std(b) > 0:
-        out["p_welch"] = float(stats.ttest_ind(a, b, equal_var=False).pvalue)
-    return out
+        tests["p_welch"] = float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    return Paired(n, float(d.mean()), bootstrap(d, STATISTICS["mean"]), sd, mde=mde(sd, n),
+                  mde_welch=mde(math.hypot(np.std(a, ddof=1), np.std(b, ddof=1)), n), **tests)
 
 
-def verdict(d: dict, effect: float, sign_only: bool = False) -> str:
+def verdict(d: Paired, effect: float, sign_only: bool = False) -> str:
     """Of a paired comparison ``d`` (``paired``'s): 'holds' if the interval of a - b excludes
     0 on the side of the paper's ``effect``, 'fails' if it excludes the paper's effect (the
     truth is smaller or of the other sign), 'undecided' otherwise, and with fewer than
     MIN_PAIRS pairs (a bootstrap of a few values is too narrow). With ``sign_only`` (a claim
     of direction, with no size in the paper) it fails only when the interval excludes 0 on
     the other side."""
-    lo, hi = d["diff_ci"]
-    if d["n"] < MIN_PAIRS or math.isnan(lo) or math.isnan(hi):
+    lo, hi = d.diff_ci
+    if d.n < MIN_PAIRS or math.isnan(lo) or math.isnan(hi):
         return "undecided"
     if (effect < 0 and hi < 0) or (effect > 0 and lo > 0):
         return "holds"
@@ -162,9 +236,29 @@ def verdict(d: dict, effect: float, sign_only: bool = False) -> str:
     return "undecided"
 
 
-def headroom(baseline: float, ours: float, ceiling: float) -> dict:
+@dataclass(frozen=True)
+class Headroom(Record):
+    """What a ceiling leaves: baseline - ceiling, and the share of it that ours closes."""
+
+    headroom: float
+    share: float
+
+
+@dataclass(frozen=True)
+class Ceiling(Paired):
+    """A comparison with a ceiling (``Paired``), and the ``Headroom`` that the ceiling leaves."""
+
+    headroom: float = math.nan
+    share: float = math.nan
+
+    @classmethod
+    def of(cls, d: Paired, room: Headroom, **more) -> Ceiling:
+        return cls(**vars(d), **vars(room), **more)
+
+
+def headroom(baseline: float, ours: float, ceiling: float) -> Headroom:
     """What a ceiling leaves: baseline - ceiling, and the share of it that ours closes
     ((baseline - ours) / (baseline - ceiling); 1 reaches the ceiling, < 0 is worse than
     the baseline). Lower is better for the metric."""
     room = baseline - ceiling
-    return {"headroom": float(room), "share": float((baseline - ours) / room) if room != 0 else math.nan}
+    return Headroom(float(room), float((baseline - ours) / room) if room != 0 else math.nan)

@@ -182,8 +182,8 @@ def summary(result: dict) -> dict:
     out = {"prey": prey, "claim": result["claim"], "rows": {}}
     for row, vs in result["comparisons"][prey].items():
         ss = vs["single_step"]
-        out["rows"][row] = {"ours_minus_single_step": ss["diff"], "ci": ss["diff_ci"], "mde": ss["mde"],
-                            "n": ss["n"], **{f"headroom_{c}": vs[c]["headroom"] for c in table1.CEILINGS if c in vs}}
+        out["rows"][row] = {"ours_minus_single_step": ss.diff, "ci": list(ss.diff_ci), "mde": ss.mde,
+                            "n": ss.n, **{f"headroom_{c}": vs[c].headroom for c in table1.CEILINGS if c in vs}}
     out["through_wall"] = {m: chase[m]["gauges"]["through_wall"] for m in chase}
     out["predicted_minus_achieved"] = {m: chase[m]["gauges"]["predicted_cost"] - chase[m]["gauges"]["achieved_cost"]
                                        for m in chase}

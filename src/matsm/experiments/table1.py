@@ -116,6 +116,14 @@ class Table1Config:
             raise ValueError("the predator plays against the prey: planner.aggregate cannot be 'best'")
 
 
+@dataclass(frozen=True)
+class Ceiling(stats.Ceiling):
+    """A ceiling column against ours, and the paired rollouts that would detect a difference
+    of its headroom between ours and single step (None without headroom)."""
+
+    rollouts_to_detect_headroom: int | None = None
+
+
 def load(path: str | Path, **overrides) -> Table1Config:
     """A Table1Config from a TOML file; keyword arguments that are not None replace its fields."""
     from matsm.config import load_toml
@@ -176,8 +184,8 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
                     if column in plans:
                         plans[column].append(ep)
                     metric = np.asarray(jax.vmap(lambda p: distance_outside_safe_zone(env, p))(ep.pos))
-                    cells[prey][row][column] = stats.describe(metric) | {"values": metric.tolist()}
-                    bar.advance(1, cell=f"{prey}/{row}/{column}", mean=cells[prey][row][column]["mean"])
+                    cells[prey][row][column] = stats.sample(metric)
+                    bar.advance(1, cell=f"{prey}/{row}/{column}", mean=cells[prey][row][column].mean)
     figure = figure3(cfg, env, predators, plans, deepest)
     comparisons = {prey: {row: compare(c) for row, c in rows.items()} for prey, rows in cells.items()}
     return {"config": dataclasses.asdict(cfg), "headline_prey": cfg.prey[0], "cells": cells,
@@ -191,7 +199,7 @@ def paper_fit(cells: dict) -> dict:
     headline prey is chosen by it, on validation seeds."""
     out = {}
     for prey, rows in cells.items():
-        gaps = [abs(rows[row][c]["mean"] - PAPER[row][c]) for row in ROWS for c in COLUMNS[1:] if c in rows[row]]
+        gaps = [abs(rows[row][c].mean - PAPER[row][c]) for row in ROWS for c in COLUMNS[1:] if c in rows[row]]
         out[prey] = float(np.mean(gaps)) if gaps else None
     return out
 
@@ -200,13 +208,13 @@ def compare(row: dict) -> dict:
     """One row's columns against ours, paired (``stats.paired``: ours minus the column), and
     for each ceiling the headroom it leaves the single-step baseline, ours' share of it, and
     the rollouts whose MDE of ours against single step lies below that headroom."""
-    ours = row["ours"]["values"]
-    out = {col: stats.paired(ours, c["values"]) for col, c in row.items() if col != "ours"}
+    ours = row["ours"].values
+    out = {col: stats.paired(ours, c.values) for col, c in row.items() if col != "ours"}
     for col in CEILINGS:
         if col in row and "single_step" in row:
-            room = stats.headroom(row["single_step"]["mean"], row["ours"]["mean"], row[col]["mean"])
-            need = stats.rollouts_for(out["single_step"]["sd"], room["headroom"]) if room["headroom"] > 0 else None
-            out[col] |= room | {"rollouts_to_detect_headroom": need}
+            room = stats.headroom(row["single_step"].mean, row["ours"].mean, row[col].mean)
+            need = stats.rollouts_for(out["single_step"].sd, room.headroom) if room.headroom > 0 else None
+            out[col] = Ceiling.of(out[col], room, rollouts_to_detect_headroom=need)
     return out
 
 
@@ -303,19 +311,19 @@ def markdown(result: dict) -> str:
         for row in ROWS:
             for col, c in rows[row].items():
                 d = result["comparisons"][prey][row].get(col)
-                vs = (f"{d['diff']:+.3f} {interval(d['diff_ci'])} | {d['p_t']:.2g} | {d['p_wilcoxon']:.2g} | "
-                      f"{d['p_welch']:.2g} | {d['mde']:.3f}") if d else "| | | |"
-                missing = f" ({c['missing']} left out)" if c["missing"] else ""
-                lines.append(f"| {row.replace('_', ' ')} | {col.replace('_', ' ')}{missing} | {c['mean']:.3f} "
-                             f"{interval(c['mean_ci'])} | {c['std']:.3f} | {c['iqm']:.3f} | {vs} | "
+                vs = (f"{d.diff:+.3f} {interval(d.diff_ci)} | {d.p_t:.2g} | {d.p_wilcoxon:.2g} | "
+                      f"{d.p_welch:.2g} | {d.mde:.3f}") if d else "| | | |"
+                missing = f" ({c.missing} left out)" if c.missing else ""
+                lines.append(f"| {row.replace('_', ' ')} | {col.replace('_', ' ')}{missing} | {c.mean:.3f} "
+                             f"{interval(c.mean_ci)} | {c.std:.3f} | {c.iqm:.3f} | {vs} | "
                              f"{PAPER[row].get(col, '')} |")
         for row in ROWS:
             for col in CEILINGS:
                 d = result["comparisons"][prey][row].get(col)
                 if d:
-                    need = d["rollouts_to_detect_headroom"]
+                    need = d.rollouts_to_detect_headroom
                     lines.append(f"- {row.replace('_', ' ')}, ceiling {col}: headroom (single step minus it) "
-                                 f"{d['headroom']:+.3f}, ours' share of it {d['share']:.0%}; "
+                                 f"{d.headroom:+.3f}, ours' share of it {d.share:.0%}; "
                                  + (f"{need} paired rollouts detect a difference of the headroom (80% power)"
                                     if need else "no headroom to detect"))
         lines.append("")
@@ -357,10 +365,10 @@ def write(result: dict, out: str | Path) -> list[Path]:
         for row in ROWS:
             for col, c in cells[row].items():
                 d = result["comparisons"][prey][row].get(col)
-                vs = [f"{x:.6g}" for x in (d["diff"], *d["diff_ci"], d["p_t"], d["p_wilcoxon"], d["p_welch"],
-                                           d["mde"])] if d else [""] * 7
-                rows.append([prey, row, col, f"{c['mean']:.6f}", *(f"{x:.6f}" for x in c["mean_ci"]),
-                             f"{c['std']:.6f}", f"{c['iqm']:.6f}", c["n"], c["missing"], *vs,
+                vs = ([f"{x:.6g}" for x in (d.diff, *d.diff_ci, d.p_t, d.p_wilcoxon, d.p_welch, d.mde)] if d
+                      else [""] * 7)
+                rows.append([prey, row, col, f"{c.mean:.6f}", *(f"{x:.6f}" for x in c.mean_ci),
+                             f"{c.std:.6f}", f"{c.iqm:.6f}", c.n, c.missing, *vs,
                              PAPER[row].get(col, "")])
     return report.write(out, "table1", result, markdown(result), rows,
                         (lambda r, o: plot_table1(r, o / "table1.png"), plot_figure3))
@@ -380,8 +388,8 @@ def plot_table1(result: dict, out) -> Path:
         for c, col in enumerate(columns):
             x = np.arange(len(ROWS)) + (c - (len(columns) - 1) / 2) * width
             cells = [result["cells"][prey][row][col] for row in ROWS]
-            mean = np.array([v["mean"] for v in cells])
-            err = np.abs(np.array([v["mean_ci"] for v in cells]).T - mean)
+            mean = np.array([v.mean for v in cells])
+            err = np.abs(np.array([v.mean_ci for v in cells]).T - mean)
             ax.bar(x, mean, width, yerr=err, capsize=3, color=colors[col], label=col.replace("_", " "))
             if col in PAPER[ROWS[0]]:
                 ax.plot(x, [PAPER[row][col] for row in ROWS], "_", color="black", ms=10, mew=2,

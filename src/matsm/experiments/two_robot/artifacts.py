@@ -86,7 +86,7 @@ def curve(result: dict, out: str | Path) -> Path:
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True, height_ratios=(2, 1))
     for row, color in (("maddpg", "C1"), ("mi", "C0")):
         pts = [(steps[g], rows[row]["stats"]) for g, rows in result["groups"].items() if row in rows]
-        x, m, lo, hi = (np.array(v) for v in zip(*((x, s["mean"], *s["mean_ci"]) for x, s in pts)))
+        x, m, lo, hi = (np.array(v) for v in zip(*((x, s.mean, *s.mean_ci) for x, s in pts)))
         top.errorbar(x, m, [m - lo, hi - m], fmt="o-", ms=3, capsize=3, color=color,
                      label={"maddpg": "MADDPG", "mi": "ours (MPC on the mutual-information model)"}[row])
     papers = [g for g, n in PAPER_STEPS.items() if steps.get(g) == n]  # budgets that are the paper's
@@ -95,15 +95,15 @@ def curve(result: dict, out: str | Path) -> Path:
             top.plot(PAPER_STEPS[g], PAPER["table2"][g][row][0], "x", color=color, ms=7)
     if "ceiling" in result:  # the same episodes in every group
         c = next(iter(result["groups"].values()))["ceiling"]["stats"]
-        top.axhline(c["mean"], color="C2", ls="--", lw=1,
+        top.axhline(c.mean, color="C2", ls="--", lw=1,
                     label=f"ceiling: MADDPG at {result['ceiling']['env_steps']:,} steps")
-        top.axhspan(*c["mean_ci"], color="C2", alpha=0.15, lw=0)
+        top.axhspan(*c.mean_ci, color="C2", alpha=0.15, lw=0)
     top.set_ylabel(f"return of agent 0 ({result['config']['episodes']} episodes)")
     top.legend(fontsize=8, title="x: the paper's" if papers else None, title_fontsize=8)
-    vs = [(steps[g], rows["mi"]["stats"]["vs"]) for g, rows in result["groups"].items()
-          if "vs" in rows.get("mi", {}).get("stats", {})]
+    vs = [(steps[g], rows["mi"]["stats"].vs) for g, rows in result["groups"].items()
+          if "mi" in rows and rows["mi"]["stats"].vs is not None]
     if vs:
-        x, d, lo, hi = (np.array(v) for v in zip(*((x, v["diff"], *v["diff_ci"]) for x, v in vs)))
+        x, d, lo, hi = (np.array(v) for v in zip(*((x, v.diff, *v.diff_ci) for x, v in vs)))
         bottom.errorbar(x, d, [d - lo, hi - d], fmt="o-", ms=3, capsize=3, color="C0")
     bottom.axhline(0.0, color="black", lw=0.8)
     if max(steps.values()) > 10 * min(steps.values()):

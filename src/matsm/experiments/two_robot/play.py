@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import dataclass
 from functools import partial
 
 import jax
@@ -60,23 +61,33 @@ def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: boo
     return {"returns": returns, "lengths": lengths, "fell": fell, "gauges": gauges}, episodes
 
 
-def cell_stats(values, against=None) -> dict:
+@dataclass(frozen=True)
+class CellStats(stats.Estimate):
+    """A cell's scores; against its baseline's, Welch's and Student's p and the paired
+    comparison (``vs``: this cell minus the baseline, where both have as many episodes)."""
+
+    welch_p: float | None = stats.omitted()
+    student_p: float | None = stats.omitted()
+    vs: stats.Paired | None = stats.omitted()
+
+
+def cell_stats(values, against=None) -> CellStats:
     """A cell's ``stats.describe``; against its baseline's scores (MADDPG's, from the same
     episode seeds, so episode e of each starts alike) the paired comparison of the two
     (``vs``: this cell minus the baseline), and Welch's and Student's p (the paper's kind)."""
     from scipy import stats as st
 
     v = np.asarray(values, float)
-    out = stats.describe(v)
+    out = dict(vars(stats.describe(v)))
     if against is not None:
         a = np.asarray(against, float)
         with warnings.catch_warnings():  # scores of no spread give NaN, which the tables print as such
             warnings.simplefilter("ignore", RuntimeWarning)
-            out["welch_p"] = float(st.ttest_ind(v, a, equal_var=False).pvalue)
-            out["student_p"] = float(st.ttest_ind(v, a).pvalue)
+            out |= {"welch_p": float(st.ttest_ind(v, a, equal_var=False).pvalue),
+                         "student_p": float(st.ttest_ind(v, a).pvalue)}
             if v.shape == a.shape:
                 out["vs"] = stats.paired(v, a)
-    return out
+    return CellStats(**out)
 
 
 def summarize_gauges(gauges: dict) -> dict:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,25 @@ from matsm.experiments.two_robot.config import PAPER
 from matsm.experiments.two_robot.play import cell_stats
 
 ABLATIONS = ("_no_opt", "_no_restarts")  # Table 4's rows of a kind without a part of the planner
+
+
+@dataclass(frozen=True)
+class Claim(stats.Record):
+    """A paired difference decided against the paper's (None: only its direction is claimed),
+    with the headroom a ceiling row leaves MADDPG and ours' share of it."""
+
+    diff: float
+    diff_ci: stats.Interval
+    mde: float
+    paper: float | None
+    verdict: str
+    headroom: float | None = stats.omitted()
+    share: float | None = stats.omitted()
+
+    @classmethod
+    def of(cls, d: stats.Paired, effect: float | None, sign_only: bool = False, room: stats.Headroom | None = None):
+        return cls(d.diff, d.diff_ci, d.mde, effect, stats.verdict(d, 1.0 if effect is None else effect, sign_only),
+                   **(vars(room) if room else {}))
 
 
 def scored(result: dict) -> dict:
@@ -70,28 +90,25 @@ def claim(result: dict) -> dict:
     for g, rows_ in result["groups"].items():
         paper = PAPER[result["table"]].get(g, {})
         for r, cell in rows_.items():
-            if r in ("maddpg", "ceiling") or "vs" not in cell["stats"]:
+            if r in ("maddpg", "ceiling") or cell["stats"].vs is None:
                 continue
-            d, known = cell["stats"]["vs"], r in paper and "maddpg" in paper
-            effect = paper[r][0] - paper["maddpg"][0] if known else 1.0
-            c = {"diff": d["diff"], "diff_ci": d["diff_ci"], "mde": d["mde"], "paper": effect if known else None,
-                 "verdict": stats.verdict(d, effect, sign_only=not known)}
+            known = r in paper and "maddpg" in paper
+            room = None
             if "ceiling" in rows_:  # higher returns are better: stats.headroom's costs are their negatives
-                m = {k: rows_[k]["stats"]["mean"] for k in ("maddpg", "ceiling")}
-                c |= stats.headroom(-m["maddpg"], -cell["stats"]["mean"], -m["ceiling"])
-            out.setdefault(g, {})[r] = c
+                m = {k: rows_[k]["stats"].mean for k in ("maddpg", "ceiling")}
+                room = stats.headroom(-m["maddpg"], -cell["stats"].mean, -m["ceiling"])
+            effect = paper[r][0] - paper["maddpg"][0] if known else None
+            out.setdefault(g, {})[r] = Claim.of(cell["stats"].vs, effect, not known, room)
         for r in rows_:
             full = next((r.removesuffix(a) for a in ABLATIONS if r.endswith(a)), None)
             if full in rows_ and full in paper and r in paper:
                 d = stats.paired(rows_[full]["scores"], rows_[r]["scores"])
-                effect = paper[full][0] - paper[r][0]
-                out.setdefault(g, {})[f"{full} - {r}"] = {"diff": d["diff"], "diff_ci": d["diff_ci"], "mde": d["mde"],
-                                                          "paper": effect, "verdict": stats.verdict(d, effect)}
+                out.setdefault(g, {})[f"{full} - {r}"] = Claim.of(d, paper[full][0] - paper[r][0])
     return out
 
 
 def fmt(s: dict) -> str:
-    return f"{s['mean']:.2f} ± {s['std']:.2f}"
+    return f"{s.mean:.2f} ± {s.std:.2f}"
 
 
 def markdown(result: dict) -> str:
@@ -112,10 +129,10 @@ def markdown(result: dict) -> str:
             a = "0" if "0/predicted_cost" in gs else "1" if "1/predicted_cost" in gs else None
             gauge = (f"{gs[a + '/predicted_cost']:.2f} / {gs[a + '/achieved_cost']:.2f} | "
                      f"{gs[a + '/object_error']:.3f} | {gs[a + '/hand_error']:.3f}") if a else "- | - | -"
-            pw = "-" if "welch_p" not in s or math.isnan(s["welch_p"]) else f"{s['welch_p']:.3g}"
-            ps = "-" if "student_p" not in s or math.isnan(s["student_p"]) else f"{s['student_p']:.3g}"
-            d = s.get("vs")
-            vs = f"{d['diff']:+.2f} [{d['diff_ci'][0]:+.2f}, {d['diff_ci'][1]:+.2f}]" if d else "-"
+            pw = "-" if s.welch_p is None or math.isnan(s.welch_p) else f"{s.welch_p:.3g}"
+            ps = "-" if s.student_p is None or math.isnan(s.student_p) else f"{s.student_p:.3g}"
+            d = s.vs
+            vs = f"{d.diff:+.2f} [{d.diff_ci[0]:+.2f}, {d.diff_ci[1]:+.2f}]" if d else "-"
             paper_cell = "-" if p is None else f"{p[0]:.2f} ± {p[1]:.2f}"
             lines.append(f"| {g} | {r} | {fmt(s)} | {paper_cell} | {vs} | {pw} | {ps} | "
                          f"{cell['fell_share']:.2f} | {cell['mean_length']:.0f} | {gauge} |")
@@ -126,12 +143,12 @@ def markdown(result: dict) -> str:
                   f"policy ({result['ceiling']['env_steps']:,} env steps)" if "ceiling" in result else ""), ""]
         for g, rows_ in result["claim"].items():
             for r, c in rows_.items():
-                paper_d = "its direction" if c["paper"] is None else f"{c['paper']:+.2f}"
-                room = "" if "headroom" not in c else (
-                    f"; headroom (ceiling minus MADDPG) {c['headroom']:+.2f}, ours' share "
-                    + ("-" if math.isnan(c["share"]) else f"{c['share']:.0%}"))
-                lines.append(f"- {g}, {r}: {c['diff']:+.2f} [{c['diff_ci'][0]:+.2f}, {c['diff_ci'][1]:+.2f}] "
-                             f"(MDE {c['mde']:.2f}; paper {paper_d}): **{c['verdict']}**{room}")
+                paper_d = "its direction" if c.paper is None else f"{c.paper:+.2f}"
+                room = "" if c.headroom is None else (
+                    f"; headroom (ceiling minus MADDPG) {c.headroom:+.2f}, ours' share "
+                    + ("-" if math.isnan(c.share) else f"{c.share:.0%}"))
+                lines.append(f"- {g}, {r}: {c.diff:+.2f} [{c.diff_ci[0]:+.2f}, {c.diff_ci[1]:+.2f}] "
+                             f"(MDE {c.mde:.2f}; paper {paper_d}): **{c.verdict}**{room}")
     if any(result.get("models", {}).values()):
         lines += ["", "Decodings of held-out windows (mean distance over a segment, m; the object truly moved "
                   "the last column): the encoder's latent, the prior's mean, prior samples", "",
@@ -150,8 +167,8 @@ def rows(result: dict) -> list[list]:
     for g, cells_ in result["groups"].items():
         for r, cell in cells_.items():
             s = cell["stats"]
-            out.append([result["table"], g, r, s["mean"], s["std"], s["n"], s.get("welch_p", ""),
-                        s.get("student_p", ""), cell["fell_share"], cell["mean_length"]])
+            out.append([result["table"], g, r, s.mean, s.std, s.n, "" if s.welch_p is None else s.welch_p,
+                        "" if s.student_p is None else s.student_p, cell["fell_share"], cell["mean_length"]])
     return out
 
 
