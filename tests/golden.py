@@ -24,7 +24,8 @@ def machine() -> dict:
     conftest.py); the results are checked bit for bit only where this matches."""
     import jax
 
-    flags = next((ln for ln in open("/proc/cpuinfo") if ln.startswith("flags")), "").split()
+    with open("/proc/cpuinfo") as fh:
+        flags = next((ln for ln in fh if ln.startswith("flags")), "").split()
     out = {"jax": jax.__version__, "cpu_features": sorted(f for f in flags if f.startswith(("avx", "fma", "sse")))}
     if jax.config.read("jax_disable_most_optimizations"):
         out["xla_optimizations"] = False

@@ -149,6 +149,24 @@ def test_demo_runs_the_whole_pipeline(demo):
         assert (demo / "box_bumper" / name).stat().st_size > 100
 
 
+def test_the_demo_ends_with_an_index_of_every_figure_and_table_and_what_they_say(demo):
+    """index.md links every figure and table the demo wrote (and only files that exist), and
+    its headlines are the results' own numbers."""
+    import re
+
+    index = (demo / "index.md").read_text()
+    links = re.findall(r"\]\(([^)]+)\)", index)
+    assert links and all((demo / link).is_file() for link in links)
+    written = {p.relative_to(demo).as_posix() for d in ("eval", "table1", "two_robot") for p in (demo / d).glob("*")
+               if p.suffix in (".md", ".png", ".json", ".csv") and p.is_file()}
+    written |= {f"box_bumper/{n}" for n in ("box_bumper.md", "figure5.png", "disentanglement.md", "freeze.png")}
+    assert written <= set(links), written - set(links)
+    table = json.loads((demo / "table1" / "table1.json").read_text())
+    d = table["comparisons"]["exploration"]["same_side"]["single_step"]
+    assert f"same side: ours - single step {d['diff']:+.3f} [{d['diff_ci'][0]:+.3f}, {d['diff_ci'][1]:+.3f}]" in index
+    assert "undecided" in index and "docs/results.md" in index  # at this budget: a smoke test, and where to look
+
+
 def test_demo_reuses_finished_runs(demo, monkeypatch):
     """Run again, the demo trains nothing: every run is finished (stopped before its tables)."""
     from matsm.experiments import prediction

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -55,10 +56,8 @@ def test_every_shipped_config_resolves_to_one_class_and_round_trips(tmp_path):
         fits = []
         for cls in (RunConfig, Table1Config, BoxBumperExperiment, MADDPGRunConfig, MADDPGChecksConfig,
                     TwoRobotTablesConfig, SweepConfig, EvaluateConfig):  # try each
-            try:
+            with contextlib.suppress(ConfigError):
                 fits.append(load_toml(cls, path))
-            except ConfigError:
-                pass
         assert len(fits) == 1, f"{path.name} loads into {len(fits)} of the config classes"
         assert round_trip(fits[0]) == fits[0]
         loaded[f"configs/{path.name}"] = fits[0]

@@ -14,6 +14,7 @@ import jax
 import numpy as np
 import pytest
 
+from matsm.data.dataset import DatasetError
 from matsm.folder import TrainError
 from matsm.models import train as train_module
 from matsm.models.run import DataConfig, Run, RunConfig, TrainConfig, load_config
@@ -190,7 +191,7 @@ def test_one_trainer_a_folder_and_a_resume_survives_a_cut_metrics_line_or_anothe
     with pytest.raises(TrainError, match="out is '': name a folder of its own"):
         train(dataclasses.replace(cfg, out=""), progress=False)
     bad = dataclasses.replace(cfg, out=str(tmp_path / "retry"), data=DataConfig(file=str(tmp_path / "none.npz")))
-    with pytest.raises(Exception):
+    with pytest.raises(DatasetError, match="no such file"):
         train(bad, progress=False)
     assert (tmp_path / "retry" / "config.json").exists()
     train(dataclasses.replace(cfg, out=str(tmp_path / "retry")), progress=False)  # fixed: the retry goes through

@@ -61,7 +61,7 @@ def test_scripted_push_sends_the_object_off(task, fall_rewards):
     env = TwoRobot(TwoRobotConfig(task=task), scenes=1, seed=0, nthread=1)
     place(env, 0, (-0.25, 0.1))
     push = np.array([[[-1.0, 0.0], [0.0, 0.0]]])
-    for t in range(100):
+    for t in range(100):  # noqa: B007 (t is read after the loop)
         obs, rewards, dones = env.step(push)
         if dones[0]:
             break

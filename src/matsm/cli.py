@@ -133,7 +133,7 @@ def cmd_demo(args) -> None:
 
     from matsm.data import collect, load, save
     from matsm.envs import make_from_dict
-    from matsm.experiments import box_bumper, disentanglement, prediction, table1
+    from matsm.experiments import box_bumper, disentanglement, prediction, story, table1
     from matsm.experiments.runs import pair
     from matsm.models.kinds import JointConfig
     from matsm.models.run import DataConfig, Run, RunConfig, TrainConfig
@@ -187,10 +187,12 @@ def cmd_demo(args) -> None:
     paths = prediction.write(result, out / "eval")
     print(prediction.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
+    parts = [story.prediction(result, [png, *paths])]
     result = table1.run(table_cfg, pair(runs["tsm"], runs["single_step"]))
     paths = table1.write(result, table_cfg.out)
     print(table1.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
+    parts.append(story.table1(result, paths))
 
     # box bumper: the conditional and the mutual-information model (configs/medium_box_bumper_rc_*.toml, smaller;
     # their chains rolled: the demo's planners compile for a few decisions each)
@@ -206,16 +208,21 @@ def cmd_demo(args) -> None:
     result = box_bumper.run(bumper_cfg, {name: Run.open(f).model_and_params() for name, f in zip(bumper, folders)})
     paths = box_bumper.write(result, bumper_cfg.out)
     print(box_bumper.markdown(result))
+    parts.append(story.box_bumper(result, paths))
     result = disentanglement.evaluate_runs(folders, episodes=args.held_out, seed=args.seed + 4321)
-    paths += disentanglement.write(result, out / "box_bumper")
+    more = disentanglement.write(result, out / "box_bumper")
     print(disentanglement.markdown(result))
-    print("wrote " + ", ".join(str(p) for p in paths))
+    print("wrote " + ", ".join(str(p) for p in paths + more))
+    parts.append(story.disentanglement(result, more))
 
     # two-robot: Table 2 on a MADDPG run and a model of seconds (configs/two_robot_tables_small.toml)
     result, episodes = two_robot.run(robot_cfg, "table2")
     paths = two_robot.write(result, robot_cfg.out, episodes)
     print(two_robot.markdown(result))
     print("wrote " + ", ".join(shown(p) for p in paths))
+    parts.append(story.table2(result, [p for p in paths if p.suffix != ".npz"]))
+    story.index(out, parts)
+    print("\n" + story.screen(out, parts))
 
 
 def cmd_train(args) -> None:
@@ -346,7 +353,8 @@ def cmd_rescore(args) -> None:
     try:
         result = two_robot.rescore(path)
     except (ValueError, UnicodeDecodeError) as e:
-        raise UserError(f"{path}: not a two-robot table's JSON ({e})" if not str(e).startswith(str(path)) else str(e))
+        raise UserError(f"{path}: not a two-robot table's JSON ({e})" if not str(e).startswith(str(path))
+                        else str(e)) from None
     out = writable(Path(args.out) if args.out else path.parent)
     paths = two_robot.write(result, out)
     print(two_robot.markdown(result))

@@ -117,7 +117,7 @@ class RunFolder:
         """Hold ``.lock`` (an flock, gone with the process however it ends): one trainer a folder."""
         import fcntl
 
-        self.held = open(self.out / ".lock", "a+")
+        self.held = open(self.out / ".lock", "a+")  # noqa: SIM115 (held open: the flock lasts while it is)
         try:
             fcntl.flock(self.held, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -228,7 +228,7 @@ class Metrics:
                     raise TrainError(f"{path}, line {i + 1}: not a metrics record; remove it to go on") from None
         with atomic_path(path) as tmp:
             tmp.write_text("".join(ln + "\n" for step, ln in records if step <= start))
-        self.file = open(path, "a")
+        self.file = open(path, "a")  # noqa: SIM115 (appended to for the run's life; closed by close())
         self.writer = SummaryWriter(str(out / "tb"), purge_step=start + 1)
 
     def write(self, record: dict) -> None:

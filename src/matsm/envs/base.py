@@ -9,9 +9,9 @@ several seconds and prints to stdout on every start of the command-line tool.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial, update_wrapper
-from typing import Callable
 
 import jax
 import jax.numpy as jnp

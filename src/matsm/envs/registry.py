@@ -12,8 +12,9 @@ simple spread and simple tag are registered with their task costs (``matsm.envs.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from matsm.config import from_dict
 from matsm.data.exploration import ExplorationPolicy

@@ -79,7 +79,7 @@ class Record:
     field is left out while it is None."""
 
     def json(self) -> dict:
-        out = {}
+        out: dict = {}
         for f in fields(self):
             v = getattr(self, f.name)
             if v is None and f.metadata.get("omit"):
@@ -136,7 +136,7 @@ def describe(values) -> Estimate:
     """A cell's ``Estimate``. Fewer than two values give NaNs."""
     x = finite(values)
     ok = len(x) > 1
-    est = {}
+    est: dict = {}
     for name, f in STATISTICS.items():
         est[name] = float(f(x)) if ok else math.nan
         est[f"{name}_ci"] = bootstrap(x, f) if ok else NO_INTERVAL
@@ -210,7 +210,7 @@ def paired(a, b) -> Paired:
     if n < 2:
         return Paired(n)
     sd = float(np.std(d, ddof=1))
-    tests = {}
+    tests: dict[str, float] = {}
     if sd > 0:
         tests |= {"p_t": float(stats.ttest_rel(a, b).pvalue), "p_wilcoxon": float(stats.wilcoxon(d).pvalue)}
     if np.std(a) + np.std(b) > 0:

@@ -16,7 +16,8 @@ dW/dz_x = 0: each agent's actions depend on its own latent only.
 
 from __future__ import annotations
 
-from typing import Callable, Literal
+from collections.abc import Callable
+from typing import Literal
 
 import jax
 import jax.numpy as jnp

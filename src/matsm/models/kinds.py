@@ -247,7 +247,7 @@ class JointTSM(TSMBased):
         return uw[..., :self.action_dim], uw[..., self.action_dim:]
 
     def actions(self, params, past, z):
-        """(U, W) [B, H, U] each, from pasts [B, H, 2, C] in their frames and z = [z_x, z_y] [B, 2l]
+        """(U, W) [B, H, U] each, from pasts [B, H, 2, C] in their frames and ``z = [z_x, z_y]``, [B, 2l]
         (Z_n held at its prior mean, 0)."""
         z = jnp.concatenate([z, jnp.zeros((z.shape[0], self.joint.noise))], -1)
         out = self.decode(params, past, z)

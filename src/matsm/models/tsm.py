@@ -64,7 +64,7 @@ class TSMConfig:
     dynamics: Literal["none", "segment", "steps"] = "none"  # states from a dynamics network fed the actions
     dynamics_channels: tuple[int, ...] = ()  # its layers' widths (default: decoder_channels); same dilations
     beta: float = 0.005
-    # Rollouts unroll their chain of segments: planning 1.4x faster, compiling k times the code
+    # Rollouts unroll their chain of segments: planning faster, compiling k times the code
     # (for runs of few decisions per compilation, such as the demo's, rolled is faster). None:
     # unrolled but with the "steps" dynamics, whose segments are already loops of H steps.
     unroll: bool | None = None
@@ -94,8 +94,9 @@ class TSMConfig:
 
     @property
     def unrolled(self) -> bool:
-        """``unroll``, resolved: the "steps" dynamics' unrolled chain compiled in 15 s against
-        9.5 s, for 130 against 187 ms per decision (BENCHMARKS.md, issue 10)."""
+        """``unroll``, resolved: rolled for the "steps" dynamics, whose segments are loops of H
+        steps already, so that unrolling them costs far more compile time than it saves in
+        planning (BENCHMARKS.md, "compile time")."""
         return self.dynamics != "steps" if self.unroll is None else self.unroll
 
     @property
@@ -220,7 +221,7 @@ class Decoder(nn.Module):
                 new.append(window[:, 1:])
                 return convs[c](window, z, window.shape[1] - 1)
             c = 0
-            for _, skip, outer, inner in blocks:
+            for _, skip, _outer, inner in blocks:
                 if inner is None:
                     h, c = conv(c, h), c + 1
                 else:
@@ -265,9 +266,8 @@ class Dynamics(Decoder):
     future (``TSMConfig.dynamics``):
 
     * ``"segment"``: its states zeroed, only its actions given; all H states in one pass,
-      the past's last state plus the running sum of the changes. (Predicting each state's
-      change from the past's last one instead, on 2,000 episodes for 10 epochs: steps
-      faster than the top speed 15% against 3.9%, first-step error 0.044 against 0.029.)
+      the past's last state plus the running sum of the changes (each state's change from
+      the past's last one instead gives physically worse segments: docs, "Models").
     * ``"steps"``: its states too, each predicted state fed back before the next (decoding
       generates step by step from the layers' cache; training feeds the true states,
       teacher forcing). A state then sees
@@ -402,8 +402,7 @@ def in_frame(decode, past, offset: tuple[int, ...]):
 def chain(decode, past, xs, offset: tuple[int, ...], unroll: bool = True):
     """k segments, each decoded in its own past's frame and becoming the next past:
     decode(past in its frame, x_i) -> [H, ...] for each x_i of xs (leading axis k).
-    Returns [k * H, ...]; one ``lax.scan``, unrolled if ``unroll`` (planning 1.4x faster;
-    ``TSMConfig.unroll``)."""
+    Returns [k * H, ...]; one ``lax.scan``, unrolled if ``unroll`` (``TSMConfig.unroll``)."""
     def body(past, x):
         pred = in_frame(lambda p: decode(p, x), past, offset)
         return pred, pred

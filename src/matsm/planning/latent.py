@@ -29,8 +29,9 @@ differentiated (``search``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Literal
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
