@@ -116,7 +116,7 @@ def test_a_mujoco_gl_without_a_backend_or_a_context_is_one_line(tmp_path):
         env = {k: v for k, v in os.environ.items() if k != "DISPLAY"} | {"MUJOCO_GL": gl}
         r = subprocess.run([sys.executable, "-m", "matsm.cli", "render", "two_robot_coop", "--steps", "5", "--out",
                             str(tmp_path / "r.mp4")], capture_output=True, text=True, env=env)
-        assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1, r.stderr  # no GLFW warnings
 
 
 def test_help_for_every_subcommand(capsys):

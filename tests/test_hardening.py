@@ -1,5 +1,6 @@
 """Ways found to break the tool, each kept broken-proof: the command line and its files."""
 
+import importlib.util
 import json
 
 import numpy as np
@@ -16,6 +17,32 @@ def test_argument_errors_are_one_line(capsys):
             main(argv)
         err = capsys.readouterr().err
         assert e.value.code == 2 and err.count("\n") == 1 and ": error: " in err and "usage" not in err
+
+
+def test_the_qa_sweeps_last_cases_are_one_line_before_any_work(tmp_path, capfd):
+    """A plot to a file that is not a PNG; a config file that sets nothing (it would run the
+    paper's full budget); a JaxMARL env with discrete actions; a render whose frames would not
+    fit in memory; an OS error names the file asked for, not its temporary, and no "[Errno"."""
+    if importlib.util.find_spec("jaxmarl") is None:  # not importorskip: its import would print here
+        pytest.skip("jaxmarl is not installed")
+    (tmp_path / "empty.toml").write_text("# nothing\n")
+    cases = [(["plot", "predator_prey", "--out", str(tmp_path / "x.txt")], "plot writes a PNG; name a .png file"),
+             (["train", str(tmp_path / "empty.toml")], "empty.toml sets no field"),
+             (["collect", "jaxmarl:hanabi", "--out", str(tmp_path / "h.npz")],
+              "jaxmarl:hanabi: agent agent_0's actions are Discrete, not a vector in a box"),
+             (["render", "two_robot_coop", "--steps", "1000000000", "--out", str(tmp_path / "r.mp4")],
+              "1,000,000,001 frames would take"),
+             (["collect", "predator_prey", "--episodes", "2", "--quiet", "--out", "/proc/x.npz"],
+              "error: /proc/x.npz: No such file or directory")]
+    for argv, message in cases:
+        try:
+            code = main(argv)
+        except SystemExit as e:  # argparse's own checks (ENV)
+            code = e.code
+        out, err = capfd.readouterr()
+        assert code == 2 and message in err and err.count("\n") == 1 and "[Errno" not in err, err
+        assert out == "", out  # JaxMARL's import prints nothing either
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.toml"]
 
 
 def test_a_config_field_of_the_wrong_type_is_one_line(tmp_path, capsys):

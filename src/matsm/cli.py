@@ -12,7 +12,7 @@ from matsm.config import ConfigError
 from matsm.data.dataset import DatasetError
 from matsm.envs import entry, known, names
 from matsm.folder import TrainError
-from matsm.io import TooLarge, shown
+from matsm.io import TooLarge, fits, said, shown
 
 
 class UserError(Exception):
@@ -27,9 +27,10 @@ class Parser(argparse.ArgumentParser):
 
 
 def env_name(text: str) -> str:
-    if not known(text):
-        raise argparse.ArgumentTypeError(f"unknown environment {text!r}; choose one of {', '.join(names())} "
-                                         "or jaxmarl:NAME")
+    try:
+        entry(text)
+    except (KeyError, ValueError, ImportError) as e:  # unknown, or a JaxMARL env that matsm cannot plan in
+        raise argparse.ArgumentTypeError(e.args[0] if e.args else str(e)) from None
     return text
 
 
@@ -92,7 +93,11 @@ def cmd_plot(args) -> None:
     from matsm.plot import plot_data
 
     jax_envs = names(host=False)
-    if args.target in jax_envs:
+    named = args.target in jax_envs
+    out = Path(args.out) if args.out else Path(f"{args.target}.png") if named else Path(args.target).with_suffix(".png")
+    if out.suffix.lower() != ".png":
+        raise UserError(f"--out {out}: plot writes a PNG; name a .png file")
+    if named:
         data = collect(args.target, args.episodes, 50, args.seed, progress=False)
         title = f"{args.target}: {args.episodes} exploration episodes, seed {args.seed}"
     elif Path(args.target).exists():
@@ -104,8 +109,6 @@ def cmd_plot(args) -> None:
         raise UserError(f"{args.target}: its environment {data.meta['env']!r} is not registered here; plot draws "
                         "the datasets of registered environments")
     env = make_from_dict(data.meta["env"], data.meta["env_config"])
-    named = args.target in jax_envs
-    out = args.out or (Path(f"{args.target}.png") if named else Path(args.target).with_suffix(".png"))
     try:
         print(f"wrote {plot_data(env, data.grid().obs, title, out, shown=args.show)}")
     except ValueError as e:
@@ -316,7 +319,7 @@ def cmd_render(args) -> None:
     import jax
 
     from matsm.envs import config_of
-    from matsm.envs.render import frames, write_strip, write_video
+    from matsm.envs.render import FRAME_BYTES, frames, write_strip, write_video
     from matsm.envs.two_robot import TwoRobotHost
     from matsm.planning.mpc import host_episode
     from matsm.planning.policies import HeldTorques
@@ -324,13 +327,15 @@ def cmd_render(args) -> None:
     policy = HeldTorques(scale=1.0 if args.policy == "explore" else 0.0)
     if args.steps % policy.hold:
         raise UserError(f"--steps must be a multiple of the policy's {policy.hold}-step holds, got {args.steps}")
+    fits((args.steps + 1) * FRAME_BYTES, f"{args.steps + 1:,} frames")
     out = Path(args.out or f"runs/render/{args.env}.mp4")
     out = writable(out / f"{args.env}.mp4" if out.is_dir() else out, folder=False)  # a folder: the video inside it
     host = TwoRobotHost(config_of(args.env, max_steps=args.steps), seed=args.seed)
     host_episode(host, (policy, policy), jax.random.PRNGKey(args.seed))
     images = frames(host.env.model, host.trace, camera=args.camera)
     paths = [*write_video(images, out), write_strip(images, out)]
-    print(f"wrote {', '.join(map(str, paths))}: {len(images)} frames of {args.env}, policy {args.policy}")
+    early = f" (the episode ended at step {len(images) - 1}: the object fell)" if len(images) <= args.steps else ""
+    print(f"wrote {', '.join(map(str, paths))}: {len(images)} frames of {args.env}, policy {args.policy}{early}")
 
 
 def cmd_eval_disentanglement(args) -> None:
@@ -599,16 +604,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args.run(args)
     except (UserError, DatasetError, ConfigError, TrainError, TooLarge, OSError) as e:
-        print(f"matsm {args.command}: error: {e}", file=sys.stderr)
+        print(f"matsm {args.command}: error: {said(e) if isinstance(e, OSError) else e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"matsm {args.command}: interrupted", file=sys.stderr)
         return 130
     except Exception as e:  # XLA's out-of-memory (JaxRuntimeError) for a request no estimate caught first
-        said = str(e).strip().splitlines()
-        if not said or not any(m in said[0] for m in ("RESOURCE_EXHAUSTED", "Out of memory")):
+        lines = str(e).strip().splitlines()
+        if not lines or not any(m in lines[0] for m in ("RESOURCE_EXHAUSTED", "Out of memory")):
             raise
-        print(f"matsm {args.command}: error: out of memory ({said[0][-120:]}); ask for less (fewer samples, "
+        print(f"matsm {args.command}: error: out of memory ({lines[0][-120:]}); ask for less (fewer samples, "
               "episodes, rollouts or a smaller batch)", file=sys.stderr)
         return 2
     return 0

@@ -52,7 +52,11 @@ def load_toml(cls, path, **overrides):
     key by key; any other value, lists included, replaces the base's).
     """
     given = {k: v for k, v in overrides.items() if v is not None}
-    return from_dict(cls, _read_toml(Path(path)) | given, where=str(path))
+    table = _read_toml(Path(path))
+    if not table:
+        raise ConfigError(f"{path} sets no field: it would run every default (the paper's full budget); "
+                          "set its fields, or start it from another with base = \"other.toml\"")
+    return from_dict(cls, table | given, where=str(path))
 
 
 def _read_toml(path: Path, chain: tuple[Path, ...] = ()) -> dict:

@@ -4,6 +4,7 @@ and the memory check of a request before it is allocated."""
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 import time
 from contextlib import contextmanager, suppress
@@ -17,6 +18,15 @@ def memory() -> int:
 
 class TooLarge(ValueError):
     """A request that would take more memory than this machine has (one line on the command line)."""
+
+
+def said(err: OSError) -> str:
+    """An OS error in one line: the file it concerns (an ``atomic_path`` temporary as the file
+    it was to become) and why, without Python's "[Errno N]"."""
+    if not err.strerror:
+        return str(err)
+    name = err.filename and re.sub(r"(^|/)\.(.+)\.[^./]+\.partial$", r"\1\2", os.fsdecode(err.filename))
+    return f"{name}: {err.strerror}" if name else err.strerror
 
 
 def fits(nbytes: int, what: str) -> None:

@@ -18,7 +18,10 @@ seconds, and prints).
 
 from __future__ import annotations
 
+import importlib
 import math
+import os
+import sys
 from dataclasses import dataclass
 
 import jax
@@ -39,10 +42,26 @@ class JaxMARLConfig:
     model_features: int = 0  # the leading observation features the models see (0: MPE's 4, any other env's all)
 
 
+def quiet_import(name: str):
+    """Import a module with its prints at import silenced (JaxMARL's go to file descriptor 1,
+    past ``contextlib.redirect_stdout``, on every command that names a JaxMARL env)."""
+    if name in sys.modules:
+        return sys.modules[name]
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            return importlib.import_module(name)
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 class JaxMARL(MultiAgentEnv):
     def __init__(self, config: JaxMARLConfig):
         try:
-            import jaxmarl
+            jaxmarl = quiet_import("jaxmarl")
         except ImportError:
             raise ImportError(f"{PREFIX}{config.name} needs jaxmarl: pip install jaxmarl") from None
         self.config = config
@@ -51,9 +70,16 @@ class JaxMARL(MultiAgentEnv):
             kwargs["action_type"] = config.action_type
         try:
             self.env = jaxmarl.make(config.name, **kwargs)
+        except TypeError:  # an env without an episode length of its own to set (Hanabi, ...)
+            self.env = jaxmarl.make(config.name)
         except (ValueError, KeyError) as err:
             raise ValueError(f"jaxmarl cannot make {config.name!r} ({err})") from None
         self.agents = list(self.env.agents)
+        for a in self.agents:
+            space = self.env.action_space(a)
+            if not hasattr(space, "low") or len(getattr(space, "shape", ())) != 1:
+                raise ValueError(f"{PREFIX}{config.name}: agent {a}'s actions are {type(space).__name__}, not a "
+                                 "vector in a box; matsm plans continuous actions")
         sizes = {a: self.env.observation_space(a).shape[0] for a in self.agents}
         self.obs_dim = max(sizes.values())
         self.pad = {a: self.obs_dim - d for a, d in sizes.items()}

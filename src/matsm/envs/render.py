@@ -9,6 +9,7 @@ scene at each recorded ``qpos``, seen from one of the MJCF's cameras ("view": ob
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -18,15 +19,20 @@ from matsm.envs.two_robot import mujoco  # imported there, after choosing the GL
 from matsm.io import atomic_path
 
 FPS = 50  # the env's 0.02 s per step: videos play in real time
+FRAME = (240, 320)  # height, width
+FRAME_BYTES = FRAME[0] * FRAME[1] * 3
 # Software EGL (no GPU here) takes 110 ms a frame with these, 18 ms without them.
 FLAGS_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
 
 
-def frames(model: mujoco.MjModel, qpos, camera: str = "view", height: int = 240, width: int = 320) -> np.ndarray:
+def frames(model: mujoco.MjModel, qpos, camera: str = "view", height: int = FRAME[0],
+           width: int = FRAME[1]) -> np.ndarray:
     """The scene at each row of qpos [T, nq], uint8 [T, height, width, 3]."""
     data = mujoco.MjData(model)
     try:
-        renderer = mujoco.Renderer(model, height, width)
+        with warnings.catch_warnings():  # GLFW warns of each failed step first; the one line below says it
+            warnings.simplefilter("ignore")
+            renderer = mujoco.Renderer(model, height, width)
     except Exception as err:  # no OpenGL context for MUJOCO_GL's backend: MuJoCo's and PyOpenGL's many errors
         raise ConfigError(f"no OpenGL context with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} ({err}); without a "
                           "display use MUJOCO_GL=egl or osmesa") from None
@@ -47,8 +53,6 @@ def frames(model: mujoco.MjModel, qpos, camera: str = "view", height: int = 240,
 def write_video(images: np.ndarray, path: str | os.PathLike, fps: int = FPS) -> list[Path]:
     """``path`` as MP4 (H.264 through imageio-ffmpeg's bundled ffmpeg) and beside it a GIF
     at a quarter of the frame rate. Returns both paths."""
-    import warnings
-
     import imageio.v3 as iio
 
     mp4, gif = Path(path).with_suffix(".mp4"), Path(path).with_suffix(".gif")
