@@ -57,13 +57,17 @@ def table1(result: dict, files) -> Part:
     rows = result["comparisons"][prey]
     lines = [f"{row.replace('_', ' ')}: ours - single step {ci(vs['single_step'])}, ours - random {ci(vs['random'])}"
              for row, vs in rows.items() if "single_step" in vs and "random" in vs]
-    verdicts = [v for row in result["claim"].values() for v in row.values()]
+    claims = result["claim"]
+    baselines = dict.fromkeys(c for row in claims.values() for c in row)
+    verdicts = "; ".join(f"ours below {c.replace('_', ' ')}: " + " / ".join(claims[row][c] for row in claims)
+                         for c in baselines)
     mde = max(vs["single_step"].mde for vs in rows.values() if "single_step" in vs)
     room = [vs[c].headroom for vs in rows.values() for c in ("oracle_actions",) if c in vs]
     ceiling = f"; single step lies {max(room):+.3f} above the true-physics ceiling" if room else ""
     return Part("table 1", "; ".join(lines) + f" (prey: {prey}, lower is better)",
-                f"claims {decided(verdicts)} with {result['config']['rollouts']} rollouts a cell (smallest "
-                f"detectable difference {mde:.2f}; the paper's: 0.20-0.31){ceiling}", tuple(files))
+                f"{verdicts} (same side / different sides; fails: the interval excludes the paper's effect) with "
+                f"{result['config']['rollouts']} rollouts a cell (smallest detectable difference {mde:.2f}; the "
+                f"paper's effects: 0.20-0.83){ceiling}", tuple(files))
 
 
 def box_bumper(result: dict, files) -> Part:
