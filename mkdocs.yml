@@ -14,6 +14,7 @@ nav:
       - Add your environment: add_your_environment.md
       - Data: guide/data.md
       - Models and training: guide/models.md
+      - Planning: guide/planning.md
       - What a run folder promises: guide/reliability.md
       - Speed: guide/speed.md
   - Experiments:

@@ -579,8 +579,10 @@ def parser() -> argparse.ArgumentParser:
                                    "(MPC with both models and the exploration policy in safe-zone "
                                    "predator-prey) with its Figure 3; then train the conditional and the "
                                    "mutual-information model on box-bumper data, run the box-bumper experiment "
-                                   "(Figure 5) and measure both models' disentanglement (Figure 6). Run again, "
-                                   "it reuses the trained runs.")
+                                   "(Figure 5) and measure both models' disentanglement (Figure 6); last, "
+                                   "train MADDPG and a joint model on its replay data in the two-robot task and "
+                                   "play a small Table 2 (configs/two_robot_tables_small.toml). It ends with one "
+                                   "screen and OUT/index.md. Run again, it reuses the trained runs.")
     c.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     c.add_argument("--episodes", type=positive, default=1000, help="episodes (default: 1000)")
     c.add_argument("--epochs", type=positive, default=10, help="training epochs of each model (default: 10)")
