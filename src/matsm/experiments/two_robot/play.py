@@ -84,7 +84,7 @@ def cell_stats(values, against=None) -> CellStats:
         with warnings.catch_warnings():  # scores of no spread give NaN, which the tables print as such
             warnings.simplefilter("ignore", RuntimeWarning)
             out |= {"welch_p": float(st.ttest_ind(v, a, equal_var=False).pvalue),
-                         "student_p": float(st.ttest_ind(v, a).pvalue)}
+                    "student_p": float(st.ttest_ind(v, a).pvalue)}
             if v.shape == a.shape:
                 out["vs"] = stats.paired(v, a)
     return CellStats(**out)

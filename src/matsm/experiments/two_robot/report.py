@@ -31,9 +31,10 @@ class Claim(stats.Record):
     share: float | None = stats.omitted()
 
     @classmethod
-    def of(cls, d: stats.Paired, effect: float | None, sign_only: bool = False, room: stats.Headroom | None = None):
-        return cls(d.diff, d.diff_ci, d.mde, effect, stats.verdict(d, 1.0 if effect is None else effect, sign_only),
-                   **(vars(room) if room else {}))
+    def of(cls, d: stats.Paired, effect: float | None, room: stats.Headroom | None = None):
+        """Without the paper's effect, only the claim's direction (ours above) is decided."""
+        verdict = stats.verdict(d, 1.0, sign_only=True) if effect is None else stats.verdict(d, effect)
+        return cls(d.diff, d.diff_ci, d.mde, effect, verdict, **(vars(room) if room else {}))
 
 
 def scored(result: dict) -> dict:
@@ -98,7 +99,7 @@ def claim(result: dict) -> dict:
                 m = {k: rows_[k]["stats"].mean for k in ("maddpg", "ceiling")}
                 room = stats.headroom(-m["maddpg"], -cell["stats"].mean, -m["ceiling"])
             effect = paper[r][0] - paper["maddpg"][0] if known else None
-            out.setdefault(g, {})[r] = Claim.of(cell["stats"].vs, effect, not known, room)
+            out.setdefault(g, {})[r] = Claim.of(cell["stats"].vs, effect, room)
         for r in rows_:
             full = next((r.removesuffix(a) for a in ABLATIONS if r.endswith(a)), None)
             if full in rows_ and full in paper and r in paper:
