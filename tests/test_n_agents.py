@@ -149,7 +149,7 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
 
     from matsm.config import load_toml
     from matsm.envs.jaxmarl import to_box
-    from matsm.experiments import evaluate
+    from matsm.experiments import evaluate, stats
     from matsm.planning.mpc import play
 
     (tmp_path / "ss.toml").write_text(f'base = "{Path("configs/small_spread_single_step.toml").absolute()}"\n'
@@ -166,6 +166,10 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
     result = evaluate.run(cfg, progress=False)
     d = result["ours_minus"]["random"]
     assert d.diff > 5.0 and d.diff_ci[0] > 0, d  # measured: +13.7 [+11.6, +16.3]
+    # the ceiling over raw actions, planned on the env's own step, beats exploring on the same starts
+    ceiling = stats.paired(result["cells"]["oracle_actions"].values, result["cells"]["random"].values)
+    assert ceiling.diff > 5.0 and ceiling.diff_ci[0] > 0, ceiling
+    assert "oracle_prior" not in result["cells"]  # ours is single step: no latents to decode
     assert {p.name for p in evaluate.write(result, cfg.out)} == {"evaluate.json", "evaluate.md", "evaluate.csv"}
 
     with pytest.raises(ValueError, match="trains on predator_prey, ours on jaxmarl:MPE_simple_spread_v3"):

@@ -14,6 +14,11 @@ and each agent's furthest step its terminal speed (accel dt / damping / mass, ca
 max speed) times dt; of any other, every observation feature (or the config's), with no
 positions. JaxMARL is imported when one is made (it takes
 seconds, and prints).
+
+An MPE env's step is made differentiable everywhere (``differentiable``), with the same
+values: JaxMARL's takes the norm of every velocity and of every pair's offset, an entity
+with itself and a landmark at rest included, and its gradient is NaN for every input (the
+true-physics planners, ``matsm.planning.oracle.EnvPhysics``, differentiate through it).
 """
 
 from __future__ import annotations
@@ -84,6 +89,8 @@ class JaxMARL(MultiAgentEnv):
         self.obs_dim = max(sizes.values())
         self.pad = {a: self.obs_dim - d for a, d in sizes.items()}
         self.observation_spaces = {a: Box(-jnp.inf, jnp.inf, (self.obs_dim,)) for a in self.agents}
+        if config.name.startswith("MPE_"):
+            differentiable(self.env)
         self.boxes = {a: self.env.action_space(a) for a in self.agents}  # the env's own
         self.action_spaces = {a: Box(-1.0, 1.0, b.shape) for a, b in self.boxes.items()}
         self.max_steps = config.max_steps
@@ -129,6 +136,35 @@ class JaxMARL(MultiAgentEnv):
                            offset_features=(2, 3), position=(2, 3), max_step=tuple(float(s * e.dt) for s in speed))
         return EnvSpec(agents=tuple(self.agents), obs_dim=d, action_dim=u, model_features=f or d, offset_features=(),
                        position=(), max_step=(1.0,) * n)
+
+
+def differentiable(mpe) -> None:
+    """Give a JaxMARL MPE env (0.2.0) a physics step whose gradient is finite where its
+    values are: the two methods that take a norm at zero, rewritten with the norm's
+    argument replaced where its value is not used (an entity's offset from itself, a speed
+    under the cap), so that no 0 / 0 reaches the backward pass. Every value is unchanged."""
+    def integrate(p_force, p_pos, p_vel, mass, moveable, max_speed):  # one entity's (JaxMARL's vmaps it)
+        p_pos = p_pos + p_vel * mpe.dt
+        p_vel = p_vel * (1 - mpe.damping)
+        p_vel = p_vel + (p_force / mass) * mpe.dt * moveable
+        square = jnp.square(p_vel[0]) + jnp.square(p_vel[1])
+        over = (jax.lax.stop_gradient(jnp.sqrt(square)) > max_speed) & (max_speed >= 0)
+        over_max = p_vel / jnp.sqrt(jnp.where(over, square, 1.0)) * max_speed
+        return p_pos, jax.lax.select(over, over_max, p_vel)
+
+    def collision_force(idx_a, idx_b, state):
+        dist_min = mpe.rad[idx_a] + mpe.rad[idx_b]
+        delta_pos = state.p_pos[idx_a] - state.p_pos[idx_b]
+        dist = jnp.sqrt(jnp.where(idx_a == idx_b, 1.0, jnp.sum(jnp.square(delta_pos))))
+        k = mpe.contact_margin
+        penetration = jnp.logaddexp(0, -(dist - dist_min) / k) * k
+        force = mpe.contact_force * delta_pos / dist * penetration
+        force = jnp.array([force * mpe.moveable[idx_a], -force * mpe.moveable[idx_b]])
+        c = (~mpe.collide[idx_a]) | (~mpe.collide[idx_b]) | (idx_a == idx_b)
+        return jax.lax.select(c, jnp.zeros((2, 2)), force)
+
+    mpe._integrate_state = jax.vmap(integrate)
+    mpe._get_collision_force = collision_force
 
 
 def to_box(actions, low, high):

@@ -4,14 +4,19 @@
 plays each column on the same start states and episode keys: ``ours`` (every agent plans
 with Algorithm 1 on the config's model, ``matsm.planning.mpc.Planner``), ``single_step``
 (the same planner on the single-step model), ``random`` (the data's exploration policy)
-and ``maddpg`` (a MADDPG run's policy), each for every agent of the first team; the other
+and ``maddpg`` (a MADDPG run's policy), and the two ceilings (``ceilings``: the same planner
+on the env's own step from its true state, ``matsm.planning.oracle.EnvPhysics``):
+``oracle_actions`` over raw actions, ``oracle_prior`` over ours' latents, decoded and
+executed in the env; each for every agent of the first team; the other
 teams play ``opponent`` (the same column, or one fixed column for every row). A planner's
 objective follows the registry entry's teams: one team shares its task cost (simple
 spread); two teams play it zero-sum, the first minimising it.
 
 The score of an episode is the first team's return: its agents' rewards summed over the
 episode, averaged over them (higher is better). Every column is compared with ours pair
-by pair (``stats.paired``: ours minus the column, its interval, tests and MDE).
+by pair (``stats.paired``: ours minus the column, its interval, tests and MDE), and the gap
+between them decomposed (``matsm.experiments.gap``: what the latent space, ours' model and the
+single-step model each cost against the ceilings).
 """
 
 from __future__ import annotations
@@ -26,13 +31,14 @@ import numpy as np
 
 from matsm.data.exploration import policy_of
 from matsm.envs import entry, make_from_dict
-from matsm.experiments import report, stats
+from matsm.experiments import gap, report, stats
 from matsm.planning.latent import PlannerConfig
 from matsm.planning.mpc import Planner, play
+from matsm.planning.oracle import CEILINGS, EnvPhysics
 from matsm.planning.policies import Explore
 from matsm.progress import progress_bar
 
-COLUMNS = ("ours", "single_step", "random", "maddpg")
+COLUMNS = ("ours", "single_step", "random", "maddpg", *CEILINGS)
 
 
 @dataclass(frozen=True)
@@ -60,6 +66,7 @@ class EvaluateConfig:
     opponent: str = "same"  # the teams after the first: "same" (the column's policy) or a column
     horizon: int = 0  # steps per decision where ours is a single-step model (0: ours' segment length)
     chunk: int = 0  # rollouts per compiled batch (mpc.play; 0: all at once)
+    ceilings: bool = True  # play oracle_actions and oracle_prior (ours a TSM) on the env's own step
 
     def __post_init__(self):
         if not self.ours:
@@ -73,7 +80,8 @@ class EvaluateConfig:
 
     @property
     def columns(self) -> tuple[str, ...]:
-        given = {"ours": True, "single_step": bool(self.single_step), "random": True, "maddpg": bool(self.maddpg)}
+        given = {"ours": True, "single_step": bool(self.single_step), "random": True, "maddpg": bool(self.maddpg),
+                 "oracle_actions": self.ceilings, "oracle_prior": self.ceilings}
         return tuple(c for c in COLUMNS if given[c])
 
 
@@ -116,6 +124,12 @@ def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[object, dict]:
         if (trained_on := load_config(cfg.maddpg).env) != name:
             raise ValueError(f"the MADDPG run {cfg.maddpg} trains on {trained_on}, ours on {name}")
         out["maddpg"] = maddpg_actor(cfg.maddpg, cfg.maddpg_policy, progress)
+    if cfg.ceilings:
+        out["oracle_actions"] = Planner(EnvPhysics(env, steps=ours.steps), {}, cost, cfg.planner, objective=objective,
+                                        team=e.team)
+        if hasattr(model, "actions"):  # a TSM: its latents decoded into actions
+            out["oracle_prior"] = Planner(EnvPhysics(env, model), params, cost, cfg.planner, objective=objective,
+                                          team=e.team)
     return env, out
 
 
@@ -144,7 +158,8 @@ def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
             bar.advance(1, column=name, mean=cells[name].mean)
     compared = {c: stats.paired(cells["ours"].values, cells[c].values) for c in columns if c != "ours"}
     return {"config": dataclasses.asdict(cfg), "env": env.name, "agents": list(env.agents), "team": list(team),
-            "horizon": int(horizon), "cells": cells, "ours_minus": compared}
+            "horizon": int(horizon), "cells": cells, "ours_minus": compared,
+            "gap": gap.decompose({c: cell.values for c, cell in cells.items()}, higher_is_better=True)}
 
 
 def markdown(result: dict) -> str:
@@ -163,6 +178,8 @@ def markdown(result: dict) -> str:
         lines.append(f"| {name} | {c.mean:.3f} [{c.mean_ci[0]:.3f}, {c.mean_ci[1]:.3f}] | {c.iqm:.3f} | "
                      f"{c.std:.3f} | {diff} | {'' if d is None else format(d.mde, '.3f')} | "
                      f"{'' if d is None else format(d.p_t, '.2g')} | {c.seconds:.0f} |")
+    if result.get("gap"):
+        lines += ["", gap.LEGEND, "", *gap.table(result["gap"])]
     return "\n".join(lines) + "\n"
 
 

@@ -69,13 +69,12 @@ from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.planning import PlannerConfig, plan
 from matsm.planning.mpc import Planner, play, zero_sum
-from matsm.planning.oracle import TruePhysics
+from matsm.planning.oracle import CEILINGS, TruePhysics
 from matsm.planning.policies import Evader, Explore
 from matsm.progress import progress_bar
 
 ROWS = ("same_side", "different_sides")
 COLUMNS = ("ours", "single_step", "random")
-CEILINGS = ("oracle_actions", "oracle_prior")
 PREY = ("planner", "evader", "exploration", "mirror")
 PAPER = {"same_side": {"ours": 0.7204, "single_step": 0.9223, "random": 1.5512},
          "different_sides": {"ours": 0.9486, "single_step": 1.2537, "random": 1.7213}}

@@ -19,7 +19,8 @@ its past's frame (``tsm.chain``).
   (``matsm.models.single_step``); its planner's variables are the actions themselves.
 
 Models of both agents (``both_agents``) roll out rollout(past [H, A, C], *z [k, l] each, one
-per agent) -> [k H, A, C] and have ``actions(params, past, z) -> (U, W, ...)``, one per agent.
+per agent) -> [k H, A, C]. Every TSM has ``actions(params, past, z) -> (U, W, ...)``, one per
+agent (what ``matsm.planning.oracle`` executes in the true env).
 """
 
 from __future__ import annotations
@@ -99,6 +100,13 @@ class TSMModel(TSMBased):
     def rollout(self, params, past, z, agent: int = 0):
         """past [H, C], z [k, l] -> [k H, C], for any agent (one TSM serves all)."""
         return tsm.rollout(self.module, params, past, z, self.offset)
+
+    def actions(self, params, past, z):
+        """Each agent's decoded actions [B, H, U], from pasts [B, H, A, C] in their frames and
+        the agents' latents side by side, z [B, A l]: each from its own past alone."""
+        lat = self.cfg.latent
+        return tuple(self.module.apply(params, past[:, :, a], z[:, a * lat:(a + 1) * lat], method=TSM.decode_actions)
+                     for a in range(past.shape[2]))
 
     def init(self, key, past, future):
         eps = jax.numpy.zeros((past.shape[0], self.cfg.latent))

@@ -103,11 +103,17 @@ class Planner:
     def steps(self) -> int:
         return self.horizon or self.model.horizon
 
+    @property
+    def needs_state(self) -> bool:
+        """Whether it plans from the env's true state (``matsm.planning.oracle.EnvPhysics``)."""
+        return needs_state(self.model)
+
     def shape(self) -> tuple[int, int]:
         return self.model.plan_shape(self.cfg.segments, self.steps)
 
-    def rollout(self, past, *z):
-        return self.model.rollout(self.params, past, *z)
+    def rollout(self, past, *z, state=None):
+        """The model's rollout; ``state``: the env's, for a model that plans from it."""
+        return self.model.rollout(self.params, past, *z, **({"state": state} if self.needs_state else {}))
 
     def init(self, key):
         return jax.random.normal(key, self.shape())
@@ -117,9 +123,10 @@ class Planner:
         n = z.shape[0] // self.cfg.segments
         return jnp.concatenate([z[n:], jax.random.normal(key, z[:n].shape)])
 
-    def plan(self, key, z_prev, agent: int, past):
+    def plan(self, key, z_prev, agent: int, past, state=None):
         """The plan of ``agent`` from ``past`` [H, A, C] (``latent.Plan``), against the m joint
-        samples of the other A - 1 agents' latents (a tuple: the others' in agent order)."""
+        samples of the other A - 1 agents' latents (a tuple: the others' in agent order).
+        ``state``: the env's at the decision, for a model that plans from it (``needs_state``)."""
         k_warm, k_plan = jax.random.split(key)
         init = self.shifted(z_prev, k_warm) if self.warm_start else None
         objective = OBJECTIVES[self.objective](self.cost, agent, self.team)
@@ -127,7 +134,7 @@ class Planner:
         rest = [b for b in range(n) if b != agent]
         if self.model.both_agents:
             def pair(mine, zs):  # decoded together: (mine [T, C], the others' ([T, C] each))
-                traj = self.rollout(past, *zs[:agent], mine, *zs[agent:])
+                traj = self.rollout(past, *zs[:agent], mine, *zs[agent:], state=state)
                 return traj[:, agent], tuple(traj[:, b] for b in rest)
             return plan_joint(self.cfg, pair, objective, self.shape(), k_plan, init, n - 1)
 
@@ -138,8 +145,9 @@ class Planner:
 
     def act(self, key, z_prev, agent: int, past, now):
         """The first planned segment's actions [H, U] (clipped to the action space), the
-        solution, and (the plan, the others' trajectories it was chosen against: a tuple)."""
-        result = self.plan(key, z_prev, agent, past)
+        solution, and (the plan, the others' trajectories it was chosen against: a tuple).
+        ``now``: the env's state where the planner ``needs_state``, else None."""
+        result = self.plan(key, z_prev, agent, past, now)
         return jnp.clip(result.x[:self.steps, -self.model.action_dim:], -1.0, 1.0), result.z_x, (result.x, result.y)
 
 
@@ -201,11 +209,18 @@ def at_rest(now, h: int, actions: int = 2):
     return jnp.concatenate([jnp.broadcast_to(now, (h, *now.shape)), jnp.zeros((h, now.shape[0], actions))], -1)
 
 
-def decide(policies, states, past, key):
+def needs_state(policy) -> bool:
+    """Whether a policy (or a planner's model) decides from the env's true state: a planner on the true physics."""
+    return getattr(policy, "needs_state", False)
+
+
+def decide(policies, states, past, key, env_state=None):
     """The decisions of the multi-step policies before a segment: (per agent (actions
-    [H, U], info) or None for a per-step policy, the new states, the key of the segment's steps)."""
+    [H, U], info) or None for a per-step policy, the new states, the key of the segment's
+    steps). ``env_state`` goes to the policies that need it (``needs_state``)."""
     ks = jax.random.split(key, len(policies) + 1)
-    out = [p.act(ks[a], states[a], a, past, None) if p.steps > 1 else None for a, p in enumerate(policies)]
+    out = [p.act(ks[a], states[a], a, past, env_state if needs_state(p) else None) if p.steps > 1 else None
+           for a, p in enumerate(policies)]
     states = [s if d is None else d[1] for s, d in zip(states, out)]
     return [None if d is None else (d[0], d[2]) for d in out], states, ks[-1]
 
@@ -272,7 +287,7 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
 
     def segment(carry, key):
         state, past, states = carry
-        decided, states, k_steps = decide(policies, states, past, key)
+        decided, states, k_steps = decide(policies, states, past, key, state)
 
         def inner(carry, xs):
             state, states = carry
@@ -334,6 +349,8 @@ def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
     steps than ``max_steps``)."""
     n, f = env.num_agents, env.spec.model_features
     h = check(policies, horizon, env.max_steps, warmup, explore)
+    if any(needs_state(p) for p in policies):
+        raise ValueError("a planner on the true physics plans from a JAX env's state; this env steps on the host")
     k_policy, k_agents, k_run, k_warm = keys(key, n)
     states = initial_states(policies, k_policy, k_agents)
     if warmup:

@@ -25,11 +25,20 @@ scene, contacts with each other included (box bumper's blocking is a contact), e
 x's plan and y's sample rolled out jointly, as a joint model's is; over raw actions, or over
 the latents of a trained model of both agents, whose decoded actions (U, W) the physics
 follows. Features are the env's observations' first ``model_features``.
+
+``EnvPhysics`` is the ceiling of any JAX env (``matsm evaluate``'s ``oracle_actions`` and
+``oracle_prior``, JaxMARL's included): the env's own ``step_env`` from its true state at the
+decision (``needs_state``: the episode hands it to the planner), all agents stepping together
+as in the episode, each pair of a plan and the others' sample rolled out jointly; over raw
+actions, or over the latents of a trained model of the env (any kind with ``actions``),
+decoded segment by segment from the executed past and stepped in the env. The env steps
+with one fixed key: a stochastic env's ceiling is planned on one draw of its noise.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -40,15 +49,18 @@ from matsm.envs.predator_prey import PredatorPrey
 from matsm.models import tsm
 from matsm.models.kinds import TSMModel
 
+CEILINGS = ("oracle_actions", "oracle_prior")  # the two search spaces, as the tables name their columns
+
 
 @dataclass(frozen=True)
 class Oracle:
-    """What both oracles share: the search space, a prior's latents or raw actions."""
+    """What the oracles share: the search space, a prior's latents or raw actions."""
 
     env: ParticleEnv
     prior: object | None = None  # plan over this model's latents and decoded actions; None: raw actions
     steps: int = 10  # H, for raw actions (a prior's is its own)
     action_dim = 2  # the particles' accelerations
+    needs_state = False  # plans from the past alone
 
     @property
     def name(self) -> str:
@@ -59,7 +71,7 @@ class Oracle:
         return self.prior.horizon if self.prior else self.steps
 
     def plan_shape(self, segments: int, replan: int) -> tuple[int, int]:
-        return self.prior.plan_shape(segments, replan) if self.prior else (segments * replan, 2)
+        return self.prior.plan_shape(segments, replan) if self.prior else (segments * replan, self.action_dim)
 
 
 @dataclass(frozen=True)
@@ -139,3 +151,49 @@ class JointPhysics(Oracle):
 
         z = jnp.concatenate([z_x, z_y], -1)
         return jax.lax.scan(segment, past, z)[1].reshape(-1, *past.shape[1:])
+
+
+@dataclass(frozen=True)
+class EnvPhysics(Oracle):
+    """env: a JAX ``MultiAgentEnv``; prior: a trained model of it with ``actions`` (its
+    latents decoded, clipped, and stepped in the env), or None (raw actions through tanh)."""
+
+    env: Any
+    both_agents = True
+    needs_state = True
+
+    @property
+    def action_dim(self) -> int:
+        return self.env.spec.action_dim
+
+    def follow(self, state, actions):
+        """Every agent's steps [T, A, C] (features before action t, and action t) as the env
+        plays actions [T, A, U] from ``state``; and the state after them."""
+        env, f = self.env, self.env.spec.model_features
+
+        def features(obs):
+            return jnp.stack([obs[a] for a in env.agents])[:, :f]
+
+        def body(carry, u):
+            s, now = carry
+            obs, s, *_ = env.step_env(jax.random.PRNGKey(0), s, dict(zip(env.agents, u)))  # one fixed key
+            return (s, features(obs)), jnp.concatenate([now, u], -1)
+
+        (state, _), steps = jax.lax.scan(body, (state, features(env.get_obs(state))), actions)
+        return steps, state
+
+    def rollout(self, params, past, *z, state):
+        """past [H, A, C], z one per agent in agent order (raw actions [k H, U], or a prior's
+        latents [k, l]), ``state`` the env's at the decision -> [k H, A, C]: step 0 is that state."""
+        if self.prior is None:
+            return self.follow(state, jnp.tanh(jnp.stack(z, 1)))[0]
+        offset = self.prior.offset
+
+        def segment(carry, z_i):  # z_i [A, l]
+            state, past = carry
+            frame = past - tsm.offset_frame(past[0], offset)
+            u = jnp.stack([a[0] for a in self.prior.actions(params, frame[None], z_i.reshape(1, -1))], 1)
+            seg, state = self.follow(state, jnp.clip(u, -1.0, 1.0))
+            return (state, seg), seg
+
+        return jax.lax.scan(segment, (state, past), jnp.stack(z, 1))[1].reshape(-1, *past.shape[1:])

@@ -27,7 +27,8 @@ class Policy(Protocol):
     [steps, U], state, info)``: ``agent`` is the acting agent's index, ``past`` [H, A, C]
     the last H real steps of every agent (model features, then actions; multi-step
     policies decide from it), ``now`` [A, D] every agent's observation at this step
-    (per-step policies act on it; None for multi-step ones); ``info`` is what the episode
+    (per-step policies act on it; for multi-step ones None, or the env's state where the
+    policy ``needs_state``: a planner on the true physics); ``info`` is what the episode
     keeps of the decision (a planner's plan and what it was chosen against, or None)."""
 
     steps: int

@@ -1,0 +1,99 @@
+"""Where the multi-step model wins: the gap between ours and the ceilings, decomposed.
+
+Every policy of a results file is played on the same starts and keys, so each term is a
+paired difference (``stats.paired``) of two of its columns, signed as a cost: positive where
+the second column does worse than the first, in the score's own units.
+
+* ``latent_space``: oracle_actions, then oracle_prior. What planning over the model's
+  latents, rather than raw actions, costs with perfect dynamics.
+* ``our_model``: oracle_prior, then ours. What ours' learned dynamics cost over its own
+  latents.
+* ``single_step_model``: oracle_actions, then single_step. What the single-step model's
+  error costs over raw actions.
+* ``ours_vs_single_step``: single_step, then ours. The comparison itself. Pair by pair it
+  equals latent_space + our_model - single_step_model.
+
+``page`` reads committed results (Table 1, box bumper, ``matsm evaluate``) and writes one page
+(``matsm gap``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from matsm.experiments import report, stats
+
+TERMS = {"latent_space": ("oracle_actions", "oracle_prior"), "our_model": ("oracle_prior", "ours"),
+         "single_step_model": ("oracle_actions", "single_step"), "ours_vs_single_step": ("single_step", "ours")}
+LEGEND = ("The gap decomposed (paired, as costs: positive where the second column does worse, in the score's "
+          "units): latent_space = oracle_actions -> oracle_prior, our_model = oracle_prior -> ours, "
+          "single_step_model = oracle_actions -> single_step, ours_vs_single_step = single_step -> ours.")
+
+
+def decompose(values: dict[str, list], higher_is_better: bool) -> dict[str, stats.Paired]:
+    """Each term of ``TERMS`` whose two columns are among ``values`` (column -> per-episode
+    scores, paired by position)."""
+    out = {}
+    for term, (first, second) in TERMS.items():
+        if first in values and second in values:
+            a, b = values[first], values[second]
+            out[term] = stats.paired(a, b) if higher_is_better else stats.paired(b, a)
+    return out
+
+
+def table(terms: dict) -> list[str]:
+    """Markdown rows of a decomposition (records, or their JSON)."""
+    lines = ["| term | cost [95% CI] | MDE | paired t p | n |", "|---|---|---|---|---|"]
+    for term, d in terms.items():
+        d = d if isinstance(d, stats.Paired) else stats.Paired(**d)
+        lines.append(f"| {term} | {d.diff:+.3f} [{d.diff_ci[0]:+.3f}, {d.diff_ci[1]:+.3f}] | {d.mde:.3f} | "
+                     f"{d.p_t:.2g} | {d.n} |")
+    return lines
+
+
+def domains(result: dict, source: str) -> list[dict]:
+    """A results file's decompositions: per domain (a Table 1 row of its headline prey, box
+    bumper, an evaluate run) its name, score, direction and terms."""
+    if "headline_prey" in result:  # Table 1: distance to the prey, lower is better
+        prey = result["headline_prey"]
+        return [{"domain": f"Table 1, {row.replace('_', ' ')} (prey: {prey})", "source": source,
+                 "score": "distance to the prey outside the safe zone", "higher_is_better": False,
+                 "terms": decompose({c: v["values"] for c, v in cells.items()}, False)}
+                for row, cells in result["cells"][prey].items()]
+    if "figure5" in result:  # box bumper: x reaches the goal, ours the disentangled model
+        values = {("ours" if m == "disentangled" else m): r["per_start"]["executed"]
+                  for m, r in result["models"].items()}
+        return [{"domain": "box bumper (ours: the disentangled model)", "source": source,
+                 "score": "x reaches the goal (share of starts)", "higher_is_better": True,
+                 "terms": decompose({c: [float(x) for x in v] for c, v in values.items()}, True)}]
+    if "ours_minus" in result:
+        return [{"domain": result["env"], "source": source, "score": "the first team's return",
+                 "higher_is_better": True,
+                 "terms": decompose({c: v["values"] for c, v in result["cells"].items()}, True)}]
+    raise ValueError(f"{source}: not a Table 1, box bumper or evaluate result")
+
+
+def page(paths: list[str | Path]) -> dict:
+    """Every domain of the results files at ``paths``, decomposed."""
+    out = []
+    for path in paths:
+        out += domains(json.loads(Path(path).read_text()), str(path))
+    return {"domains": out}
+
+
+def markdown(result: dict) -> str:
+    lines = ["# Where the multi-step model wins: the gap decomposed", "", LEGEND, ""]
+    for d in result["domains"]:
+        lines += [f"## {d['domain']}", "", f"Score: {d['score']} ({'higher' if d['higher_is_better'] else 'lower'}"
+                  f" is better); from `{d['source']}`.", "", *table(d["terms"]), ""]
+    return "\n".join(lines)
+
+
+def write(result: dict, out: str | Path) -> list[Path]:
+    """gap.{json,md,csv} in out."""
+    rows = [["domain", "term", "cost", "lo", "hi", "mde", "p_paired_t", "n"]]
+    for d in result["domains"]:
+        for term, p in d["terms"].items():
+            rows.append([d["domain"], term, *(f"{x:.6g}" for x in (p.diff, *p.diff_ci, p.mde, p.p_t)), p.n])
+    return report.write(out, "gap", result, markdown(result), rows)
