@@ -32,6 +32,34 @@ def test_optimisation_reaches_the_goal_and_beats_no_optimisation():
     assert float(chase_cost(lazy.x, lazy.y)) > 0.1
 
 
+def test_cem_reaches_the_goal_where_the_cost_has_no_gradient():
+    """CEM samples instead of differentiating: on a cost that is flat almost everywhere (the
+    distance to the goal rounded down to 0.1, gradient 0) it still reaches the goal, where
+    Adam stays at its start; its worst-case selection is Algorithm 1's."""
+    goal = jnp.array([4.0, -3.0])
+    opponent = lambda z: jnp.broadcast_to(goal, (3, 2))  # noqa: E731
+
+    def stepped(x, y):
+        return jnp.floor(10 * jnp.sqrt(chase_cost(x, y))) / 10
+    cfg = PlannerConfig(restarts=64, opponent_samples=1, segments=3, iterations=15, aggregate="mean",
+                        optimizer="cem", elites=8)
+    p = jax.jit(lambda k: plan(cfg, path, opponent, stepped, (3, L), k))(jax.random.PRNGKey(0))
+    assert float(jnp.linalg.norm(p.x[-1] - goal)) < 0.1
+    start = plan(dataclasses.replace(cfg, iterations=0), path, opponent, stepped, (3, L), jax.random.PRNGKey(0))
+    adam = plan(dataclasses.replace(cfg, optimizer="adam"), path, opponent, stepped, (3, L), jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(adam.z_x, start.z_x)
+    assert float(stepped(start.x, start.y)) > 0.3
+
+    worst = PlannerConfig(restarts=16, opponent_samples=5, segments=2, iterations=4, optimizer="cem")
+    q = plan(worst, path, path, chase_cost, (2, L), jax.random.PRNGKey(3))
+    losses = np.asarray(q.losses)
+    assert int(q.i) == int(np.argmin(losses.max(1))) and int(q.j) == int(np.argmax(losses[q.i]))
+    with pytest.raises(ValueError, match="unknown optimizer 'sgd'"):
+        PlannerConfig(optimizer="sgd")
+    with pytest.raises(ValueError, match="elites must be between 0 and restarts"):
+        PlannerConfig(restarts=4, elites=5)
+
+
 @pytest.mark.parametrize("mode", ["worst", "best"])
 def test_selection_is_max_min_or_min_min(mode):
     cfg = PlannerConfig(restarts=6, opponent_samples=5, segments=2, iterations=5, aggregate=mode)

@@ -18,6 +18,13 @@ with the highest loss (competitive, max-min) or the lowest (cooperative). With
 i, adds lambda * 0.5 ||z_x||^2, minus the log prior up to a constant (not in the paper):
 it keeps the latents where the decoder was trained, against plans that exploit it.
 
+With ``optimizer = "cem"`` (not in the paper: the cross-entropy method, a sampling optimiser
+as TD-MPC2 and PETS plan) the N restarts are a population instead: each iteration scores
+them (the same aggregate over j, forward only: no gradient, so it plans on envs and models
+that have none), refits a Gaussian to the ``elites`` best, and draws the next N from it,
+the best so far kept as restart 0. Its first population is Adam's starting point (prior
+samples, the warm start first), and the plan is chosen from its last as with Adam.
+
 The cost of N agents, in decodings of one agent's k segments: with independent dynamics
 (``plan``: the predator-prey TSM, where x's segments do not depend on the others'), x's N
 rollouts per iteration, and the others' m (A - 1) once, outside the optimisation loop
@@ -49,6 +56,8 @@ class PlannerConfig:
     aggregate: Literal["worst", "soft_worst", "mean", "best"] = "worst"
     temperature: float = 1.0  # of soft_worst, in units of the loss
     prior_weight: float = 0.0  # lambda: each restart's objective adds lambda * 0.5 ||z||^2 (-log prior)
+    optimizer: Literal["adam", "cem"] = "adam"  # cem: the restarts a population, refit to its elites
+    elites: int = 0  # cem's elites per iteration (0: a tenth of the restarts, at least 2)
 
     def __post_init__(self):
         if min(self.restarts, self.opponent_samples, self.segments) < 1 or self.iterations < 0:
@@ -59,10 +68,18 @@ class PlannerConfig:
             raise ValueError("temperature and learning_rate must be positive and finite")
         if not self.prior_weight >= 0:
             raise ValueError("prior_weight must be >= 0")
+        if self.optimizer not in ("adam", "cem"):
+            raise ValueError(f"unknown optimizer {self.optimizer!r}: use adam or cem")
+        if not 0 <= self.elites <= self.restarts:
+            raise ValueError(f"elites must be between 0 and restarts ({self.restarts}), got {self.elites}")
 
     @property
     def cooperative(self) -> bool:
         return self.aggregate == "best"
+
+    @property
+    def elite_count(self) -> int:
+        return self.elites or min(self.restarts, max(2, self.restarts // 10))
 
 
 @struct.dataclass
@@ -108,7 +125,7 @@ def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Cal
         return (jnp.broadcast_to(xs[:, None], (n, m, *xs.shape[1:])),
                 jax.tree.map(lambda y: jnp.broadcast_to(y[None], (n, m, *y.shape[1:])), ys))
 
-    return search(cfg, pairs, cost, z_x)
+    return search(cfg, pairs, cost, z_x, key=jax.random.fold_in(key, 2))
 
 
 def plan_joint(cfg: PlannerConfig, rollout: Callable, cost: Callable, shape: tuple[int, ...], key,
@@ -121,7 +138,8 @@ def plan_joint(cfg: PlannerConfig, rollout: Callable, cost: Callable, shape: tup
     def pairs(z_x):
         return jax.vmap(lambda a: jax.vmap(lambda b: rollout(a, b))(z_y))(z_x)
 
-    return search(cfg, pairs, cost, z_x, lambda z_x, j: jax.vmap(rollout)(z_x, jax.tree.map(lambda z: z[j], z_y)))
+    return search(cfg, pairs, cost, z_x, lambda z_x, j: jax.vmap(rollout)(z_x, jax.tree.map(lambda z: z[j], z_y)),
+                  jax.random.fold_in(key, 2))
 
 
 def initial(cfg: PlannerConfig, shape, key, init, others: int | None = None):
@@ -140,8 +158,10 @@ def initial(cfg: PlannerConfig, shape, key, init, others: int | None = None):
     return z_x, tuple(draw(jax.random.fold_in(ky, i) if i else ky) for i in range(others))
 
 
-def search(cfg: PlannerConfig, pairs: Callable, cost: Callable, z_x, chosen: Callable | None = None) -> Plan:
-    """Adam on z_x [N, ...] against pairs(z_x) -> (xs, ys), each [N, m, T, C]; then the choice.
+def search(cfg: PlannerConfig, pairs: Callable, cost: Callable, z_x, chosen: Callable | None = None,
+           key=None) -> Plan:
+    """Adam (or CEM, drawing from ``key``) on z_x [N, ...] against pairs(z_x) -> (xs, ys),
+    each [N, m, T, C]; then the choice.
 
     With the worst or best case the gradient of restart i is that of its selected pair
     (i, j_i) alone. So given ``chosen(z_x, j [N]) -> (xs, ys)`` [N, T, C] each, the pairs
@@ -168,15 +188,37 @@ def search(cfg: PlannerConfig, pairs: Callable, cost: Callable, z_x, chosen: Cal
             return jnp.sum(jax.vmap(cost)(*chosen(z_x, j)) + prior(z_x))
         return jnp.sum(penalized(loss_matrix(z_x)[0], z_x))
 
-    optimizer = optax.adam(cfg.learning_rate)
+    if cfg.optimizer == "cem":
+        z_x = cem(cfg, lambda z: penalized(loss_matrix(z)[0], z), z_x, key)
+    else:
+        optimizer = optax.adam(cfg.learning_rate)
 
-    def step(carry, _):
-        z, state = carry
-        updates, state = optimizer.update(jax.grad(objective)(z), state, z)
-        return (optax.apply_updates(z, updates), state), None
+        def step(carry, _):
+            z, state = carry
+            updates, state = optimizer.update(jax.grad(objective)(z), state, z)
+            return (optax.apply_updates(z, updates), state), None
 
-    (z_x, _), _ = jax.lax.scan(step, (z_x, optimizer.init(z_x)), None, length=cfg.iterations)
+        (z_x, _), _ = jax.lax.scan(step, (z_x, optimizer.init(z_x)), None, length=cfg.iterations)
     losses, xs, ys = loss_matrix(z_x)
     i = jnp.argmin(penalized(losses, z_x))
     j = select(losses[i])
     return Plan(z_x=z_x[i], x=xs[i, j], y=jax.tree.map(lambda y: y[i, j], ys), losses=losses, i=i, j=j)
+
+
+MIN_STD = 0.05  # CEM's floor on the refitted spread, so that a population never collapses to a point
+
+
+def cem(cfg: PlannerConfig, score: Callable, z, key):
+    """The cross-entropy method on the population z [N, ...]: ``cfg.iterations`` times, score(z)
+    -> [N] (lower is better), refit a diagonal Gaussian to the elites, draw N from it with the
+    best so far as row 0. Returns the last population."""
+    k = cfg.elite_count
+
+    def step(z, key):
+        order = jnp.argsort(score(z))
+        elite = z[order[:k]]
+        mean, std = jnp.mean(elite, 0), jnp.maximum(jnp.std(elite, 0), MIN_STD)
+        drawn = mean + std * jax.random.normal(key, z.shape)
+        return drawn.at[0].set(elite[0]), None
+
+    return jax.lax.scan(step, z, jax.random.split(key, cfg.iterations))[0]
