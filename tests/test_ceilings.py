@@ -77,22 +77,17 @@ def test_the_mpe_step_keeps_jaxmarls_values_and_gets_the_finite_difference_gradi
         assert float(g[t, a, i]) == pytest.approx(float(fd), rel=0.05, abs=1e-3)
 
 
-def test_an_oracle_prior_plan_executes_the_actions_its_latents_decode():
-    """Over a TSM's latents the actions the planner executes are the TSM's decoded actions for
-    the chosen latent, from the agent's past in its own frame; and the planned states are the
-    env's own for them."""
-    from matsm.models import tsm
+def tiny_tsm(env, h=5):
+    """A TSM of the env with the dynamics decoder and random weights, a real past [H, A, C] of
+    random actions from a reset, and the env's state after it."""
     from matsm.models.kinds import TSMModel
     from matsm.models.tsm import TSMConfig
-    from matsm.envs.jaxmarl import TagCost
 
-    env = tag()
-    f, u, h = env.spec.model_features, env.spec.action_dim, 5
+    f, u = env.spec.model_features, env.spec.action_dim
     model = TSMModel(TSMConfig(horizon=h, latent=3, encoder_channels=(8, 8), decoder_channels=(8, 8),
-                               decoder_dilations=(1, 3), dynamics="steps"),
-                     f + u, env.spec.offset_features, u)
-    past = jax.random.normal(jax.random.PRNGKey(5), (1, h, f + u))
-    params = model.init(jax.random.PRNGKey(6), past, past)
+                               decoder_dilations=(1, 3), dynamics="steps"), f + u, env.spec.offset_features, u)
+    window = jax.random.normal(jax.random.PRNGKey(5), (1, h, f + u))
+    params = model.init(jax.random.PRNGKey(6), window, window)
     _, state = env.reset(jax.random.PRNGKey(7))
     warm = random_actions(jax.random.PRNGKey(8), h, env)
     rows = []
@@ -100,7 +95,54 @@ def test_an_oracle_prior_plan_executes_the_actions_its_latents_decode():
         obs = env.get_obs(state)
         rows.append(jnp.concatenate([jnp.stack([obs[a][:f] for a in env.agents]), warm[t]], -1))
         _, state, *_ = env.step_env(jax.random.PRNGKey(0), state, dict(zip(env.agents, warm[t])))
-    past = jnp.stack(rows)  # [H, A, C]: the real steps before the decision
+    return model, params, jnp.stack(rows), state
+
+
+def test_an_action_residual_moves_the_executed_actions_and_the_states_follow_them():
+    """With ``action_residual`` s the plan's actions are clip(decoded + s r) for its residual
+    variables r, on the ceiling (whose states are the env's for them) and on the TSM (whose
+    states are its dynamics network's for them); a model whose states ignore actions is refused."""
+    from matsm.envs.jaxmarl import TagCost
+    from matsm.models import tsm
+
+    env = tag()
+    f, u, h = env.spec.model_features, env.spec.action_dim, 5
+    model, params, past, state = tiny_tsm(env)
+    cfg = PlannerConfig(segments=2, action_residual=0.5)
+    z = jax.random.normal(jax.random.PRNGKey(10), (4, 2, 3 + h * u))  # every agent's variables
+    frame = past - tsm.offset_frame(past[0], model.offset)
+    decoded = [model.module.apply(params, frame[None, :, a], z[a, :1, :3], method=tsm.TSM.decode_actions)[0]
+               for a in range(4)]
+    wanted = jnp.clip(jnp.stack(decoded, 1) + 0.5 * z[:, 0, 3:].reshape(4, h, u).swapaxes(0, 1), -1.0, 1.0)
+
+    ceiling = Planner(EnvPhysics(env, model), params, TagCost(), cfg)
+    x = ceiling.rollout(past, *z, state=state)
+    np.testing.assert_allclose(x[:h, :, f:], wanted, atol=1e-6)
+    replay = EnvPhysics(env, steps=h).rollout({}, past, *jnp.arctanh(jnp.clip(wanted, -0.999999, 0.999999))
+                                               .swapaxes(0, 1), state=state)
+    np.testing.assert_allclose(x[:h, :, :f], replay[:, :, :f], atol=1e-4)
+
+    ours = Planner(model, params, TagCost(), cfg)
+    y = ours.rollout(past[:, 2], z[2], agent=2)
+    np.testing.assert_allclose(y[:h, f:], wanted[:, 2], atol=1e-6)
+    states = model.module.apply(params, frame[None, :, 2], wanted[None, :, 2], method=lambda m, p, a: m.dynamics(p, a))
+    np.testing.assert_allclose(y[:h, :f] - tsm.offset_frame(past[0, 2], model.offset)[:f], states[0], atol=1e-5)
+    assert np.abs(np.asarray(y[:h, :f] - Planner(model, params, TagCost(), PlannerConfig(segments=2)).rollout(
+        past[:, 2], z[2, :, :3], agent=2)[:h, :f])).max() > 1e-3, "the residual moved the states"
+    with pytest.raises(ValueError, match="action_residual needs a model whose states follow"):
+        Planner(EnvPhysics(env, steps=h), {}, TagCost(), cfg)
+
+
+def test_an_oracle_prior_plan_executes_the_actions_its_latents_decode():
+    """Over a TSM's latents the actions the planner executes are the TSM's decoded actions for
+    the chosen latent, from the agent's past in its own frame; and the planned states are the
+    env's own for them."""
+    from matsm.envs.jaxmarl import TagCost
+    from matsm.models import tsm
+
+    env = tag()
+    f, u, h = env.spec.model_features, env.spec.action_dim, 5
+    model, params, past, state = tiny_tsm(env)
     planner = Planner(EnvPhysics(env, model), params, TagCost(), PlannerConfig(restarts=3, opponent_samples=2,
                                                                                 segments=2, iterations=3))
     actions, z, (x, _) = planner.act(jax.random.PRNGKey(9), None, 1, past, state)

@@ -397,6 +397,21 @@ def cmd_evaluate(args) -> None:
     print("wrote " + ", ".join(str(p) for p in paths))
 
 
+def cmd_gap(args) -> None:
+    from matsm.experiments import gap
+
+    for path in args.results:
+        if not Path(path).is_file():
+            raise UserError(f"no results file at {path}")
+    try:
+        result = gap.page(args.results)
+    except (ValueError, UnicodeDecodeError) as e:
+        raise UserError(str(e)) from None
+    paths = gap.write(result, writable(Path(args.out)))
+    print(gap.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
+
+
 CONFIGS = {"table1": "configs/table1.toml", "box-bumper": "configs/box_bumper.toml",
            "maddpg": "configs/maddpg_checks.toml", **{t: "configs/two_robot_tables.toml"
                                                       for t in ("table2", "table3", "table4")}}
@@ -571,6 +586,15 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=seed, help="seed of the starts and episodes (default: the config's)")
     c.add_argument("--quiet", action="store_true", help="no progress bars")
     c.set_defaults(run=cmd_evaluate)
+
+    c = sub.add_parser("gap", help="the gap between ours and the ceilings, decomposed, from results files",
+                       description="Reads results files with both ceilings (Table 1's table1.json, box bumper's "
+                                   "box_bumper.json, evaluate.json) and writes gap.{json,md,csv}: per domain, what "
+                                   "the latent space, ours' model and the single-step model each cost against the "
+                                   "ceilings, as paired differences. Plays nothing.")
+    c.add_argument("results", nargs="+", help="results files, e.g. docs/results/table1_medium_planner/table1.json")
+    c.add_argument("--out", default="docs/results/gap", help="output folder (default: docs/results/gap)")
+    c.set_defaults(run=cmd_gap)
 
     c = sub.add_parser("demo", help="the main job on a small default",
                        description="The pipeline on a small budget: collect a predator-prey exploration "

@@ -78,7 +78,12 @@ def page(paths: list[str | Path]) -> dict:
     """Every domain of the results files at ``paths``, decomposed."""
     out = []
     for path in paths:
-        out += domains(json.loads(Path(path).read_text()), str(path))
+        try:
+            out += domains(json.loads(Path(path).read_text()), str(path))
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}: not JSON ({e})") from None
+        except (KeyError, TypeError, AttributeError) as e:
+            raise ValueError(f"{path}: not a Table 1, box bumper or evaluate result ({type(e).__name__}: {e})") from None
     return {"domains": out}
 
 

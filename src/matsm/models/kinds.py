@@ -97,9 +97,16 @@ class TSMModel(TSMBased):
     both_agents = False
     agents = None
 
-    def rollout(self, params, past, z, agent: int = 0):
-        """past [H, C], z [k, l] -> [k H, C], for any agent (one TSM serves all)."""
-        return tsm.rollout(self.module, params, past, z, self.offset)
+    @property
+    def takes_residual(self) -> bool:
+        """Whether a planner's per-step action residual moves its states too: only where a
+        dynamics network follows the decoded actions."""
+        return self.cfg.dynamics != "none"
+
+    def rollout(self, params, past, z, agent: int = 0, residual=None):
+        """past [H, C], z [k, l] -> [k H, C], for any agent (one TSM serves all); residual
+        [k H, U]: added to the decoded actions (``takes_residual``)."""
+        return tsm.rollout(self.module, params, past, z, self.offset, residual=residual)
 
     def actions(self, params, past, z):
         """Each agent's decoded actions [B, H, U], from pasts [B, H, A, C] in their frames and

@@ -349,12 +349,15 @@ class TSM(nn.Module):
     def encode(self, future, context=None):
         return self.encoder(future, context)
 
-    def decode(self, past, z, context=None):
+    def decode(self, past, z, context=None, residual=None):
         """The decoded future [B, H, C]; with ``dynamics``, the states that the decoded
-        actions (clipped to [-1, 1]) lead to."""
+        actions (clipped to [-1, 1]) lead to; ``residual`` [B, H, A * U] is added to those
+        actions first (a planner's per-step action residual: the states follow it)."""
         if self.cfg.dynamics == "none":
             return self.decoder(past, z, context)
         actions = self.decode_actions(past, z, context)
+        if residual is not None:
+            actions = jnp.clip(actions + residual, -1.0, 1.0)
         return merge_steps(self.dynamics(past, actions, context), actions, self.agents, self.action_dim)
 
     def decode_actions(self, past, z, context=None):
@@ -411,17 +414,18 @@ def chain(decode, past, xs, offset: tuple[int, ...], unroll: bool = True):
     return segments.reshape(-1, *past.shape[1:])
 
 
-def rollout(model: TSM, params, past, z, offset: tuple[int, ...] = (), context=None):
+def rollout(model: TSM, params, past, z, offset: tuple[int, ...] = (), context=None, residual=None):
     """k segments of a TSM from k latents (``chain``), differentiable in z.
 
     past: [H, C] in the environment's coordinates; z: [k, l]; context (conditional model):
     [k, 2H, Cc], the other agent's (past, future) windows, each already in the frame the
-    training windows used (its own positions offset by its first step: ``offset_frame``).
-    Returns [k * H, C].
+    training windows used (its own positions offset by its first step: ``offset_frame``);
+    residual: [k H, U], added to the decoded actions (``TSM.decode``). Returns [k * H, C].
     """
     def decode(past, xs):
-        z_i, ctx = xs
+        z_i, ctx, du = xs
         return model.apply(params, past[None], z_i[None], None if ctx is None else ctx[None],
-                           method=TSM.decode)[0]
+                           None if du is None else du[None], method=TSM.decode)[0]
 
-    return chain(decode, past, (z, context), offset, model.cfg.unrolled)
+    du = None if residual is None else residual.reshape(z.shape[0], -1, residual.shape[-1])
+    return chain(decode, past, (z, context, du), offset, model.cfg.unrolled)

@@ -58,6 +58,7 @@ class PlannerConfig:
     prior_weight: float = 0.0  # lambda: each restart's objective adds lambda * 0.5 ||z||^2 (-log prior)
     optimizer: Literal["adam", "cem"] = "adam"  # cem: the restarts a population, refit to its elites
     elites: int = 0  # cem's elites per iteration (0: a tenth of the restarts, at least 2)
+    action_residual: float = 0.0  # s > 0: plan a per-step action residual s r beside the latents (mpc.Planner)
 
     def __post_init__(self):
         if min(self.restarts, self.opponent_samples, self.segments) < 1 or self.iterations < 0:
@@ -66,8 +67,8 @@ class PlannerConfig:
             raise ValueError(f"unknown aggregate {self.aggregate!r}")
         if not 0 < self.temperature < float("inf") or not 0 < self.learning_rate < float("inf"):
             raise ValueError("temperature and learning_rate must be positive and finite")
-        if not self.prior_weight >= 0:
-            raise ValueError("prior_weight must be >= 0")
+        if not self.prior_weight >= 0 or not 0 <= self.action_residual < float("inf"):
+            raise ValueError("prior_weight and action_residual must be finite and >= 0")
         if self.optimizer not in ("adam", "cem"):
             raise ValueError(f"unknown optimizer {self.optimizer!r}: use adam or cem")
         if not 0 <= self.elites <= self.restarts:

@@ -98,6 +98,10 @@ class Planner:
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
             raise ValueError(f"unknown objective {self.objective!r}; choose one of {', '.join(OBJECTIVES)}")
+        if self.cfg.action_residual and not getattr(self.model, "takes_residual", False):
+            raise ValueError(f"action_residual needs a model whose states follow its decoded actions (a TSM with "
+                             f"tsm.dynamics 'segment' or 'steps', or oracle_prior); {type(self.model).__name__}'s "
+                             "do not")
 
     @property
     def steps(self) -> int:
@@ -109,11 +113,28 @@ class Planner:
         return needs_state(self.model)
 
     def shape(self) -> tuple[int, int]:
-        return self.model.plan_shape(self.cfg.segments, self.steps)
+        """A plan's variables: the model's, then with ``action_residual`` each segment's H U residual values."""
+        k, n = self.model.plan_shape(self.cfg.segments, self.steps)
+        return (k, n + self.steps * self.model.action_dim) if self.cfg.action_residual else (k, n)
 
-    def rollout(self, past, *z, state=None):
-        """The model's rollout; ``state``: the env's, for a model that plans from it."""
-        return self.model.rollout(self.params, past, *z, **({"state": state} if self.needs_state else {}))
+    def split(self, z):
+        """One agent's plan variables -> (the model's, the per-step action residual [k H, U] or None):
+        the residual's variables, standard normal a priori as the latents, times ``action_residual``."""
+        if not self.cfg.action_residual:
+            return z, None
+        u, n = self.model.action_dim, self.steps * self.model.action_dim
+        return z[:, :-n], self.cfg.action_residual * z[:, -n:].reshape(-1, u)
+
+    def rollout(self, past, *z, state=None, agent: int = 0):
+        """The model's rollout of every agent's variables (a model of all agents, from past [H, A,
+        C]) or of ``agent``'s (from its past [H, C]). ``state``: the env's, for a model that plans from it."""
+        parts = [self.split(z_a) for z_a in z]
+        kw = {"state": state} if self.needs_state else {}
+        if self.cfg.action_residual:
+            kw["residual"] = jnp.stack([du for _, du in parts], 1) if self.model.both_agents else parts[0][1]
+        if not self.model.both_agents:
+            return self.model.rollout(self.params, past, parts[0][0], agent, **kw)
+        return self.model.rollout(self.params, past, *(lat for lat, _ in parts), **kw)
 
     def init(self, key):
         return jax.random.normal(key, self.shape())
@@ -139,7 +160,7 @@ class Planner:
             return plan_joint(self.cfg, pair, objective, self.shape(), k_plan, init, n - 1)
 
         def alone(a, z):  # agent a's rollout from its own past
-            return self.model.rollout(self.params, past[:, a], z, a)
+            return self.rollout(past[:, a], z, agent=a)
         return plan(self.cfg, partial(alone, agent), lambda zs: tuple(alone(b, z) for b, z in zip(rest, zs)),
                     objective, self.shape(), k_plan, init, n - 1)
 

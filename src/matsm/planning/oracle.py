@@ -166,6 +166,10 @@ class EnvPhysics(Oracle):
     def action_dim(self) -> int:
         return self.env.spec.action_dim
 
+    @property
+    def takes_residual(self) -> bool:
+        return self.prior is not None
+
     def follow(self, state, actions):
         """Every agent's steps [T, A, C] (features before action t, and action t) as the env
         plays actions [T, A, U] from ``state``; and the state after them."""
@@ -182,18 +186,21 @@ class EnvPhysics(Oracle):
         (state, _), steps = jax.lax.scan(body, (state, features(env.get_obs(state))), actions)
         return steps, state
 
-    def rollout(self, params, past, *z, state):
+    def rollout(self, params, past, *z, state, residual=None):
         """past [H, A, C], z one per agent in agent order (raw actions [k H, U], or a prior's
-        latents [k, l]), ``state`` the env's at the decision -> [k H, A, C]: step 0 is that state."""
+        latents [k, l]), ``state`` the env's at the decision -> [k H, A, C]: step 0 is that
+        state. residual [k H, A, U]: added to a prior's decoded actions."""
         if self.prior is None:
             return self.follow(state, jnp.tanh(jnp.stack(z, 1)))[0]
-        offset = self.prior.offset
+        offset, z = self.prior.offset, jnp.stack(z, 1)
+        du = jnp.zeros((z.shape[0], self.horizon, *z.shape[1:2], self.action_dim)) if residual is None else \
+            residual.reshape(z.shape[0], self.horizon, *residual.shape[1:])
 
-        def segment(carry, z_i):  # z_i [A, l]
-            state, past = carry
+        def segment(carry, xs):  # z_i [A, l], du_i [H, A, U]
+            (state, past), (z_i, du_i) = carry, xs
             frame = past - tsm.offset_frame(past[0], offset)
             u = jnp.stack([a[0] for a in self.prior.actions(params, frame[None], z_i.reshape(1, -1))], 1)
-            seg, state = self.follow(state, jnp.clip(u, -1.0, 1.0))
+            seg, state = self.follow(state, jnp.clip(u + du_i, -1.0, 1.0))
             return (state, seg), seg
 
-        return jax.lax.scan(segment, (state, past), jnp.stack(z, 1))[1].reshape(-1, *past.shape[1:])
+        return jax.lax.scan(segment, (state, past), (z, du))[1].reshape(-1, *past.shape[1:])
