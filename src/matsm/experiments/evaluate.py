@@ -61,7 +61,8 @@ class EvaluateConfig:
     maddpg_policy: str = "final"
     rollouts: int = 100
     seed: int = 0  # of the start states and episode keys
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)  # every planner's (action_residual: ours' and
+    # oracle_prior's only)
     warmup: bool = True  # H steps of the data's exploration policy before the first plan
     opponent: str = "same"  # the teams after the first: "same" (the column's policy) or a column
     horizon: int = 0  # steps per decision where ours is a single-step model (0: ours' segment length)
@@ -110,12 +111,13 @@ def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[object, dict]:
         raise ValueError("ours is a single-step model: set horizon, the steps it executes per decision")
     ours = Planner(model, params, cost, cfg.planner, None if model.horizon > 1 else cfg.horizon, objective=objective,
                    team=e.team)
+    raw = dataclasses.replace(cfg.planner, action_residual=0.0)  # raw actions need no residual
     out = {"ours": ours}
     if cfg.single_step:
         ss, ss_params, ss_data = trained_model(cfg.single_step, progress)
         if (ss_data.meta["env"], ss_data.meta["env_config"]) != (name, data.meta["env_config"]):
             raise ValueError("ours and single_step were trained on different environments")
-        out["single_step"] = Planner(ss, ss_params, cost, cfg.planner, ours.steps, objective=objective, team=e.team)
+        out["single_step"] = Planner(ss, ss_params, cost, raw, ours.steps, objective=objective, team=e.team)
     out["random"] = Explore.of(policy_of(data.meta), env.spec)
     if cfg.maddpg:
         from matsm.baselines.maddpg_run import load_config
@@ -125,7 +127,7 @@ def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[object, dict]:
             raise ValueError(f"the MADDPG run {cfg.maddpg} trains on {trained_on}, ours on {name}")
         out["maddpg"] = maddpg_actor(cfg.maddpg, cfg.maddpg_policy, progress)
     if cfg.ceilings:
-        out["oracle_actions"] = Planner(EnvPhysics(env, steps=ours.steps), {}, cost, cfg.planner, objective=objective,
+        out["oracle_actions"] = Planner(EnvPhysics(env, steps=ours.steps), {}, cost, raw, objective=objective,
                                         team=e.team)
         if hasattr(model, "actions"):  # a TSM: its latents decoded into actions
             out["oracle_prior"] = Planner(EnvPhysics(env, model), params, cost, cfg.planner, objective=objective,
@@ -168,8 +170,11 @@ def markdown(result: dict) -> str:
              f"seed {cfg['seed']})", "",
              f"Agents {', '.join(result['agents'])}; first team {result['team']}; opponents: {cfg['opponent']}. "
              f"Planner: N = {pc['restarts']} restarts, m = {pc['opponent_samples']} samples of the others, "
-             f"k = {pc['segments']} segments of H = {result['horizon']}, {pc['iterations']} Adam iterations, "
-             f"aggregate {pc['aggregate']}. Score: the first team's return (higher is better).", "",
+             f"k = {pc['segments']} segments of H = {result['horizon']}, {pc['iterations']} "
+             f"{'CEM' if pc.get('optimizer') == 'cem' else 'Adam'} iterations, "
+             f"aggregate {pc['aggregate']}"
+             + (f", action residual {pc['action_residual']:g} (ours and oracle_prior)" if pc.get("action_residual")
+                else "") + ". Score: the first team's return (higher is better).", "",
              "| column | mean [95% CI] | IQM | sd | ours - column [95% CI] | MDE | paired t p | seconds |",
              "|---|---|---|---|---|---|---|---|"]
     for name, c in result["cells"].items():
