@@ -2,6 +2,7 @@
 
 import json
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -52,6 +53,34 @@ def test_random_coasts_last_zero_to_five_steps_and_break_the_phase():
     assert back_to_back > 100, "a push follows a push in a new direction, with no coast"
     phase = np.flatnonzero(np.diff(np.r_[0, pushing[0, :, 0]]) == 1)
     assert np.any(np.diff(phase) % 10 != 0), "the push/coast cycle is not locked to 10 steps"
+
+
+def test_corner_pushes_are_full_throttle_in_every_component_of_any_action_size():
+    """With directions "corners" a push sets every action component to +-1, held for the push,
+    every corner drawn; it still coasts at 0. A unit direction of 5 components pushes
+    JaxMARL's MPE particle far less hard (its force: the differences of component pairs)."""
+    policy = ExplorationPolicy(directions="corners")
+    ps = policy.init(jax.random.PRNGKey(0), 3, 5)
+    seen, act = [], jax.jit(policy.act)
+    for t in range(1200):
+        u, ps = act(jax.random.PRNGKey(t), ps, np.zeros((3, 2), np.float32))
+        seen.append(np.asarray(u))
+    u = np.concatenate(seen)
+    pushing = np.abs(u).max(-1) > 0
+    assert 0.4 < pushing.mean() < 0.6  # 5 steps pushing, 5 coasting
+    np.testing.assert_array_equal(np.abs(u[pushing]), 1.0)
+    assert len(np.unique(u[pushing], axis=0)) == 32, "every corner of [-1, 1]^5"
+
+    def force(u):  # MPE's: [0, 1]^5 actions (no-op, left, right, down, up) -> (right - left, up - down)
+        box = (u + 1) / 2
+        return np.linalg.norm(np.stack([box[..., 2] - box[..., 1], box[..., 4] - box[..., 3]], -1), axis=-1)
+    unit = ExplorationPolicy().draw(jax.random.PRNGKey(1), 4000, 5)
+    corner = policy.draw(jax.random.PRNGKey(1), 4000, 5)
+    assert force(np.asarray(corner)).mean() > 1.5 * force(np.asarray(unit)).mean()
+    with pytest.raises(ValueError, match="unknown directions 'cube'"):
+        ExplorationPolicy(directions="cube")
+    with pytest.raises(ValueError, match="corners are not unit"):
+        ExplorationPolicy(directions="corners", toward_other=1.0)
 
 
 def test_box_bumper_directions_lean_towards_the_other_agent():

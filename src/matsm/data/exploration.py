@@ -15,7 +15,10 @@ rounded to the nearest of the four axis directions (the paper's box-bumper agent
 "in one of the four cardinal directions"); the environment itself takes any 2-D force.
 
 Any number of agents, and actions of any size U: directions are uniform on the unit sphere
-of the action space (``init``'s ``action_dim``), and the actions lie in [-1, 1]^U
+of the action space (``init``'s ``action_dim``), or with ``directions = "corners"`` (ours) a
+uniformly random corner of the action box, every component +-1: full throttle in every
+component, where a unit direction of U = 5 (JaxMARL's MPE) pushes at about half the force a
+planner can exert; and the actions lie in [-1, 1]^U
 (``matsm.envs.jaxmarl.to_box`` maps them into another box: coasting is its middle). ``toward_other`` needs
 two agents, ``cardinal`` 2-D actions (box bumper's).
 """
@@ -37,17 +40,28 @@ class ExplorationPolicy:
     force: float = 1.0  # action magnitude while pushing, in [0, 1]
     cardinal: bool = False
     random_coast: bool = False  # coast 0..coast_steps steps per cycle, uniformly (ours; the paper: fixed)
+    directions: str = "sphere"  # of a push: "sphere", unit (the paper's), or "corners" of the box (ours)
 
     def __post_init__(self):
         if self.push_steps < 1 or self.coast_steps < 0:
             raise ValueError("push_steps must be >= 1 and coast_steps >= 0")
         if not 0.0 <= self.force <= 1.0:
             raise ValueError(f"force must lie in [0, 1], got {self.force}")
+        if self.directions not in ("sphere", "corners"):
+            raise ValueError(f"unknown directions {self.directions!r}: use sphere or corners")
+        if self.directions == "corners" and (self.toward_other or self.cardinal):
+            raise ValueError("toward_other and cardinal turn unit directions; corners are not unit")
+
+    def draw(self, key, n: int, dim: int) -> jax.Array:
+        """n new push directions [n, dim]."""
+        if self.directions == "corners":
+            return jnp.where(jax.random.bernoulli(key, 0.5, (n, dim)), 1.0, -1.0)
+        return random_unit(key, n, dim)
 
     def init(self, key, n_agents: int, action_dim: int = 2) -> PolicyState:
         k_dir, k_phase = jax.random.split(key)
         coast = self.coast_length(jax.random.fold_in(key, 1), n_agents)
-        return PolicyState(direction=self.snap(random_unit(k_dir, n_agents, action_dim)),
+        return PolicyState(direction=self.snap(self.draw(k_dir, n_agents, action_dim)),
                            phase=jax.random.randint(k_phase, (n_agents,), 0, self.push_steps + coast),
                            coast=coast)
 
@@ -69,7 +83,7 @@ class ExplorationPolicy:
     def act(self, key, ps: PolicyState, pos) -> tuple[jax.Array, PolicyState]:
         """pos: [n_agents, 2] (only ``toward_other`` reads it) -> (actions [n_agents, U], next policy state)."""
         n, u = ps.direction.shape
-        fresh = random_unit(key, n, u)
+        fresh = self.draw(key, n, u)
         if self.toward_other:
             if (n, u) != (2, pos.shape[-1]):
                 raise ValueError(f"toward_other pulls one of two agents to the other along its positions; "

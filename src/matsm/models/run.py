@@ -34,9 +34,10 @@ class DataConfig:
     steps: int = 50
     seed: int = 0
     random_coast: bool = False  # the exploration policy's coasts: random lengths (ours) or fixed (the paper's)
+    directions: str = "sphere"  # its pushes: unit directions (the paper's) or the action box's "corners" (ours)
     # A dataset file to train on instead of collecting (``matsm collect``, or a MADDPG run's replay
-    # data from ``matsm maddpg-data``); ``env`` must be its env, and episodes, steps, seed and
-    # random_coast are not used.
+    # data from ``matsm maddpg-data``); ``env`` must be its env, and episodes, steps, seed,
+    # random_coast and directions are not used.
     file: str = ""
 
     def __post_init__(self):
@@ -47,6 +48,8 @@ class DataConfig:
             raise ValueError(f"unknown environment {self.env!r}; choose one of {', '.join(choices)} or jaxmarl:NAME")
         if self.episodes < 1 or self.steps < 1 or not 0 <= self.seed < 2 ** 32:
             raise ValueError("episodes and steps must be positive and the seed in [0, 2**32)")
+        if self.directions not in ("sphere", "corners"):
+            raise ValueError(f"unknown directions {self.directions!r}: use sphere or corners")
 
 
 @dataclass(frozen=True)
@@ -134,7 +137,7 @@ class Run(RunFolder):
         else:
             from matsm.envs import entry
 
-            policy = replace(entry(d.env).explore, random_coast=d.random_coast)
+            policy = replace(entry(d.env).explore, random_coast=d.random_coast, directions=d.directions)
             data = collect(d.env, d.episodes, d.steps, d.seed, policy=policy, progress=progress)
         save(path, data)
         return data
