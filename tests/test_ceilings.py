@@ -3,6 +3,7 @@ JaxMARL's MPE step made differentiable against JaxMARL's own, and the gap's deco
 against the committed Table 1's own statistics."""
 
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -58,7 +59,8 @@ def test_the_mpe_step_keeps_jaxmarls_values_and_gets_the_finite_difference_gradi
 
     def final(step, u):  # the agents' positions after actions u [T, A, U] in the env's box
         def body(s, u_t):
-            return step(jax.random.PRNGKey(0), s, {a: to_box(u_t[i], 0.0, 1.0) for i, a in enumerate(env.agents)})[1], None
+            boxed = {a: to_box(u_t[i], 0.0, 1.0) for i, a in enumerate(env.agents)}
+            return step(jax.random.PRNGKey(0), s, boxed)[1], None
         return jax.lax.scan(body, state, u)[0]
 
     ours, theirs = final(env.env.step_env, actions), final(raw.step_env, actions)
@@ -170,7 +172,7 @@ def test_the_terms_add_up_and_match_table_1s_own_comparisons():
     assert gap.decompose(worse, False)["our_model"].diff == pytest.approx(-1.0, abs=0.1)
 
     path = "docs/results/table1_medium_planner/table1.json"
-    committed = json.loads(open(path).read())["comparisons"]["planner"]
+    committed = json.loads(Path(path).read_text())["comparisons"]["planner"]
     domains = gap.page([path])["domains"]
     for d, row in zip(domains, ("same_side", "different_sides")):
         mine, theirs = d["terms"]["our_model"], committed[row]["oracle_prior"]

@@ -83,7 +83,8 @@ def page(paths: list[str | Path]) -> dict:
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}: not JSON ({e})") from None
         except (KeyError, TypeError, AttributeError) as e:
-            raise ValueError(f"{path}: not a Table 1, box bumper or evaluate result ({type(e).__name__}: {e})") from None
+            raise ValueError(f"{path}: not a Table 1, box bumper or evaluate result "
+                             f"({type(e).__name__}: {e})") from None
     return {"domains": out}
 
 

@@ -36,6 +36,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
+from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -46,6 +47,27 @@ from matsm.data.exploration import ExplorationPolicy
 from matsm.envs.base import HostEnv
 from matsm.planning.latent import PlannerConfig, plan, plan_joint
 from matsm.planning.policies import Explore, static
+
+
+class Model(Protocol):
+    """What a ``Planner`` plans on: a model kind (``matsm.models.kinds``) or a ceiling
+    (``matsm.planning.oracle``). ``rollout(params, past, *z, ...)`` -> the predicted steps;
+    optional: ``needs_state`` (plans from the env's state), ``takes_residual`` (an action
+    residual moves its states)."""
+
+    @property
+    def horizon(self) -> int: ...
+
+    @property
+    def action_dim(self) -> int: ...
+
+    @property
+    def both_agents(self) -> bool: ...
+
+    def plan_shape(self, segments: int, replan: int) -> tuple[int, int]: ...
+
+    @property
+    def rollout(self) -> Callable[..., Any]: ...  # each kind's own signature
 
 
 @dataclass(frozen=True)
@@ -86,7 +108,7 @@ class Planner:
     model's; the single-step model needs one), k segments planned with Algorithm 1. A pytree:
     ``params`` its leaves, the rest static."""
 
-    model: object = static()  # a kind of matsm.models.kinds
+    model: Model = static()  # a kind of matsm.models.kinds, or a ceiling
     params: dict = struct.field()
     cost: Callable = static()  # the task's cost of ``team`` per step, from every agent's features
     cfg: PlannerConfig = static(default_factory=PlannerConfig)

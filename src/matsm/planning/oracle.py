@@ -59,8 +59,11 @@ class Oracle:
     env: ParticleEnv
     prior: object | None = None  # plan over this model's latents and decoded actions; None: raw actions
     steps: int = 10  # H, for raw actions (a prior's is its own)
-    action_dim = 2  # the particles' accelerations
     needs_state = False  # plans from the past alone
+
+    @property
+    def action_dim(self) -> int:
+        return 2  # the particles' accelerations
 
     @property
     def name(self) -> str:
