@@ -179,3 +179,23 @@ def test_the_terms_add_up_and_match_table_1s_own_comparisons():
         assert isinstance(mine, stats.Paired) and mine.n == theirs["n"] == 100
         assert mine.diff == pytest.approx(theirs["diff"], rel=1e-9)
         assert mine.p_t == pytest.approx(theirs["p_t"], rel=1e-6)
+
+
+def test_two_runs_compare_column_by_column_only_on_the_same_starts_and_keys():
+    """versus pairs two evaluate runs episode by episode: a column's gain is the second run's
+    values minus the first's, ours of the second against the first's single step; runs of
+    another seed are refused (their episodes are not the same)."""
+    rng = np.random.default_rng(1)
+
+    def run(seed, **columns):
+        cfg = {"seed": seed, "rollouts": 20, "warmup": True, "opponent": "same"}
+        return {"env": "e", "config": cfg, "ours_minus": {}, "cells": {c: {"values": v} for c, v in columns.items()}}
+    ours, ss = rng.normal(size=20), rng.normal(size=20)
+    base = run(1, ours=ours.tolist(), single_step=ss.tolist())
+    other = run(1, ours=(ours + 2 + 0.1 * rng.normal(size=20)).tolist())
+    d = gap.versus(base, other, "x")["terms"]
+    assert set(d) == {"ours", "ours_vs_single_step"}
+    assert d["ours"].diff == pytest.approx(2.0, abs=0.1) and d["ours"].n == 20
+    assert d["ours_vs_single_step"].diff == pytest.approx(float(np.mean(ours + 2 - ss)), abs=0.1)
+    with pytest.raises(ValueError, match="not paired"):
+        gap.versus(base, run(2, ours=ours.tolist()), "x")

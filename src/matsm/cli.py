@@ -400,11 +400,14 @@ def cmd_evaluate(args) -> None:
 def cmd_gap(args) -> None:
     from matsm.experiments import gap
 
-    for path in args.results:
+    pairs = [tuple(p) for p in args.versus or []]
+    if not args.results and not pairs:
+        raise UserError("name a results file, or --versus BASE OTHER")
+    for path in [*args.results, *(p for pair in pairs for p in pair)]:
         if not Path(path).is_file():
             raise UserError(f"no results file at {path}")
     try:
-        result = gap.page(args.results)
+        result = gap.page(args.results, pairs)
     except (ValueError, UnicodeDecodeError) as e:
         raise UserError(str(e)) from None
     paths = gap.write(result, writable(Path(args.out)))
@@ -592,7 +595,10 @@ def parser() -> argparse.ArgumentParser:
                                    "box_bumper.json, evaluate.json) and writes gap.{json,md,csv}: per domain, what "
                                    "the latent space, ours' model and the single-step model each cost against the "
                                    "ceilings, as paired differences. Plays nothing.")
-    c.add_argument("results", nargs="+", help="results files, e.g. docs/results/table1_medium_planner/table1.json")
+    c.add_argument("results", nargs="*", help="results files, e.g. docs/results/table1_medium_planner/table1.json")
+    c.add_argument("--versus", nargs=2, action="append", metavar=("BASE", "OTHER"),
+                   help="two evaluate.json of the same starts and keys (another optimiser or recipe): each column's "
+                        "gain in OTHER, paired; repeatable")
     c.add_argument("--out", default="docs/results/gap", help="output folder (default: docs/results/gap)")
     c.set_defaults(run=cmd_gap)
 

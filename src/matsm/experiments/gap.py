@@ -14,7 +14,10 @@ the second column does worse than the first, in the score's own units.
   equals latent_space + our_model - single_step_model.
 
 ``page`` reads committed results (Table 1, box bumper, ``matsm evaluate``) and writes one page
-(``matsm gap``).
+(``matsm gap``). ``versus`` compares two evaluate runs on the same starts and keys (the same
+env, seed and rollouts: another optimiser, or a recipe), column by column: each column's gain
+in the second run (positive where it does better), and the second run's ours against the
+first's single step.
 """
 
 from __future__ import annotations
@@ -42,9 +45,9 @@ def decompose(values: dict[str, list], higher_is_better: bool) -> dict[str, stat
     return out
 
 
-def table(terms: dict) -> list[str]:
+def table(terms: dict, what: str = "cost") -> list[str]:
     """Markdown rows of a decomposition (records, or their JSON)."""
-    lines = ["| term | cost [95% CI] | MDE | paired t p | n |", "|---|---|---|---|---|"]
+    lines = [f"| term | {what} [95% CI] | MDE | paired t p | n |", "|---|---|---|---|---|"]
     for term, d in terms.items():
         d = d if isinstance(d, stats.Paired) else stats.Paired(**d)
         lines.append(f"| {term} | {d.diff:+.3f} [{d.diff_ci[0]:+.3f}, {d.diff_ci[1]:+.3f}] | {d.mde:.3f} | "
@@ -74,18 +77,47 @@ def domains(result: dict, source: str) -> list[dict]:
     raise ValueError(f"{source}: not a Table 1, box bumper or evaluate result")
 
 
-def page(paths: list[str | Path]) -> dict:
-    """Every domain of the results files at ``paths``, decomposed."""
+def read(path: str | Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not JSON ({e})") from None
+
+
+def versus(base: dict, other: dict, source: str) -> dict:
+    """Two evaluate results on the same starts and keys: per column of both, the second's gain
+    (paired, positive where it does better), and its ours against the first's single step."""
+    if "ours_minus" not in base or "ours_minus" not in other:
+        raise ValueError(f"{source}: versus compares two evaluate results")
+    same = ("seed", "rollouts", "warmup", "opponent")
+    if base["env"] != other["env"] or any(base["config"][k] != other["config"][k] for k in same):
+        raise ValueError(f"{source}: not the same env, {', '.join(same)}: their episodes are not paired")
+    a, b = ({c: v["values"] for c, v in r["cells"].items()} for r in (base, other))
+    gains = {c: stats.paired(b[c], a[c]) for c in a if c in b}
+    if "single_step" in a:
+        gains["ours_vs_single_step"] = stats.paired(b["ours"], a["single_step"])
+    return {"domain": f"{other['env']}: {source}", "source": source, "score": "the first team's return",
+            "higher_is_better": True, "terms": gains}
+
+
+def page(paths: list[str | Path], pairs: list[tuple[str, str]] = ()) -> dict:
+    """Every domain of the results files at ``paths``, decomposed; and each (base, other) of
+    ``pairs`` compared (``versus``)."""
     out = []
     for path in paths:
         try:
-            out += domains(json.loads(Path(path).read_text()), str(path))
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{path}: not JSON ({e})") from None
+            out += domains(read(path), str(path))
         except (KeyError, TypeError, AttributeError) as e:
             raise ValueError(f"{path}: not a Table 1, box bumper or evaluate result "
                              f"({type(e).__name__}: {e})") from None
-    return {"domains": out}
+    compared = []
+    for first, second in pairs:
+        try:
+            compared.append(versus(read(first), read(second), f"{second} against {first}"))
+        except (KeyError, TypeError, AttributeError) as e:
+            raise ValueError(f"{second} against {first}: not two evaluate results ({type(e).__name__}: {e})") \
+                from None
+    return {"domains": out, "versus": compared}
 
 
 def markdown(result: dict) -> str:
@@ -93,13 +125,18 @@ def markdown(result: dict) -> str:
     for d in result["domains"]:
         lines += [f"## {d['domain']}", "", f"Score: {d['score']} ({'higher' if d['higher_is_better'] else 'lower'}"
                   f" is better); from `{d['source']}`.", "", *table(d["terms"]), ""]
+    if result.get("versus"):
+        lines += ["## Two runs on the same starts and keys", "", "Each column's gain in the second run (paired: "
+                  "positive where it does better), and the second run's ours minus the first's single step.", ""]
+        for d in result["versus"]:
+            lines += [f"### {d['domain']}", "", *table(d["terms"], "gain"), ""]
     return "\n".join(lines)
 
 
 def write(result: dict, out: str | Path) -> list[Path]:
     """gap.{json,md,csv} in out."""
     rows = [["domain", "term", "cost", "lo", "hi", "mde", "p_paired_t", "n"]]
-    for d in result["domains"]:
+    for d in [*result["domains"], *result.get("versus", [])]:
         for term, p in d["terms"].items():
             rows.append([d["domain"], term, *(f"{x:.6g}" for x in (p.diff, *p.diff_ci, p.mde, p.p_t)), p.n])
     return report.write(out, "gap", result, markdown(result), rows)
