@@ -184,7 +184,8 @@ def test_the_terms_add_up_and_match_table_1s_own_comparisons():
 def test_two_runs_compare_column_by_column_only_on_the_same_starts_and_keys():
     """versus pairs two evaluate runs episode by episode: a column's gain is the second run's
     values minus the first's, ours of the second against the first's single step; runs of
-    another seed are refused (their episodes are not the same)."""
+    another seed, or whose warm-ups explore differently, are refused (their episodes are not
+    the same)."""
     rng = np.random.default_rng(1)
 
     def run(seed, **columns):
@@ -199,3 +200,6 @@ def test_two_runs_compare_column_by_column_only_on_the_same_starts_and_keys():
     assert d["ours_vs_single_step"].diff == pytest.approx(float(np.mean(ours + 2 - ss)), abs=0.1)
     with pytest.raises(ValueError, match="not paired"):
         gap.versus(base, run(2, ours=ours.tolist()), "x")
+    corners = {**run(1, ours=ours.tolist()), "explore": {"directions": "corners"}}  # a recipe of other data
+    with pytest.raises(ValueError, match="warm-ups explore differently"):
+        gap.versus({**base, "explore": {"directions": "sphere"}}, corners, "x")

@@ -160,7 +160,7 @@ def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
             bar.advance(1, column=name, mean=cells[name].mean)
     compared = {c: stats.paired(cells["ours"].values, cells[c].values) for c in columns if c != "ours"}
     return {"config": dataclasses.asdict(cfg), "env": env.name, "agents": list(env.agents), "team": list(team),
-            "horizon": int(horizon), "cells": cells, "ours_minus": compared,
+            "horizon": int(horizon), "explore": dataclasses.asdict(explore), "cells": cells, "ours_minus": compared,
             "gap": gap.decompose({c: cell.values for c, cell in cells.items()}, higher_is_better=True)}
 
 

@@ -16,14 +16,18 @@ the second column does worse than the first, in the score's own units.
 ``page`` reads committed results (Table 1, box bumper, ``matsm evaluate``) and writes one page
 (``matsm gap``). ``versus`` compares two evaluate runs on the same starts and keys (the same
 env, seed and rollouts: another optimiser, or a recipe), column by column: each column's gain
-in the second run (positive where it does better), and the second run's ours against the
-first's single step.
+in the second run (positive where it does better; columns the same episode for episode are
+named, not compared), and the second run's ours against the first's single step. Runs that
+warm up with different exploration policies (a recipe of other data) start their plans from
+other states: not paired.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+
+import numpy as np
 
 from matsm.experiments import report, stats
 
@@ -50,9 +54,15 @@ def table(terms: dict, what: str = "cost") -> list[str]:
     lines = [f"| term | {what} [95% CI] | MDE | paired t p | n |", "|---|---|---|---|---|"]
     for term, d in terms.items():
         d = d if isinstance(d, stats.Paired) else stats.Paired(**d)
-        lines.append(f"| {term} | {d.diff:+.3f} [{d.diff_ci[0]:+.3f}, {d.diff_ci[1]:+.3f}] | {d.mde:.3f} | "
+        k = digits(d.mde)
+        lines.append(f"| {term} | {d.diff:+.{k}f} [{d.diff_ci[0]:+.{k}f}, {d.diff_ci[1]:+.{k}f}] | {d.mde:.{k}f} | "
                      f"{d.p_t:.2g} | {d.n} |")
     return lines
+
+
+def digits(mde: float) -> int:
+    """Decimals that resolve a tenth of the smallest detectable difference (1 to 3)."""
+    return int(np.clip(1 - np.floor(np.log10(mde)), 1, 3)) if mde > 0 else 3
 
 
 def domains(result: dict, source: str) -> list[dict]:
@@ -92,12 +102,17 @@ def versus(base: dict, other: dict, source: str) -> dict:
     same = ("seed", "rollouts", "warmup", "opponent")
     if base["env"] != other["env"] or any(base["config"][k] != other["config"][k] for k in same):
         raise ValueError(f"{source}: not the same env, {', '.join(same)}: their episodes are not paired")
+    explores = base.get("explore"), other.get("explore")  # None: a result from before it was recorded
+    if base["config"]["warmup"] and None not in explores and explores[0] != explores[1]:
+        raise ValueError(f"{source}: their warm-ups explore differently (the data's exploration policy): "
+                         "their episodes are not paired")
     a, b = ({c: v["values"] for c, v in r["cells"].items()} for r in (base, other))
-    gains = {c: stats.paired(b[c], a[c]) for c in a if c in b}
+    both = [c for c in a if c in b]
+    gains = {c: stats.paired(b[c], a[c]) for c in both if a[c] != b[c]}
     if "single_step" in a:
         gains["ours_vs_single_step"] = stats.paired(b["ours"], a["single_step"])
     return {"domain": f"{other['env']}: {source}", "source": source, "score": "the first team's return",
-            "higher_is_better": True, "terms": gains}
+            "higher_is_better": True, "terms": gains, "unchanged": [c for c in both if a[c] == b[c]]}
 
 
 def page(paths: list[str | Path], pairs: list[tuple[str, str]] = ()) -> dict:
@@ -129,7 +144,8 @@ def markdown(result: dict) -> str:
         lines += ["## Two runs on the same starts and keys", "", "Each column's gain in the second run (paired: "
                   "positive where it does better), and the second run's ours minus the first's single step.", ""]
         for d in result["versus"]:
-            lines += [f"### {d['domain']}", "", *table(d["terms"], "gain"), ""]
+            same = f" Unchanged, episode for episode: {', '.join(d['unchanged'])}." if d.get("unchanged") else ""
+            lines += [f"### {d['domain']}", "", *table(d["terms"], "gain"), "", *([same.strip(), ""] if same else [])]
     return "\n".join(lines)
 
 
