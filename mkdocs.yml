@@ -23,6 +23,7 @@ nav:
       - MADDPG: experiments/maddpg.md
       - Tables 2-4 and Figure 4: experiments/two_robot.md
       - Simple spread and simple tag: experiments/evaluate.md
+      - Where the multi-step model wins: experiments/gap.md
   - API:
       - Environments: api/envs.md
       - Data: api/data.md

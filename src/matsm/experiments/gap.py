@@ -81,10 +81,17 @@ def domains(result: dict, source: str) -> list[dict]:
                  "score": "x reaches the goal (share of starts)", "higher_is_better": True,
                  "terms": decompose({c: [float(x) for x in v] for c, v in values.items()}, True)}]
     if "ours_minus" in result:
-        return [{"domain": result["env"], "source": source, "score": "the first team's return",
+        return [{"domain": label(result), "source": source, "score": "the first team's return",
                  "higher_is_better": True,
                  "terms": decompose({c: v["values"] for c, v in result["cells"].items()}, True)}]
     raise ValueError(f"{source}: not a Table 1, box bumper or evaluate result")
+
+
+def label(result: dict) -> str:
+    """An evaluate run's env, ours' config and the planner's departures from Adam without a residual."""
+    cfg, pc = result["config"], result["config"]["planner"]
+    return (f"{result['env']}, ours {cfg['ours']}" + (", CEM" if pc.get("optimizer") == "cem" else "")
+            + (f", action residual {pc['action_residual']:g}" if pc.get("action_residual") else ""))
 
 
 def read(path: str | Path) -> dict:
