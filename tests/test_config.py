@@ -67,8 +67,10 @@ def test_every_shipped_config_resolves_to_one_class_and_round_trips(tmp_path):
             assert loaded[cfg.tsm].data == loaded[cfg.single_step].data
         elif isinstance(cfg, BoxBumperExperiment):
             assert loaded[cfg.conditional].data == loaded[cfg.disentangled].data
-        elif isinstance(cfg, EvaluateConfig):
-            assert loaded[cfg.ours].data == loaded[cfg.single_step].data
+        elif isinstance(cfg, EvaluateConfig) and cfg.single_step:  # a recipe of other exploration (corners)
+            # is compared with the single step of the base data: the data's directions are the recipe
+            ours = replace(loaded[cfg.ours].data, directions=loaded[cfg.single_step].data.directions)
+            assert ours == loaded[cfg.single_step].data
         elif isinstance(cfg, SweepConfig):  # its points' configs build
             from matsm.experiments import sweep
             assert len(sweep.check(cfg)) == len(sweep.points(cfg))

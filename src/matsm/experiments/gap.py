@@ -25,6 +25,7 @@ other states: not paired.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -122,7 +123,7 @@ def versus(base: dict, other: dict, source: str) -> dict:
             "higher_is_better": True, "terms": gains, "unchanged": [c for c in both if a[c] == b[c]]}
 
 
-def page(paths: list[str | Path], pairs: list[tuple[str, str]] = ()) -> dict:
+def page(paths: list[str | Path], pairs: Sequence[tuple[str, str]] = ()) -> dict:
     """Every domain of the results files at ``paths``, decomposed; and each (base, other) of
     ``pairs`` compared (``versus``)."""
     out = []
