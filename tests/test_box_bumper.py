@@ -63,7 +63,7 @@ def test_mcnemar_and_the_claim():
         "conditional_over_optimistic": True, "disentangled_not_over_optimistic": True,
         "conditional_more_optimistic": True, "disentangled_reaches_more": "holds"}
     c = box_bumper.claim({"conditional": fair, "disentangled": over}, less)
-    assert not any(v is True for v in c.values()) and c["disentangled_reaches_more"] == "fails"
+    assert not any(v is True for v in c.values()) and c["disentangled_reaches_more"] == "reversed"
 
 
 def test_experiment_config_is_checked():

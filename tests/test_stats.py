@@ -79,19 +79,51 @@ def test_describe_and_paired_leave_out_missing_values():
         stats.paired([1.0, 2.0], [1.0])
 
 
-def test_verdicts_and_headroom():
-    def vs(lo, hi, n=20):
+def test_one_verdict_rule_gives_each_outcome_from_the_claims_side():
+    """Every outcome of the rule, for a claim of ours below (side -1) against the paper's
+    -0.2, and the side taken from the claim, not from the sign of the paper's number."""
+    def vs(lo, hi, n=30):
         return stats.Paired(n, diff_ci=(lo, hi))
-    assert stats.verdict(vs(-0.3, -0.1, n=9), -0.2) == "undecided"  # too few pairs
-    assert stats.verdict(vs(-0.3, -0.1), -0.2) == "holds"  # excludes 0 on the paper's side
-    assert stats.verdict(vs(-0.05, 0.04), -0.2) == "fails"  # excludes the paper's effect
-    assert stats.verdict(vs(0.1, 0.3), -0.2) == "fails"  # the other sign
-    assert stats.verdict(vs(-0.25, 0.02), -0.2) == "undecided"
-    assert stats.verdict(vs(math.nan, math.nan), -0.2) == "undecided"
-    assert stats.verdict(vs(0.01, 0.3), 1.0, sign_only=True) == "holds"
-    assert stats.verdict(vs(-0.05, 0.3), 1.0, sign_only=True) == "undecided"  # a size claim would fail here
-    assert stats.verdict(vs(-0.3, -0.05), 1.0, sign_only=True) == "fails"
+    below = -1
+    assert stats.verdict(vs(-0.3, -0.1, n=29), below, -0.2) == "undecided"  # too few pairs
+    assert stats.verdict(vs(-0.3, -0.1), below, -0.2) == "holds"  # excludes 0, includes the paper's
+    assert stats.verdict(vs(-0.15, -0.05), below, -0.2) == "holds, smaller"  # excludes 0 and the paper's
+    assert stats.verdict(vs(-0.6, -0.3), below, -0.2) == "holds, larger"
+    assert stats.verdict(vs(-0.05, 0.04), below, -0.2) == "fails"  # includes 0, excludes the paper's
+    assert stats.verdict(vs(0.1, 0.3), below, -0.2) == "reversed"  # excludes 0 on the other side
+    assert stats.verdict(vs(-0.25, 0.02), below, -0.2) == "undecided"
+    assert stats.verdict(vs(math.nan, math.nan), below, -0.2) == "undecided"
+    assert stats.verdict(vs(0.01, 0.3), 1) == "holds"  # a claim of direction only
+    assert stats.verdict(vs(-0.05, 0.3), 1) == "undecided"
+    assert stats.verdict(vs(-0.3, -0.05), 1) == "reversed"
+    # Table 4 at 650k: full minus no optimisation claimed above 0, the paper's number -0.01
+    assert stats.verdict(vs(0.05, 0.4), 1, -0.01) == "holds, larger"
+    with pytest.raises(ValueError, match="side"):
+        stats.verdict(vs(0.1, 0.2), -0.2)
+    assert set(stats.VERDICTS) >= {"holds", "fails", "reversed", "undecided"}
     assert vars(stats.headroom(1.0, 0.8, 0.6)) == pytest.approx({"headroom": 0.4, "share": 0.5})
+
+
+def test_paired_interval_covers_at_every_size_that_gets_a_verdict():
+    """The interval that decides (``paired``'s, ``mean_interval``) holds the true mean of the
+    differences in at least 93% of 600 samples (Monte Carlo sd 0.009 near 0.95; tolerance two
+    sd, so at least 0.912) at n = MIN_PAIRS, 50 and 100, on normal, t(3), lognormal and a
+    few-large-many-small mixture shaped like Table 4's (10% near 2.8, the rest near 0.08)."""
+    rng = np.random.default_rng(4)
+    shapes = {"normal": (lambda n: rng.normal(size=n), 0.0), "t3": (lambda n: rng.standard_t(3, n), 0.0),
+              "lognormal": (lambda n: rng.lognormal(0.0, 1.0, n), math.exp(0.5)),
+              "mixture": (lambda n: np.where(rng.random(n) < 0.1, rng.normal(2.8, 0.4, n), rng.normal(0.08, 0.05, n)),
+                          0.1 * 2.8 + 0.9 * 0.08)}
+    for n in (stats.MIN_PAIRS, 50, 100):
+        for name, (draw, truth) in shapes.items():
+            hits = [lo <= truth <= hi for lo, hi in (stats.paired(draw(n), np.zeros(n)).diff_ci for _ in range(600))]
+            assert np.mean(hits) >= 0.93 - 2 * 0.009, (name, n, np.mean(hits))
+
+
+def test_paired_counts_the_episodes_each_way_and_tests_their_signs():
+    r = stats.paired([1.0, 2.0, 3.0, 4.0, 0.0], [0.0, 1.0, 2.0, 4.0, 1.0])
+    assert (r.better, r.worse) == (3, 1)
+    assert r.p_sign == pytest.approx(sp.binomtest(3, 4).pvalue)
 
 
 def test_wilson_interval_matches_its_formula_and_covers_proportions():

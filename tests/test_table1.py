@@ -30,13 +30,13 @@ def tiny_models():
 
 def test_claim_is_decided_by_the_paired_interval_against_the_papers_difference():
     """Paper: ours - single step = -0.20 (same side), -0.31 (different sides); ours - random
-    -0.83, -0.77."""
+    -0.83, -0.77. Ours is claimed below each baseline."""
     def vs(lo, hi):
-        return Paired(20, diff_ci=(lo, hi))
+        return Paired(30, diff_ci=(lo, hi))
     comparisons = {"same_side": {"single_step": vs(-0.3, -0.1), "random": vs(-0.2, 0.1)},
-                   "different_sides": {"single_step": vs(-0.4, 0.05), "random": vs(-1.0, -0.5)}}
+                   "different_sides": {"single_step": vs(-0.4, 0.05), "random": vs(-0.6, -0.45)}}
     assert table1.claim(comparisons) == {"same_side": {"single_step": "holds", "random": "fails"},
-                                         "different_sides": {"single_step": "undecided", "random": "holds"}}
+                                         "different_sides": {"single_step": "undecided", "random": "holds, smaller"}}
 
 
 def test_fidelity_compares_each_plan_with_the_steps_it_predicted():

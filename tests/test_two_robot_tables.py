@@ -213,23 +213,25 @@ def test_table2_of_several_budgets_is_also_a_curve(tmp_path):
 
 
 def test_claims_are_decided_against_the_papers_difference_or_direction():
-    """Ten pairs a cell: ours 0.11 above MADDPG holds at the long budget (the paper's 0.11), and
-    0.05 below it fails at the short one (the paper's 1.07 outside the interval); a curve's
-    budget that the paper lacks is decided by direction alone: below MADDPG fails, a tie is
-    undecided."""
+    """Thirty pairs a cell, ours claimed above MADDPG: 0.11 above holds at the long budget (the
+    paper's 0.11), 0.05 below is reversed at the short one, 0.5 above holds smaller than the
+    paper's 1.07; a curve's budget that the paper lacks is decided by direction alone: below
+    MADDPG is reversed, a tie undecided."""
     rng = np.random.default_rng(0)
-    base = rng.normal(-1.0, 0.3, 10)
+    base = rng.normal(-1.0, 0.3, 30)
 
     def group(diff, noise=None):
-        scores = base + diff + (rng.normal(0, 0.01, 10) if noise is None else noise)
+        scores = base + diff + (rng.normal(0, 0.01, 30) if noise is None else noise)
         return {"maddpg": {"stats": two_robot.cell_stats(base)}, "mi": {"stats": two_robot.cell_stats(scores, base)}}
 
     result = {"table": "table2", "groups": {"short": group(-0.05), "long": group(0.11), "50k": group(-0.3),
-                                            "100k": group(0.0, np.tile([0.1, -0.1], 5))}}
+                                            "100k": group(0.0, np.tile([0.1, -0.1], 15))}}
     c = two_robot.claim(result)
-    assert c["long"]["mi"].verdict == "holds" and c["short"]["mi"].verdict == "fails"
-    assert c["50k"]["mi"].paper is None and c["50k"]["mi"].verdict == "fails"
+    assert c["long"]["mi"].verdict == "holds" and c["short"]["mi"].verdict == "reversed"
+    assert c["50k"]["mi"].paper is None and c["50k"]["mi"].verdict == "reversed"
     assert c["100k"]["mi"].verdict == "undecided"
+    result["groups"]["short"] = group(0.5)
+    assert two_robot.claim(result)["short"]["mi"].verdict == "holds, smaller"
 
 
 def test_the_ceiling_is_a_maddpg_policy_played_once_for_every_group():
@@ -254,12 +256,12 @@ def test_the_ceiling_is_a_maddpg_policy_played_once_for_every_group():
 def test_a_table_is_rescored_from_its_json_and_table4_decides_each_ablation(tmp_path):
     """A table's JSON with its statistics dropped (as one written before them) scores again to
     the statistics of its cells' scores, paired against its group's MADDPG row; in Table 4 each
-    full planner is also decided against its own ablation: ours 0.5 above choosing among prior
-    samples fails, since the paper's difference is -0.01 (its row without optimisation a little
-    better)."""
+    full planner is also decided against its own ablation, claimed above it: ours 0.5 above
+    choosing among prior samples holds, larger than the paper's -0.01 (its row without
+    optimisation a little better: the claim's side is the claim's, not its number's)."""
     rng = np.random.default_rng(1)
-    base = rng.normal(-1.0, 0.3, 12)
-    scores = {"maddpg": base, "mi": base + 0.5 + rng.normal(0, 0.05, 12), "mi_no_opt": base + rng.normal(0, 0.05, 12)}
+    base = rng.normal(-1.0, 0.3, 30)
+    scores = {"maddpg": base, "mi": base + 0.5 + rng.normal(0, 0.05, 30), "mi_no_opt": base + rng.normal(0, 0.05, 30)}
     table = {"table": "table4", "config": {}, "env_steps": {"short": 650_000},
              "groups": {"short": {r: {"scores": s.tolist()} for r, s in scores.items()}}}
     path = tmp_path / "table4.json"
@@ -270,9 +272,9 @@ def test_a_table_is_rescored_from_its_json_and_table4_decides_each_ablation(tmp_
     assert short["mi"]["stats"] == two_robot.cell_stats(scores["mi"], base)
     ablation = result["claim"]["short"]["mi - mi_no_opt"]
     assert ablation.diff == pytest.approx(np.mean(scores["mi"] - scores["mi_no_opt"]))
-    assert ablation.paper == pytest.approx(-0.72 - -0.71) and ablation.verdict == "fails"
-    # 0.5 above MADDPG holds the paper's claim (its direction) though its 1.07 lies outside the interval
-    assert result["claim"]["short"]["mi"].verdict == "holds"
+    assert ablation.paper == pytest.approx(-0.72 - -0.71) and ablation.verdict == "holds, larger"
+    # 0.5 above MADDPG: the claim's direction, smaller than the paper's 1.07
+    assert result["claim"]["short"]["mi"].verdict == "holds, smaller"
     for bad in ({"table": "table9"}, {"table": "table4", "config": {}}, {**table, "groups": [1]},
                 {k: v for k, v in table.items() if k != "config"},
                 {**table, "groups": {"short": {"mi": {"scores": 1}}}},

@@ -211,7 +211,7 @@ def claim(results: dict, reach: stats.Paired) -> dict:
     return {"conditional_over_optimistic": cond["p_over_optimistic"] < 0.05,
             "disentangled_not_over_optimistic": dis["p_over_optimistic"] >= 0.05,
             "conditional_more_optimistic": cond["predicted"] - cond["executed"] > dis["predicted"] - dis["executed"],
-            "disentangled_reaches_more": stats.verdict(reach, 1.0, sign_only=True)}
+            "disentangled_reaches_more": stats.verdict(reach, 1)}
 
 
 def markdown(result: dict) -> str:
@@ -243,7 +243,7 @@ def markdown(result: dict) -> str:
         lines.append(f"| {name} | {g['consistency']:.3f} | {g['continuity']:.3f} | {g['overspeed']:.1%} | "
                      f"{g['inside']:.1%} | {g['predicted_cost']:.2f} | {g['achieved_cost']:.2f} |")
     c, reach = result["claim"], result["reach_disentangled_vs_conditional"]
-    held = all(v in (True, "holds") for v in c.values())
+    held = all(v is True or str(v).startswith("holds") for v in c.values())
     lines += ["", f"Claim (the conditional model is over-optimistic, the disentangled model is not): "
               f"{'reproduced' if held else 'not reproduced'}: conditional over-optimistic "
               f"{'yes' if c['conditional_over_optimistic'] else 'no'}; disentangled not over-optimistic "

@@ -13,17 +13,23 @@ attributes in code, and in JSON the plain objects of their fields (``jsonable``)
   the intervals' coverage by simulation.
 * ``paired(a, b)``: a and b played on the same starts and keys (Table 1's columns, box
   bumper's models), so episode i of each shares its start and its noise. The difference
-  a - b, its mean with a bootstrap interval over pairs, the paired t-test, Wilcoxon's
-  signed-rank test, and Welch's unpaired test (the paper's kind of comparison) for
-  reference. Pairing removes the variance that the start explains, so it detects smaller
-  differences from the same episodes.
+  a - b, its mean with ``mean_interval`` (the hull of Student's t-interval and the
+  studentized bootstrap's: the one candidate that covers normal, heavy-tailed, skewed and
+  few-large-many-small differences from 30 pairs on, where the percentile bootstrap
+  covers none below 100; BENCHMARKS.md), the paired t-test, Wilcoxon's signed-rank test,
+  the sign test (episodes better and worse), and Welch's unpaired test (the paper's kind of
+  comparison) for reference. Pairing removes the variance that the start explains, so it
+  detects smaller differences from the same episodes.
 * ``wilson(hits)``: the interval of a proportion (how often x reaches the goal).
 * ``mde``: the minimal detectable difference, the true difference that a two-sided test at
   level 0.05 detects with 80% power, from the measured standard deviation (of the pairs'
   differences when paired); ``rollouts_for`` inverts it.
-* ``verdict``: a claim "a - b has the paper's sign" holds when the paired interval excludes
-  0 on that side, fails when it excludes the paper's effect (the truth is nearer 0, or on
-  the other side), and is otherwise undecided.
+* ``verdict``: one rule for every claim "a - b lies on the claim's side of 0" (the side
+  the paper states, never the sign of its number), from the paired interval: **holds**, it
+  excludes 0 on that side and includes the paper's effect; **holds, smaller** (or
+  **larger**), it excludes 0 and the paper's effect too; **fails**, it includes 0 and
+  excludes the paper's effect; **reversed**, it excludes 0 on the other side;
+  **undecided**, otherwise, and below ``MIN_PAIRS`` pairs.
 
 Every function is deterministic: its resamples come from a fixed seed.
 """
@@ -41,7 +47,9 @@ ALPHA = 0.05  # of every test
 POWER = 0.8  # of the minimal detectable difference
 RESAMPLES = 2000
 SEED = 0
-MIN_PAIRS = 10  # fewer pairs decide nothing (``verdict``)
+# Fewer pairs decide nothing (``verdict``): below 30, no interval of a mean covers skewed
+# differences at 95% (at 20, 0.87 on a Table 4-shaped mixture; benchmarks/interval_coverage.py).
+MIN_PAIRS = 30
 
 
 def iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -64,6 +72,24 @@ def bootstrap(values: np.ndarray, statistic, resamples: int = RESAMPLES, seed: i
     tail = (1 - LEVEL) / 2 * 100
     lo, hi = np.percentile(draws, [tail, 100 - tail])
     return float(lo), float(hi)
+
+
+def mean_interval(d, resamples: int = RESAMPLES, seed: int = SEED) -> tuple[float, float]:
+    """The interval of a mean that covers (of paired differences): the hull of Student's
+    t-interval and the studentized bootstrap's (quantiles of (mean* - mean) / (s* / sqrt(n))
+    over resamples; a resample of one repeated value counts as 0)."""
+    d = np.asarray(d, float)
+    n, m, s = len(d), float(d.mean()), float(d.std(ddof=1))
+    se = s / math.sqrt(n)
+    if se == 0:
+        return m, m
+    half = float(stats.t.ppf(1 - (1 - LEVEL) / 2, n - 1)) * se
+    draws = d[np.random.default_rng(seed).integers(0, n, (resamples, n))]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (draws.mean(1) - m) / (draws.std(1, ddof=1) / math.sqrt(n))
+    tail = (1 - LEVEL) / 2 * 100
+    lo, hi = np.percentile(np.nan_to_num(t, nan=0.0, posinf=0.0, neginf=0.0), [tail, 100 - tail])
+    return min(m - half, m - float(hi) * se), max(m + half, m - float(lo) * se)
 
 
 def finite(values) -> np.ndarray:
@@ -184,8 +210,9 @@ def rollouts_for(sd: float, effect: float, power: float = POWER, alpha: float = 
 
 @dataclass(frozen=True)
 class Paired(Record):
-    """a - b over n pairs: the mean difference with its interval, its sd, the paired t-test's
-    and Wilcoxon's p, the pairs' MDE, and Welch's p and MDE of the same values unpaired."""
+    """a - b over n pairs: the mean difference with its interval (``mean_interval``), its sd,
+    the paired t-test's and Wilcoxon's p, the pairs' MDE, Welch's p and MDE of the same values
+    unpaired, and the sign test: pairs with a above b (``better``), below (``worse``), and its p."""
 
     n: int
     diff: float = math.nan
@@ -196,6 +223,9 @@ class Paired(Record):
     mde: float = math.nan
     p_welch: float = math.nan
     mde_welch: float = math.nan
+    better: int = 0
+    worse: int = 0
+    p_sign: float = math.nan
 
 
 def paired(a, b) -> Paired:
@@ -215,25 +245,39 @@ def paired(a, b) -> Paired:
         tests |= {"p_t": float(stats.ttest_rel(a, b).pvalue), "p_wilcoxon": float(stats.wilcoxon(d).pvalue)}
     if np.std(a) + np.std(b) > 0:
         tests["p_welch"] = float(stats.ttest_ind(a, b, equal_var=False).pvalue)
-    return Paired(n, float(d.mean()), bootstrap(d, STATISTICS["mean"]), sd, mde=mde(sd, n),
-                  mde_welch=mde(math.hypot(np.std(a, ddof=1), np.std(b, ddof=1)), n), **tests)
+    better, worse = int(np.sum(d > 0)), int(np.sum(d < 0))
+    if better + worse:
+        tests["p_sign"] = float(stats.binomtest(better, better + worse).pvalue)
+    return Paired(n, float(d.mean()), mean_interval(d), sd, mde=mde(sd, n),
+                  mde_welch=mde(math.hypot(np.std(a, ddof=1), np.std(b, ddof=1)), n), better=better, worse=worse,
+                  **tests)
 
 
-def verdict(d: Paired, effect: float, sign_only: bool = False) -> str:
-    """Of a paired comparison ``d`` (``paired``'s): 'holds' if the interval of a - b excludes
-    0 on the side of the paper's ``effect``, 'fails' if it excludes the paper's effect (the
-    truth is smaller or of the other sign), 'undecided' otherwise, and with fewer than
-    MIN_PAIRS pairs (a bootstrap of a few values is too narrow). With ``sign_only`` (a claim
-    of direction, with no size in the paper) it fails only when the interval excludes 0 on
-    the other side."""
-    lo, hi = d.diff_ci
+VERDICTS = ("holds", "holds, smaller", "holds, larger", "fails", "reversed", "undecided")
+RULE = ("holds: the interval excludes 0 on the claim's side and includes the paper's effect; holds, smaller or "
+        "larger: it excludes both; fails: it includes 0 and excludes the paper's effect; reversed: it excludes 0 on "
+        f"the other side; undecided: otherwise, or fewer than {MIN_PAIRS} pairs")
+
+
+def verdict(d: Paired, side: int, effect: float | None = None) -> str:
+    """The one rule (``VERDICTS``) for a claim that a - b lies on ``side`` of 0 (+1 above, -1
+    below: the claim as the paper states it), against the paper's ``effect`` (None where the
+    paper claims only the direction): from the paired interval of ``d``, with at least
+    ``MIN_PAIRS`` pairs."""
+    if side not in (-1, 1):
+        raise ValueError(f"side must be +1 or -1, got {side}")
+    lo, hi = (side * x for x in d.diff_ci)  # the claim's side made positive
+    lo, hi = min(lo, hi), max(lo, hi)
     if d.n < MIN_PAIRS or math.isnan(lo) or math.isnan(hi):
         return "undecided"
-    if (effect < 0 and hi < 0) or (effect > 0 and lo > 0):
-        return "holds"
-    if (effect < 0 and lo > 0) or (effect > 0 and hi < 0) or not (sign_only or lo <= effect <= hi):
-        return "fails"
-    return "undecided"
+    paper = None if effect is None else side * effect
+    if hi < 0:
+        return "reversed"
+    if lo > 0:
+        if paper is None or lo <= paper <= hi:
+            return "holds"
+        return "holds, smaller" if hi < paper else "holds, larger"
+    return "fails" if paper is not None and not lo <= paper <= hi else "undecided"
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
+from matsm.experiments import stats
 from matsm.io import atomic_path
 
 RESULTS = "docs/results.md"  # the claims decided at the medium budget, in the repository
@@ -38,7 +39,7 @@ def ci(d) -> str:
 def decided(verdicts) -> str:
     """What a set of verdicts says: how many hold, fail, or were left undecided."""
     verdicts = list(verdicts)
-    counts = {v: verdicts.count(v) for v in ("holds", "fails", "undecided") if v in verdicts}
+    counts = {v: verdicts.count(v) for v in stats.VERDICTS if v in verdicts}
     return ", ".join(f"{n} {v}" for v, n in counts.items())
 
 
@@ -65,7 +66,7 @@ def table1(result: dict, files) -> Part:
     room = [vs[c].headroom for vs in rows.values() for c in ("oracle_actions",) if c in vs]
     ceiling = f"; single step lies {max(room):+.3f} above the true-physics ceiling" if room else ""
     return Part("table 1", "; ".join(lines) + f" (prey: {prey}, lower is better)",
-                f"{verdicts} (same side / different sides; fails: the interval excludes the paper's effect) with "
+                f"{verdicts} (same side / different sides; the rule: {RESULTS}) with "
                 f"{result['config']['rollouts']} rollouts a cell (smallest detectable difference {mde:.2f}; the "
                 f"paper's effects: 0.20-0.83){ceiling}", tuple(files))
 

@@ -38,8 +38,8 @@ Statistics (``matsm.experiments.stats``): every cell's mean, sd and IQM with boo
 intervals; every column against ours paired, episode by episode (the same starts and
 keys), with the paired difference's interval, the paired t-test, Wilcoxon's signed-rank
 test, Welch's unpaired test (the paper's kind), and the minimal detectable difference at
-80% power. The claim, per row and baseline: ours minus the baseline holds (the paired
-interval lies below 0), fails (it excludes the paper's difference) or is undecided.
+80% power. The claim, per row and baseline: ours minus the baseline lies below 0, decided by
+``stats.verdict``'s one rule against the paper's difference.
 
 Figure 3: (a, b) from the first different-sides start of the headline table, each model's
 first plan, predicted (dashed) against the episode executed (solid), and (c) the TSM's
@@ -225,7 +225,7 @@ def paper_effect(row: str, column: str) -> float:
 def claim(comparisons: dict) -> dict:
     """Per row and baseline: the verdict (``stats.verdict``) of the paired ours minus the
     baseline against the paper's difference."""
-    return {row: {c: stats.verdict(comparisons[row][c], paper_effect(row, c)) for c in COLUMNS[1:]
+    return {row: {c: stats.verdict(comparisons[row][c], -1, paper_effect(row, c)) for c in COLUMNS[1:]
                   if c in comparisons[row]} for row in ROWS}
 
 
@@ -327,8 +327,7 @@ def markdown(result: dict) -> str:
                                     if need else "no headroom to detect"))
         lines.append("")
     lines.append(f"Claim (prey {result['headline_prey']}): ours lower than each baseline, decided by the paired 95% "
-                 "interval of ours minus it (holds: below 0; fails: excludes the paper's difference; otherwise "
-                 f"undecided, as with fewer than {stats.MIN_PAIRS} pairs): " + "; ".join(
+                 f"interval of ours minus it ({stats.RULE}): " + "; ".join(
                      f"{row.replace('_', ' ')}: " + ", ".join(
                          f"vs {c.replace('_', ' ')} {v} (paper {paper_effect(row, c):+.3f})" for c, v in vs.items())
                      for row, vs in result["claim"].items()) + ".")

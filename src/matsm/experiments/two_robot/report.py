@@ -33,7 +33,7 @@ class Claim(stats.Record):
     @classmethod
     def of(cls, d: stats.Paired, effect: float | None, room: stats.Headroom | None = None):
         """Without the paper's effect, only the claim's direction (ours above) is decided."""
-        verdict = stats.verdict(d, 1.0, sign_only=True) if effect is None else stats.verdict(d, effect)
+        verdict = stats.verdict(d, 1, effect)
         return cls(d.diff, d.diff_ci, d.mde, effect, verdict, **(vars(room) if room else {}))
 
 
