@@ -133,3 +133,29 @@ def test_wilson_interval_matches_its_formula_and_covers_proportions():
     rng = np.random.default_rng(4)
     hits = [lo <= 0.3 <= hi for lo, hi in (stats.wilson(rng.random(40) < 0.3) for _ in range(1000))]
     assert 0.92 <= np.mean(hits) <= 0.98
+
+
+@pytest.mark.parametrize("path", ["docs/results/table1_medium_planner/table1.json",
+                                  "docs/results/box_bumper_steps/box_bumper.json",
+                                  "docs/results/evaluate_tag_small/evaluate.json"])
+def test_rescore_decides_a_committed_table_again_from_its_values_alone(path, tmp_path):
+    """``matsm rescore`` of a Table 1, box bumper or evaluate JSON whose statistics and claims
+    were spoiled writes back the committed ones (re-decided from the values with today's
+    statistics), so the committed files are what the code says of their episodes."""
+    import json
+    from pathlib import Path
+
+    from matsm.cli import main
+
+    root = Path(__file__).resolve().parents[1]
+    committed = json.loads((root / path).read_text())
+    spoiled = json.loads(json.dumps(committed))
+    for key in ("comparisons", "ours_minus", "reach_disentangled_vs_conditional", "ceilings", "gap"):
+        spoiled.pop(key, None)
+    if "claim" in spoiled:
+        spoiled["claim"] = {}
+    (tmp_path / "in.json").write_text(json.dumps(spoiled))
+    assert main(["rescore", str(tmp_path / "in.json"), "--out", str(tmp_path / "out")]) == 0
+    again = json.loads(next((tmp_path / "out").glob("*.json")).read_text())
+    for key in ("claim", "comparisons", "ours_minus", "reach_disentangled_vs_conditional", "gap"):
+        assert again.get(key) == committed.get(key), key

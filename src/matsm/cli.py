@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -350,19 +351,23 @@ def cmd_eval_disentanglement(args) -> None:
 
 
 def cmd_rescore(args) -> None:
-    from matsm.experiments import two_robot
+    from matsm.experiments import box_bumper, evaluate, table1, two_robot
 
     path = Path(args.table)
     if not path.is_file():
         raise UserError(f"no table at {path}")
     try:
-        result = two_robot.rescore(path)
-    except (ValueError, UnicodeDecodeError) as e:
-        raise UserError(f"{path}: not a two-robot table's JSON ({e})" if not str(e).startswith(str(path))
-                        else str(e)) from None
+        raw = json.loads(path.read_text())
+        kind = next((m for key, m in (("headline_prey", table1), ("figure5", box_bumper), ("team", evaluate))
+                     if key in raw), None) if isinstance(raw, dict) else None
+        result = kind.rescore(raw) if kind else two_robot.rescore(path)
+    except (ValueError, UnicodeDecodeError, KeyError, TypeError) as e:
+        what = f"{path}: not a Table 1, box bumper, evaluate or two-robot table's JSON ({type(e).__name__}: {e})"
+        raise UserError(what if not str(e).startswith(str(path)) else str(e)) from None
+    kind = kind or two_robot
     out = writable(Path(args.out) if args.out else path.parent)
-    paths = two_robot.write(result, out)
-    print(two_robot.markdown(result))
+    paths = kind.write(result, out)
+    print(kind.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
 
 
@@ -557,11 +562,12 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(run=cmd_eval_disentanglement)
 
-    c = sub.add_parser("rescore", help="a two-robot table scored again from its JSON, with today's statistics",
-                       description="Reads a table written by matsm reproduce table2/table3/table4 (TABLE.json) and "
-                                   "writes it again from its cells' scores: each row's statistics against its "
-                                   "group's MADDPG row (paired by episode), and the claims. Plays nothing.")
-    c.add_argument("table", help="a table's JSON, e.g. docs/two_robot_tables_medium/table3.json")
+    c = sub.add_parser("rescore", help="a table scored again from its JSON, with today's statistics",
+                       description="Reads a table written by matsm reproduce table1, box-bumper or "
+                                   "table2/table3/table4, or by matsm evaluate (its JSON) and writes it again "
+                                   "from its cells' values: the statistics, the paired comparisons and the "
+                                   "claims. Plays nothing.")
+    c.add_argument("table", help="a table's JSON, e.g. docs/results/table1_medium_planner/table1.json")
     c.add_argument("--out", help="output folder (default: the JSON's folder)")
     c.set_defaults(run=cmd_rescore)
 

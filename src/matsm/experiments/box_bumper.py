@@ -189,6 +189,19 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
             "claim": claim(results, reach)}
 
 
+def rescore(result: dict) -> dict:
+    """A box bumper result's JSON (``write``'s) scored again with today's statistics from its
+    per-start reach (``matsm rescore``); plays nothing."""
+    models = {}
+    for m, r in result["models"].items():
+        predicted, executed = (np.asarray(r["per_start"][k], float) for k in ("predicted", "executed"))
+        models[m] = {**r, "stats": Reach(stats.wilson(predicted), stats.wilson(executed),
+                                         stats.paired(predicted, executed))}
+    reach = stats.paired(*(models[m]["per_start"]["executed"] for m in ("disentangled", "conditional")))
+    return {**result, "models": models, "reach_disentangled_vs_conditional": reach, "ceilings": ceilings(models),
+            "claim": claim(models, reach)}
+
+
 def ceilings(results: dict) -> dict:
     """Per ceiling played: x's executed reach on it against the disentangled model's (paired
     over starts: the ceiling minus it), the headroom it leaves the conditional model (its
@@ -251,7 +264,8 @@ def markdown(result: dict) -> str:
               f"{'yes' if c['conditional_more_optimistic'] else 'no'}; x reaches the goal more often on the "
               f"disentangled model: {c['disentangled_reaches_more']} (paired over starts, disentangled minus "
               f"conditional: {reach.diff:+.0%} [{reach.diff_ci[0]:+.0%}, {reach.diff_ci[1]:+.0%}]).",
-              "", "Intervals: Wilson's 95% for the reach rates; the paired bootstrap 95% for the difference."]
+              "", "Intervals: Wilson's 95% for the reach rates; the paired 95% interval (`stats.mean_interval`) for "
+              "the difference."]
     for c, d in result.get("ceilings", {}).items():
         lines.append(f"- Ceiling {c}: x reaches the goal {d.diff:+.0%} [{d.diff_ci[0]:+.0%}, "
                      f"{d.diff_ci[1]:+.0%}] more often than on the disentangled model (paired); headroom over "

@@ -164,6 +164,16 @@ def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
             "gap": gap.decompose({c: cell.values for c, cell in cells.items()}, higher_is_better=True)}
 
 
+def rescore(result: dict) -> dict:
+    """An evaluation's JSON (``write``'s) scored again with today's statistics from its columns'
+    values (``matsm rescore``); plays nothing."""
+    cells = {name: Column(**vars(stats.sample(c["values"])), seconds=c["seconds"])
+             for name, c in result["cells"].items()}
+    compared = {c: stats.paired(cells["ours"].values, cells[c].values) for c in cells if c != "ours"}
+    return {**result, "cells": cells, "ours_minus": compared,
+            "gap": gap.decompose({c: cell.values for c, cell in cells.items()}, higher_is_better=True)}
+
+
 def markdown(result: dict) -> str:
     cfg, pc = result["config"], result["config"]["planner"]
     lines = [f"# MPC on {result['env']}: every agent of the first team plans ({cfg['rollouts']} paired rollouts, "

@@ -229,6 +229,15 @@ def claim(comparisons: dict) -> dict:
                   if c in comparisons[row]} for row in ROWS}
 
 
+def rescore(result: dict) -> dict:
+    """A table's JSON (``write``'s) scored again with today's statistics from its cells'
+    values: the cells, the comparisons and the claim (``matsm rescore``); plays nothing."""
+    cells = {prey: {row: {col: stats.sample(c["values"]) for col, c in cols.items()} for row, cols in rows.items()}
+             for prey, rows in result["cells"].items()}
+    comparisons = {prey: {row: compare(c) for row, c in rows.items()} for prey, rows in cells.items()}
+    return {**result, "cells": cells, "comparisons": comparisons, "claim": claim(comparisons[result["headline_prey"]])}
+
+
 def figure3(cfg: Table1Config, env: PredatorPrey, predators: dict, plans: dict, deepest) -> dict:
     """The data of Figure 3 (drawn by ``matsm.plot.plot_figure3``) and the gauges of every plan.
 

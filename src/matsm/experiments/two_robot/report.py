@@ -141,7 +141,8 @@ def markdown(result: dict) -> str:
         lines += ["", "Claims: ours minus MADDPG (in Table 4 also each full planner minus its ablation), paired "
                   "[95% CI], against the paper's difference (its direction where the paper has no such cell)"
                   + (f"; the ceiling is MADDPG's {result['ceiling']['policy']} "
-                  f"policy ({result['ceiling']['env_steps']:,} env steps)" if "ceiling" in result else ""), ""]
+                  f"policy ({result['ceiling']['env_steps']:,} env steps)" if "ceiling" in result else "")
+                  + f". Each claimed above 0 ({stats.RULE}).", ""]
         for g, rows_ in result["claim"].items():
             for r, c in rows_.items():
                 paper_d = "its direction" if c.paper is None else f"{c.paper:+.2f}"
