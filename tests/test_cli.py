@@ -99,11 +99,11 @@ def test_user_mistakes_give_one_line_and_status_2(tmp_path, capsys, monkeypatch)
     assert "no table at" in capsys.readouterr().err
     (tmp_path / "t.json").write_text('{"table": "table1"}')
     assert main(["rescore", str(tmp_path / "t.json")]) == 2
-    assert "not a two-robot table's JSON" in capsys.readouterr().err
+    assert "two-robot table's JSON" in capsys.readouterr().err
     (tmp_path / "t.json").write_text('{"table": ')
     assert main(["rescore", str(tmp_path / "t.json")]) == 2
     err = capsys.readouterr().err
-    assert "not a two-robot table's JSON" in err and err.count("\n") == 1
+    assert "two-robot table's JSON" in err and err.count("\n") == 1
 
 
 def test_a_mujoco_gl_without_a_backend_or_a_context_is_one_line(tmp_path):

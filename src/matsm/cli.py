@@ -420,6 +420,18 @@ def cmd_gap(args) -> None:
     print("wrote " + ", ".join(str(p) for p in paths))
 
 
+def cmd_holds(args) -> None:
+    from matsm.experiments import holds
+
+    try:
+        result = holds.run(args.root)
+    except (OSError, KeyError, ValueError) as e:
+        raise UserError(f"the committed results under {args.root} are incomplete ({type(e).__name__}: {e})") from None
+    paths = holds.write(result, writable(Path(args.out)))
+    print(holds.markdown(result))
+    print("wrote " + ", ".join(str(p) for p in paths))
+
+
 CONFIGS = {"table1": "configs/table1.toml", "box-bumper": "configs/box_bumper.toml",
            "maddpg": "configs/maddpg_checks.toml", **{t: "configs/two_robot_tables.toml"
                                                       for t in ("table2", "table3", "table4")}}
@@ -607,6 +619,14 @@ def parser() -> argparse.ArgumentParser:
                         "gain in OTHER, paired; repeatable")
     c.add_argument("--out", default="docs/results/gap", help="output folder (default: docs/results/gap)")
     c.set_defaults(run=cmd_gap)
+
+    c = sub.add_parser("holds", help="README What holds' claims decided, and corrected for multiplicity (Holm)",
+                       description="Reads the committed results of every claim in README's What holds, decides each "
+                                   "by the one rule, corrects the family by Holm's step-down procedure on the paired "
+                                   "t-test's p, and writes holds.{json,md,csv}. Plays nothing.")
+    c.add_argument("--root", default=".", help="the repository whose docs/ hold the results (default: .)")
+    c.add_argument("--out", default="docs/results/holds", help="output folder (default: docs/results/holds)")
+    c.set_defaults(run=cmd_holds)
 
     c = sub.add_parser("demo", help="the main job on a small default",
                        description="The pipeline on a small budget: collect a predator-prey exploration "

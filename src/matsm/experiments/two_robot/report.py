@@ -27,6 +27,8 @@ class Claim(stats.Record):
     mde: float
     paper: float | None
     verdict: str
+    n: int = 0
+    p_t: float = float("nan")  # the paired t-test's (for Holm's correction: ``matsm holds``)
     headroom: float | None = stats.omitted()
     share: float | None = stats.omitted()
 
@@ -34,7 +36,7 @@ class Claim(stats.Record):
     def of(cls, d: stats.Paired, effect: float | None, room: stats.Headroom | None = None):
         """Without the paper's effect, only the claim's direction (ours above) is decided."""
         verdict = stats.verdict(d, 1, effect)
-        return cls(d.diff, d.diff_ci, d.mde, effect, verdict, **(vars(room) if room else {}))
+        return cls(d.diff, d.diff_ci, d.mde, effect, verdict, d.n, d.p_t, **(vars(room) if room else {}))
 
 
 def scored(result: dict) -> dict:
