@@ -232,6 +232,11 @@ def test_claims_are_decided_against_the_papers_difference_or_direction():
     assert c["100k"]["mi"].verdict == "undecided"
     result["groups"]["short"] = group(0.5)
     assert two_robot.claim(result)["short"]["mi"].verdict == "holds, smaller"
+    # in 500-step episodes the paper's 1.07 of 2,000 steps is 0.27: 0.5 above it is larger, and
+    # the verdict against the paper's own number is kept beside it
+    scaled = two_robot.claim({**result, "config": {"max_steps": 500}})["short"]["mi"]
+    assert scaled.paper_scaled == pytest.approx(1.07 * 0.25, abs=0.01) and scaled.verdict == "holds, larger"
+    assert scaled.verdict_unscaled == "holds, smaller"
 
 
 def test_the_ceiling_is_a_maddpg_policy_played_once_for_every_group():

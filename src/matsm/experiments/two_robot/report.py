@@ -15,12 +15,15 @@ from matsm.experiments.two_robot.config import PAPER
 from matsm.experiments.two_robot.play import cell_stats
 
 ABLATIONS = ("_no_opt", "_no_restarts")  # Table 4's rows of a kind without a part of the planner
+PAPER_STEPS = 2000  # the paper's episodes; its returns, sums over steps, scale with the length
 
 
 @dataclass(frozen=True)
 class Claim(stats.Record):
     """A paired difference decided against the paper's (None: only its direction is claimed),
-    with the headroom a ceiling row leaves MADDPG and ours' share of it."""
+    in our episodes' units (``paper_scaled``: the paper's difference times our episode length
+    over its 2,000 steps, the rule that decides ``verdict``) and in the paper's own
+    (``verdict_unscaled``), with the headroom a ceiling row leaves MADDPG and ours' share of it."""
 
     diff: float
     diff_ci: stats.Interval
@@ -29,14 +32,17 @@ class Claim(stats.Record):
     verdict: str
     n: int = 0
     p_t: float = float("nan")  # the paired t-test's (for Holm's correction: ``matsm holds``)
+    paper_scaled: float | None = None
+    verdict_unscaled: str = "undecided"
     headroom: float | None = stats.omitted()
     share: float | None = stats.omitted()
 
     @classmethod
-    def of(cls, d: stats.Paired, effect: float | None, room: stats.Headroom | None = None):
+    def of(cls, d: stats.Paired, effect: float | None, room: stats.Headroom | None = None, scale: float = 1.0):
         """Without the paper's effect, only the claim's direction (ours above) is decided."""
-        verdict = stats.verdict(d, 1, effect)
-        return cls(d.diff, d.diff_ci, d.mde, effect, verdict, d.n, d.p_t, **(vars(room) if room else {}))
+        scaled = None if effect is None else effect * scale
+        return cls(d.diff, d.diff_ci, d.mde, effect, stats.verdict(d, 1, scaled), d.n, d.p_t, scaled,
+                   stats.verdict(d, 1, effect), **(vars(room) if room else {}))
 
 
 def scored(result: dict) -> dict:
@@ -90,6 +96,7 @@ def claim(result: dict) -> dict:
     In Table 4 also each ablation's claim, "KIND - KIND_no_opt": the full planner minus the
     same model without that part, paired, against the paper's difference of the two."""
     out = {}
+    scale = result.get("config", {}).get("max_steps", PAPER_STEPS) / PAPER_STEPS
     for g, rows_ in result["groups"].items():
         paper = PAPER[result["table"]].get(g, {})
         for r, cell in rows_.items():
@@ -101,12 +108,12 @@ def claim(result: dict) -> dict:
                 m = {k: rows_[k]["stats"].mean for k in ("maddpg", "ceiling")}
                 room = stats.headroom(-m["maddpg"], -cell["stats"].mean, -m["ceiling"])
             effect = paper[r][0] - paper["maddpg"][0] if known else None
-            out.setdefault(g, {})[r] = Claim.of(cell["stats"].vs, effect, room)
+            out.setdefault(g, {})[r] = Claim.of(cell["stats"].vs, effect, room, scale)
         for r in rows_:
             full = next((r.removesuffix(a) for a in ABLATIONS if r.endswith(a)), None)
             if full in rows_ and full in paper and r in paper:
                 d = stats.paired(rows_[full]["scores"], rows_[r]["scores"])
-                out.setdefault(g, {})[f"{full} - {r}"] = Claim.of(d, paper[full][0] - paper[r][0])
+                out.setdefault(g, {})[f"{full} - {r}"] = Claim.of(d, paper[full][0] - paper[r][0], scale=scale)
     return out
 
 
@@ -144,15 +151,18 @@ def markdown(result: dict) -> str:
                   "[95% CI], against the paper's difference (its direction where the paper has no such cell)"
                   + (f"; the ceiling is MADDPG's {result['ceiling']['policy']} "
                   f"policy ({result['ceiling']['env_steps']:,} env steps)" if "ceiling" in result else "")
-                  + f". Each claimed above 0 ({stats.RULE}).", ""]
+                  + f". Each claimed above 0 ({stats.RULE}), against the paper's difference scaled to our "
+                  f"episodes: times {c['max_steps']} / {PAPER_STEPS} steps (its returns are sums over steps); "
+                  "the verdict against the paper's own number is named where it differs.", ""]
         for g, rows_ in result["claim"].items():
             for r, c in rows_.items():
-                paper_d = "its direction" if c.paper is None else f"{c.paper:+.2f}"
+                paper_d = "its direction" if c.paper is None else f"{c.paper:+.2f}, scaled {c.paper_scaled:+.2f}"
+                other = "" if c.verdict_unscaled == c.verdict else f" (against the paper's own: {c.verdict_unscaled})"
                 room = "" if c.headroom is None else (
                     f"; headroom (ceiling minus MADDPG) {c.headroom:+.2f}, ours' share "
                     + ("-" if math.isnan(c.share) else f"{c.share:.0%}"))
                 lines.append(f"- {g}, {r}: {c.diff:+.2f} [{c.diff_ci[0]:+.2f}, {c.diff_ci[1]:+.2f}] "
-                             f"(MDE {c.mde:.2f}; paper {paper_d}): **{c.verdict}**{room}")
+                             f"(MDE {c.mde:.2f}; paper {paper_d}): **{c.verdict}**{other}{room}")
     if any(result.get("models", {}).values()):
         lines += ["", "Decodings of held-out windows (mean distance over a segment, m; the object truly moved "
                   "the last column): the encoder's latent, the prior's mean, prior samples", "",
