@@ -1,6 +1,8 @@
 """README What holds as one family: Holm's correction against its formula, and the family read
 from the committed results."""
 
+from pathlib import Path
+
 import pytest
 
 from matsm.experiments import holds
@@ -18,7 +20,7 @@ def test_the_family_is_every_claim_of_what_holds_and_holm_only_undecides():
     """Twenty claims: Table 1's four, Table 2's seven budgets, Table 3's four, Table 4's four
     ablations, box bumper's one; a claim undecided before the correction stays so, and one
     decided after it was decided before."""
-    result = holds.run()
+    result = holds.run(Path(__file__).resolve().parents[1])
     names = [c["claim"] for c in result["claims"]]
     assert result["k"] == 20 == len(set(names))
     assert sum(n.startswith("Table 2") for n in names) == 7 and sum(n.startswith("Table 1") for n in names) == 4
