@@ -177,29 +177,33 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
                 "predicted_final_distance": float(jnp.mean(env.goal_distance(plans[:, 0, -1, :2]))),
                 "executed_final_distance": float(jnp.mean(env.goal_distance(ep.pos[:, -1, 0]))),
                 "per_start": {"predicted": predicted.tolist(), "executed": executed.tolist()},
-                "stats": Reach(stats.wilson(predicted), stats.wilson(executed), stats.paired(predicted, executed))}
+                "stats": reach_of(predicted, executed)}
             s = cfg.figure_start
             figure[name] = {"predicted_x": np.asarray(plans[s, 0, :, :2]).tolist(),
                             "predicted_y": np.asarray(against[s, 0, :, :2]).tolist(),
                             "executed": np.asarray(ep.pos[s]).tolist()}
             bar.advance(1, model=name, predicted=results[name]["predicted"], executed=results[name]["executed"])
-    reach = stats.paired(*(results[m]["per_start"]["executed"] for m in ("disentangled", "conditional")))
     return {"config": dataclasses.asdict(cfg), "env_config": to_dict(env.config), "models": results, "figure5": figure,
-            "horizon": int(h), "reach_disentangled_vs_conditional": reach, "ceilings": ceilings(results),
-            "claim": claim(results, reach)}
+            "horizon": int(h), **judged(results)}
+
+
+def reach_of(predicted, executed) -> Reach:
+    return Reach(stats.wilson(predicted), stats.wilson(executed), stats.paired(predicted, executed))
+
+
+def judged(models: dict) -> dict:
+    """From every model's per-start reach: the two models' executed reach paired, the ceilings
+    and the claim."""
+    reach = stats.paired(*(models[m]["per_start"]["executed"] for m in ("disentangled", "conditional")))
+    return {"reach_disentangled_vs_conditional": reach, "ceilings": ceilings(models), "claim": claim(models, reach)}
 
 
 def rescore(result: dict) -> dict:
     """A box bumper result's JSON (``write``'s) scored again with today's statistics from its
     per-start reach (``matsm rescore``); plays nothing."""
-    models = {}
-    for m, r in result["models"].items():
-        predicted, executed = (np.asarray(r["per_start"][k], float) for k in ("predicted", "executed"))
-        models[m] = {**r, "stats": Reach(stats.wilson(predicted), stats.wilson(executed),
-                                         stats.paired(predicted, executed))}
-    reach = stats.paired(*(models[m]["per_start"]["executed"] for m in ("disentangled", "conditional")))
-    return {**result, "models": models, "reach_disentangled_vs_conditional": reach, "ceilings": ceilings(models),
-            "claim": claim(models, reach)}
+    models = {m: {**r, "stats": reach_of(*(np.asarray(r["per_start"][k], float) for k in ("predicted", "executed")))}
+              for m, r in result["models"].items()}
+    return {**result, "models": models, **judged(models)}
 
 
 def ceilings(results: dict) -> dict:

@@ -158,9 +158,13 @@ def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
             returns = np.asarray(ep.rewards[:, :, np.asarray(team)].sum(1).mean(-1))
             cells[name] = Column(**vars(stats.sample(returns)), seconds=time.perf_counter() - start)
             bar.advance(1, column=name, mean=cells[name].mean)
-    compared = {c: stats.paired(cells["ours"].values, cells[c].values) for c in columns if c != "ours"}
     return {"config": dataclasses.asdict(cfg), "env": env.name, "agents": list(env.agents), "team": list(team),
-            "horizon": int(horizon), "explore": dataclasses.asdict(explore), "cells": cells, "ours_minus": compared,
+            "horizon": int(horizon), "explore": dataclasses.asdict(explore), "cells": cells, **judged(cells)}
+
+
+def judged(cells: dict) -> dict:
+    """Each column against ours, paired, and the gap decomposed: from the columns' values."""
+    return {"ours_minus": {c: stats.paired(cells["ours"].values, cells[c].values) for c in cells if c != "ours"},
             "gap": gap.decompose({c: cell.values for c, cell in cells.items()}, higher_is_better=True)}
 
 
@@ -169,9 +173,7 @@ def rescore(result: dict) -> dict:
     values (``matsm rescore``); plays nothing."""
     cells = {name: Column(**vars(stats.sample(c["values"])), seconds=c["seconds"])
              for name, c in result["cells"].items()}
-    compared = {c: stats.paired(cells["ours"].values, cells[c].values) for c in cells if c != "ours"}
-    return {**result, "cells": cells, "ours_minus": compared,
-            "gap": gap.decompose({c: cell.values for c, cell in cells.items()}, higher_is_better=True)}
+    return {**result, "cells": cells, **judged(cells)}
 
 
 def markdown(result: dict) -> str:

@@ -186,10 +186,16 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
                     cells[prey][row][column] = stats.sample(metric)
                     bar.advance(1, cell=f"{prey}/{row}/{column}", mean=cells[prey][row][column].mean)
     figure = figure3(cfg, env, predators, plans, deepest)
-    comparisons = {prey: {row: compare(c) for row, c in rows.items()} for prey, rows in cells.items()}
+    j = judged(cells, cfg.prey[0])
     return {"config": dataclasses.asdict(cfg), "headline_prey": cfg.prey[0], "cells": cells,
-            "comparisons": comparisons, "paper": PAPER, "figure3": figure,
-            "claim": claim(comparisons[cfg.prey[0]]), "paper_fit": paper_fit(cells)}
+            "comparisons": j["comparisons"], "paper": PAPER, "figure3": figure, "claim": j["claim"],
+            "paper_fit": paper_fit(cells)}
+
+
+def judged(cells: dict, headline: str) -> dict:
+    """From the cells' values: every row's columns compared with ours, and the headline prey's claim."""
+    comparisons = {prey: {row: compare(c) for row, c in rows.items()} for prey, rows in cells.items()}
+    return {"comparisons": comparisons, "claim": claim(comparisons[headline])}
 
 
 def paper_fit(cells: dict) -> dict:
@@ -234,8 +240,7 @@ def rescore(result: dict) -> dict:
     values: the cells, the comparisons and the claim (``matsm rescore``); plays nothing."""
     cells = {prey: {row: {col: stats.sample(c["values"]) for col, c in cols.items()} for row, cols in rows.items()}
              for prey, rows in result["cells"].items()}
-    comparisons = {prey: {row: compare(c) for row, c in rows.items()} for prey, rows in cells.items()}
-    return {**result, "cells": cells, "comparisons": comparisons, "claim": claim(comparisons[result["headline_prey"]])}
+    return {**result, "cells": cells, **judged(cells, result["headline_prey"])}
 
 
 def figure3(cfg: Table1Config, env: PredatorPrey, predators: dict, plans: dict, deepest) -> dict:
