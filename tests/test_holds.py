@@ -29,3 +29,12 @@ def test_the_family_is_every_claim_of_what_holds_and_holm_only_undecides():
         if c["verdict"] == "undecided":
             assert c["after_holm"] == "undecided"
         assert c["after_holm"] in (c["verdict"], "undecided")
+
+
+def test_holds_refuses_a_tree_without_the_results_in_one_line_and_writes_nothing(tmp_path, capsys):
+    from matsm.cli import main
+
+    assert main(["holds", "--root", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "results under" in err and err.count("\n") == 1
+    assert not (tmp_path / "out").exists()
