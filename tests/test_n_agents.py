@@ -162,6 +162,7 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
                                                     aggregate="best"))
     with pytest.raises(ValueError, match="ours is a single-step model: set horizon"):
         evaluate.run(cfg, progress=False)
+    assert not (tmp_path / "ss").exists()  # refused before training
     cfg = dataclasses.replace(cfg, horizon=5)
     result = evaluate.run(cfg, progress=False)
     d = result["ours_minus"]["random"]
@@ -174,7 +175,7 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
 
     with pytest.raises(ValueError, match="trains on predator_prey, ours on jaxmarl:MPE_simple_spread_v3"):
         evaluate.policies(dataclasses.replace(cfg, maddpg="configs/maddpg_predator_prey.toml"), progress=False)
-    env, columns = evaluate.policies(cfg, progress=False)
+    env, columns, _ = evaluate.policies(cfg, progress=False)
     k_start, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
     states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, cfg.rollouts))
     keys = jax.random.split(k_run, cfg.rollouts)

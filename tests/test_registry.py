@@ -103,7 +103,7 @@ def test_a_jaxmarl_env_by_name_is_collected_as_jaxmarl_steps_it(tmp_path):
     tag = make("jaxmarl:MPE_simple_tag_v3")  # its predators observe 16 values, its prey 14: padded with zeros
     obs, state = tag.reset(jax.random.PRNGKey(0))
     own = tag.env.get_obs(state)
-    assert tag.spec.obs_dim == 16 and entry("jaxmarl:MPE_simple_tag_v3").team == (0, 1, 2)
+    assert tag.spec.obs_dim == 16 and entry("jaxmarl:MPE_simple_tag_v3").team_of(tag.agents) == (0, 1, 2)
     for a in tag.agents:
         d = own[a].shape[0]
         np.testing.assert_array_equal(obs[a][:d], own[a])

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from matsm.config import ConfigError
 from matsm.data.dataset import DatasetError
-from matsm.envs import entry, known, names
+from matsm.envs import entry, known, names, plugin
 from matsm.folder import TrainError
 from matsm.io import TooLarge, fits, said, shown
 
@@ -439,6 +439,9 @@ CONFIGS = {"table1": "configs/table1.toml", "box-bumper": "configs/box_bumper.to
 
 def parser() -> argparse.ArgumentParser:
     p = Parser(prog="matsm", description="Multi-agent model-based RL with Temporal Segment Models.")
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                   help="import MODULE first, which registers envs of your own (docs/add_your_environment.md; "
+                        "an installed package's matsm.envs entry points are loaded without it); repeatable")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     c = sub.add_parser("collect", help="collect an exploration dataset",
@@ -657,7 +660,21 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def load_plugins(argv: list[str]) -> None:
+    """Import the ``--plugin`` modules before the command line is parsed: their envs are names
+    that its arguments check."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--plugin", action="append", default=[])
+    for module in pre.parse_known_args(argv)[0].plugin:
+        try:
+            plugin(module)
+        except ImportError as e:
+            print(f"matsm: error: {e}", file=sys.stderr)
+            sys.exit(2)
+
+
 def main(argv: list[str] | None = None) -> int:
+    load_plugins(sys.argv[1:] if argv is None else argv)
     args = parser().parse_args(argv)
     try:
         args.run(args)

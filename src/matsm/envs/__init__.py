@@ -7,7 +7,20 @@ from matsm.envs.base import Box, HostEnv, MultiAgentEnv
 from matsm.envs.box_bumper import BoxBumper
 from matsm.envs.particle import ParticleEnv, ParticleState
 from matsm.envs.predator_prey import PredatorPrey
-from matsm.envs.registry import REGISTRY, Entry, config_of, entry, known, make, make_from_dict, names, register, spec_of
+from matsm.envs.registry import (
+                                 REGISTRY,
+                                 Entry,
+                                 config_of,
+                                 entry,
+                                 known,
+                                 make,
+                                 make_from_dict,
+                                 names,
+                                 plugin,
+                                 register,
+                                 spec_of,
+)
 
 __all__ = ["REGISTRY", "Box", "BoxBumper", "Entry", "HostEnv", "MultiAgentEnv", "ParticleEnv", "ParticleState",
-           "PredatorPrey", "config_of", "entry", "known", "make", "make_from_dict", "names", "register", "spec_of"]
+           "PredatorPrey", "config_of", "entry", "known", "make", "make_from_dict", "names", "plugin", "register",
+           "spec_of"]

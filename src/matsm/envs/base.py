@@ -107,7 +107,8 @@ class MultiAgentEnv:
 
     @property
     def name(self) -> str:
-        return type(self).__name__
+        """The registry's name it was made by (``matsm.envs.registry.make``), else its class's."""
+        return self.__dict__.get("registered") or type(self).__name__
 
     @property
     def agent_classes(self) -> dict:

@@ -6,13 +6,25 @@ share it), and an ``EnvSpec`` read from its spaces. Its actions lie in [-1, 1]^U
 env's here (the planners clip to it, the single-step model squashes into it), mapped into
 the env's own box (MPE's continuous [0, 1]^5) as it steps. Agents that observe fewer values
 than others (simple tag's prey: 14 against its predators' 16) have their observations
-padded with zeros at the end to the largest, so that every agent's row has one size. Of an MPE env (JaxMARL's particle
-envs, whose observations start with the agent's velocity and position) the model
-features are those four (or the config's ``model_features`` leading ones: simple spread's
-10 add the landmarks' relative positions, which its task cost reads), positions 2 and 3,
-and each agent's furthest step its terminal speed (accel dt / damping / mass, capped by its
-max speed) times dt; of any other, every observation feature (or the config's), with no
-positions. JaxMARL is imported when one is made (it takes
+padded with zeros at the end to the largest, so that every agent's row has one size.
+
+Where an agent's own velocity and position sit in its observation is not guessed: it is
+read from ``MPE_LAYOUTS``, a table of JaxMARL's MPE scenarios by env id, written from each
+scenario's ``get_obs`` (JaxMARL 0.2.0) and checked against the class JaxMARL makes. Where
+every agent's observation starts with its velocity and then its own position (simple
+spread, simple tag, simple world comm, the FACMAC envs), the spec's positions and offsets
+are features 2 and 3, and its model features those four (or the config's
+``model_features`` leading ones: simple spread's 10 add the landmarks' relative positions,
+which its task cost reads). Anywhere else (a scenario whose agents do not all observe their
+own position there: simple, simple push, simple adversary, simple reference, simple crypto,
+simple speaker listener; an env not in the table, or made as another class than the
+table's; any env but MPE's) the spec has no positions and no offsets, every feature stays
+absolute, its model features are all the (padded) observation's (or the config's), and a
+warning says so once per env name, with the reason. Of an MPE env each agent's furthest
+step is its terminal speed (accel sqrt(2) dt / damping / mass, capped by its max speed)
+times dt, or, for an agent that cannot move (not moveable, no accel, a speed cap of 0:
+simple crypto's, the speaker's), ``STILL_SPEED`` times dt, so that it stays positive; of
+any other env 1. JaxMARL is imported when one is made (it takes
 seconds, and prints).
 
 An MPE env's step is made differentiable everywhere (``differentiable``), with the same
@@ -27,6 +39,7 @@ import importlib
 import math
 import os
 import sys
+import warnings
 from dataclasses import dataclass
 
 import jax
@@ -37,6 +50,58 @@ from matsm.envs.base import Box, MultiAgentEnv
 from matsm.envs.spec import EnvSpec
 
 PREFIX = "jaxmarl:"
+
+
+@dataclass(frozen=True)
+class MPELayout:
+    """Where a JaxMARL MPE scenario's agents observe their own velocity and position.
+
+    scenario: JaxMARL's class for it (the env made is checked to be one).
+    velocity, position: the features that are every agent's own velocity and own absolute
+    position; () where not every agent's observation has them there (or anywhere).
+    observes: what each agent role's observation starts with (JaxMARL 0.2.0's ``get_obs``).
+    """
+
+    scenario: str
+    velocity: tuple[int, ...]
+    position: tuple[int, ...]
+    observes: str
+
+
+_FACMAC = MPELayout("SimpleFacmacMPE", (0, 1), (2, 3),
+                    "adversaries and good agents: velocity, position, landmarks' and others' offsets, ...")
+
+MPE_LAYOUTS: dict[str, MPELayout] = {
+    "MPE_simple_v3": MPELayout("SimpleMPE", (0, 1), (), "its agent: velocity, landmarks' offsets; no position"),
+    "MPE_simple_tag_v3": MPELayout("SimpleTagMPE", (0, 1), (2, 3),
+                                   "adversaries: velocity, position, landmarks' and others' offsets, the good agents' "
+                                   "velocities; good agents: velocity, position, landmarks' and others' offsets"),
+    "MPE_simple_world_comm_v3": MPELayout("SimpleWorldCommMPE", (0, 1), (2, 3),
+                                          "leader, adversaries and good agents: velocity, position, landmarks' and "
+                                          "others' offsets, ..."),
+    "MPE_simple_spread_v3": MPELayout("SimpleSpreadMPE", (0, 1), (2, 3),
+                                      "every agent: velocity, position, landmarks' and others' offsets, messages"),
+    "MPE_simple_crypto_v3": MPELayout("SimpleCryptoMPE", (), (),
+                                      "eve: the message; alice: goal colour and key; bob: key and message; "
+                                      "no agent moves"),
+    "MPE_simple_speaker_listener_v4": MPELayout("SimpleSpeakerListenerMPE", (), (),
+                                                "speaker: the goal colour only, and it cannot move; listener: "
+                                                "velocity, landmarks' offsets, message"),
+    "MPE_simple_push_v3": MPELayout("SimplePushMPE", (0, 1), (),
+                                    "adversary: velocity, landmarks' offsets, ...; good agent: velocity, the goal's "
+                                    "offset, ...; no position"),
+    "MPE_simple_adversary_v3": MPELayout("SimpleAdversaryMPE", (), (),
+                                         "adversary: landmarks' offsets, ...; good agents: the goal's offset, ...; "
+                                         "no velocity, no position"),
+    "MPE_simple_reference_v3": MPELayout("SimpleReferenceMPE", (0, 1), (),
+                                         "every agent: velocity, landmarks' offsets, colour, message; no position"),
+    "MPE_simple_facmac_v1": _FACMAC,
+    "MPE_simple_facmac_3a_v1": _FACMAC,
+    "MPE_simple_facmac_6a_v1": _FACMAC,
+    "MPE_simple_facmac_9a_v1": _FACMAC,
+}
+STILL_SPEED = 1.0  # the speed whose step (times dt) an agent that cannot move gets as its max_step
+_TOLD: set[str] = set()  # the env names whose absolute features a warning has named already
 
 
 @dataclass(frozen=True)
@@ -119,7 +184,27 @@ class JaxMARL(MultiAgentEnv):
 
     @property
     def name(self) -> str:
-        return f"{PREFIX}{self.config.name}"
+        """The registry's name it was made by, else ``jaxmarl:NAME``."""
+        return self.__dict__.get("registered") or f"{PREFIX}{self.config.name}"
+
+    def layout(self) -> MPELayout | None:
+        """This env's row of ``MPE_LAYOUTS`` where every agent observes its velocity and then
+        its own position there; else None, with a warning (once per env name) saying why."""
+        row = MPE_LAYOUTS.get(self.config.name)
+        made = type(self.env).__name__
+        if row is not None and row.scenario == made and row.position:
+            return row
+        if row is None:
+            why = "its observation layout is not in matsm.envs.jaxmarl.MPE_LAYOUTS"
+        elif row.scenario != made:
+            why = f"JaxMARL made a {made}, not the {row.scenario} whose layout MPE_LAYOUTS holds"
+        else:
+            why = f"not every agent observes its own position ({row.observes})"
+        if self.name not in _TOLD:
+            _TOLD.add(self.name)
+            warnings.warn(f"{self.name}: {why}; its spec has no positions and no offsets, every feature absolute",
+                          stacklevel=4)
+        return None
 
     def read_spec(self) -> EnvSpec:
         act = {self.action_spaces[a].shape for a in self.agents}
@@ -127,15 +212,26 @@ class JaxMARL(MultiAgentEnv):
             raise ValueError(f"{self.name}: agents with different action sizes are not supported yet ({sorted(act)})")
         d, (u,), f = self.obs_dim, act.pop(), self.config.model_features
         n = len(self.agents)
-        if hasattr(self.env, "damping"):  # an MPE env: [velocity, position, ...]
-            e = self.env
-            accel, mass, cap = (np.asarray(x)[:n] for x in (e.accel, e.mass, e.max_speed))
-            speed = accel * math.sqrt(2) * e.dt / (e.damping * mass)
-            speed = np.where(cap > 0, np.minimum(speed, cap), speed)
+        step = mpe_max_step(self.env, n) if hasattr(self.env, "damping") else (1.0,) * n
+        row = self.layout()
+        if row is not None:  # [velocity, position, ...]: the models see those four by default
             return EnvSpec(agents=tuple(self.agents), obs_dim=d, action_dim=u, model_features=f or 4,
-                           offset_features=(2, 3), position=(2, 3), max_step=tuple(float(s * e.dt) for s in speed))
+                           offset_features=row.position, position=row.position, max_step=step)
         return EnvSpec(agents=tuple(self.agents), obs_dim=d, action_dim=u, model_features=f or d, offset_features=(),
-                       position=(), max_step=(1.0,) * n)
+                       position=(), max_step=step)
+
+
+def mpe_max_step(mpe, n: int) -> tuple[float, ...]:
+    """Each of an MPE env's n agents' furthest step: its terminal speed under the largest
+    force (accel sqrt(2), its two components' differences at their extremes) against
+    damping, accel sqrt(2) dt / (damping mass), capped by its max speed where it has one
+    (>= 0, as JaxMARL caps), times dt. An agent that cannot move (not moveable, accel 0 or a
+    cap of 0) gets ``STILL_SPEED`` times dt instead, so that every max_step is positive."""
+    accel, mass, cap, moveable = (np.asarray(x)[:n] for x in (mpe.accel, mpe.mass, mpe.max_speed, mpe.moveable))
+    speed = accel * math.sqrt(2) * mpe.dt / (mpe.damping * mass) * moveable
+    speed = np.where(cap >= 0, np.minimum(speed, cap), speed)
+    speed = np.where(speed > 0, speed, STILL_SPEED)
+    return tuple(float(s * mpe.dt) for s in speed)
 
 
 def differentiable(mpe) -> None:

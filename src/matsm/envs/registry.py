@@ -5,14 +5,21 @@ record), whether the env steps in JAX (a JaxMARL-style ``MultiAgentEnv``) or on 
 (a ``HostEnv``), the exploration policy that collects its data, the task cost its planners
 optimise, and its teams. ``make(name)`` builds any of them; ``register`` adds one. A name
 ``jaxmarl:NAME`` is any JaxMARL env (``matsm.envs.jaxmarl``), registered when first asked for,
-its teams its agents grouped by name (``adversary_0``, ``adversary_1`` and ``agent_0``: two);
-simple spread and simple tag are registered with their task costs (``matsm.envs.jaxmarl``).
+its teams JaxMARL's own roles (its ``adversaries`` against its ``good_agents``, the adversaries
+first; one team where it has none); simple spread and simple tag are registered with their
+task costs (``matsm.envs.jaxmarl``). Envs of other packages join through the entry-point group
+``matsm.envs`` (each entry point a module, or a function, that calls ``register``), loaded
+when a name is not found, or by ``plugin(MODULE)`` (``matsm --plugin MODULE``).
+
+The name an env was made by is its ``name`` (``make`` records it): every lookup of its entry
+goes through that name, never through its class.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+import importlib
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,10 +37,11 @@ class Entry:
     """build: config -> the env. config: -> its default config (called when needed, so that a
     host env's imports, MuJoCo's, wait until it is used). host: the env steps on the host
     (``matsm.envs.base.HostEnv``), not in JAX. explore: the data's exploration policy.
-    cost: env -> agent 0's task cost per step from both agents' model features (what the
-    planners optimise; ``matsm.planning.mpc.Objective``). teams: the agents by team, in
-    agent order: teammates share a cost, teams play against each other (``team``: the first
-    team's agents, whose cost ``cost`` is). fixed: the config
+    cost: env -> the first team's task cost per step from every agent's model features (what
+    the planners optimise; ``matsm.planning.mpc.Objective``); None: the env's own reward,
+    learned from the data (``matsm.models.reward``). teams: the agents by name, by team, every
+    agent once: teammates share a cost, teams play against each other; the first team plans
+    (its cost is ``cost``; ``team_of``). fixed: the config
     fields that make the entry what it is (a config read back must keep their defaults).
     spec: config -> the env's ``EnvSpec`` without building it (default: build it, ask it)."""
 
@@ -50,12 +58,26 @@ class Entry:
     def agents(self) -> tuple[str, ...]:
         return tuple(a for team in self.teams for a in team)
 
-    @property
-    def team(self) -> tuple[int, ...]:
-        return tuple(range(len(self.teams[0]))) if self.teams else (0,)
+    def team_of(self, agents: Sequence[str]) -> tuple[int, ...]:
+        """The first team's agents' indices in ``agents`` (the env's order), once the teams are
+        checked to name each of them exactly once."""
+        if not self.teams:
+            return (0,)
+        named = self.agents
+        twice = sorted({a for a in named if named.count(a) > 1})
+        missing, unknown = [a for a in agents if a not in named], [a for a in named if a not in agents]
+        wrong = [f"{what} {', '.join(x)}" for what, x in
+                 (("named twice", twice), ("not named", missing), ("not agents", unknown)) if x]
+        if wrong:
+            raise ValueError(f"the registry's teams must name each of the env's agents ({', '.join(agents)}) "
+                             f"once: {'; '.join(wrong)} ({DOCS})")
+        return tuple(agents.index(a) for a in self.teams[0])
 
     def spec_of(self, config):
         return self.spec(config) if self.spec else self.build(config).spec
+
+
+DOCS = "docs/add_your_environment.md"
 
 
 def _two_robot(task: str) -> Entry:
@@ -120,8 +142,36 @@ def entry(name: str) -> Entry:
     if name not in REGISTRY and name.startswith(PREFIX):
         REGISTRY[name] = jaxmarl_entry(name)
     if name not in REGISTRY:
-        raise KeyError(f"unknown environment {name!r}; choose one of {', '.join(REGISTRY)} or {PREFIX}NAME")
+        plugins()
+    if name not in REGISTRY:
+        raise KeyError(f"unknown environment {name!r}; choose one of {', '.join(REGISTRY)} or {PREFIX}NAME "
+                       f"(an env of your own: {DOCS})")
     return REGISTRY[name]
+
+
+def plugin(module: str) -> None:
+    """Import a module that registers envs (``matsm --plugin MODULE``)."""
+    try:
+        importlib.import_module(module)
+    except ImportError as err:
+        raise ImportError(f"cannot import the plugin {module!r} ({err})") from None
+
+
+_loaded: set[str] = set()
+
+
+def plugins() -> None:
+    """Load the ``matsm.envs`` entry points of the installed packages, each once: a module is
+    imported (it registers its envs at import), a function is called."""
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="matsm.envs"):
+        if ep.value in _loaded:
+            continue
+        _loaded.add(ep.value)
+        loaded = ep.load()
+        if callable(loaded):
+            loaded()
 
 
 def known(name: str) -> bool:
@@ -133,13 +183,14 @@ def known(name: str) -> bool:
 
 
 def jaxmarl_entry(name: str) -> Entry:
-    """A JaxMARL env's entry: its agents' teams by name, the exploration policy in its action space."""
+    """A JaxMARL env's entry: its teams by JaxMARL's own roles (its ``adversaries`` against its
+    ``good_agents``, adversaries first; one team of every agent where it names no adversaries),
+    the exploration policy in its action space, the env's reward as its cost."""
     config = JaxMARLConfig(name=name[len(PREFIX):])
-    agents = JaxMARL(config).agents
-    teams = {}
-    for a in agents:
-        teams.setdefault(a.rsplit("_", 1)[0], []).append(a)
-    return Entry(JaxMARL, lambda: config, explore=ExplorationPolicy(), teams=tuple(map(tuple, teams.values())))
+    env = JaxMARL(config).env
+    bad, good = list(getattr(env, "adversaries", [])), list(getattr(env, "good_agents", []))
+    teams = (tuple(bad), tuple(good)) if bad and good else (tuple(env.agents),)
+    return Entry(JaxMARL, lambda: config, explore=ExplorationPolicy(), teams=teams)
 
 
 def names(host: bool | None = None) -> list[str]:
@@ -161,14 +212,20 @@ def config_of(name: str, config: dict | None = None, **overrides):
     return cfg
 
 
+def named(name: str, env):
+    """``env`` with the name it was made by recorded (its ``name``)."""
+    env.registered = name
+    return env
+
+
 def make(name: str, **overrides):
     """An environment by name; keyword arguments override fields of its default config."""
-    return entry(name).build(config_of(name, **overrides))
+    return named(name, entry(name).build(config_of(name, **overrides)))
 
 
 def make_from_dict(name: str, config: dict):
     """An environment from a config written by ``matsm.config.to_dict`` (dataset metadata)."""
-    return entry(name).build(config_of(name, config))
+    return named(name, entry(name).build(config_of(name, config)))
 
 
 def spec_of(name: str, config: dict | None = None, **overrides):

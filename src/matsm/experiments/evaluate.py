@@ -30,7 +30,7 @@ import jax
 import numpy as np
 
 from matsm.data.exploration import policy_of
-from matsm.envs import entry, make_from_dict
+from matsm.envs import entry, make_from_dict, spec_of
 from matsm.experiments import gap, report, stats
 from matsm.planning.latent import PlannerConfig
 from matsm.planning.mpc import Planner, play
@@ -68,6 +68,8 @@ class EvaluateConfig:
     horizon: int = 0  # steps per decision where ours is a single-step model (0: ours' segment length)
     chunk: int = 0  # rollouts per compiled batch (mpc.play; 0: all at once)
     ceilings: bool = True  # play oracle_actions and oracle_prior (ours a TSM) on the env's own step
+    cost: str = "registry"  # the planners' cost: the registry's (the env's reward where it has none), or "reward":
+    # the env's own reward, learned from ours' data (matsm.models.reward)
 
     def __post_init__(self):
         if not self.ours:
@@ -76,6 +78,8 @@ class EvaluateConfig:
             raise ValueError("rollouts must be at least 2 (a standard deviation needs two)")
         if self.opponent != "same" and self.opponent not in COLUMNS:
             raise ValueError(f"opponent must be 'same' or one of {', '.join(COLUMNS)}, got {self.opponent!r}")
+        if self.cost not in ("registry", "reward"):
+            raise ValueError(f"cost must be 'registry' or 'reward', got {self.cost!r}")
         if self.chunk < 0 or self.horizon < 0:
             raise ValueError(f"chunk and horizon must be >= 0, got {self.chunk} and {self.horizon}")
 
@@ -93,56 +97,78 @@ def load(path: str | Path, **overrides) -> EvaluateConfig:
     return load_toml(EvaluateConfig, path, **overrides)
 
 
-def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[object, dict]:
-    """(the env, {column: its policy}), the models trained first where needed."""
-    from matsm.experiments.runs import trained_model
+def preflight(cfg: EvaluateConfig) -> tuple[str, tuple[int, ...]]:
+    """(the env's name, the first team's agents) after every check that the configs allow,
+    before any model trains."""
+    from matsm.baselines.maddpg_run import load_config as maddpg_config
+    from matsm.models.run import load_config
 
-    model, params, data = trained_model(cfg.ours, progress)
-    name = data.meta["env"]
+    ours = load_config(cfg.ours)
+    name = ours.data.env
     e = entry(name)
     if e.host:
         raise ValueError(f"evaluate plays JAX envs; {name} steps on the host (matsm reproduce table2-4 plays it)")
-    if e.cost is None:
-        raise ValueError(f"{name} has no task cost in the registry, which its planners would minimise")
-    env = make_from_dict(name, data.meta["env_config"])
-    objective = "shared" if len(e.teams) < 2 else "zero_sum"
-    cost = e.cost(env)
-    if model.horizon == 1 and cfg.horizon < 1:
+    if ours.model == "single_step" and cfg.horizon < 1:
         raise ValueError("ours is a single-step model: set horizon, the steps it executes per decision")
-    ours = Planner(model, params, cost, cfg.planner, None if model.horizon > 1 else cfg.horizon, objective=objective,
-                   team=e.team)
+    if cfg.single_step and (other := load_config(cfg.single_step).data.env) != name:
+        raise ValueError(f"ours trains on {name}, single_step on {other}")
+    if cfg.maddpg and (other := maddpg_config(cfg.maddpg).env) != name:
+        raise ValueError(f"the MADDPG run {cfg.maddpg} trains on {other}, ours on {name}")
+    if cfg.opponent not in ("same", *cfg.columns):
+        raise ValueError(f"opponent {cfg.opponent!r} is not among the columns played ({', '.join(cfg.columns)})")
+    if cfg.opponent == "oracle_prior" and ours.model == "single_step":
+        raise ValueError("opponent oracle_prior needs ours to be a TSM (its latents)")
+    return name, e.team_of(spec_of(name).agents)
+
+
+def task_cost(cfg: EvaluateConfig, name: str, env, data, team: tuple[int, ...]) -> tuple[object, object, str]:
+    """(the planners' cost, its parameters or None, how it was made): the registry's task cost,
+    or the env's own reward learned from ours' data (``cost = "reward"``, or an entry without
+    a cost)."""
+    e = entry(name)
+    if cfg.cost == "registry" and e.cost is not None:
+        return e.cost(env), None, "the registry's task cost"
+    from matsm.models.reward import fit
+
+    learned = fit(data, team, seed=cfg.seed)
+    return learned.cost, learned.params, learned.describe()
+
+
+def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[object, dict, str]:
+    """(the env, {column: its policy}, how the cost was made), the models trained first where needed."""
+    from matsm.experiments.runs import trained_model
+
+    name, team = preflight(cfg)
+    model, params, data = trained_model(cfg.ours, progress)
+    env = make_from_dict(name, data.meta["env_config"])
+    objective = "shared" if len(entry(name).teams) < 2 else "zero_sum"
+    cost, cost_params, made = task_cost(cfg, name, env, data, team)
+    plan = dict(objective=objective, team=team, cost_params=cost_params)
+    ours = Planner(model, params, cost, cfg.planner, None if model.horizon > 1 else cfg.horizon, **plan)
     raw = dataclasses.replace(cfg.planner, action_residual=0.0)  # raw actions need no residual
     out = {"ours": ours}
     if cfg.single_step:
         ss, ss_params, ss_data = trained_model(cfg.single_step, progress)
-        if (ss_data.meta["env"], ss_data.meta["env_config"]) != (name, data.meta["env_config"]):
-            raise ValueError("ours and single_step were trained on different environments")
-        out["single_step"] = Planner(ss, ss_params, cost, raw, ours.steps, objective=objective, team=e.team)
+        if ss_data.meta["env_config"] != data.meta["env_config"]:
+            raise ValueError("ours and single_step were trained on different configs of the environment")
+        out["single_step"] = Planner(ss, ss_params, cost, raw, ours.steps, **plan)
     out["random"] = Explore.of(policy_of(data.meta), env.spec)
     if cfg.maddpg:
-        from matsm.baselines.maddpg_run import load_config
         from matsm.experiments.runs import maddpg_actor
 
-        if (trained_on := load_config(cfg.maddpg).env) != name:
-            raise ValueError(f"the MADDPG run {cfg.maddpg} trains on {trained_on}, ours on {name}")
         out["maddpg"] = maddpg_actor(cfg.maddpg, cfg.maddpg_policy, progress)
     if cfg.ceilings:
-        out["oracle_actions"] = Planner(EnvPhysics(env, steps=ours.steps), {}, cost, raw, objective=objective,
-                                        team=e.team)
+        out["oracle_actions"] = Planner(EnvPhysics(env, steps=ours.steps), {}, cost, raw, **plan)
         if hasattr(model, "actions"):  # a TSM: its latents decoded into actions
-            out["oracle_prior"] = Planner(EnvPhysics(env, model), params, cost, cfg.planner, objective=objective,
-                                          team=e.team)
-    return env, out
+            out["oracle_prior"] = Planner(EnvPhysics(env, model), params, cost, cfg.planner, **plan)
+    return env, out, made
 
 
 def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
     """Every column's episodes on the same starts and keys, their first team's returns, and
     each column against ours, paired."""
-    env, columns = policies(cfg, progress)
-    e = entry(env.name)
-    team = e.team
-    if cfg.opponent not in ("same", *columns):
-        raise ValueError(f"opponent {cfg.opponent!r} is not among the columns played ({', '.join(columns)})")
+    env, columns, made = policies(cfg, progress)
+    team = columns["ours"].team
     explore = columns["random"].policy
     horizon = columns["ours"].steps
     k_start, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
@@ -158,8 +184,9 @@ def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
             returns = np.asarray(ep.rewards[:, :, np.asarray(team)].sum(1).mean(-1))
             cells[name] = Column(**vars(stats.sample(returns)), seconds=time.perf_counter() - start)
             bar.advance(1, column=name, mean=cells[name].mean)
-    return {"config": dataclasses.asdict(cfg), "env": env.name, "agents": list(env.agents), "team": list(team),
-            "horizon": int(horizon), "explore": dataclasses.asdict(explore), "cells": cells, **judged(cells)}
+    return {"config": dataclasses.asdict(cfg), "env": env.name, "agents": list(env.agents),
+            "team": [env.agents[a] for a in team], "cost": made, "horizon": int(horizon),
+            "explore": dataclasses.asdict(explore), "cells": cells, **judged(cells)}
 
 
 def judged(cells: dict) -> dict:
@@ -180,7 +207,8 @@ def markdown(result: dict) -> str:
     cfg, pc = result["config"], result["config"]["planner"]
     lines = [f"# MPC on {result['env']}: every agent of the first team plans ({cfg['rollouts']} paired rollouts, "
              f"seed {cfg['seed']})", "",
-             f"Agents {', '.join(result['agents'])}; first team {result['team']}; opponents: {cfg['opponent']}. "
+             f"Agents {', '.join(result['agents'])}; first team {', '.join(map(str, result['team']))}; opponents: "
+             f"{cfg['opponent']}. Cost: {result.get('cost', 'the registry task cost')}. "
              f"Planner: N = {pc['restarts']} restarts, m = {pc['opponent_samples']} samples of the others, "
              f"k = {pc['segments']} segments of H = {result['horizon']}, {pc['iterations']} "
              f"{'CEM' if pc.get('optimizer') == 'cem' else 'Adam'} iterations, "

@@ -118,7 +118,7 @@ def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Cal
     first restart instead of a prior sample (MPC's warm start). Pure and jittable.
     """
     z_x, z_y = initial(cfg, shape, key, init, others)
-    ys = jax.vmap(rollout_y)(z_y)  # [m, T, C]: fixed while x optimises
+    ys = jax.vmap(rollout_y)(z_y) if others != 0 else ()  # [m, T, C]: fixed while x optimises (none alone)
     n, m = cfg.restarts, cfg.opponent_samples
 
     def pairs(z_x):

@@ -116,6 +116,7 @@ class Planner:
     warm_start: bool = static(default=False)
     objective: str = static(default="zero_sum")  # of OBJECTIVES: "shared" where every agent minimises the cost
     team: tuple[int, ...] = static(default=(0,))  # the agents whose cost it is (the registry entry's first team)
+    cost_params: Any = struct.field(default=None)  # a learned cost's (``cost(cost_params, *features)``), or None
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
@@ -172,7 +173,8 @@ class Planner:
         ``state``: the env's at the decision, for a model that plans from it (``needs_state``)."""
         k_warm, k_plan = jax.random.split(key)
         init = self.shifted(z_prev, k_warm) if self.warm_start else None
-        objective = OBJECTIVES[self.objective](self.cost, agent, self.team)
+        cost = self.cost if self.cost_params is None else partial(self.cost, self.cost_params)
+        objective = OBJECTIVES[self.objective](cost, agent, self.team)
         n = past.shape[1]
         rest = [b for b in range(n) if b != agent]
         if self.model.both_agents:
