@@ -60,3 +60,32 @@ def test_a_pettingzoo_env_with_box_spaces_is_played_as_a_host_env():
         obs, rewards, *_ = env.step(acts)
         np.testing.assert_allclose(ep.features[t + 1], np.stack([obs[a] for a in env.possible_agents]), rtol=1e-6)
         np.testing.assert_allclose(ep.rewards[t], [rewards[a] for a in env.possible_agents], rtol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["predator_prey", "box_bumper", "jaxmarl:MPE_simple_tag_v3"])
+def test_any_jax_env_of_the_registry_passes_pettingzoos_parallel_api_test(name):
+    """JaxParallel: PettingZoo's parallel_api_test passes, reset(seed) is the env's reset from
+    PRNGKey(seed) and steps are its step_env (observations and rewards equal), and an episode
+    is truncated at max_steps."""
+    import jax
+    from pettingzoo.test import parallel_api_test
+
+    from matsm.envs import make
+    from matsm.envs.pettingzoo import JaxParallel
+
+    parallel_api_test(JaxParallel(name), num_cycles=30)
+    face, env = JaxParallel(name), make(name)
+    obs, _ = face.reset(seed=4)
+    key, k = jax.random.split(jax.random.PRNGKey(4))
+    want, state = env.reset(k)
+    rng = np.random.default_rng(0)
+    for t in range(env.max_steps):
+        for a in env.agents:
+            np.testing.assert_allclose(obs[a], want[a], rtol=1e-6, atol=1e-7)
+        u = {a: rng.uniform(-1, 1, env.spec.action_dim).astype(np.float32) for a in env.agents}
+        obs, rewards, terminated, truncated, _ = face.step(u)
+        key, k = jax.random.split(key)
+        want, state, want_rewards, _, _ = env.step_env(k, state, u)
+        assert rewards == pytest.approx({a: float(want_rewards[a]) for a in env.agents}, rel=1e-5, abs=1e-6)
+        assert not any(terminated.values()) and all(truncated.values()) == (t == env.max_steps - 1)
+    assert face.agents == []

@@ -203,11 +203,13 @@ def check_env(meta: dict, spec: EnvSpec, source: str) -> None:
     """A registered env's config must load (its checks refuse a negative size, say) and
     agree with the spec; an env that is not registered here is described by its spec alone."""
     from matsm.envs import known, names, spec_of
+    from matsm.envs.registry import DOCS
 
     if not known(meta["env"]):
         if meta["source"].get("kind") == "file":
             return
-        raise DatasetError(f"{source}: unknown environment {meta['env']!r} (known: {', '.join(names())}, jaxmarl:NAME)")
+        raise DatasetError(f"{source}: unknown environment {meta['env']!r} (known: {', '.join(names())}, jaxmarl:NAME; "
+                           f"an env of your own: {DOCS})")
     try:
         expected = spec_of(meta["env"], meta["env_config"])
     except (ValueError, TypeError) as err:
@@ -233,12 +235,14 @@ def upgrade(meta: dict, arrays: dict) -> tuple[dict, dict]:
 def upgrade_1(meta: dict, arrays: dict) -> tuple[dict, dict]:
     """Schema 1 to schema 2."""
     from matsm.envs import names, spec_of
+    from matsm.envs.registry import DOCS
 
     missing = [k for k in ("env", "env_config", "agents", "policy", "seed", "episodes", "steps") if k not in meta]
     if missing:
         raise DatasetError(f"metadata lacks {', '.join(missing)}")
     if meta["env"] not in names(host=False):
-        raise DatasetError(f"unknown environment {meta['env']!r} (known: {', '.join(names(host=False))})")
+        raise DatasetError(f"unknown environment {meta['env']!r} (known: {', '.join(names(host=False))}; an env "
+                           f"of your own: {DOCS})")
     try:
         spec = spec_of(meta["env"], meta["env_config"])
     except (ValueError, TypeError) as err:

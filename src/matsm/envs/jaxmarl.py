@@ -149,7 +149,7 @@ class JaxMARL(MultiAgentEnv):
             space = self.env.action_space(a)
             if not hasattr(space, "low") or len(getattr(space, "shape", ())) != 1:
                 raise ValueError(f"{PREFIX}{config.name}: agent {a}'s actions are {type(space).__name__}, not a "
-                                 "vector in a box; matsm plans continuous actions")
+                                 "vector in a box; matsm plans continuous actions (docs/add_your_environment.md)")
         sizes = {a: self.env.observation_space(a).shape[0] for a in self.agents}
         self.obs_dim = max(sizes.values())
         self.pad = {a: self.obs_dim - d for a, d in sizes.items()}
@@ -209,7 +209,8 @@ class JaxMARL(MultiAgentEnv):
     def read_spec(self) -> EnvSpec:
         act = {self.action_spaces[a].shape for a in self.agents}
         if len(act) > 1:
-            raise ValueError(f"{self.name}: agents with different action sizes are not supported yet ({sorted(act)})")
+            raise ValueError(f"{self.name}: agents with different action sizes are not supported yet ({sorted(act)}; "
+                             "docs/add_your_environment.md)")
         d, (u,), f = self.obs_dim, act.pop(), self.config.model_features
         n = len(self.agents)
         step = mpe_max_step(self.env, n) if hasattr(self.env, "damping") else (1.0,) * n

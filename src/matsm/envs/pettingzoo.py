@@ -9,6 +9,12 @@ after ``max_steps``; the seed of ``reset`` picks the starts (the scene's own see
 e of seed s starts where ``TwoRobot`` with seed s starts its e-th). It passes PettingZoo's
 ``parallel_api_test`` (tests/test_registry.py).
 
+``JaxParallel(name)`` is any JAX env of the registry (``matsm.envs.registry.make``'s name and
+config overrides) behind the same API: ``reset(seed)`` draws the start from
+``PRNGKey(seed)`` (the next key of its own chain without a seed), each step is the env's
+jitted ``step_env`` on the actions (in [-1, 1]^U, as the pipeline's), an episode terminates
+where the env says it is done before ``max_steps`` and is truncated at ``max_steps``.
+
 ``ParallelHost(env, spec)`` plays any PettingZoo parallel env whose spaces are Boxes (mpe2's
 particle envs, say) as a ``matsm.envs.base.HostEnv``, so ``matsm.planning.mpc.host_episode``
 runs planners in it: actions in [-1, 1]^U mapped into the env's boxes (``jaxmarl.to_box``),
@@ -74,6 +80,62 @@ class TwoRobotParallel(ParallelEnv):
         out = (self.observations(obs), {a: float(rewards[0, i]) for i, a in enumerate(self.possible_agents)},
                {a: fell for a in agents}, {a: late and not fell for a in agents}, {a: {} for a in agents})
         if fell or late:
+            self.agents = []
+        return out
+
+
+class JaxParallel(ParallelEnv):
+    metadata = {"name": "matsm_jax_v0", "render_modes": []}
+
+    def __init__(self, name: str, **overrides):
+        import jax
+
+        from matsm.envs.registry import entry, make
+
+        if spaces is None:
+            raise ImportError("the PettingZoo face needs pettingzoo: pip install pettingzoo")
+        if entry(name).host:
+            raise ValueError(f"{name} steps on the host; its PettingZoo face is its own (TwoRobotParallel)")
+        self.env = make(name, **overrides)
+        self.metadata = {**self.metadata, "name": name}
+        self.possible_agents, self.agents = list(self.env.agents), []
+        d, u = self.env.spec.obs_dim, self.env.spec.action_dim
+        self._obs = {a: spaces.Box(-np.inf, np.inf, (d,), np.float32) for a in self.possible_agents}
+        self._act = {a: spaces.Box(-1.0, 1.0, (u,), np.float32) for a in self.possible_agents}
+        self._reset, self._step = jax.jit(self.env.reset), jax.jit(self.env.step_env)
+        self.key, self.state, self.t = jax.random.PRNGKey(0), None, 0
+
+    def observation_space(self, agent):
+        return self._obs[agent]
+
+    def action_space(self, agent):
+        return self._act[agent]
+
+    def observations(self, obs) -> dict:
+        return {a: np.asarray(obs[a], np.float32) for a in self.possible_agents}
+
+    def reset(self, seed=None, options=None):
+        import jax
+
+        self.key = jax.random.PRNGKey(seed) if seed is not None else self.key
+        self.key, k = jax.random.split(self.key)
+        obs, self.state = self._reset(k)
+        self.agents, self.t = list(self.possible_agents), 0
+        return self.observations(obs), {a: {} for a in self.agents}
+
+    def step(self, actions):
+        import jax
+
+        self.key, k = jax.random.split(self.key)
+        acts = {a: np.clip(np.asarray(actions[a], np.float32), -1.0, 1.0) for a in self.possible_agents}
+        obs, self.state, rewards, dones, _ = self._step(k, self.state, acts)
+        self.t += 1
+        late = self.t >= self.env.max_steps
+        over = bool(dones["__all__"]) and not late
+        agents = self.agents
+        out = (self.observations(obs), {a: float(rewards[a]) for a in self.possible_agents},
+               {a: over for a in agents}, {a: late for a in agents}, {a: {} for a in agents})
+        if over or late:
             self.agents = []
         return out
 

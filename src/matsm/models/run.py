@@ -42,10 +42,12 @@ class DataConfig:
 
     def __post_init__(self):
         from matsm.envs import entry, known, names
+        from matsm.envs.registry import DOCS
 
         if not (known(self.env) and (self.file or not entry(self.env).host)):  # a host env's data come from files only
             choices = names() if self.file else names(host=False)
-            raise ValueError(f"unknown environment {self.env!r}; choose one of {', '.join(choices)} or jaxmarl:NAME")
+            raise ValueError(f"unknown environment {self.env!r}; choose one of {', '.join(choices)} or jaxmarl:NAME "
+                             f"(an env of your own: {DOCS})")
         if self.episodes < 1 or self.steps < 1 or not 0 <= self.seed < 2 ** 32:
             raise ValueError("episodes and steps must be positive and the seed in [0, 2**32)")
         if self.directions not in ("sphere", "corners"):
