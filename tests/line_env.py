@@ -3,7 +3,9 @@ line. It registers itself at import (``matsm --plugin line_env``, or the ``matsm
 point), with no task cost: its planners minimise its own reward, learned from the data.
 
 Each agent observes [its velocity, its position, the other's position relative to it]; both
-are rewarded -|x_0 - x_1| per step (one team). Its action pushes it along the line.
+are rewarded -|x_0 - x_1| per step (one team). Its action pushes it along the line: in
+"line_wide" agent "b" has two thrusters (its push their mean) and "a" one, agents of
+different action sizes.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ DT, DAMPING, ACCEL = 0.1, 0.25, 2.0
 @dataclass(frozen=True)
 class LineConfig:
     max_steps: int = 25
+    wide: bool = False  # agent "b" takes 2 action components, "a" 1
 
 
 @struct.dataclass
@@ -40,11 +43,12 @@ class Line(MultiAgentEnv):
     def __init__(self, config: LineConfig = LineConfig()):
         self.config, self.max_steps = config, config.max_steps
         self.agents = ["a", "b"]
+        u = 2 if config.wide else 1
         self.observation_spaces = {a: Box(-jnp.inf, jnp.inf, (3,)) for a in self.agents}
-        self.action_spaces = {a: Box(-1.0, 1.0, (1,)) for a in self.agents}
+        self.action_spaces = {a: Box(-1.0, 1.0, (u,)) for a in self.agents}  # padded to the largest
         top = ACCEL * DT / DAMPING  # terminal speed
-        self.spec = EnvSpec(agents=("a", "b"), obs_dim=3, action_dim=1, model_features=3, offset_features=(1,),
-                            position=(1,), max_step=(top * DT, top * DT))
+        self.spec = EnvSpec(agents=("a", "b"), obs_dim=3, action_dim=u, model_features=3, offset_features=(1,),
+                            position=(1,), max_step=(top * DT, top * DT), action_sizes=(1, 2) if config.wide else ())
 
     def __eq__(self, other):
         return type(other) is type(self) and other.config == self.config
@@ -58,7 +62,7 @@ class Line(MultiAgentEnv):
         return self.get_obs(state), state
 
     def step_env(self, key, state, actions):
-        push = jnp.stack([actions["a"][0], actions["b"][0]])
+        push = jnp.stack([actions["a"][0], jnp.mean(actions["b"][:2 if self.config.wide else 1])])
         pos = state.pos + state.vel * DT
         vel = state.vel * (1 - DAMPING) + ACCEL * jnp.clip(push, -1, 1) * DT
         step = state.step + 1
@@ -72,5 +76,7 @@ class Line(MultiAgentEnv):
                 "b": jnp.stack([state.vel[1], state.pos[1], state.pos[0] - state.pos[1]])}
 
 
-if "line" not in REGISTRY:
-    register("line", Entry(Line, LineConfig, explore=ExplorationPolicy(), teams=(("a", "b"),)))
+for name, wide in (("line", False), ("line_wide", True)):
+    if name not in REGISTRY:
+        register(name, Entry(Line, lambda wide=wide: LineConfig(wide=wide), explore=ExplorationPolicy(),
+                             teams=(("a", "b"),)))

@@ -22,7 +22,8 @@ from matsm.models.reward import fit
 
 TESTS = Path(__file__).parent
 WITH_COST = [n for n in names(host=False) if entry(n).cost is not None]
-WITHOUT_COST = ["jaxmarl:MPE_simple_v3", "jaxmarl:MPE_simple_push_v3"]  # one agent; two teams by JaxMARL's roles
+WITHOUT_COST = ["jaxmarl:MPE_simple_v3", "jaxmarl:MPE_simple_push_v3",  # one agent; two teams by roles
+                "jaxmarl:MPE_simple_speaker_listener_v4"]  # action sizes 3 and 5
 
 
 def configs(tmp: Path, env: str, rollouts: int = 2, iterations: int = 2, episodes: int = 30, extra: str = "") -> Path:
@@ -123,3 +124,33 @@ def test_an_env_of_ones_own_module_is_known_to_every_command(tmp_path):
     d = result["ours_minus"]["random"]
     assert d["diff"] > 1.0 and d["diff_ci"][0] > 0, d
     assert np.isfinite(result["cells"]["ours"]["mean"]) and "R^2 1.00" in result["cost"]
+
+
+def test_agents_of_different_action_sizes_collect_train_and_plan(tmp_path):
+    """line_wide: agent a pushes with one component, b with two (padded to two for a). The
+    padding is zero in the data and in every action executed, by the planners and the
+    warm-up alike, and both agents, planning on the single-step model, meet better than their
+    exploration does on the same starts."""
+    import jax
+
+    sys.path.insert(0, str(TESTS))
+    import line_env  # noqa: F401  (registers "line_wide")
+
+    from matsm.envs import make
+    from matsm.experiments import evaluate
+    from matsm.planning.mpc import play
+
+    data = collect("line_wide", episodes=20, steps=25, seed=0, progress=False)
+    assert np.all(data.actions[:, 0, 1] == 0) and np.abs(data.actions[:, 1, 1]).max() > 0.5
+    cfg = evaluate.load(configs(tmp_path, "line_wide", rollouts=30, iterations=10, episodes=300))
+    result = evaluate.run(cfg, progress=False)
+    d = result["ours_minus"]["random"]
+    assert d.diff > 1.0 and d.diff_ci[0] > 0, d
+    env, columns, _ = evaluate.policies(cfg, progress=False)
+    keys = jax.random.split(jax.random.PRNGKey(1), 4)
+    states = jax.vmap(lambda k: env.reset(k)[1])(keys)
+    ep = play(env, (columns["ours"],) * 2, keys, states, True, columns["random"].policy, 5)
+    assert np.all(np.asarray(ep.actions)[..., 0, 1] == 0) and np.all(np.asarray(ep.past)[..., 0, -1] == 0)
+    assert np.all(np.asarray(ep.predicted[0])[..., -1] == 0)  # a's plans search its own component alone
+    assert np.abs(np.asarray(ep.actions)[..., 1, 1]).max() > 0.1
+    assert make("line_wide").spec.action_mask == ((1.0, 0.0), (1.0, 1.0))

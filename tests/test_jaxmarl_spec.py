@@ -1,7 +1,7 @@
 """A JaxMARL MPE env's spec marks as positions only features that are every agent's own
 position (``matsm.envs.jaxmarl.MPE_LAYOUTS``), checked against the env's own state: over
-every MPE env id JaxMARL registers that the wrapper accepts (simple world comm and simple
-speaker listener it refuses: their agents' action sizes differ), a few random steps from a
+every MPE env id JaxMARL registers (simple world comm's and simple speaker listener's
+agents of different action sizes padded to the largest), a few random steps from a
 reset, the position features equal ``state.p_pos`` and move by the previous step's
 velocity features (``state.p_vel``) times dt (MPE moves before it accelerates); where not
 every agent observes its own position, the spec marks none, and says so once."""
@@ -22,7 +22,7 @@ IDS = ["MPE_simple_v3", "MPE_simple_tag_v3", "MPE_simple_world_comm_v3", "MPE_si
        "MPE_simple_crypto_v3", "MPE_simple_speaker_listener_v4", "MPE_simple_push_v3", "MPE_simple_adversary_v3",
        "MPE_simple_reference_v3", "MPE_simple_facmac_v1", "MPE_simple_facmac_3a_v1", "MPE_simple_facmac_6a_v1",
        "MPE_simple_facmac_9a_v1"]
-REFUSED = {"MPE_simple_world_comm_v3", "MPE_simple_speaker_listener_v4"}  # agents with different action sizes
+PADDED = {"MPE_simple_world_comm_v3", "MPE_simple_speaker_listener_v4"}  # agents with different action sizes
 STEPS = 5
 
 
@@ -60,13 +60,11 @@ def test_position_features_are_the_agents_own_and_move_by_velocity_times_dt(name
     monkeypatch.setattr(jm, "_TOLD", set())
     with warnings.catch_warnings(record=True) as told:
         warnings.simplefilter("always")
-        try:
-            env = JaxMARL(JaxMARLConfig(name))
-        except ValueError as err:
-            assert name in REFUSED, err
-            pytest.skip(f"the wrapper refuses {name}: {err}")
+        env = JaxMARL(JaxMARLConfig(name))
         JaxMARL(JaxMARLConfig(name))  # told once per env name, not per env made
     spec, row, dt = env.spec, MPE_LAYOUTS[name], env.env.dt
+    own = tuple(env.env.action_space(a).shape[0] for a in env.agents)
+    assert spec.action_dim == max(own) and spec.action_sizes == (own if name in PADDED else ())
     assert type(env.env).__name__ == row.scenario
     obs, pos, vel = rollout(env, jax.random.PRNGKey(3))
     if row.velocity:  # the table's velocity features are every agent's own

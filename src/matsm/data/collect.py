@@ -34,12 +34,14 @@ def rollout(env, policy: ExplorationPolicy, key, steps: int):
     k_reset, k_policy, k_run = jax.random.split(key, 3)
     obs, state = env.reset(k_reset)
     ps = policy.init(k_policy, env.num_agents, env.spec.action_dim)
+    mask = jnp.asarray(env.spec.action_mask or 1.0)  # [A, U]: zero on agents' padding (EnvSpec.action_sizes)
 
     def body(carry, k):
         state, ps = carry
         k_act, k_step = jax.random.split(k)
         pos = state.p_pos[:env.num_agents] if hasattr(state, "p_pos") else jnp.zeros((env.num_agents, 2))
         action, ps = policy.act(k_act, ps, pos)
+        action = action * mask
         obs, state, reward, done, _ = env.step_env(k_step, state, dict(zip(env.agents, action)))
         return (state, ps), (stack(env, obs), action, stack(env, reward), stack(env, done))
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial, update_wrapper
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -150,3 +151,4 @@ class HostEnv:
 
     done: bool = False
     rewards = None
+    spec: Any  # its EnvSpec

@@ -6,7 +6,10 @@ share it), and an ``EnvSpec`` read from its spaces. Its actions lie in [-1, 1]^U
 env's here (the planners clip to it, the single-step model squashes into it), mapped into
 the env's own box (MPE's continuous [0, 1]^5) as it steps. Agents that observe fewer values
 than others (simple tag's prey: 14 against its predators' 16) have their observations
-padded with zeros at the end to the largest, so that every agent's row has one size.
+padded with zeros at the end to the largest, so that every agent's row has one size; so are
+agents' actions of fewer components (simple speaker listener's speaker: 3 against the
+listener's 5): each agent's step reads its first ones, and the spec's ``action_sizes`` says
+which, so that the padding is zero in the data and in every action executed.
 
 Where an agent's own velocity and position sit in its observation is not guessed: it is
 read from ``MPE_LAYOUTS``, a table of JaxMARL's MPE scenarios by env id, written from each
@@ -157,7 +160,9 @@ class JaxMARL(MultiAgentEnv):
         if config.name.startswith("MPE_"):
             differentiable(self.env)
         self.boxes = {a: self.env.action_space(a) for a in self.agents}  # the env's own
-        self.action_spaces = {a: Box(-1.0, 1.0, b.shape) for a, b in self.boxes.items()}
+        self.sizes = {a: b.shape[0] for a, b in self.boxes.items()}
+        u = max(self.sizes.values())  # every agent's actions padded to the largest (EnvSpec.action_sizes)
+        self.action_spaces = {a: Box(-1.0, 1.0, (u,)) for a in self.agents}
         self.max_steps = config.max_steps
         self.spec = self.read_spec()  # now, outside any trace: it reads the env's arrays
 
@@ -173,7 +178,8 @@ class JaxMARL(MultiAgentEnv):
 
     def step_env(self, key, state, actions):
         obs, state, rewards, dones, infos = self.env.step_env(
-            key, state, {a: to_box(u, self.boxes[a].low, self.boxes[a].high) for a, u in actions.items()})
+            key, state, {a: to_box(u[:self.sizes[a]], self.boxes[a].low, self.boxes[a].high)
+                         for a, u in actions.items()})
         return self.padded(obs), state, rewards, dones, infos
 
     def get_obs(self, state):
@@ -207,19 +213,16 @@ class JaxMARL(MultiAgentEnv):
         return None
 
     def read_spec(self) -> EnvSpec:
-        act = {self.action_spaces[a].shape for a in self.agents}
-        if len(act) > 1:
-            raise ValueError(f"{self.name}: agents with different action sizes are not supported yet ({sorted(act)}; "
-                             "docs/add_your_environment.md)")
-        d, (u,), f = self.obs_dim, act.pop(), self.config.model_features
-        n = len(self.agents)
+        d, f, n = self.obs_dim, self.config.model_features, len(self.agents)
+        u = max(self.sizes.values())
+        sizes = {"action_sizes": tuple(self.sizes[a] for a in self.agents)} if len(set(self.sizes.values())) > 1 else {}
         step = mpe_max_step(self.env, n) if hasattr(self.env, "damping") else (1.0,) * n
         row = self.layout()
         if row is not None:  # [velocity, position, ...]: the models see those four by default
             return EnvSpec(agents=tuple(self.agents), obs_dim=d, action_dim=u, model_features=f or 4,
-                           offset_features=row.position, position=row.position, max_step=step)
+                           offset_features=row.position, position=row.position, max_step=step, **sizes)
         return EnvSpec(agents=tuple(self.agents), obs_dim=d, action_dim=u, model_features=f or d, offset_features=(),
-                       position=(), max_step=step)
+                       position=(), max_step=step, **sizes)
 
 
 def mpe_max_step(mpe, n: int) -> tuple[float, ...]:

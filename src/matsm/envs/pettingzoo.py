@@ -98,7 +98,8 @@ class JaxParallel(ParallelEnv):
             raise ValueError(f"{name} steps on the host; its PettingZoo face is its own (TwoRobotParallel)")
         self.env = make(name, **overrides)
         self.metadata = {**self.metadata, "name": name}
-        self.possible_agents, self.agents = list(self.env.agents), []
+        self.possible_agents: list[str] = list(self.env.agents)
+        self.agents: list[str] = []
         d, u = self.env.spec.obs_dim, self.env.spec.action_dim
         self._obs = {a: spaces.Box(-np.inf, np.inf, (d,), np.float32) for a in self.possible_agents}
         self._act = {a: spaces.Box(-1.0, 1.0, (u,), np.float32) for a in self.possible_agents}

@@ -19,6 +19,9 @@ class EnvSpec:
     step (``matsm.data.segments``); empty where positions must stay absolute.
     position: the features that are the agent's own position (costs, gauges, figures).
     max_step: per agent, the furthest it can move in one step (its top speed times dt).
+    action_sizes: per agent, its own action components where agents differ (every action is
+    padded to ``action_dim``, the largest: an agent of fewer reads its first ones, the rest
+    are zero in the data and in every action executed); empty where all have ``action_dim``.
     """
 
     agents: tuple[str, ...]
@@ -28,6 +31,7 @@ class EnvSpec:
     offset_features: tuple[int, ...]
     position: tuple[int, ...]
     max_step: tuple[float, ...]
+    action_sizes: tuple[int, ...] = ()
 
     def __post_init__(self):
         if not self.agents or len(set(self.agents)) < len(self.agents):
@@ -41,10 +45,21 @@ class EnvSpec:
                 raise ValueError(f"{name} must be distinct model features in [0, {self.model_features}), got {idx}")
         if len(self.max_step) != len(self.agents) or not all(s > 0 for s in self.max_step):
             raise ValueError(f"max_step needs one positive value per agent, got {self.max_step}")
+        sizes = self.action_sizes
+        if sizes and (len(sizes) != len(self.agents) or max(sizes) != self.action_dim or min(sizes) < 1):
+            raise ValueError(f"action_sizes needs one size in [1, action_dim] per agent, the largest action_dim "
+                             f"({self.action_dim}), got {self.action_sizes}")
 
     @property
     def num_agents(self) -> int:
         return len(self.agents)
+
+    @property
+    def action_mask(self) -> tuple[tuple[float, ...], ...]:
+        """Per agent, 1 for its own action components and 0 for its padding; () where none is padded."""
+        if len(set(self.action_sizes)) < 2:
+            return ()
+        return tuple(tuple(1.0 if i < n else 0.0 for i in range(self.action_dim)) for n in self.action_sizes)
 
     @property
     def channels(self) -> int:

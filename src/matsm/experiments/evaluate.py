@@ -23,8 +23,11 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
+from typing import Any
 
 import jax
 import numpy as np
@@ -121,7 +124,7 @@ def preflight(cfg: EvaluateConfig) -> tuple[str, tuple[int, ...]]:
     return name, e.team_of(spec_of(name).agents)
 
 
-def task_cost(cfg: EvaluateConfig, name: str, env, data, team: tuple[int, ...]) -> tuple[object, object, str]:
+def task_cost(cfg: EvaluateConfig, name: str, env, data, team: tuple[int, ...]) -> tuple[Callable, Any, str]:
     """(the planners' cost, its parameters or None, how it was made): the registry's task cost,
     or the env's own reward learned from ours' data (``cost = "reward"``, or an entry without
     a cost)."""
@@ -134,7 +137,7 @@ def task_cost(cfg: EvaluateConfig, name: str, env, data, team: tuple[int, ...]) 
     return learned.cost, learned.params, learned.describe()
 
 
-def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[object, dict, str]:
+def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[Any, dict, str]:
     """(the env, {column: its policy}, how the cost was made), the models trained first where needed."""
     from matsm.experiments.runs import trained_model
 
@@ -143,24 +146,25 @@ def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[object, dict, 
     env = make_from_dict(name, data.meta["env_config"])
     objective = "shared" if len(entry(name).teams) < 2 else "zero_sum"
     cost, cost_params, made = task_cost(cfg, name, env, data, team)
-    plan = dict(objective=objective, team=team, cost_params=cost_params)
-    ours = Planner(model, params, cost, cfg.planner, None if model.horizon > 1 else cfg.horizon, **plan)
+    planner = partial(Planner, objective=objective, team=team, cost_params=cost_params,
+                      action_mask=env.spec.action_mask)
+    ours = planner(model, params, cost, cfg.planner, None if model.horizon > 1 else cfg.horizon)
     raw = dataclasses.replace(cfg.planner, action_residual=0.0)  # raw actions need no residual
     out = {"ours": ours}
     if cfg.single_step:
         ss, ss_params, ss_data = trained_model(cfg.single_step, progress)
         if ss_data.meta["env_config"] != data.meta["env_config"]:
             raise ValueError("ours and single_step were trained on different configs of the environment")
-        out["single_step"] = Planner(ss, ss_params, cost, raw, ours.steps, **plan)
+        out["single_step"] = planner(ss, ss_params, cost, raw, ours.steps)
     out["random"] = Explore.of(policy_of(data.meta), env.spec)
     if cfg.maddpg:
         from matsm.experiments.runs import maddpg_actor
 
         out["maddpg"] = maddpg_actor(cfg.maddpg, cfg.maddpg_policy, progress)
     if cfg.ceilings:
-        out["oracle_actions"] = Planner(EnvPhysics(env, steps=ours.steps), {}, cost, raw, **plan)
+        out["oracle_actions"] = planner(EnvPhysics(env, steps=ours.steps), {}, cost, raw)
         if hasattr(model, "actions"):  # a TSM: its latents decoded into actions
-            out["oracle_prior"] = Planner(EnvPhysics(env, model), params, cost, cfg.planner, **plan)
+            out["oracle_prior"] = planner(EnvPhysics(env, model), params, cost, cfg.planner)
     return env, out, made
 
 

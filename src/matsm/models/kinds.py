@@ -328,6 +328,7 @@ class SingleStepModel:
     offset: tuple[int, ...]
     action_dim: int = 2
     horizon = 1
+    raw_actions = True  # its plans' variables are the actions (through tanh)
     joint_windows = False
     both_agents = False
     agents = None

@@ -117,6 +117,7 @@ class Planner:
     objective: str = static(default="zero_sum")  # of OBJECTIVES: "shared" where every agent minimises the cost
     team: tuple[int, ...] = static(default=(0,))  # the agents whose cost it is (the registry entry's first team)
     cost_params: Any = struct.field(default=None)  # a learned cost's (``cost(cost_params, *features)``), or None
+    action_mask: tuple = static(default=())  # per agent, 0 on its action padding (EnvSpec.action_mask); () none
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
@@ -140,7 +141,7 @@ class Planner:
         k, n = self.model.plan_shape(self.cfg.segments, self.steps)
         return (k, n + self.steps * self.model.action_dim) if self.cfg.action_residual else (k, n)
 
-    def split(self, z):
+    def split(self, z) -> tuple[Any, Any]:
         """One agent's plan variables -> (the model's, the per-step action residual [k H, U] or None):
         the residual's variables, standard normal a priori as the latents, times ``action_residual``."""
         if not self.cfg.action_residual:
@@ -151,13 +152,22 @@ class Planner:
     def rollout(self, past, *z, state=None, agent: int = 0):
         """The model's rollout of every agent's variables (a model of all agents, from past [H, A,
         C]) or of ``agent``'s (from its past [H, C]). ``state``: the env's, for a model that plans from it."""
-        parts = [self.split(z_a) for z_a in z]
+        agents = range(len(z)) if self.model.both_agents else (agent,)
+        parts = [self.masked(*self.split(z_a), b) for z_a, b in zip(z, agents)]
         kw = {"state": state} if self.needs_state else {}
         if self.cfg.action_residual:
             kw["residual"] = jnp.stack([du for _, du in parts], 1) if self.model.both_agents else parts[0][1]
         if not self.model.both_agents:
             return self.model.rollout(self.params, past, parts[0][0], agent, **kw)
         return self.model.rollout(self.params, past, *(lat for lat, _ in parts), **kw)
+
+    def masked(self, z, residual, agent: int):
+        """An agent's plan variables with its action padding zero: raw actions (``raw_actions``
+        models) and the residual."""
+        if not self.action_mask:
+            return z, residual
+        m = jnp.asarray(self.action_mask[agent])
+        return (z * m if getattr(self.model, "raw_actions", False) else z), (None if residual is None else residual * m)
 
     def init(self, key):
         return jax.random.normal(key, self.shape())
@@ -193,7 +203,8 @@ class Planner:
         solution, and (the plan, the others' trajectories it was chosen against: a tuple).
         ``now``: the env's state where the planner ``needs_state``, else None."""
         result = self.plan(key, z_prev, agent, past, now)
-        return jnp.clip(result.x[:self.steps, -self.model.action_dim:], -1.0, 1.0), result.z_x, (result.x, result.y)
+        u = jnp.clip(result.x[:self.steps, -self.model.action_dim:], -1.0, 1.0)
+        return (u * jnp.asarray(self.action_mask[agent]) if self.action_mask else u), result.z_x, (result.x, result.y)
 
 
 @struct.dataclass
@@ -301,6 +312,7 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
     and jittable."""
     n, f = env.num_agents, env.spec.model_features
     h = check(policies, horizon, env.max_steps, warmup, explore)
+    mask = jnp.asarray(env.spec.action_mask or 1.0)  # [A, U]: zero on agents' padding (EnvSpec.action_sizes)
 
     def observe(state):
         obs = env.get_obs(state)
@@ -322,6 +334,7 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
             state, ps = carry
             now = observe(state)
             action, ps, k_env = warm_action(guide, ps, k, now)
+            action = action * mask
             return (step(state, action, k_env)[0], ps), jnp.concatenate([now[:, :f], action], -1)
 
         (state, ps), past = jax.lax.scan(warm, (state, guide.init(k_policy)), jax.random.split(k_warm, h))
@@ -339,6 +352,7 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
             t, k = xs
             now = observe(state)
             action, states, k_env = step_actions(policies, decided, states, t, k, past, now)
+            action = action * mask
             state, r = step(state, action, k_env)
             return (state, states), (jnp.concatenate([now[:, :f], action], -1), features(state), r)
 
@@ -396,6 +410,7 @@ def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
     h = check(policies, horizon, env.max_steps, warmup, explore)
     if any(needs_state(p) for p in policies):
         raise ValueError("a planner on the true physics plans from a JAX env's state; this env steps on the host")
+    mask = np.asarray(env.spec.action_mask or 1.0, np.float32)  # as episode's
     k_policy, k_agents, k_run, k_warm = keys(key, n)
     states = initial_states(policies, k_policy, k_agents)
     if warmup:
@@ -404,8 +419,9 @@ def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
         for k in jax.random.split(k_warm, h):
             now = env.observe()
             action, ps, k_env = _warm_action(guide, ps, k, now)
+            action = np.asarray(action) * mask
             rows.append(np.concatenate([now[:, :f], action], -1))
-            env.step(np.asarray(action), k_env)
+            env.step(action, k_env)
         past = jnp.asarray(np.stack(rows))
         env.restart_clock()
         states = [ps if p == guide else s for p, s in zip(policies, states)]
@@ -421,7 +437,7 @@ def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
         for t, k in enumerate(jax.random.split(k_steps, h)):
             now = env.observe()
             action, states, k_env = _step_actions(policies, decided, states, t, k, past, now)
-            action = np.asarray(action)
+            action = np.asarray(action) * mask
             rows.append(np.concatenate([now[:, :f], action], -1))
             env.step(action, k_env)
             features.append(env.observe()[:, :f])

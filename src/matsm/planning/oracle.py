@@ -70,6 +70,11 @@ class Oracle:
         return "oracle_prior" if self.prior else "oracle_actions"
 
     @property
+    def raw_actions(self) -> bool:
+        """Whether the plan's variables are the actions (through tanh), not a prior's latents."""
+        return self.prior is None
+
+    @property
     def horizon(self) -> int:
         return self.prior.horizon if self.prior else self.steps
 
