@@ -20,6 +20,10 @@ class UserError(Exception):
     """A mistake in the command line: printed as one line, exit status 2."""
 
 
+class Failed(Exception):
+    """Work that ended with some of its parts failed (each already said): one line, exit status 1."""
+
+
 class Parser(argparse.ArgumentParser):
     """argparse, with its errors as one line (``matsm COMMAND: error: ...``) and no usage block."""
 
@@ -381,11 +385,23 @@ def cmd_sweep(args) -> None:
             import ray  # noqa: F401
         except ImportError:
             raise UserError("--ray needs Ray: pip install 'matsm[ray]'") from None
-    result = sweep.summarize(cfg) if args.summary else sweep.run(cfg, args.ray, progress=not args.quiet)
+    from matsm.experiments.cluster import ClusterError
+
+    try:
+        result = sweep.summarize(cfg) if args.summary else sweep.run(cfg, args.ray, progress=not args.quiet)
+    except ClusterError as e:
+        raise UserError(str(e)) from None
+    except Exception as e:  # Ray's own (its package is imported only with --ray)
+        if not type(e).__module__.startswith("ray"):
+            raise
+        raise UserError(f"Ray: {type(e).__name__}: {(str(e).strip().splitlines() or [''])[0]}") from None
     paths = sweep.write(result, cfg.results_dir)
     sweep.commit(cfg, cfg.results_dir, f"summary of {len(result['points'])} points")
     print(sweep.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
+    if result.get("failed"):
+        raise Failed(f"{len(result['failed'])} points failed: {', '.join(result['failed'])}; the others are kept "
+                     "(run again to retry them)")
 
 
 def cmd_evaluate(args) -> None:
@@ -593,8 +609,9 @@ def parser() -> argparse.ArgumentParser:
                                    "finished point is kept (results/POINT, committed with commit = true) and not "
                                    "played again. Writes sweep.{json,md,png} beside the points' results.")
     c.add_argument("config", help="sweep config (TOML), e.g. configs/sweep_table1_budget.toml")
-    c.add_argument("--ray", metavar="ADDRESS", help="run the points as Ray tasks: a cluster's address, or 'local' "
-                                                   "for a Ray instance on this machine")
+    c.add_argument("--ray", metavar="ADDRESS", help="run the sweep as a Ray task graph: 'local' (a new Ray "
+                                                   "instance on this machine), 'auto' (the cluster started here or "
+                                                   "in RAY_ADDRESS), or a head's HOST:PORT or ray://HOST:PORT")
     c.add_argument("--summary", action="store_true", help="summarise the finished points only; play none")
     c.add_argument("--quiet", action="store_true", help="no progress bars")
     c.set_defaults(run=cmd_sweep)
@@ -681,6 +698,9 @@ def main(argv: list[str] | None = None) -> int:
     except (UserError, DatasetError, ConfigError, TrainError, TooLarge, OSError) as e:
         print(f"matsm {args.command}: error: {said(e) if isinstance(e, OSError) else e}", file=sys.stderr)
         return 2
+    except Failed as e:
+        print(f"matsm {args.command}: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"matsm {args.command}: interrupted", file=sys.stderr)
         return 130

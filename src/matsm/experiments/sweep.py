@@ -10,11 +10,14 @@ A sweep config names the experiment, the experiment config every point starts fr
 
 ``fixed`` sets fields the same way for every point (``rollouts``, ``prey``).
 
-Every combination is one point, named by its values (``episodes=1000,epochs=10``). A run
-config is trained once, in a folder named by its content (``OUT/models/tsm-HASH``): points
-that share a model (every point of a grid over ``rollouts``, the single-step model of a grid
-over the TSM's epochs) share its run, and a killed sweep resumes each run where it stopped
-(``matsm.models.train``). A finished point has its ``point.json``; it is not played again.
+Every combination is one point, named by its values (``episodes=1000,epochs=10``; a grid
+that lists a value twice is refused). The driver resolves every config before any work
+(``plan``). The sweep is a graph: each distinct run config is trained once, in a folder named
+by its content (``OUT/models/tsm-HASH``), and the points that use it follow it (every point of
+a grid over ``rollouts``, the single-step model of a grid over the TSM's epochs); a killed
+sweep resumes each run where it stopped (``matsm.models.train``). A finished point has its
+``point.json``, which records its resolved configs: it is not played again while they hash the
+same (``key``), whatever its name.
 
 Each point's result files (``table1.{json,md,csv,png}``, ``point.json``; no checkpoints)
 are copied to ``results/POINT/`` as it completes, and with ``commit`` committed to git,
@@ -25,10 +28,16 @@ for Table 1, per row, ours minus single step with its paired interval, the verdi
 headroom to the true-physics ceiling, each model's plans through the wall, and each model's
 predicted against achieved plan cost; and with ``target``, the extrapolation to it.
 
-With ``ray`` (an address, or ``"local"`` for a Ray instance on this machine) the points run
-as Ray tasks of ``cpus`` CPUs each; a task returns its result files' bytes, and the driver
-writes and commits them, so workers need no shared disk with it (their models train in
-their own ``out``).
+With ``ray`` (an address, or ``"local"`` for a Ray instance of ``cpus`` CPUs on this machine,
+whatever cluster the environment names) the graph runs as Ray tasks of ``cpus`` CPUs and
+``memory_gb`` each, XLA's threads limited to them: a training task gets its resolved run
+config (and its data file's bytes) and returns the finished run folder's, which the driver
+keeps in its own ``OUT/models`` and hands, as an object, to the points that use it; a point
+task gets its resolved experiment config and those objects and returns its result files'
+bytes, which the driver writes and commits. So workers read no config file and share no disk
+with the driver (each works in its own temporary folder). A task whose worker dies is
+submitted again, up to ``retries`` times, with one line each; a point that fails for good is
+one line, the others go on, and the sweep ends with them listed (exit status 1).
 """
 
 from __future__ import annotations
@@ -40,6 +49,7 @@ import json
 import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from matsm.config import ConfigError, from_dict, load_toml, merge, to_dict
 from matsm.io import atomic_path
@@ -58,7 +68,9 @@ class SweepConfig:
     commit: bool = False  # git-commit each point's results as it completes
     grid: dict = field(default_factory=dict)  # dotted field -> list of values
     fixed: dict = field(default_factory=dict)  # dotted field -> one value, for every point (not in its name)
-    cpus: int = 2  # per point, on Ray
+    cpus: int = 2  # per task, on Ray (XLA's threads follow)
+    memory_gb: float = 0.0  # per task, on Ray (0: not reserved)
+    retries: int = 2  # per task, on Ray, where its worker dies
     target: dict = field(default_factory=dict)  # dotted field -> the paper's value (extrapolate)
 
     def __post_init__(self):
@@ -69,10 +81,14 @@ class SweepConfig:
         for key, values in self.grid.items():
             if not isinstance(values, list) or not values:
                 raise ValueError(f"grid.{key}: expected a non-empty list of values, got {values!r}")
+            seen = [json.dumps(v, sort_keys=True) for v in values]
+            if len(set(seen)) < len(seen):
+                raise ValueError(f"grid.{key} lists {', '.join(sorted({v for v in seen if seen.count(v) > 1}))} "
+                                 "more than once")
         if set(self.grid) & set(self.fixed):
             raise ValueError(f"fields both in grid and fixed: {', '.join(sorted(set(self.grid) & set(self.fixed)))}")
-        if self.cpus < 1:
-            raise ValueError("cpus must be positive")
+        if self.cpus < 1 or self.memory_gb < 0 or self.retries < 0:
+            raise ValueError("cpus must be positive, memory_gb and retries >= 0")
         if set(self.target) - set(self.grid):
             raise ValueError(f"target fields not in the grid: {', '.join(sorted(set(self.target) - set(self.grid)))}")
 
@@ -142,34 +158,70 @@ def experiment_config(cfg: SweepConfig, values: dict):
     return dataclasses.replace(exp, out=str(Path(cfg.out) / "points" / name(values)))
 
 
-def check(cfg: SweepConfig) -> list[dict]:
-    """Every point's configs built before any work (a bad field fails here, in one line), and
+@dataclass(frozen=True)
+class Point:
+    """A point resolved by the driver: its grid values, experiment config and run configs."""
+
+    values: dict
+    experiment: Any
+    runs: dict
+
+    @property
+    def name(self) -> str:
+        return name(self.values)
+
+    @property
+    def key(self) -> str:
+        return key(to_dict(self.experiment), {w: to_dict(rc) for w, rc in self.runs.items()})
+
+
+def key(experiment: dict, runs: dict) -> str:
+    """A point's hash: of its experiment and run configs as their classes read them (defaults
+    of fields added since filled in), their folders left out."""
+    from matsm.experiments.table1 import Table1Config
+    from matsm.models.run import RunConfig
+
+    def content(cls, d: dict) -> dict:
+        return {k: v for k, v in to_dict(from_dict(cls, d, where="point.json")).items() if k != "out"}
+    blob = {"experiment": content(Table1Config, experiment),
+            "runs": {w: content(RunConfig, d) for w, d in runs.items()}}
+    return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def plan(cfg: SweepConfig) -> list[Point]:
+    """Every point's configs resolved before any work (a bad field fails here, in one line), and
     with ``commit`` the results folder inside a git work tree."""
+    out = []
     for values in points(cfg):
-        run_configs(cfg, experiment_config(cfg, values), values)
+        exp = experiment_config(cfg, values)
+        out.append(Point(values, exp, run_configs(cfg, exp, values)))
     if cfg.commit:
         where = next(p for p in [cfg.results_dir, *cfg.results_dir.absolute().parents] if p.exists())
         inside = subprocess.run(["git", "-C", str(where), "rev-parse", "--is-inside-work-tree"], capture_output=True)
         if inside.returncode:
             raise ConfigError(f"commit = true, but {cfg.results_dir} is not inside a git work tree (set commit = "
                               "false, or results to a folder of a repository)")
-    return points(cfg)
+    return out
 
 
-def play_point(cfg: SweepConfig, values: dict, progress: bool = True) -> dict:
-    """Train the point's models unless finished, play its experiment, and return its result
-    files {name: bytes} and summary (also in ``point.json``)."""
+def check(cfg: SweepConfig) -> list[dict]:
+    """``plan``'s checks; the points' grid values."""
+    return [p.values for p in plan(cfg)]
+
+
+def play_point(point: Point, folders: dict, progress: bool = True) -> dict:
+    """Play a point's experiment on its trained models ({which: run folder}), and return its
+    result files {name: bytes} (``point.json``, with its summary, among them)."""
     from matsm.experiments import table1
-    from matsm.experiments.runs import pair, trained
+    from matsm.experiments.runs import pair
 
-    exp = experiment_config(cfg, values)
-    runs = run_configs(cfg, exp, values)
-    result = table1.run(exp, pair(*(trained(runs[w], progress) for w in ("tsm", "single_step"))), progress)
+    exp = point.experiment
+    result = table1.run(exp, pair(folders["tsm"], folders["single_step"]), progress)
     table1.write(result, exp.out)
-    point = {"point": name(values), "values": values, "experiment": to_dict(exp),
-             "runs": {w: to_dict(rc) for w, rc in runs.items()}, "summary": summary(result)}
+    record = {"point": point.name, "values": point.values, "key": point.key, "experiment": to_dict(exp),
+              "runs": {w: to_dict(rc) for w, rc in point.runs.items()}, "summary": summary(result)}
     with atomic_path(Path(exp.out) / "point.json") as tmp:
-        tmp.write_text(json.dumps(point, indent=2))
+        tmp.write_text(json.dumps(record, indent=2))
     return {p.name: p.read_bytes() for p in sorted(Path(exp.out).iterdir()) if p.suffix in RESULT_SUFFIXES}
 
 
@@ -216,34 +268,46 @@ def commit(cfg: SweepConfig, folder: Path, what: str) -> None:
                           "there: commit them by hand") from None
 
 
-def done(cfg: SweepConfig, values: dict) -> dict | None:
-    """A finished point's point.json (in its results), or None."""
-    path = cfg.results_dir / name(values) / "point.json"
-    return json.loads(path.read_text()) if path.exists() else None
+def done(cfg: SweepConfig, point: Point) -> dict | None:
+    """A finished point's point.json (in its results) where its configs hash as ``point``'s; else None."""
+    path = cfg.results_dir / point.name / "point.json"
+    if not path.exists():
+        return None
+    record = json.loads(path.read_text())
+    try:
+        same = key(record["experiment"], record["runs"]) == point.key
+    except (KeyError, TypeError, ValueError):  # a point.json of another shape, or configs that no longer load
+        same = False
+    return record if same else None
+
+
+def models(todo: list[Point]) -> dict[str, Any]:
+    """The distinct run configs of the points, by their folders (named by their content)."""
+    return {rc.out: rc for p in todo for rc in p.runs.values()}
 
 
 def run(cfg: SweepConfig, ray: str | None = None, progress: bool = True) -> dict:
-    """Every point not yet finished, locally in order or as Ray tasks; then the summary."""
-    todo = [v for v in check(cfg) if done(cfg, v) is None]
+    """Every point not yet finished, locally in order (each model first) or as a Ray task graph;
+    then the summary, with the points that failed for good on Ray (``failed``; each said in one
+    line, the others kept)."""
+    todo = [p for p in plan(cfg) if done(cfg, p) is None]
+    failed: list[str] = []
     if ray is None:
-        for values in todo:
-            keep(cfg, name(values), play_point(cfg, values, progress))
-    elif todo:
-        import ray as ray_lib
+        from matsm.experiments.runs import trained
 
-        ray_lib.init(**({"num_cpus": cfg.cpus} if ray == "local" else {"address": ray}), ignore_reinit_error=True)
-        task = ray_lib.remote(num_cpus=cfg.cpus)(play_point)
-        pending = {task.remote(cfg, values, False): name(values) for values in todo}
-        while pending:
-            finished, _ = ray_lib.wait(list(pending))
-            for ref in finished:
-                keep(cfg, pending.pop(ref), ray_lib.get(ref))
-    return summarize(cfg)
+        folders = {out: trained(rc, progress) for out, rc in models(todo).items()}
+        for p in todo:
+            keep(cfg, p.name, play_point(p, {w: folders[rc.out] for w, rc in p.runs.items()}, progress))
+    elif todo:
+        from matsm.experiments import cluster
+
+        failed = cluster.run(cfg, todo, ray, progress)
+    return summarize(cfg) | {"failed": failed}
 
 
 def summarize(cfg: SweepConfig) -> dict:
     """The sweep's finished points (the others left out) and the extrapolation through them."""
-    result = {"config": to_dict(cfg), "points": [p for v in points(cfg) if (p := done(cfg, v))]}
+    result = {"config": to_dict(cfg), "points": [r for p in plan(cfg) if (r := done(cfg, p))]}
     return result | {"extrapolation": extrapolate(result)}
 
 
