@@ -143,3 +143,70 @@ def test_schema_2_files_still_read(tmp_path):
         np.testing.assert_array_equal(a, getattr(grid, key))
     np.testing.assert_array_equal(old.obs[21:29], d.obs[21:29])  # episode 1: its 7 steps' 8 observations
     assert np.isfinite(old.obs).all()
+
+
+def test_rescore_refuses_a_table_that_no_run_could_have_written(tmp_path, capsys):
+    """Each damage of a committed two-robot table is one line, exit status 2, nothing written:
+    a group without its MADDPG row (its claims vanished without a word), an overflowing score
+    (an interval of [-0.69, +nan]), a score that is no episode's return, returns cut short, an
+    unknown config field or key, and nesting beyond any table's (a RecursionError)."""
+    import copy
+    import json
+
+    from matsm.cli import main
+
+    table = json.loads(open("docs/two_robot_tables_medium_rc/table4.json").read())
+
+    def damaged(change):
+        t = copy.deepcopy(table)
+        change(t)
+        return t
+    cases = {
+        "no maddpg row": damaged(lambda t: t["groups"]["long"].pop("maddpg")),
+        "below 1e+12": damaged(lambda t: t["groups"]["long"]["mi"]["scores"].__setitem__(0, 1e308)),
+        "not its episode's return": damaged(lambda t: t["groups"]["long"]["mi"]["scores"].__setitem__(1, 0.123)),
+        "one entry per score": damaged(lambda t: t["groups"]["long"]["mi"]["returns"].pop()),
+        "shorter only where the cube fell": damaged(lambda t: t["groups"]["long"]["mi"]["fell"].__setitem__(0, False)),
+        "epizodes": damaged(lambda t: t["config"].__setitem__("epizodes", 3)),
+        "unknown keys": damaged(lambda t: t.__setitem__("extra", 1)),
+    }
+    for said, t in cases.items():
+        (tmp_path / "t.json").write_text(json.dumps(t))
+        assert main(["rescore", str(tmp_path / "t.json"), "--out", str(tmp_path / "out")]) == 2, said
+        err = capsys.readouterr().err
+        assert said in err and err.count("\n") == 1, (said, err)
+    (tmp_path / "t.json").write_text("[" * 100_000 + "]" * 100_000)
+    assert main(["rescore", str(tmp_path / "t.json"), "--out", str(tmp_path / "out")]) == 2
+    assert "nested deeper" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_last_bad_inputs_are_one_line_before_any_work(tmp_path, capsys):
+    """An empty --out (it wrote beside the data) or --prey (it was the default), a render --out
+    that is no MP4 (r.txt gave r.mp4), no encoder layers, epochs beyond any run, and rollouts
+    whose episodes alone overflow memory: each one line, exit status 2, before any work."""
+    from matsm.cli import main
+    from matsm.models.run import TrainConfig
+    from matsm.models.tsm import TSMConfig
+
+    for argv, said in ((["collect", "predator_prey", "--out", ""], "empty"),
+                       (["plot", "predator_prey", "--out", " "], "empty"),
+                       (["reproduce", "table1", "--prey", ""], "policies separated by commas"),
+                       (["reproduce", "table1", "--prey", "planner,"], "policies separated by commas"),
+                       (["render", "two_robot_coop", "--steps", "10", "--out", str(tmp_path / "r.txt")], "not a .txt")):
+        try:
+            code = main(argv)
+        except SystemExit as stop:  # argparse's
+            code = stop.code
+        err = capsys.readouterr().err
+        assert code == 2 and said in err and err.count("\n") == 1, (argv, err)
+    assert not list(tmp_path.iterdir())
+    with pytest.raises(ValueError, match="at least one layer"):
+        TSMConfig(encoder_channels=(), encoder_dilations=())
+    with pytest.raises(ValueError, match="more than a year"):
+        TrainConfig(epochs=10 ** 20)
+    (tmp_path / "ss.toml").write_text(f'out = "{tmp_path / "ss"}"\nmodel = "single_step"\n[data]\nepisodes = 10\n')
+    (tmp_path / "e.toml").write_text(f'out = "{tmp_path / "e"}"\nours = "{tmp_path / "ss.toml"}"\nhorizon = 10\n'
+                                     "rollouts = 1000000000\n")
+    assert main(["evaluate", str(tmp_path / "e.toml")]) == 2
+    assert "would take" in capsys.readouterr().err and not (tmp_path / "ss").exists()

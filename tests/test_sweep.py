@@ -49,6 +49,7 @@ def configs(tmp_path, grid: str, **fields) -> sweep.SweepConfig:
     return sweep.load(tmp_path / "sweep.toml")
 
 
+@pytest.mark.xdist_group("ray")  # with the cluster's tests (tests/test_cluster.py), one at a time
 def test_a_sweep_plays_every_point_trains_each_model_once_and_commits_each_point(tmp_path, monkeypatch):
     """Two seeds: both points on one TSM and one single-step model, each point committed. Run
     again, nothing plays. Then a third seed on a local Ray instance of 2 CPUs: only the new
@@ -123,6 +124,22 @@ def test_bad_grids_fail_before_any_work(tmp_path):
         with pytest.raises(ValueError):
             sweep.load(tmp_path / "s.toml")
     assert not (tmp_path / "sweep").exists()
+    with pytest.raises(ValueError, match="grid.rollouts lists 2 more than once"):
+        sweep.SweepConfig(grid={"rollouts": [2, 3, 2]})
+
+
+def test_a_finished_point_is_known_by_its_configs_not_its_name(tmp_path):
+    """A point.json whose configs hash otherwise (the base config's rollouts changed since) is not
+    finished: the point plays again under the same name."""
+    cfg = configs(tmp_path, "seed = [0]\n")
+    (point,) = sweep.plan(cfg)
+    folder = cfg.results_dir / point.name
+    folder.mkdir(parents=True)
+    record = {"experiment": sweep.to_dict(point.experiment), "runs": {w: sweep.to_dict(rc) for w, rc in point.runs.items()}}
+    (folder / "point.json").write_text(json.dumps(record))
+    assert sweep.done(cfg, point) == record
+    (tmp_path / "t1.toml").write_text((tmp_path / "t1.toml").read_text().replace("rollouts = 3", "rollouts = 4"))
+    assert sweep.done(cfg, sweep.plan(cfg)[0]) is None
 
 
 def test_the_extrapolation_fits_a_line_in_log_budget_through_the_largest_epochs():

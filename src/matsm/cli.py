@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -36,6 +37,20 @@ def env_name(text: str) -> str:
         entry(text)
     except (KeyError, ValueError, ImportError) as e:  # unknown, or a JaxMARL env that matsm cannot plan in
         raise argparse.ArgumentTypeError(e.args[0] if e.args else str(e)) from None
+    return text
+
+
+def nonempty(text: str) -> str:
+    """An output path: an empty one would land beside the inputs or in the working folder."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a path, got an empty one")
+    return text
+
+
+def policies(text: str) -> str:
+    """Comma-separated prey policies, none empty."""
+    if not all(p.strip() for p in text.split(",")):
+        raise argparse.ArgumentTypeError(f"expected policies separated by commas, got {text!r}")
     return text
 
 
@@ -334,6 +349,8 @@ def cmd_render(args) -> None:
         raise UserError(f"--steps must be a multiple of the policy's {policy.hold}-step holds, got {args.steps}")
     fits((args.steps + 1) * FRAME_BYTES, f"{args.steps + 1:,} frames")
     out = Path(args.out or f"runs/render/{args.env}.mp4")
+    if out.suffix not in ("", ".mp4"):
+        raise UserError(f"--out names the MP4 (the GIF and PNG go beside it), not a {out.suffix} file")
     out = writable(out / f"{args.env}.mp4" if out.is_dir() else out, folder=False)  # a folder: the video inside it
     host = TwoRobotHost(config_of(args.env, max_steps=args.steps), seed=args.seed)
     host_episode(host, (policy, policy), jax.random.PRNGKey(args.seed))
@@ -354,6 +371,25 @@ def cmd_eval_disentanglement(args) -> None:
     print("wrote " + ", ".join(str(p) for p in paths))
 
 
+def scores_checked(node, path, depth: int = 0) -> None:
+    """Every ``values`` and ``scores`` list of a results JSON holds finite numbers below
+    ``stats.LARGEST`` in size, and nothing is nested deeper than a table's (64)."""
+    from matsm.experiments.stats import LARGEST
+
+    if depth > 64:
+        raise RecursionError
+    if isinstance(node, dict):
+        for k, v in node.items():
+            if k in ("values", "scores") and isinstance(v, list) and not all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and abs(x) < LARGEST
+                    for x in v):
+                raise ValueError(f"{path}: its {k} must be finite numbers below {LARGEST:g} in size")
+            scores_checked(v, path, depth + 1)
+    elif isinstance(node, list):
+        for v in node:
+            scores_checked(v, path, depth + 1)
+
+
 def cmd_rescore(args) -> None:
     from matsm.experiments import box_bumper, evaluate, table1, two_robot
 
@@ -362,9 +398,12 @@ def cmd_rescore(args) -> None:
         raise UserError(f"no table at {path}")
     try:
         raw = json.loads(path.read_text())
+        scores_checked(raw, path)
         kind = next((m for key, m in (("headline_prey", table1), ("figure5", box_bumper), ("team", evaluate))
                      if key in raw), None) if isinstance(raw, dict) else None
         result = kind.rescore(raw) if kind else two_robot.rescore(path)
+    except RecursionError:
+        raise UserError(f"{path}: nested deeper than any table's JSON") from None
     except (ValueError, UnicodeDecodeError, KeyError, TypeError) as e:
         what = f"{path}: not a Table 1, box bumper, evaluate or two-robot table's JSON ({type(e).__name__}: {e})"
         raise UserError(what if not str(e).startswith(str(path)) else str(e)) from None
@@ -467,7 +506,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--steps", type=positive, help="steps per episode, at most for the two-robot tasks (default: 50; "
                                                   "two-robot: 2000, the paper's)")
     c.add_argument("--seed", type=seed, default=0, help="random seed (default: 0)")
-    c.add_argument("--out", required=True, help="dataset file to write, e.g. data/predator_prey.npz")
+    c.add_argument("--out", type=nonempty, required=True, help="dataset file to write, e.g. data/predator_prey.npz")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(run=cmd_collect)
 
@@ -476,7 +515,7 @@ def parser() -> argparse.ArgumentParser:
                                    "the agents went. TARGET is an environment name (fresh exploration "
                                    "episodes) or a dataset file.")
     c.add_argument("target", metavar="ENV|DATASET")
-    c.add_argument("--out", help="PNG to write (default: next to the dataset, or ENV.png)")
+    c.add_argument("--out", type=nonempty, help="PNG to write (default: next to the dataset, or ENV.png)")
     c.add_argument("--show", type=positive, default=4, help="episodes to draw (default: 4)")
     c.add_argument("--episodes", type=positive, default=200, help="episodes to collect for an ENV (default: 200)")
     c.add_argument("--seed", type=seed, default=0, help="seed for an ENV (default: 0)")
@@ -493,7 +532,7 @@ def parser() -> argparse.ArgumentParser:
                                    "and ends with the parameters of an uninterrupted run.")
     c.add_argument("config", help="TOML config, e.g. configs/small_tsm.toml")
     c.add_argument("--resume", action="store_true", help="continue the run in the config's out folder")
-    c.add_argument("--out", help="run folder (default: the config's out)")
+    c.add_argument("--out", type=nonempty, help="run folder (default: the config's out)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(run=cmd_train)
 
@@ -505,7 +544,7 @@ def parser() -> argparse.ArgumentParser:
                                    "exactly as if it had not stopped.")
     c.add_argument("config", help="TOML config, e.g. configs/maddpg_two_robot_coop.toml")
     c.add_argument("--resume", action="store_true", help="continue the run in the config's out folder")
-    c.add_argument("--out", help="run folder (default: the config's out)")
+    c.add_argument("--out", type=nonempty, help="run folder (default: the config's out)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(run=cmd_maddpg)
 
@@ -514,7 +553,7 @@ def parser() -> argparse.ArgumentParser:
                                    "dataset (episodes cut at their ends; source maddpg), for training models.")
     c.add_argument("folder", metavar="RUN", type=Path, help="MADDPG run folder")
     c.add_argument("--upto", help="env step, or a named policy (short, long); default: all")
-    c.add_argument("--out", type=Path, required=True, help="dataset file (.npz)")
+    c.add_argument("--out", type=lambda t: Path(nonempty(t)), required=True, help="dataset file (.npz)")
     c.set_defaults(run=cmd_maddpg_data)
 
     c = sub.add_parser("eval-model", help="open-loop prediction error: TSM against single step",
@@ -528,7 +567,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--episodes", type=positive, default=200, help="held-out episodes (default: 200)")
     c.add_argument("--samples", type=positive, default=32, help="prior samples for best-of-N (default: 32)")
     c.add_argument("--seed", type=seed, default=12345, help="seed of the held-out episodes (default: 12345)")
-    c.add_argument("--out", help="output folder (default: TSM_RUN/eval)")
+    c.add_argument("--out", type=nonempty, help="output folder (default: TSM_RUN/eval)")
     c.set_defaults(run=cmd_eval_model)
 
     c = sub.add_parser("reproduce", help="reproduce a table or figure of the paper",
@@ -555,10 +594,11 @@ def parser() -> argparse.ArgumentParser:
                                     "configs/maddpg_checks.toml or configs/two_robot_tables.toml; "
                                     "configs/table1_medium.toml trains in ~30 min on 2 cores, "
                                     "configs/two_robot_tables_medium.toml in a few hours)")
-    c.add_argument("--out", help="output folder (default: the config's out)")
+    c.add_argument("--out", type=nonempty, help="output folder (default: the config's out)")
     c.add_argument("--rollouts", type=positive, help="table1: rollouts per cell (default: the config's, 20)")
-    c.add_argument("--prey", help="table1: prey policies, comma-separated, the first the headline (default: the "
-                                  "config's; planner, evader, exploration, mirror)")
+    c.add_argument("--prey", type=policies,
+                   help="table1: prey policies, comma-separated, the first the headline (default: the "
+                        "config's; planner, evader, exploration, mirror)")
     c.add_argument("--starts", type=positive, help="box-bumper: start states (default: the config's, 40)")
     c.add_argument("--seed", type=seed, help="seed of the starts and episodes (default: the config's)")
     c.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -574,7 +614,8 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--steps", type=positive, default=500, help="env steps (default: 500, 10 s)")
     c.add_argument("--seed", type=seed, default=0, help="seed of the start and the policy (default: 0)")
     c.add_argument("--camera", choices=["view", "top"], default="view", help="oblique (view) or from above (top)")
-    c.add_argument("--out", help="the MP4 to write; the GIF and PNG go beside it (default: runs/render/ENV.mp4)")
+    c.add_argument("--out", type=nonempty,
+                   help="the MP4 to write; the GIF and PNG go beside it (default: runs/render/ENV.mp4)")
     c.set_defaults(run=cmd_render)
 
     c = sub.add_parser("eval-disentanglement", help="measure how disentangled two-agent models are",
@@ -585,7 +626,8 @@ def parser() -> argparse.ArgumentParser:
                                    "each agent's predicted actions and positions) and the held-out "
                                    "reconstruction. Writes disentanglement.{md,json} and freeze.png (Figure 6).")
     c.add_argument("runs", nargs="+", metavar="RUN", help="run folders of joint or conditional models")
-    c.add_argument("--out", default="runs/disentanglement", help="output folder (default: runs/disentanglement)")
+    c.add_argument("--out", type=nonempty, default="runs/disentanglement",
+                   help="output folder (default: runs/disentanglement)")
     c.add_argument("--episodes", type=positive, default=200, help="held-out episodes (default: 200)")
     c.add_argument("--samples", type=positive, default=32, help="prior draws per frozen latent (default: 32)")
     c.add_argument("--segments", type=positive, default=3, help="segments decoded in the freeze (default: 3)")
@@ -599,7 +641,7 @@ def parser() -> argparse.ArgumentParser:
                                    "from its cells' values: the statistics, the paired comparisons and the "
                                    "claims. Plays nothing.")
     c.add_argument("table", help="a table's JSON, e.g. docs/results/table1_medium_planner/table1.json")
-    c.add_argument("--out", help="output folder (default: the JSON's folder)")
+    c.add_argument("--out", type=nonempty, help="output folder (default: the JSON's folder)")
     c.set_defaults(run=cmd_rescore)
 
     c = sub.add_parser("sweep", help="an experiment over a grid of budgets or settings",
@@ -622,7 +664,7 @@ def parser() -> argparse.ArgumentParser:
                                    "the exploration policy and a MADDPG policy on the same starts and keys, and "
                                    "compares each with ours, paired. Writes evaluate.{json,md,csv}.")
     c.add_argument("config", help="evaluation config (TOML), e.g. configs/evaluate_spread_small.toml")
-    c.add_argument("--out", help="output folder (default: the config's out)")
+    c.add_argument("--out", type=nonempty, help="output folder (default: the config's out)")
     c.add_argument("--rollouts", type=positive, help="rollouts per column (default: the config's)")
     c.add_argument("--seed", type=seed, help="seed of the starts and episodes (default: the config's)")
     c.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -637,7 +679,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--versus", nargs=2, action="append", metavar=("BASE", "OTHER"),
                    help="two evaluate.json of the same starts and keys (another optimiser or recipe): each column's "
                         "gain in OTHER, paired; repeatable")
-    c.add_argument("--out", default="docs/results/gap", help="output folder (default: docs/results/gap)")
+    c.add_argument("--out", type=nonempty, default="docs/results/gap", help="output folder (default: docs/results/gap)")
     c.set_defaults(run=cmd_gap)
 
     c = sub.add_parser("holds", help="README What holds' claims decided, and corrected for multiplicity (Holm)",
@@ -645,7 +687,8 @@ def parser() -> argparse.ArgumentParser:
                                    "by the one rule, corrects the family by Holm's step-down procedure on the paired "
                                    "t-test's p, and writes holds.{json,md,csv}. Plays nothing.")
     c.add_argument("--root", default=".", help="the repository whose docs/ hold the results (default: .)")
-    c.add_argument("--out", default="docs/results/holds", help="output folder (default: docs/results/holds)")
+    c.add_argument("--out", type=nonempty, default="docs/results/holds",
+                   help="output folder (default: docs/results/holds)")
     c.set_defaults(run=cmd_holds)
 
     c = sub.add_parser("demo", help="the main job on a small default",
@@ -659,14 +702,15 @@ def parser() -> argparse.ArgumentParser:
                                    "train MADDPG and a joint model on its replay data in the two-robot task and "
                                    "play a small Table 2 (configs/two_robot_tables_small.toml). It ends with one "
                                    "screen and OUT/index.md. Run again, it reuses the trained runs.")
-    c.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
+    c.add_argument("--out", type=nonempty, default="runs/demo", help="output folder (default: runs/demo)")
     c.add_argument("--episodes", type=positive, default=1000, help="episodes (default: 1000)")
     c.add_argument("--epochs", type=positive, default=10, help="training epochs of each model (default: 10)")
     c.add_argument("--held-out", type=positive, default=200, help="held-out episodes to evaluate (default: 200)")
     c.add_argument("--rollouts", type=positive, default=10, help="Table 1 rollouts per cell (default: 10)")
-    c.add_argument("--prey", default="evader", help="Table 1's prey policies, comma-separated, the first the "
-                                                     "headline (default: evader, the cheapest; also planner, "
-                                                     "exploration, mirror)")
+    c.add_argument("--prey", type=policies, default="evader",
+                   help="Table 1's prey policies, comma-separated, the first the "
+                        "headline (default: evader, the cheapest; also planner, "
+                        "exploration, mirror)")
     c.add_argument("--starts", type=positive, default=10, help="box-bumper start states (default: 10)")
     c.add_argument("--restarts", type=positive, default=10, help="planner restarts N of Table 1 and box bumper "
                                                                   "(default: 10)")

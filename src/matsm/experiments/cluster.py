@@ -95,9 +95,13 @@ def point_task(point, *blobs: bytes) -> dict:
 
 
 def threads(cpus: int) -> dict:
-    """A task's environment: XLA's CPU threads limited to its CPUs where it has one (XLA has no
-    flag for a number above one; Ray's own OMP_NUM_THREADS is set from num_cpus)."""
-    return {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"} if cpus == 1 else {}
+    """A task's environment: XLA's CPU threads limited to its CPUs where it has one, after the
+    driver's own XLA flags (XLA has no flag for a number above one; Ray's own OMP_NUM_THREADS
+    is set from num_cpus)."""
+    if cpus > 1:
+        return {}
+    flags = os.environ.get("XLA_FLAGS", "")
+    return {"XLA_FLAGS": f"{flags} --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1".strip()}
 
 
 def connect(ray, address: str, cpus: int) -> None:

@@ -33,10 +33,10 @@ import jax
 import numpy as np
 
 from matsm.data.exploration import policy_of
-from matsm.envs import entry, make_from_dict, spec_of
+from matsm.envs import config_of, entry, make_from_dict
 from matsm.experiments import gap, report, stats
 from matsm.planning.latent import PlannerConfig
-from matsm.planning.mpc import Planner, play
+from matsm.planning.mpc import Planner, fits_episodes, play
 from matsm.planning.oracle import CEILINGS, EnvPhysics
 from matsm.planning.policies import Explore
 from matsm.progress import progress_bar
@@ -121,7 +121,9 @@ def preflight(cfg: EvaluateConfig) -> tuple[str, tuple[int, ...]]:
         raise ValueError(f"opponent {cfg.opponent!r} is not among the columns played ({', '.join(cfg.columns)})")
     if cfg.opponent == "oracle_prior" and ours.model == "single_step":
         raise ValueError("opponent oracle_prior needs ours to be a TSM (its latents)")
-    return name, e.team_of(spec_of(name).agents)
+    env = e.build(config_of(name))
+    fits_episodes(env.spec, env.max_steps, cfg.rollouts)
+    return name, e.team_of(env.agents)
 
 
 def task_cost(cfg: EvaluateConfig, name: str, env, data, team: tuple[int, ...]) -> tuple[Callable, Any, str]:

@@ -51,6 +51,8 @@ SEED = 0
 # differences at 95% (at 20, 0.87 on a Table 4-shaped mixture; benchmarks/interval_coverage.py).
 MIN_PAIRS = 30
 
+LARGEST = 1e12  # a score or value beyond it in size is no episode's (its square would overflow the sums)
+
 
 def iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:
     """The interquartile mean: the mean of the middle 50% (rliable's aggregate)."""

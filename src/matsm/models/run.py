@@ -54,6 +54,9 @@ class DataConfig:
             raise ValueError(f"unknown directions {self.directions!r}: use sphere or corners")
 
 
+MAX_EPOCHS = 30_000_000  # the paper trains 2,000
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     epochs: int = 2000
@@ -70,6 +73,9 @@ class TrainConfig:
     def __post_init__(self):
         if min(self.epochs, self.batch_size, self.validation_windows, self.checkpoint_every) < 1:
             raise ValueError("epochs, batch_size, validation_windows and checkpoint_every must be positive")
+        if self.epochs > MAX_EPOCHS:
+            raise ValueError(f"epochs ({self.epochs:g}) beyond {MAX_EPOCHS:,}: at the fastest epoch measured here "
+                             "(about a second) that is more than a year of training")
         if self.batches < 0:
             raise ValueError("batches must be >= 0")
         if not 0 < self.learning_rate < float("inf") or not 0 <= self.validation < 1:

@@ -70,6 +70,8 @@ class TSMConfig:
     unroll: bool | None = None
 
     def __post_init__(self):
+        if not self.encoder_channels or not self.decoder_channels:
+            raise ValueError("encoder_channels and decoder_channels need at least one layer each")
         if len(self.encoder_channels) != len(self.encoder_dilations):
             raise ValueError("encoder_channels and encoder_dilations must have the same length")
         if len(self.decoder_channels) != len(self.decoder_dilations):

@@ -45,6 +45,7 @@ from flax import struct
 
 from matsm.data.exploration import ExplorationPolicy
 from matsm.envs.base import HostEnv
+from matsm.io import fits
 from matsm.planning.latent import PlannerConfig, plan, plan_joint
 from matsm.planning.policies import Explore, static
 
@@ -378,11 +379,19 @@ def rollouts(env, policies: tuple, keys, states, warmup: bool = False, explore: 
     return jax.vmap(lambda k, s: episode(env, policies, k, s, warmup, explore, horizon, rewards))(keys, states)
 
 
+def fits_episodes(spec, max_steps: int, rollouts: int) -> None:
+    """Refuse (``matsm.io.TooLarge``, one line) a batch of episodes whose features, actions and
+    rewards alone would not fit in memory: the least that ``play`` keeps."""
+    fits(rollouts * (max_steps + 1) * spec.num_agents * (spec.model_features + spec.action_dim + 1) * 4,
+         f"{rollouts:,} episodes of {max_steps:,} steps")
+
+
 def play(env, policies: tuple, keys, states, warmup: bool = False, explore: ExplorationPolicy | None = None,
          horizon: int | None = None, chunk: int = 0, rewards: bool = False) -> Episode:
     """``rollouts`` of keys [R] and start states [R] in chunks of ``chunk`` (0: all at once),
     the last padded with repeats of the final rollout so that every chunk runs one program."""
     r = keys.shape[0]
+    fits_episodes(env.spec, env.max_steps, r)
     if not 0 < chunk < r:
         return rollouts(env, policies, keys, states, warmup, explore, horizon, rewards)
     parts = []

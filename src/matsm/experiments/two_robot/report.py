@@ -72,20 +72,53 @@ def rescore(path: str | Path) -> dict:
             or not all(isinstance(rows_, dict) and all(isinstance(c, dict) and isinstance(c.get("scores"), list)
                                                        for c in rows_.values()) for rows_ in groups.values())):
         raise ValueError(f"{path} is not a two-robot table's JSON (matsm reproduce {'/'.join(TABLES)} writes them)")
-    for g, rows_ in groups.items():  # paired rows: one finite score per episode, as many in every row
-        scores = [c["scores"] for c in rows_.values()]
-        finite = all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-                     for s in scores for x in s)
-        if not scores or len({len(s) for s in scores}) > 1 or len(scores[0]) < 2 or not finite:
-            raise ValueError(f"{path}: group {g}'s rows must hold the same number (2 or more) of finite scores, "
-                             "one per episode")
+    unknown = set(result) - KEYS
+    if unknown:
+        raise ValueError(f"{path}: unknown keys {', '.join(sorted(unknown))} (a table's are {', '.join(sorted(KEYS))})")
+    try:
+        cfg = from_dict(TwoRobotTablesConfig, result["config"], where=f"{path}: config")
+    except (ValueError, TypeError) as err:
+        raise ValueError(str(err)) from None
+    for g, rows_ in groups.items():
+        check_group(path, g, rows_, cfg.max_steps)
     if result["table"] != "table3" and "env_steps" not in result:
-        steps = env_steps(from_dict(TwoRobotTablesConfig, result["config"]))
+        steps = env_steps(cfg)
         result["env_steps"] = {g: steps[g] for g in groups}
     try:
         return scored(result)
     except (KeyError, TypeError, ValueError) as err:  # a cell whose fields are not a table's
         raise ValueError(f"{path} is not a two-robot table's JSON ({type(err).__name__}: {err})") from None
+
+
+KEYS = {"table", "config", "groups", "models", "figure4", "env_steps", "claim"}  # a table's JSON's
+CELL_KEYS = {"returns", "lengths", "fell", "gauges", "scores", "stats", "fell_share", "mean_length", "gauges_summary"}
+
+
+def check_group(path, g: str, rows_: dict, max_steps: int) -> None:
+    """A group's rows, as ``rescore`` takes them: paired (one score per episode, as many in every
+    row), finite and bounded scores that are each episode's return of the scored agent, lengths
+    of 1 to max_steps steps, an episode shorter than that only where the cube fell; the MADDPG
+    row every claim is against; no unknown fields."""
+    where = f"{path}: group {g}"
+    if "maddpg" not in rows_:
+        raise ValueError(f"{where} has no maddpg row, which its claims are against")
+    for r, c in rows_.items():
+        if set(c) - CELL_KEYS:
+            raise ValueError(f"{where}, {r}: unknown fields {', '.join(sorted(set(c) - CELL_KEYS))}")
+        scores = c["scores"]
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                   and abs(x) < stats.LARGEST for x in scores):
+            raise ValueError(f"{where}, {r}: every score must be a finite number below {stats.LARGEST:g} in size")
+        n = len(scores)
+        if any(len(c.get(k, [])) != n for k in ("returns", "lengths", "fell")):
+            raise ValueError(f"{where}, {r}: returns, lengths and fell must hold one entry per score ({n})")
+        if any(s not in ret for s, ret in zip(scores, c["returns"])):
+            raise ValueError(f"{where}, {r}: a score is not its episode's return of any agent")
+        if any(not 1 <= n_ <= max_steps or (n_ < max_steps and not fell) for n_, fell in zip(c["lengths"], c["fell"])):
+            raise ValueError(f"{where}, {r}: lengths must lie in [1, {max_steps}], shorter only where the cube fell")
+    sizes = {len(c["scores"]) for c in rows_.values()}
+    if len(sizes) > 1 or min(sizes) < 2:
+        raise ValueError(f"{where}'s rows must hold the same number (2 or more) of scores, one per episode")
 
 
 def claim(result: dict) -> dict:
