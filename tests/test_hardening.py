@@ -210,3 +210,19 @@ def test_the_last_bad_inputs_are_one_line_before_any_work(tmp_path, capsys):
                                      "rollouts = 1000000000\n")
     assert main(["evaluate", str(tmp_path / "e.toml")]) == 2
     assert "would take" in capsys.readouterr().err and not (tmp_path / "ss").exists()
+
+
+def test_a_start_that_fails_leaves_nothing(tmp_path):
+    """A run that fails before its first epoch (here: a data file of another env than its
+    config names) leaves no folder, so it is not taken for a run started."""
+    from matsm.data import collect, save
+    from matsm.folder import TrainError
+    from matsm.models.run import DataConfig, RunConfig, TrainConfig
+    from matsm.models.train import train
+
+    save(tmp_path / "bb.npz", collect("box_bumper", episodes=4, steps=25, seed=0, progress=False))
+    cfg = RunConfig(out=str(tmp_path / "run"), model="single_step",
+                    data=DataConfig(env="predator_prey", file=str(tmp_path / "bb.npz")), train=TrainConfig(epochs=1))
+    with pytest.raises((TrainError, ValueError)):
+        train(cfg, progress=False)
+    assert not (tmp_path / "run").exists()

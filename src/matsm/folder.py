@@ -136,6 +136,20 @@ class RunFolder:
             self.held.close()  # closing drops the flock
             self.held = None
 
+    def abandon(self) -> None:
+        """Undo a start that failed before any training (no checkpoint, no metrics): its
+        config.json, data copy and lock go, and the folder if nothing else is in it."""
+        self.release()
+        if self.ckpt_dir.exists() or (self.out / "metrics.jsonl").exists():
+            return
+        for name in ("config.json", "data.npz", ".lock"):
+            (self.out / name).unlink(missing_ok=True)
+        for folder in (self.out / "tb", self.out):
+            try:
+                folder.rmdir()
+            except OSError:  # not there, or the user's own files are there too
+                pass
+
     def manager(self, folder: str = "checkpoints", keep: int | None = 2):
         """Orbax's manager of ``folder`` (``keep``: how many of the latest to keep; None: all)."""
         import orbax.checkpoint as ocp

@@ -382,6 +382,10 @@ def train(cfg: MADDPGRunConfig, resume: bool = False, progress: bool = True, sto
     run = MADDPGRun.start(cfg, resume)
     try:
         return fit(run, resume, progress, stop_after)
+    except BaseException:
+        if not resume:
+            run.abandon()
+        raise
     finally:
         run.release()
 

@@ -77,6 +77,10 @@ def train(cfg: RunConfig, resume: bool = False, progress: bool = True, stop_afte
     run = Run.start(cfg, resume)
     try:
         return fit(run, resume, progress, stop_after)
+    except BaseException:
+        if not resume:
+            run.abandon()
+        raise
     finally:
         run.release()
 
