@@ -16,10 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import ray  # a test extra, installed
+from test_sweep import configs
 
 from matsm.experiments import sweep
-
-from test_sweep import configs
 
 pytestmark = pytest.mark.xdist_group("ray")  # one Ray at a time: the cluster's stop would end another's
 RAY = str(Path(sys.executable).with_name("ray"))
