@@ -2,6 +2,7 @@
 
 import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -155,7 +156,8 @@ def test_rescore_refuses_a_table_that_no_run_could_have_written(tmp_path, capsys
 
     from matsm.cli import main
 
-    table = json.loads(open("docs/two_robot_tables_medium_rc/table4.json").read())
+    repo = Path(__file__).resolve().parents[1]
+    table = json.loads((repo / "docs/two_robot_tables_medium_rc/table4.json").read_text())
 
     def damaged(change):
         t = copy.deepcopy(table)

@@ -135,7 +135,8 @@ def test_a_finished_point_is_known_by_its_configs_not_its_name(tmp_path):
     (point,) = sweep.plan(cfg)
     folder = cfg.results_dir / point.name
     folder.mkdir(parents=True)
-    record = {"experiment": sweep.to_dict(point.experiment), "runs": {w: sweep.to_dict(rc) for w, rc in point.runs.items()}}
+    record = {"experiment": sweep.to_dict(point.experiment),
+              "runs": {w: sweep.to_dict(rc) for w, rc in point.runs.items()}}
     (folder / "point.json").write_text(json.dumps(record))
     assert sweep.done(cfg, point) == record
     (tmp_path / "t1.toml").write_text((tmp_path / "t1.toml").read_text().replace("rollouts = 3", "rollouts = 4"))

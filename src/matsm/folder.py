@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -145,10 +146,8 @@ class RunFolder:
         for name in ("config.json", "data.npz", ".lock"):
             (self.out / name).unlink(missing_ok=True)
         for folder in (self.out / "tb", self.out):
-            try:
+            with contextlib.suppress(OSError):  # not there, or the user's own files are there too
                 folder.rmdir()
-            except OSError:  # not there, or the user's own files are there too
-                pass
 
     def manager(self, folder: str = "checkpoints", keep: int | None = 2):
         """Orbax's manager of ``folder`` (``keep``: how many of the latest to keep; None: all)."""
