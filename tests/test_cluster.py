@@ -58,8 +58,9 @@ def tasks(address: str, name: str) -> int:
 
 
 def relative(tmp_path, grid: str):
-    """configs() with every path relative to tmp_path: the driver runs there, the nodes elsewhere."""
-    cfg = configs(tmp_path, grid)
+    """configs() with every path relative to tmp_path (the driver runs there, the nodes elsewhere),
+    tasks of one CPU (a node's)."""
+    cfg = configs(tmp_path, grid, cpus=1)
     for f in ("sweep.toml", "t1.toml"):
         (tmp_path / f).write_text((tmp_path / f).read_text().replace(f"{tmp_path}/", ""))
     return cfg
@@ -125,3 +126,11 @@ def test_ray_local_starts_its_own_instance_whatever_cluster_the_environment_name
         assert ray.cluster_resources()["CPU"] == 1
     finally:
         ray.shutdown()
+
+
+def test_tasks_that_no_node_can_hold_are_refused_in_one_line(cluster, tmp_path):
+    """A sweep of 2-CPU tasks on nodes of one CPU each waited forever for a node."""
+    configs(tmp_path, "seed = [0]\n", cpus=2)
+    run = cli("sweep", str(tmp_path / "sweep.toml"), "--ray", cluster, "--quiet", cwd=tmp_path)
+    _, err = run.communicate(timeout=300)
+    assert run.returncode == 2 and "no node has the 2 CPUs" in err and err.count("\n") == 1, err

@@ -44,9 +44,9 @@ def test_decoder_is_causal(residual):
     assert np.all(dep[s > t] == 0), "no output depends on a later input"
     assert np.all(dep[(s <= t) & (s > t - cfg.receptive_field)] > 0)
     assert np.all(dep[s <= t - cfg.receptive_field] == 0)
-    # and the prediction of the future segment never reads the future slots
+    # the reconstruction reads the future, through the encoder's z (test_the_reconstruction_reads...)
     jac = jax.jit(jax.jacobian(lambda f: model.apply(params, past, f, jnp.zeros((1, cfg.latent)))[0]))(future)
-    assert float(jnp.abs(jac).sum()) > 0  # only through the encoder's z
+    assert float(jnp.abs(jac).sum()) > 0
 
 
 def test_the_stack_computes_only_the_steps_asked_for_and_the_same_numbers():
@@ -99,10 +99,19 @@ def test_step_by_step_generation_equals_whole_passes():
     np.testing.assert_allclose(grads(fast), grads(slow), rtol=1e-4, atol=1e-5)
 
 
-def test_decoder_prediction_ignores_future_slots_given_z():
+def test_the_reconstruction_reads_the_future_only_through_the_encoders_z():
+    """The CVAE's prediction of a future is the decoding of the past with z = mean + std eps of
+    the encoded future: a corrupted future that encodes to the same z (its encoding fed back)
+    changes nothing, and the decoding depends on the past."""
     model, params, past, future = init()
-    z = jax.random.normal(jax.random.PRNGKey(5), (3, SMALL.latent))
-    pred = model.apply(params, past, z, method=TSM.decode)
+    eps = jax.random.normal(jax.random.PRNGKey(5), (3, SMALL.latent))
+    pred, mean, logvar = model.apply(params, past, future, eps)
+    z = mean + jnp.exp(0.5 * logvar) * eps
+    np.testing.assert_allclose(pred, model.apply(params, past, z, method=TSM.decode), rtol=1e-6, atol=1e-6)
+    corrupted = future + 10.0 * jax.random.normal(jax.random.PRNGKey(6), future.shape)
+    mean_c, logvar_c = model.apply(params, corrupted, method=TSM.encode)
+    eps_c = (z - mean_c) / jnp.exp(0.5 * logvar_c)  # the same z from the corrupted future
+    np.testing.assert_allclose(model.apply(params, past, corrupted, eps_c)[0], pred, rtol=1e-4, atol=1e-5)
     dep = jax.jacobian(lambda p: model.apply(params, p, z, method=TSM.decode))(past)
     assert pred.shape == (3, SMALL.horizon, C) and float(jnp.abs(dep).sum()) > 0
 

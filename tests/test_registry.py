@@ -131,3 +131,27 @@ def test_exploration_in_any_action_size_and_with_any_number_of_agents():
     np.testing.assert_allclose(to_box(np.array([-1.0, 0.0, 1.0]), 0.0, 1.0), [0.0, 0.5, 1.0])
     x = np.array([0.3, -0.2])
     assert to_box(x, -1.0, 1.0) is x
+
+
+def test_the_jaxmarl_task_costs_are_their_closed_forms():
+    """TagCost: per step, the nearest predator's distance to each prey, summed; SpreadCost: the
+    nearest agent's distance to each landmark, summed, plus the overlap hinge of agents closer
+    than ``touch`` (their offsets to the landmarks are in features 4-9)."""
+    import jax.numpy as jnp
+
+    from matsm.envs.jaxmarl import SpreadCost, TagCost
+
+    def agent(pos, rest=()):
+        return jnp.asarray([[0.0, 0.0, *pos, *rest]])  # [T = 1, F]: velocity, position, ...
+    predators = [agent((0.0, 0.0)), agent((3.0, 4.0)), agent((1.0, 1.0))]
+    prey = agent((1.0, 2.0))
+    assert float(TagCost(predators=3)(*predators, prey)[0]) == pytest.approx(1.0)  # (1, 1) is 1 away
+    landmarks = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])
+
+    def spread_agent(pos):
+        return agent(pos, (landmarks - np.asarray(pos)).ravel())
+    a, b, c = spread_agent((0.0, 0.0)), spread_agent((2.0, 0.1)), spread_agent((0.0, 2.0))
+    cover = 0.0 + 0.1 + 0.0  # each landmark's nearest agent
+    assert float(SpreadCost(touch=0.3)(a, b, c)[0]) == pytest.approx(cover, abs=1e-6)
+    close = spread_agent((0.1, 0.0))  # 0.1 from agent a: overlap 1 - 0.1 / 0.3
+    assert float(SpreadCost(touch=0.3)(a, close, c)[0]) == pytest.approx(0.0 + 1.9 + 0.0 + 2 / 3, abs=1e-5)

@@ -139,6 +139,10 @@ def run(cfg, todo: list, address: str, progress: bool = True) -> list[str]:
     from matsm.progress import progress_bar
 
     connect(ray, address, cfg.cpus)
+    largest = max((n["Resources"].get("CPU", 0) for n in ray.nodes() if n["Alive"]), default=0)
+    if largest < cfg.cpus:
+        raise ClusterError(f"--ray {address}: no node has the {cfg.cpus} CPUs a task asks for (cpus; the largest "
+                           f"has {largest:g})")
     opts = {"num_cpus": cfg.cpus, "max_retries": 0, "runtime_env": {"env_vars": threads(cfg.cpus)}}
     if cfg.memory_gb:
         opts["memory"] = int(cfg.memory_gb * 2 ** 30)
