@@ -1,5 +1,6 @@
 """The command line, as a user runs it."""
 
+import argparse
 import json
 import subprocess
 import sys
@@ -120,11 +121,16 @@ def test_a_mujoco_gl_without_a_backend_or_a_context_is_one_line(tmp_path):
 
 
 def test_help_for_every_subcommand(capsys):
-    for cmd in ([], ["collect"], ["plot"], ["info"], ["train"], ["eval-model"], ["reproduce"],
-                ["eval-disentanglement"], ["demo"], ["rescore"]):
+    """Every subcommand the parser has (read from it, so that a new one is covered too)."""
+    from matsm.cli import parser
+
+    sub = next(a for a in parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert len(sub.choices) >= 16
+    for cmd in ([], *([c] for c in sub.choices)):
         with pytest.raises(SystemExit) as e:
             main([*cmd, "--help"])
-        assert e.value.code == 0 and "usage: matsm" in capsys.readouterr().out
+        out = capsys.readouterr().out
+        assert e.value.code == 0 and f"usage: matsm {' '.join(cmd)}".strip() in out, cmd
     r = subprocess.run([sys.executable, "-m", "matsm.cli", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "usage: matsm" in r.stdout  # and as a program
 
