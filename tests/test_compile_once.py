@@ -1,5 +1,8 @@
 """Parameters are arguments of compiled functions, never their constants: models of one
-architecture share every program (XLA's compilations counted by ``matsm.compiles``)."""
+architecture share every program. Programs are counted where they are lowered to MLIR
+(``matsm.compiles``), which a hit in the persistent compilation cache does not skip: a
+parameter baked in as a constant makes a new program to lower even where XLA's compile
+of it comes from the cache."""
 
 import jax
 import jax.numpy as jnp
@@ -36,7 +39,7 @@ def test_a_second_table1_on_other_parameters_compiles_nothing():
              data)
     with Compiles() as c:
         second = table1.run(cfg, other, progress=False)
-    assert c.of("compile") == []
+    assert c.of("lower") == []
     for column in ("ours", "oracle_prior"):  # the oracle plans on the TSM's action prior: its parameters too
         cells = [(first, second)[i]["cells"]["exploration"]["different_sides"][column].values for i in (0, 1)]
         assert not np.allclose(*cells, equal_nan=True)
@@ -54,12 +57,12 @@ def test_rollouts_compile_once_for_equal_envs_and_planners_of_one_architecture()
     with Compiles() as c:
         ep_a = rollouts(env, (a, scripted("evader", env)), keys, states)
         ep_b = rollouts(twin, (b, scripted("evader", twin)), keys, states)
-    assert c.count("jit(rollouts)") == 1
+    assert c.count("jit(rollouts)", "lower") == 1
     assert not np.allclose(ep_a.actions[:, :, 0], ep_b.actions[:, :, 0])
     with Compiles() as c:
         rollouts(env, (a.replace(cfg=PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=1)),
                        scripted("evader", env)), keys, states)
-    assert c.count("jit(rollouts)") == 1
+    assert c.count("jit(rollouts)", "lower") == 1
 
 
 def test_host_episodes_compile_their_decisions_once_per_structure():
@@ -72,5 +75,5 @@ def test_host_episodes_compile_their_decisions_once_per_structure():
     with Compiles() as c:
         for p in (a, reinit(a, 5)):
             eps.append(host_episode(JaxHost(env, state), (p, scripted("evader", env)), jax.random.PRNGKey(2)))
-    assert c.count("jit(decide)") == 1 and c.count("jit(step_actions)") == 1
+    assert c.count("jit(decide)", "lower") == 1 and c.count("jit(step_actions)", "lower") == 1
     assert not np.allclose(eps[0].actions, eps[1].actions)
