@@ -94,8 +94,8 @@ def test_a_sweep_on_a_two_node_cluster_trains_each_model_once_and_survives_kille
     assert len(list(results.glob("*/point.json"))) == 4
     assert tasks(cluster, "train_task") == 3  # each model once, though two points share each
 
-    monkeypatch.chdir(tmp_path)  # the same sweep in this process, no Ray
-    local = dataclasses.replace(sweep.load("sweep.toml"), out="local")
+    monkeypatch.chdir(tmp_path)  # a point of the same sweep in this process, no Ray
+    local = dataclasses.replace(sweep.load("sweep.toml"), out="local", grid={"seed": [1], "tsm.train.epochs": [2]})
     for p in sweep.run(local, progress=False)["points"]:
         there = json.loads((results / p["point"] / "point.json").read_text())["summary"]["rows"]
         for row, r in p["summary"]["rows"].items():

@@ -228,3 +228,19 @@ def test_a_start_that_fails_leaves_nothing(tmp_path):
     with pytest.raises((TrainError, ValueError)):
         train(cfg, progress=False)
     assert not (tmp_path / "run").exists()
+
+
+def test_reproduce_refuses_models_of_another_env_before_training_them(tmp_path, capsys):
+    """Table 1 on a box-bumper run config (it said so after a minute of training), and the box
+    bumper experiment on a single-step model: one line, exit status 2, nothing trained."""
+    from matsm.cli import main
+
+    (tmp_path / "bb.toml").write_text(f'out = "{tmp_path / "bb"}"\n[data]\nenv = "box_bumper"\n')
+    (tmp_path / "t1.toml").write_text(f'tsm = "{tmp_path / "bb.toml"}"\n')
+    (tmp_path / "b.toml").write_text(f'conditional = "{tmp_path / "bb.toml"}"\n')
+    for table, cfg, said in (("table1", "t1.toml", "needs a tsm model of predator-prey"),
+                             ("box-bumper", "b.toml", "needs a conditional model of box_bumper, not a tsm")):
+        assert main(["reproduce", table, "--config", str(tmp_path / cfg), "--out", str(tmp_path / "out")]) == 2
+        err = capsys.readouterr().err
+        assert said in err and err.count("\n") == 1, err
+    assert not (tmp_path / "bb").exists()

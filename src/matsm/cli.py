@@ -322,11 +322,13 @@ def cmd_reproduce(args) -> None:
         prey = tuple(args.prey.split(",")) if args.prey else None
         cfg = table1.load(config, out=args.out, rollouts=args.rollouts, seed=args.seed, prey=prey)
         writable(Path(cfg.out))
+        table1.preflight(cfg)
         models = trained_pair(cfg.tsm, cfg.single_step, progress=not args.quiet)
     else:
         module = box_bumper
         cfg = box_bumper.load(config, out=args.out, starts=args.starts, seed=args.seed)
         writable(Path(cfg.out))
+        box_bumper.preflight(cfg)
         models = {name: trained_model(getattr(cfg, name), progress=not args.quiet) for name in box_bumper.MODELS}
     result = module.run(cfg, models, progress=not args.quiet)
     paths = module.write(result, cfg.out)

@@ -115,6 +115,20 @@ def load(path: str | Path, **overrides) -> BoxBumperExperiment:
     return load_toml(BoxBumperExperiment, path, **overrides)
 
 
+def preflight(cfg: BoxBumperExperiment) -> None:
+    """What the configs can tell before any model trains: both run configs are of box bumper,
+    the conditional model and the joint one (``ConfigError``)."""
+    from matsm.config import ConfigError
+    from matsm.models.run import load_config
+
+    for name in MODELS:
+        path, kind = getattr(cfg, name), "conditional" if name == "conditional" else "joint"
+        rc = load_config(path)
+        if rc.data.env != "box_bumper" or rc.model != kind:
+            raise ConfigError(f"{path}: the box-bumper experiment's {name} needs a {kind} model of box_bumper, not a "
+                              f"{rc.model} model of {rc.data.env}")
+
+
 def experiment_env(data_meta: dict, steps: int) -> BoxBumper:
     """The training data's box bumper with both agents starting above the wall."""
     if data_meta["env"] != "box_bumper":

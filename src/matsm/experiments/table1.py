@@ -130,6 +130,19 @@ def load(path: str | Path, **overrides) -> Table1Config:
     return load_toml(Table1Config, path, **overrides)
 
 
+def preflight(cfg: Table1Config) -> None:
+    """What the configs can tell before any model trains: both run configs are of predator-prey,
+    ours a TSM and the baseline single step (``ConfigError``)."""
+    from matsm.config import ConfigError
+    from matsm.models.run import load_config
+
+    for path, kind in ((cfg.tsm, "tsm"), (cfg.single_step, "single_step")):
+        rc = load_config(path)
+        if rc.data.env not in ("predator_prey", "predator_prey_safe_zone") or rc.model != kind:
+            raise ConfigError(f"{path}: Table 1 needs a {kind} model of predator-prey, not a {rc.model} model of "
+                              f"{rc.data.env}")
+
+
 def table_env(data_meta: dict, start: str, steps: int) -> PredatorPrey:
     """The training data's predator-prey physics with the safe zone, a named start and episodes of ``steps``."""
     if data_meta["env"] not in ("predator_prey", "predator_prey_safe_zone"):
