@@ -20,7 +20,7 @@ from test_sweep import configs
 
 from matsm.experiments import sweep
 
-pytestmark = pytest.mark.xdist_group("ray")  # one Ray at a time: the cluster's stop would end another's
+pytestmark = pytest.mark.xdist_group("ray")  # one Ray at a time: the machine's 2 cores
 RAY = str(Path(sys.executable).with_name("ray"))
 
 
@@ -41,7 +41,13 @@ def cluster(tmp_path_factory):
                    capture_output=True)
     subprocess.run([*start, f"--address=127.0.0.1:{port}"], check=True, cwd=home, env=env, capture_output=True)
     yield f"127.0.0.1:{port}"
-    subprocess.run([RAY, "stop", "--force"], capture_output=True)
+    subprocess.run(["pkill", "-9", "-f", f":{port}"], capture_output=True)  # this cluster's processes, no other Ray
+
+
+def point_tasks() -> list[int]:
+    """The pids of the workers running a point's task."""
+    found = subprocess.run(["pgrep", "-f", "ray::point_task"], capture_output=True, text=True).stdout.split()
+    return [int(p) for p in found]
 
 
 def cli(*args, cwd, env=None):
@@ -77,15 +83,16 @@ def test_a_sweep_on_a_two_node_cluster_trains_each_model_once_and_survives_kille
     driver.wait()
     first = {p: p.stat().st_mtime_ns for p in results.glob("*/point.json")}
     assert len(first) >= 1
+    deadline = time.monotonic() + 300
+    while point_tasks() and time.monotonic() < deadline:  # its orphaned tasks end (Ray cancels them)
+        time.sleep(0.5)
 
     driver = cli("sweep", "sweep.toml", "--ray", cluster, "--quiet", cwd=tmp_path)
     killed = False
     while driver.poll() is None:
-        if not killed:  # a worker killed mid-point
-            found = subprocess.run(["pgrep", "-f", "ray::point_task"], capture_output=True, text=True).stdout.split()
-            if found:
-                os.kill(int(found[0]), signal.SIGKILL)
-                killed = True
+        if not killed and (found := point_tasks()):  # a worker killed mid-point
+            os.kill(found[0], signal.SIGKILL)
+            killed = True
         time.sleep(0.2)
     out, err = driver.communicate()
     assert driver.returncode == 0, err
