@@ -193,7 +193,7 @@ def test_one_trainer_a_folder_and_a_resume_survives_a_cut_metrics_line_or_anothe
     bad = dataclasses.replace(cfg, out=str(tmp_path / "retry"), data=DataConfig(file=str(tmp_path / "none.npz")))
     with pytest.raises(DatasetError, match="no such file"):
         train(bad, progress=False)
-    assert (tmp_path / "retry" / "config.json").exists()
+    assert not (tmp_path / "retry").exists()  # a start that failed leaves nothing
     train(dataclasses.replace(cfg, out=str(tmp_path / "retry")), progress=False)  # fixed: the retry goes through
     assert Run.open(tmp_path / "retry").latest() == 2
 

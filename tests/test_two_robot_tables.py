@@ -268,7 +268,8 @@ def test_a_table_is_rescored_from_its_json_and_table4_decides_each_ablation(tmp_
     base = rng.normal(-1.0, 0.3, 30)
     scores = {"maddpg": base, "mi": base + 0.5 + rng.normal(0, 0.05, 30), "mi_no_opt": base + rng.normal(0, 0.05, 30)}
     table = {"table": "table4", "config": {}, "env_steps": {"short": 650_000},
-             "groups": {"short": {r: {"scores": s.tolist()} for r, s in scores.items()}}}
+             "groups": {"short": {r: {"scores": s.tolist(), "returns": [[x, x] for x in s.tolist()],
+                                      "lengths": [2000] * 30, "fell": [False] * 30} for r, s in scores.items()}}}
     path = tmp_path / "table4.json"
     path.write_text(json.dumps(table))
     result = two_robot.rescore(path)
@@ -286,5 +287,5 @@ def test_a_table_is_rescored_from_its_json_and_table4_decides_each_ablation(tmp_
                 {**table, "groups": {"short": {"maddpg": {"scores": [1.0, 2.0]}, "mi": {"scores": [1.0, None]}}}},
                 {**table, "groups": {"short": {"maddpg": {"scores": [1.0, 2.0]}, "mi": {"scores": [1.0]}}}}):
         path.write_text(json.dumps(bad))
-        with pytest.raises(ValueError, match="not a two-robot table|finite scores, one per episode"):
+        with pytest.raises(ValueError, match="not a two-robot table|finite number|one entry per score|no maddpg row"):
             two_robot.rescore(path)

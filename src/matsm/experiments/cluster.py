@@ -82,12 +82,10 @@ def train_task(rc, data: bytes | None) -> bytes:
         return archive(Path(trained(replace(rc, out=str(Path(tmp) / "run")), progress=False)))
 
 
-def point_task(point, *blobs: bytes) -> dict:
-    """On a worker: a point played on its models (archives, in the order of ``point.runs``;
-    top-level arguments, so that Ray hands the objects over) in a temporary folder; its
-    result files."""
-    from matsm.experiments.sweep import play_point
-
+def point_task(play_point, point, *blobs: bytes) -> dict:
+    """On a worker: a point played by ``play_point`` (the sweep's) on its models (archives, in
+    the order of ``point.runs``; top-level arguments, so that Ray hands the objects over) in a
+    temporary folder; its result files."""
     with tempfile.TemporaryDirectory(prefix="matsm-point-") as tmp:
         folders = {w: str(unpack(b, Path(tmp) / w)) for w, b in zip(point.runs, blobs)}
         point = replace(point, experiment=replace(point.experiment, out=str(Path(tmp) / "point")))
@@ -131,11 +129,12 @@ def say(text: str) -> None:
     print(f"matsm sweep: {text}", file=sys.stderr, flush=True)
 
 
-def run(cfg, todo: list, address: str, progress: bool = True) -> list[str]:
-    """The points of ``todo`` played as a Ray task graph; the names of those that failed for good."""
+def run(cfg, todo: list, runs: dict, address: str, keep, play_point, progress: bool = True) -> list[str]:
+    """The points of ``todo`` on their models (``runs``: {folder: run config}) played as a Ray
+    task graph by ``play_point``, each kept by ``keep`` (the sweep's); the names of those that
+    failed for good."""
     import ray
 
-    from matsm.experiments.sweep import keep, models
     from matsm.progress import progress_bar
 
     connect(ray, address, cfg.cpus)
@@ -147,7 +146,6 @@ def run(cfg, todo: list, address: str, progress: bool = True) -> list[str]:
     if cfg.memory_gb:
         opts["memory"] = int(cfg.memory_gb * 2 ** 30)
     train, play = ray.remote(**opts)(train_task), ray.remote(**opts)(point_task)
-    runs = models(todo)
     ready: dict = {}  # model folder -> its archive's object
     pending: dict = {}  # object ref -> ("model", folder) or ("point", point)
     tries: dict = {}
@@ -163,7 +161,7 @@ def run(cfg, todo: list, address: str, progress: bool = True) -> list[str]:
             data = Path(rc.data.file).read_bytes() if rc.data.file else None
             pending[train.remote(rc, data)] = ("model", item)
         else:
-            pending[play.remote(item, *(ready[rc.out] for rc in item.runs.values()))] = ("point", item)
+            pending[play.remote(play_point, item, *(ready[rc.out] for rc in item.runs.values()))] = ("point", item)
 
     def start_points():
         for p in list(waiting):

@@ -301,7 +301,7 @@ def run(cfg: SweepConfig, ray: str | None = None, progress: bool = True) -> dict
     elif todo:
         from matsm.experiments import cluster
 
-        failed = cluster.run(cfg, todo, ray, progress)
+        failed = cluster.run(cfg, todo, models(todo), ray, keep, play_point, progress)
     return summarize(cfg) | {"failed": failed}
 
 
