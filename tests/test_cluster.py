@@ -3,9 +3,11 @@
 and run again skipping the points it finished, the driver in another folder than the
 workers, and the same results as a local run; addresses checked in one line."""
 
+import contextlib
 import dataclasses
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -41,26 +43,31 @@ def cluster(tmp_path_factory):
                    capture_output=True)
     subprocess.run([*start, f"--address=127.0.0.1:{port}"], check=True, cwd=home, env=env, capture_output=True)
     yield f"127.0.0.1:{port}"
-    subprocess.run(["pkill", "-9", "-f", f":{port}"], capture_output=True)  # this cluster's processes, no other Ray
+    for pid in processes(f":{port}"):  # this cluster's processes, no other Ray
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+
+
+def processes(text: str) -> list[int]:
+    """The pids whose command line holds ``text`` (read from /proc: no pgrep on a bare machine)."""
+    found = []
+    for d in Path("/proc").iterdir():
+        try:
+            if d.name.isdigit() and text in (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace"):
+                found.append(int(d.name))
+        except OSError:  # gone meanwhile
+            pass
+    return [p for p in found if p != os.getpid()]
 
 
 def point_tasks() -> list[int]:
     """The pids of the workers running a point's task."""
-    found = subprocess.run(["pgrep", "-f", "ray::point_task"], capture_output=True, text=True).stdout.split()
-    return [int(p) for p in found]
+    return processes("ray::point_task")
 
 
 def cli(*args, cwd, env=None):
     return subprocess.Popen([sys.executable, "-m", "matsm.cli", *args], cwd=cwd, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env={**os.environ, **(env or {})})
-
-
-def tasks(address: str, name: str) -> int:
-    """How many tasks of that function the cluster finished."""
-    from ray.util.state import list_tasks
-
-    return len(list_tasks(address=address, filters=[("func_or_class_name", "=", name), ("state", "=", "FINISHED")],
-                          limit=1000, raise_on_missing_output=False))
 
 
 def relative(tmp_path, grid: str):
@@ -80,7 +87,7 @@ def test_a_sweep_on_a_two_node_cluster_trains_each_model_once_and_survives_kille
     while driver.poll() is None and not list(results.glob("*/point.json")):
         time.sleep(0.5)
     driver.send_signal(signal.SIGKILL)  # the driver killed after its first point
-    driver.wait()
+    said = driver.communicate()[1]
     first = {p: p.stat().st_mtime_ns for p in results.glob("*/point.json")}
     assert len(first) >= 1
     deadline = time.monotonic() + 300
@@ -99,7 +106,9 @@ def test_a_sweep_on_a_two_node_cluster_trains_each_model_once_and_survives_kille
     assert killed and "its worker died" in err and "trying again (2 of 3)" in err
     assert {p: p.stat().st_mtime_ns for p in first} == first  # the finished points were not played again
     assert len(list(results.glob("*/point.json"))) == 4
-    assert tasks(cluster, "train_task") == 3  # each model once, though two points share each
+    trained = re.findall(r"matsm sweep: trained (\S+)", said + err)
+    assert len(trained) == len(set(trained)) == 3  # each model once, by either driver, though two points share each
+    assert f"{4 - len(first)} points played" in err
 
     monkeypatch.chdir(tmp_path)  # a point of the same sweep in this process, no Ray
     local = dataclasses.replace(sweep.load("sweep.toml"), out="local", grid={"seed": [1], "tsm.train.epochs": [2]})

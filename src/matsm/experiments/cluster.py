@@ -147,6 +147,7 @@ def run(cfg, todo: list, runs: dict, address: str, keep, play_point, progress: b
         opts["memory"] = int(cfg.memory_gb * 2 ** 30)
     train, play = ray.remote(**opts)(train_task), ray.remote(**opts)(point_task)
     ready: dict = {}  # model folder -> its archive's object
+    trained = played = retried = 0
     pending: dict = {}  # object ref -> ("model", folder) or ("point", point)
     tries: dict = {}
     failed: list[str] = []
@@ -188,6 +189,7 @@ def run(cfg, todo: list, runs: dict, address: str, keep, play_point, progress: b
                 n = tries[what]
                 if n <= cfg.retries:
                     say(f"{what}: its worker died ({type(err).__name__}); trying again ({n + 1} of {cfg.retries + 1})")
+                    retried += 1
                     submit(kind, item)
                     continue
                 value, err_line = None, f"its worker died {n} times ({type(err).__name__})"
@@ -206,10 +208,14 @@ def run(cfg, todo: list, runs: dict, address: str, keep, play_point, progress: b
                     shutil.rmtree(item)
                 unpack(value, Path(item), runs[item])
                 ready[item] = ray.put(value)
+                trained += 1
+                say(f"trained {item}")
                 start_points()
             else:
                 keep(cfg, item.name, value)
+                played += 1
                 bar.advance(1, done=item.name, failed=len(failed))
+    say(f"{trained} models trained, {played} points played, {retried} tasks retried, {len(failed)} points failed")
     return failed
 
 
