@@ -320,15 +320,17 @@ def cmd_reproduce(args) -> None:
     if args.experiment == "table1":
         module = table1
         prey = tuple(args.prey.split(",")) if args.prey else None
-        cfg = table1.load(config, out=args.out, rollouts=args.rollouts, seed=args.seed, prey=prey)
+        t1 = table1.load(config, out=args.out, rollouts=args.rollouts, seed=args.seed, prey=prey)
+        table1.preflight(t1)
+        cfg = t1
         writable(Path(cfg.out))
-        table1.preflight(cfg)
         models = trained_pair(cfg.tsm, cfg.single_step, progress=not args.quiet)
     else:
         module = box_bumper
-        cfg = box_bumper.load(config, out=args.out, starts=args.starts, seed=args.seed)
+        bb = box_bumper.load(config, out=args.out, starts=args.starts, seed=args.seed)
+        box_bumper.preflight(bb)
+        cfg = bb
         writable(Path(cfg.out))
-        box_bumper.preflight(cfg)
         models = {name: trained_model(getattr(cfg, name), progress=not args.quiet) for name in box_bumper.MODELS}
     result = module.run(cfg, models, progress=not args.quiet)
     paths = module.write(result, cfg.out)
