@@ -212,6 +212,8 @@ def test_the_last_bad_inputs_are_one_line_before_any_work(tmp_path, capsys):
                                      "rollouts = 1000000000\n")
     assert main(["evaluate", str(tmp_path / "e.toml")]) == 2
     assert "would take" in capsys.readouterr().err and not (tmp_path / "ss").exists()
+    assert main(["reproduce", "table1", "--rollouts", "1000000000", "--out", str(tmp_path / "t1")]) == 2
+    assert "would take" in capsys.readouterr().err and not (tmp_path / "t1").exists()
 
 
 def test_a_start_that_fails_leaves_nothing(tmp_path):

@@ -132,10 +132,14 @@ def load(path: str | Path, **overrides) -> Table1Config:
 
 def preflight(cfg: Table1Config) -> None:
     """What the configs can tell before any model trains: both run configs are of predator-prey,
-    ours a TSM and the baseline single step (``ConfigError``)."""
+    ours a TSM and the baseline single step (``ConfigError``), and a cell's episodes fit in
+    memory (``matsm.io.TooLarge``)."""
     from matsm.config import ConfigError
+    from matsm.envs import spec_of
     from matsm.models.run import load_config
+    from matsm.planning.mpc import fits_episodes
 
+    fits_episodes(spec_of("predator_prey"), cfg.steps, cfg.rollouts)
     for path, kind in ((cfg.tsm, "tsm"), (cfg.single_step, "single_step")):
         rc = load_config(path)
         if rc.data.env not in ("predator_prey", "predator_prey_safe_zone") or rc.model != kind:
