@@ -89,3 +89,31 @@ def test_any_jax_env_of_the_registry_passes_pettingzoos_parallel_api_test(name):
         assert rewards == pytest.approx({a: float(want_rewards[a]) for a in env.agents}, rel=1e-5, abs=1e-6)
         assert not any(terminated.values()) and all(truncated.values()) == (t == env.max_steps - 1)
     assert face.agents == []
+
+
+def test_a_pettingzoo_env_of_agents_of_other_sizes_is_padded_as_a_host_env():
+    """mpe2's simple speaker listener (the speaker observes 3 values and acts with 3 components,
+    the listener 11 and 5): observations padded with zeros to 11, actions to 5, the speaker's
+    padding zero in every action executed, and the episode is the env's own under them."""
+    from mpe2 import simple_speaker_listener_v4
+
+    from matsm.data.exploration import ExplorationPolicy
+    from matsm.envs.jaxmarl import to_box
+    from matsm.envs.pettingzoo import ParallelHost
+    from matsm.planning.mpc import host_episode
+    from matsm.planning.policies import Explore
+
+    make = lambda: simple_speaker_listener_v4.parallel_env(continuous_actions=True, max_cycles=25)  # noqa: E731
+    host = ParallelHost(make())
+    host.reset(seed=3)
+    assert (host.spec.obs_dim, host.spec.action_dim, host.spec.action_sizes) == (11, 5, (3, 5))
+    ep = host_episode(host, (Explore.of(ExplorationPolicy(), host.spec),) * 2, jax.random.PRNGKey(0), horizon=5)
+    assert np.all(np.asarray(ep.actions)[:, 0, 3:] == 0) and np.all(np.asarray(ep.features)[:, 0, 3:] == 0)
+    env = make()
+    obs, _ = env.reset(seed=3)
+    for t in range(25):
+        acts = {a: np.asarray(to_box(np.asarray(ep.actions[t, i, :n]), 0.0, 1.0), np.float32)
+                for i, (a, n) in enumerate(zip(env.possible_agents, (3, 5)))}
+        obs, rewards, *_ = env.step(acts)
+        np.testing.assert_allclose(ep.features[t + 1, 1], obs["listener_0"], rtol=1e-6)
+        np.testing.assert_allclose(ep.features[t + 1, 0, :3], obs["speaker_0"], rtol=1e-6)

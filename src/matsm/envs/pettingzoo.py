@@ -18,7 +18,9 @@ where the env says it is done before ``max_steps`` and is truncated at ``max_ste
 ``ParallelHost(env, spec)`` plays any PettingZoo parallel env whose spaces are Boxes (mpe2's
 particle envs, say) as a ``matsm.envs.base.HostEnv``, so ``matsm.planning.mpc.host_episode``
 runs planners in it: actions in [-1, 1]^U mapped into the env's boxes (``jaxmarl.to_box``),
-observations stacked in agent order, the episode done once any agent terminates or is
+observations stacked in agent order (agents of fewer observation values or action components
+padded with zeros to the largest, as the JaxMARL wrapper pads), the episode done once any
+agent terminates or is
 truncated, or after ``max_steps``. ``spec`` says which observation features the models see
 (default: all of them, no positions).
 """
@@ -147,14 +149,16 @@ class ParallelHost(HostEnv):
     def __init__(self, env, spec: EnvSpec | None = None, max_steps: int | None = None):
         self.env, self.names = env, list(env.possible_agents)
         boxes = [env.action_space(a) for a in self.names]
-        dims = {env.observation_space(a).shape for a in self.names} | {b.shape for b in boxes}
-        if len({env.observation_space(a).shape for a in self.names}) > 1 or len({b.shape for b in boxes}) > 1 or \
-                any(len(s) != 1 for s in dims):
-            raise ValueError("ParallelHost needs every agent's observation and action to be a 1-D Box of one size")
+        shapes = [env.observation_space(a).shape for a in self.names] + [b.shape for b in boxes]
+        if any(len(s) != 1 for s in shapes):
+            raise ValueError("ParallelHost needs every agent's observation and action to be a 1-D Box")
         self.boxes = boxes
-        (d,), (u,) = env.observation_space(self.names[0]).shape, boxes[0].shape
+        self.dims = [env.observation_space(a).shape[0] for a in self.names]
+        self.sizes = [b.shape[0] for b in boxes]
+        d, u = max(self.dims), max(self.sizes)  # agents of fewer padded with zeros, as the JaxMARL wrapper pads
+        sizes = {"action_sizes": tuple(self.sizes)} if len(set(self.sizes)) > 1 else {}
         self.spec = spec or EnvSpec(agents=tuple(self.names), obs_dim=d, action_dim=u, model_features=d,
-                                    offset_features=(), position=(), max_step=(1.0,) * len(self.names))
+                                    offset_features=(), position=(), max_step=(1.0,) * len(self.names), **sizes)
         self.num_agents = len(self.names)
         self.max_steps = max_steps or getattr(env.unwrapped, "max_cycles", None) or 25
         self.reset()
@@ -164,11 +168,13 @@ class ParallelHost(HostEnv):
         self._obs, self.t, self.done, self.rewards = obs, 0, False, np.zeros(self.num_agents, np.float32)
 
     def observe(self) -> np.ndarray:
-        return np.stack([np.asarray(self._obs[a], np.float32) for a in self.names])
+        d = max(self.dims)
+        return np.stack([np.pad(np.asarray(self._obs[a], np.float32), (0, d - n))
+                         for a, n in zip(self.names, self.dims)])
 
     def step(self, actions, key=None) -> None:
-        acts = {a: np.asarray(to_box(np.asarray(actions[i], np.float32), b.low, b.high), np.float32)
-                for i, (a, b) in enumerate(zip(self.names, self.boxes))}
+        acts = {a: np.asarray(to_box(np.asarray(actions[i][:n], np.float32), b.low, b.high), np.float32)
+                for i, (a, b, n) in enumerate(zip(self.names, self.boxes, self.sizes))}
         self._obs, rewards, terminations, truncations, _ = self.env.step(acts)
         self.rewards = np.array([rewards[a] for a in self.names], np.float32)
         self.t += 1
