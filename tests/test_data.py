@@ -211,13 +211,17 @@ def test_loading_names_the_problem(small, tmp_path, damage, message):
         load(path)
 
 
-def test_a_grid_too_large_for_memory_is_refused_before_it_is_made(small):
+def test_a_grid_too_large_for_memory_is_refused_before_it_is_made(small, monkeypatch):
     import copy
 
+    import matsm.io
+    from matsm.data.dataset import MAX_STEPS
+
     bad = copy.deepcopy(small)
-    bad.meta["steps"] = 10 ** 12  # the longest an episode may be: an integer, and lengths fit it
+    bad.meta["steps"] = MAX_STEPS  # the longest an episode may be: an integer, and lengths fit it
     assert bad.validate() is bad
-    with pytest.raises(DatasetError, match=r"up to 1,000,000,000,000 steps .* would take .* GiB, more than"):
+    monkeypatch.setattr(matsm.io, "memory", lambda: 2 ** 30)  # a machine of 1 GiB, whatever this one has
+    with pytest.raises(DatasetError, match=r"up to 10,000,000 steps .* would take .* GiB, more than"):
         bad.grid()
 
 

@@ -246,3 +246,15 @@ def test_reproduce_refuses_models_of_another_env_before_training_them(tmp_path, 
         err = capsys.readouterr().err
         assert said in err and err.count("\n") == 1, err
     assert not (tmp_path / "bb").exists()
+
+
+def test_info_refuses_metadata_of_absurd_episode_lengths(tmp_path, capsys):
+    """Metadata that says episodes run up to 10^15 steps (it exited 0; a padded grid of it would
+    not fit anywhere): one line, exit status 2."""
+    d = collect("predator_prey", 2, 20, 0, progress=False)
+    path = tmp_path / "absurd.npz"
+    np.savez(path, meta=np.array(json.dumps(d.meta | {"steps": 10 ** 15})),
+             **{k: getattr(d, k) for k in ("obs", "actions", "rewards", "dones", "lengths")})
+    assert main(["info", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "beyond 10,000,000" in err and err.count("\n") == 1

@@ -48,6 +48,7 @@ SCHEMA_VERSION = 3
 ARRAYS = {"obs": np.float32, "actions": np.float32, "rewards": np.float32, "dones": np.bool_, "lengths": np.int32}
 META_KEYS = ("schema_version", "matsm_version", "env", "env_config", "spec", "source", "episodes", "steps")
 SOURCES = ("exploration", "maddpg", "file")
+MAX_STEPS = 10_000_000  # an episode's longest in metadata (the paper's are 2,000 steps): beyond it, damage
 
 
 class DatasetError(ValueError):
@@ -173,6 +174,9 @@ class Dataset:
             raise DatasetError(f"{source}: its spec does not load ({err})") from None
         if self.meta["episodes"] != e:
             raise DatasetError(f"{source}: metadata says {self.meta['episodes']} episodes, lengths {e}")
+        if self.meta["steps"] > MAX_STEPS:
+            raise DatasetError(f"{source}: metadata says episodes of up to {self.meta['steps']:,} steps, beyond "
+                               f"{MAX_STEPS:,} (its longest holds {int(self.lengths.max()):,})")
         if self.lengths.max() > self.meta["steps"]:
             raise DatasetError(f"{source}: episode lengths must lie in [1, {self.meta['steps']}] (steps), "
                                f"got {self.lengths.min()}..{self.lengths.max()}")
