@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import io
 import json
+import logging
 import os
 import re
 import shutil
@@ -107,7 +108,7 @@ def connect(ray, address: str, cpus: int) -> None:
     if address == "local":
         os.environ.pop("RAY_ADDRESS", None)
         ray.init(address="local", num_cpus=cpus, include_dashboard=False, log_to_driver=False,
-                 ignore_reinit_error=True)
+                 ignore_reinit_error=True, logging_level=logging.WARNING)
         return
     if address != "auto":
         m = ADDRESS.match(address)
@@ -120,7 +121,8 @@ def connect(ray, address: str, cpus: int) -> None:
             raise ClusterError(f"--ray {address}: nothing answers there within {TIMEOUT:g} s ({err.strerror or err}); "
                                "is the cluster's head started (ray start --head)?") from None
     try:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True,
+                 logging_level=logging.WARNING)  # no INFO lines about connecting: a refusal stays one line
     except (ConnectionError, RuntimeError, ValueError) as err:
         raise ClusterError(f"--ray {address}: {str(err).strip().splitlines()[0]}") from None
 
