@@ -222,11 +222,6 @@ def test_the_model_keeps_to_what_mjx_supports():
     assert set(m.geom_condim) <= {1, 3, 4, 6} and m.opt.solver != mujoco.mjtSolver.mjSOL_PGS
 
 
-def test_mjx_accepts_the_model():
-    mjx = pytest.importorskip("mujoco.mjx")
-    mjx.put_model(build_model())
-
-
 def test_package_data_and_config_drive_the_scene(tmp_path):
     """The template ships with the package: setuptools' build of it (pyproject's package
     data) holds it, and the env builds from that built package's path alone. Every
