@@ -45,7 +45,9 @@ def family(root: str | Path = ".") -> list[dict]:
                        lambda g, row: g == "long"),
             *two_robot(str(at / "docs/two_robot_tables_medium_rc/table3.json"), "Table 3 (ours above MADDPG)"),
             *two_robot(str(at / "docs/two_robot_tables_medium_rc/table4.json"), "Table 4 (the full planner above)",
-                       lambda g, row: " - " in row),
+                       lambda g, row: g == "short" and " - " in row),
+            *two_robot(str(at / "docs/two_robot_tables_medium_rc_long100/table4.json"),
+                       "Table 4 (the full planner above)", lambda g, row: " - " in row),
             *box_bumper(str(at / "docs/results/box_bumper_steps/box_bumper.json"))]
 
 
