@@ -3,6 +3,8 @@
 import os
 import shutil
 import tempfile
+import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -12,17 +14,22 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before any test module imports mujo
 # killed-and-resumed subprocess, compile them once. Fresh per session, so nothing stale is reused.
 CACHE = os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="matsm-tests-jax-"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+# XLA as users run it (MATSM_TESTS_XLA=defaults: its optimisations and default CPU emitters) for the
+# tests marked ``defaults``: what holds bit for bit, or to a stated tolerance, where users run it (resume
+# after a kill, chunk invariance, the host runner against the compiled one, fast decoding against its
+# definition). tests/test_defaults.py runs them so, in a subprocess; every other session deselects them.
+DEFAULTS = os.environ.get("MATSM_TESTS_XLA") == "defaults"
 # Most tests spend their time compiling, not running: XLA's optimisations off halve them (a planner's
 # episode and Table 1's cells: 2x faster). Tests marked ``optimized`` (long training) compile with them.
-os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "true")
 # XLA:CPU's fusion emitters take 40% of its compile time here (a tiny op: 54 -> 32 ms; the tests' demo
 # 268 -> 245 s); the tests' programs are small and run briefly, so the older emitters serve them.
-# They round some results differently (tests/golden.json is recorded with them); what holds bit for bit
-# only with the default emitters is tested in a subprocess without them (test_data's chunking test).
+# They round some results differently (tests/golden.json is recorded with them).
 # Appended once: the xdist workers and the tests' subprocesses inherit it.
 LEGACY_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
-if LEGACY_EMITTERS not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"), LEGACY_EMITTERS]))
+if not DEFAULTS:
+    os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "true")
+    if LEGACY_EMITTERS not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"), LEGACY_EMITTERS]))
 
 DEMO = ["--episodes", "40", "--epochs", "2", "--held-out", "10", "--rollouts", "2", "--prey", "exploration",
         "--starts", "2", "--restarts", "2", "--opponents", "2", "--iterations", "3"]
@@ -41,6 +48,7 @@ def demo(tmp_path_factory):
 def pytest_configure(config):
     config.addinivalue_line("markers", "optimized: compile with XLA's optimisations (a test whose time is in "
                                        "running its programs, not compiling them)")
+    config.addinivalue_line("markers", "defaults: run with XLA's defaults, as users run it (tests/test_defaults.py)")
 
 
 @pytest.fixture(autouse=True)
@@ -63,12 +71,44 @@ def xla_optimizations(request, monkeypatch):
     jax.clear_caches()
 
 
-def pytest_collection_modifyitems(items):
+def pytest_collection_modifyitems(config, items):
     """Under pytest-xdist (``--dist loadgroup``) every test of the shared main job runs on
-    one worker, so that the session fixture runs once."""
+    one worker, so that the session fixture runs once. The tests marked ``defaults`` run only
+    with XLA's defaults."""
     for item in items:
         if "demo" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.xdist_group("demo"))
+    if not DEFAULTS:
+        away = [item for item in items if item.get_closest_marker("defaults")]
+        if away:
+            config.hook.pytest_deselected(items=away)
+            items[:] = [item for item in items if not item.get_closest_marker("defaults")]
+
+
+ALLOWED = tomllib.loads((Path(__file__).parent / "skips.toml").read_text())["allowed"]
+SKIPPED: list[tuple[str, str]] = []  # (node id, reason), on the controller
+
+
+def pytest_runtest_logreport(report):
+    if report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        SKIPPED.append((report.nodeid, reason.removeprefix("Skipped: ")))
+
+
+def pytest_sessionfinish(session):
+    """A skip that tests/skips.toml does not allow fails the session: without it, a missing test
+    extra or a test that always skips would pass unseen."""
+    if hasattr(session.config, "workerinput"):
+        return
+    unlisted = [(t, r) for t, r in SKIPPED
+                if not any(t.startswith(a["test"]) and r.startswith(a["reason"]) for a in ALLOWED)]
+    if unlisted:
+        reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+        reporter.section("skips that tests/skips.toml does not allow (the test extras: scripts/setup.sh test)",
+                         red=True)
+        for t, r in unlisted:
+            reporter.write_line(f"  {t}: {r}", red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 def pytest_unconfigure(config):

@@ -32,9 +32,14 @@ def test_box_bumper_experiment_counts_what_its_episodes_show(demo):
         assert bool(jnp.any(env.reached(jnp.asarray(f["executed"])[1:, 0]))) == executed[0]
         depth = jnp.max(env.wall_depth(jnp.asarray(f["executed"])), 0)  # per agent
         assert np.all(np.asarray(r["deepest_executed"]) >= np.asarray(depth) - 1e-6)
-        assert 0 <= r["through_wall_first"] <= 1 and 0 <= r["executed_vs_exploration"] <= 1
-        g = r["gauges"]
-        assert g["consistency"] >= 0 and g["continuity"] >= 0 and 0 <= g["inside"] <= 1
+        # The figure's start (0) is one of the two whose first plans make through_wall_first: whether
+        # that plan goes through the wall is read from its positions, against the deepest executed.
+        steps = jnp.stack([jnp.asarray(f["predicted_x"]), jnp.asarray(f["predicted_y"])], 1)
+        first = float(jnp.any(env.wall_depth(steps)[:, 0] > r["deepest_executed"][0]))
+        assert 2 * r["through_wall_first"] - first in (0.0, 1.0)
+        assert 2 * r["executed_vs_exploration"] in (0.0, 1.0, 2.0)  # a share of the two starts
+        g = r["gauges"]  # a plan goes through the wall where any of its positions lies inside
+        assert (r["through_wall"] > 0) == (g["inside"] > 0) and g["inside"] <= r["through_wall"]
         assert {"predicted_cost", "achieved_cost"} <= set(g)
         s = r["stats"]
         assert s["predicted_ci"][0] <= r["predicted"] <= s["predicted_ci"][1]
@@ -87,8 +92,13 @@ def test_eval_disentanglement_and_the_conditional_models_structure(demo, tmp_pat
     assert cond["cross_U"] == 0.0 and cond["cross_W"] > 0
     assert cond["freeze"]["x"]["actions_x"] < 1e-12 and cond["freeze"]["x"]["positions_x"] < 1e-12  # rounding
     assert cond["freeze"]["x"]["actions_y"] > 0 and cond["freeze"]["y"]["actions_x"] > 0
+    # The figure's samples themselves (one episode, 32 samples with z_x frozen): x's positions are one
+    # path under the conditional model, y's are not; under the joint one (two epochs: far from
+    # disentangled) x's vary too.
+    spread = {m["model"]: np.var(np.asarray(m["figure"]["x"]["predicted"]), 0).sum(-1).max(0) for m in (cond, mi)}
     assert np.asarray(cond["figure"]["x"]["predicted"]).shape == (32, 30, 2, 2)
-    assert mi["cross_U"] > 0 and mi["freeze"]["x"]["actions_x"] > 0  # two epochs: far from disentangled
+    assert spread["conditional"][0] < 1e-12 < 1e-6 < spread["conditional"][1] and spread["joint"][0] > 1e-6
+    assert mi["cross_U"] > 0 and mi["freeze"]["x"]["actions_x"] > 0
     assert (out / "freeze.png").stat().st_size > 10_000 and "cross U" in (out / "disentanglement.md").read_text()
 
     assert main(["eval-disentanglement", str(tmp_path / "missing")]) == 2

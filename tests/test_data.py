@@ -103,33 +103,16 @@ def test_box_bumper_pushes_along_the_axes():
     assert len(np.unique(push, axis=0)) == 4
 
 
-CHUNKS = """
-import numpy as np
-from matsm.data import collect
-a, b = (collect("predator_prey", 40, 30, seed=5, chunk=c, progress=False) for c in (8192, 7))
-assert a.meta == b.meta
-for key in ("obs", "actions", "rewards", "dones"):
-    np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
-more = collect("predator_prey", 50, 30, seed=5, progress=False)
-np.testing.assert_array_equal(more.grid().obs[:40], a.grid().obs)
-"""
-
-
-def test_same_seed_same_data_whatever_the_chunking(small):
-    # XLA's default CPU emitters, as users run it: the tests' (conftest.py) round by batch shape
-    import os
-    import subprocess
-    import sys
-
-    from conftest import LEGACY_EMITTERS
-
-    env = dict(os.environ, XLA_FLAGS=os.environ["XLA_FLAGS"].replace(LEGACY_EMITTERS, "").strip())
-    if not env["XLA_FLAGS"]:
-        del env["XLA_FLAGS"]
-    done = subprocess.run([sys.executable, "-c", CHUNKS], env=env, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-3000:]
+@pytest.mark.defaults  # bit for bit with XLA's default CPU emitters: the tests' older ones round by batch shape
+def test_same_seed_same_data_whatever_the_chunking():
+    a, b = (collect("predator_prey", 40, 30, seed=5, chunk=c, progress=False) for c in (8192, 7))
+    assert a.meta == b.meta
+    for key in ("obs", "actions", "rewards", "dones"):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+    more = collect("predator_prey", 50, 30, seed=5, progress=False)
+    np.testing.assert_array_equal(more.grid().obs[:40], a.grid().obs)
     other = collect("predator_prey", 40, 30, seed=6, progress=False)
-    assert not np.allclose(other.obs, small.obs)
+    assert not np.allclose(other.obs, a.obs)
 
 
 def test_collected_data_replays_in_the_environment(small):

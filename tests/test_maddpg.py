@@ -279,6 +279,7 @@ def test_a_killed_maddpg_process_resumes_to_the_same_state(straight, tmp_path):
     assert_same(replay_dataset(straight).obs, replay_dataset(killed).obs)
 
 
+@pytest.mark.defaults
 def test_an_interrupted_two_robot_run_resumes_bit_for_bit(tmp_path):
     cfg = tiny(tmp_path / "straight", env="two_robot_coop", steps=3000, maddpg=MADDPGConfig(
         hidden=(16, 16), batch_size=32, updates=2, buffer=4000, learning_starts=300))

@@ -217,7 +217,13 @@ def test_maddpg_trains_on_simple_tag_through_the_wrapper_and_its_replay_is_a_dat
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
     states = jax.vmap(lambda k: env.reset(k)[1])(keys)
     ep = play(env, (actor,) * 4, keys, states, horizon=5, rewards=True)
-    assert ep.rewards.shape == (2, 25, 4) and np.isfinite(np.asarray(ep.rewards)).all()
+    assert ep.rewards.shape == (2, 25, 4)
+    step = jax.jit(env.step_env)  # MPE's step is deterministic: any key replays it
+    for i in range(2):
+        state = jax.tree.map(lambda x: x[i], states)  # noqa: B023
+        for t in range(25):
+            _, state, r, _, _ = step(jax.random.PRNGKey(t), state, dict(zip(env.agents, ep.actions[i, t])))
+            np.testing.assert_allclose([r[a] for a in env.agents], ep.rewards[i, t], rtol=1e-5, atol=1e-6)
 
 
 def test_the_add_your_environment_page_registers_simple_spreads_entry():

@@ -158,6 +158,7 @@ def test_joint_planning_differentiates_only_the_chosen_pairs_to_the_same_plan():
         assert not np.allclose(every.z_x, z_x[every.i]), "the optimisation moved the plan"
 
 
+@pytest.mark.defaults
 @pytest.mark.parametrize("dynamics", ["none", "steps"])
 def test_fast_decoding_plans_as_the_models_definition(dynamics):
     """The planner's rollouts decode with the pruned stack and, for "steps", generate from
@@ -273,10 +274,13 @@ def test_mpc_executes_the_first_segment_of_each_plan(predator, prey):
     for t in range(20):
         pos, vel = env.step_physics(pos, vel, ep.actions[t])
         np.testing.assert_allclose(pos, ep.pos[t + 1], atol=1e-5)
-    d = distance_outside_safe_zone(env, ep.pos)
-    assert np.isnan(float(d)) or 0 < float(d) < 3
+    pos = np.asarray(ep.pos[1:])  # Table 1's metric by hand: the distance over the steps the prey is outside
+    outside = ~np.asarray(env.prey_safe(jnp.asarray(pos[:, 1])))
+    metric = np.linalg.norm(pos[:, 0] - pos[:, 1], axis=-1)[outside].mean() if outside.any() else np.nan
+    np.testing.assert_allclose(float(distance_outside_safe_zone(env, ep.pos)), metric, rtol=1e-5)
 
 
+@pytest.mark.defaults
 @pytest.mark.parametrize("warmup", [False, True])
 def test_the_host_runner_plays_the_compiled_runners_episode(warmup):
     """The same policies and key give the same episode whether the env is stepped inside

@@ -11,7 +11,10 @@ from matsm.experiments import stats
 
 def test_bootstrap_intervals_cover_the_truth_about_95_percent_of_the_time():
     """Normal samples (the mean) and exponential ones (the IQM, whose truth is known in closed
-    form), 30 values each: the 95% intervals cover the truth in 90-98% of 300 trials."""
+    form), 30 values each: the 95% percentile intervals cover the truth in 90-98% of 1,000 trials.
+    Their true coverage is about 0.936 (the mean's: P(|t_29| < 1.96 sqrt(29/30))) and 0.940 (the
+    IQM's, measured over 12,000), and the Monte Carlo sd 0.008: both bounds lie 4 sd or more
+    away (seeds 0-11 of the draws: 0.914 to 0.953; at 300 trials two of them failed)."""
     rng = np.random.default_rng(1)
     q1, q3 = -math.log(0.75), -math.log(0.25)
     iqm_exp = 2 * ((q1 + 1) * math.exp(-q1) - (q3 + 1) * math.exp(-q3))  # E[X | q1 < X < q3], X ~ Exp(1)
@@ -19,7 +22,7 @@ def test_bootstrap_intervals_cover_the_truth_about_95_percent_of_the_time():
              (lambda: rng.exponential(1.0, 30), stats.iqm, iqm_exp))
     for draw, statistic, truth in cases:
         hits = []
-        for seed in range(300):
+        for seed in range(1000):
             lo, hi = stats.bootstrap(draw(), statistic, resamples=1000, seed=seed)
             hits.append(lo <= truth <= hi)
         assert 0.90 <= np.mean(hits) <= 0.98, np.mean(hits)

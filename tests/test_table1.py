@@ -83,7 +83,7 @@ def test_table1_cells_statistics_and_files(tmp_path):
             assert tuple(c) == columns
             for col in columns:
                 values = np.array(c[col].values)
-                assert values.shape == (3,) and np.all((values > 0) | np.isnan(values))
+                assert values.shape == (3,)
                 np.testing.assert_allclose(c[col].mean, np.nanmean(values), rtol=1e-6)
             ours = np.array(c["ours"].values)
             for col in columns[1:]:
@@ -113,10 +113,18 @@ def test_table1_cells_statistics_and_files(tmp_path):
     assert np.asarray(chase["ours"]["predicted"]).shape == (20, 2)  # k * H predicted steps
     assert np.asarray(chase["ours"]["executed"]).shape == (21, 2, 2)
     assert chase["ours"]["plans"] == 2 * 3 * 2  # rows x rollouts x decisions
-    for c in chase.values():
-        assert 0.0 < c["first_segment_error"] < 3.0 and 0.0 <= c["action_magnitude"] <= 2 ** 0.5
-        g = c["gauges"]
-        assert 0.0 <= g["through_wall"] <= 1.0 and g["consistency"] >= 0.0 and g["continuity"] >= 0.0
+    env = table1.table_env(tiny_models()[-1].meta, "random", cfg.steps)
+    for name, c in chase.items():
+        # The chase is the different-sides row's first rollout: its cell value is Table 1's metric of
+        # that episode, the predator's mean distance to the prey over the steps the prey is outside the zone.
+        pos = np.asarray(c["executed"])[1:]
+        outside = ~np.asarray(env.prey_safe(jnp.asarray(pos[:, 1])))
+        metric = np.linalg.norm(pos[:, 0] - pos[:, 1], axis=-1)[outside].mean() if outside.any() else np.nan
+        np.testing.assert_allclose(result["cells"]["exploration"]["different_sides"][name].values[0], metric,
+                                   rtol=1e-5)
+        g = c["gauges"]  # over every plan: a plan goes through the wall where any of its positions lies inside
+        assert (g["through_wall"] > 0) == (g["inside"] > 0) and g["inside"] <= g["through_wall"]
+        assert c["first_segment_error"] > 0.01  # untrained models do not predict the physics
     # The single-step planner rolls out from its own prediction of the current state, so its plans'
     # first positions miss the true ones, by as much as its (untrained) model errs.
     assert "| ours | 12 |" in md and "achieved cost" in md

@@ -44,6 +44,7 @@ def test_a_tiny_model_overfits_a_tiny_dataset(tmp_path):
     assert last < 0.05 * first, (first, last)
 
 
+@pytest.mark.defaults
 def test_resume_after_stopping_equals_an_uninterrupted_run(tmp_path):
     _, straight = train(tiny(tmp_path / "a"), progress=False)
     cfg = tiny(tmp_path / "b")
@@ -57,6 +58,7 @@ def test_resume_after_stopping_equals_an_uninterrupted_run(tmp_path):
     assert strip(lines) == strip((tmp_path / "a" / "metrics.jsonl").read_text().splitlines())
 
 
+@pytest.mark.defaults
 def test_killed_process_resumes_to_the_same_parameters(tmp_path):
     """SIGKILL a real `matsm train` once it has written a checkpoint, resume it, compare."""
     cfg = tiny(tmp_path / "killed", epochs=6)
