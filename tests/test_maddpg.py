@@ -162,6 +162,7 @@ def assert_same(a, b):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
+@pytest.mark.defaults  # bit for bit with XLA's default CPU emitters (the tests' older ones round an ulp apart)
 @pytest.mark.xdist_group("maddpg")
 def test_the_replay_dataset_up_to_a_step_is_what_the_buffer_had_seen(straight, tmp_path):
     state = saved_state(straight)  # at the end, 8000 steps; the buffer holds all of them
@@ -177,11 +178,9 @@ def test_the_replay_dataset_up_to_a_step_is_what_the_buffer_had_seen(straight, t
                            buf["next_obs"].reshape(2000, -1)], 1)
     order = lambda x: x[np.lexsort(x.T[::-1])]  # noqa: E731  (the obs alone fix the order: identical)
     seen, held = order(seen), order(held)
-    first = 2 * 8 + 2 * 2 + 2  # obs, actions, rewards: the same arrays, bit for bit
-    np.testing.assert_array_equal(seen[:, :first], held[:, :first])
-    # The next observation: the step returns it (the buffer's) and the next step observes it (the
-    # dataset's): equal bit for bit with XLA's default CPU emitters, within an ulp with the tests' (conftest.py)
-    np.testing.assert_allclose(seen[:, first:], held[:, first:], rtol=1e-6, atol=1e-7)
+    # obs, actions, rewards and the next observation, which the step returns (the buffer's) and the
+    # next step observes (the dataset's): the same arrays, bit for bit
+    np.testing.assert_array_equal(seen, held)
     assert not buf["terminal"].any()  # predator-prey ends only at its time limit: MADDPG bootstraps across
     assert (g.dones.any(-1).sum(1) == 1).all() and g.dones[:, 49].all()
     seg = Segments(data, horizon=5)
@@ -263,6 +262,7 @@ def test_replay_files_missing_overlapping_truncated_or_stray_are_refused_before_
     refused(straight.out, "must be a positive multiple", upto="-5")
 
 
+@pytest.mark.defaults
 @pytest.mark.xdist_group("maddpg")
 def test_a_killed_maddpg_process_resumes_to_the_same_state(straight, tmp_path):
     """SIGKILL a real `matsm maddpg` once it has written a checkpoint, resume it, compare."""
