@@ -22,8 +22,7 @@ import time
 import jax
 import numpy as np
 
-from matsm.data.exploration import ExplorationPolicy
-from matsm.envs import make
+from matsm.envs import ExplorationPolicy, make
 from matsm.experiments.table1 import load
 from matsm.models.kinds import build
 from matsm.models.run import load_config

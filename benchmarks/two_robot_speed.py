@@ -17,10 +17,12 @@ from __future__ import annotations
 import argparse
 import time
 
+import jax
 import mujoco
 import numpy as np
 
-from matsm.envs.two_robot import TwoRobot, TwoRobotConfig, explore
+from matsm.envs.exploration import HeldTorques
+from matsm.envs.two_robot import TwoRobot, TwoRobotConfig
 
 
 def median_rate(run, work: int, repeats: int) -> float:
@@ -35,7 +37,7 @@ def median_rate(run, work: int, repeats: int) -> float:
 
 def two_robot(scenes: int, steps: int, repeats: int, threads: int) -> float:
     env = TwoRobot(TwoRobotConfig(max_steps=10 ** 9), scenes=scenes, seed=0, nthread=threads)
-    torques = explore(np.random.default_rng(0), steps, scenes)
+    torques = np.asarray(HeldTorques().torques(jax.random.PRNGKey(0), steps, scenes), np.float64)
 
     def run():
         for u in torques:
@@ -49,7 +51,8 @@ def raw(scenes: int, steps: int, repeats: int) -> float:
     datas = [mujoco.MjData(model) for _ in range(scenes)]
     for d in datas:
         d.qpos[:] = env.qpos[0]
-    torques = explore(np.random.default_rng(0), steps, scenes).reshape(steps, scenes, 4)
+    torques = np.asarray(HeldTorques().torques(jax.random.PRNGKey(0), steps, scenes), np.float64)
+    torques = torques.reshape(steps, scenes, 4)
 
     def run():
         for u in torques:

@@ -16,8 +16,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from matsm.data.exploration import ExplorationPolicy
-from matsm.envs import register
+from matsm.envs import ExplorationPolicy, register
 from matsm.envs.base import Box, MultiAgentEnv
 from matsm.envs.registry import REGISTRY, Entry
 from matsm.envs.spec import EnvSpec

@@ -131,7 +131,7 @@ def test_evaluate_plays_single_step_and_maddpg_against_a_chosen_opponent_in_chun
     here, the actor against the exploration prey from the same starts and keys."""
     import jax
 
-    from matsm.data.exploration import policy_of
+    from matsm.data import policy_of
     from matsm.envs import make_from_dict
     from matsm.experiments.runs import maddpg_actor, trained_model
     from matsm.planning.mpc import play

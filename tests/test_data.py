@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from matsm.data import DatasetError, ExplorationPolicy, Segments, collect, load, save
+from matsm.data import DatasetError, Segments, collect, load, save
 from matsm.data import dataset as dataset_module
-from matsm.envs import make
+from matsm.envs import ExplorationPolicy, make
 
 
 @pytest.fixture(scope="module")

@@ -47,3 +47,19 @@ def test_no_import_cycles():
     # a package's __init__ re-exporting its own modules is not a cycle between modules
     real = [c for c in cycles if not any(b.startswith(a + ".") for a, b in zip(c, c[1:]))]
     assert not real, "import cycles: " + "; ".join(" -> ".join(c) for c in real)
+
+
+# The floors, lowest first: a module imports only from its own floor or below. The base modules
+# (config, io, progress, compiles, folder) serve every floor; the envs know nothing of data,
+# models or planning (an env and its exploration policy register with ``matsm.envs`` alone).
+FLOORS = ("envs", "plot", "data", "models", "planning", "baselines", "experiments", "cli")
+
+
+def floor(module: str) -> int:
+    part = module.split(".")[1] if "." in module else ""
+    return FLOORS.index(part) + 1 if part in FLOORS else 0
+
+
+def test_no_module_imports_a_floor_above_its_own():
+    up = sorted(f"{m} -> {d}" for m, deps in imports().items() for d in deps if floor(d) > floor(m))
+    assert not up, "imports up a floor: " + "; ".join(up)

@@ -56,7 +56,7 @@ def test_prior_rollouts_move_the_tsms_decoded_actions_by_the_true_physics():
 def test_the_oracle_predator_catches_the_exploration_prey_better_than_random():
     """MPC on the true physics: a planner that knows the dynamics ends nearer the prey than
     the exploration policy does from the same starts and keys."""
-    from matsm.data.exploration import policy_of
+    from matsm.data import policy_of
     from matsm.planning.policies import Explore
 
     *_, data = tiny_models()

@@ -39,7 +39,7 @@ def test_a_pettingzoo_env_with_box_spaces_is_played_as_a_host_env():
     the executed actions mapped into its box, replayed on a fresh env of the same seed."""
     from mpe2 import simple_spread_v4
 
-    from matsm.data.exploration import ExplorationPolicy
+    from matsm.envs import ExplorationPolicy
     from matsm.envs.jaxmarl import to_box
     from matsm.envs.pettingzoo import ParallelHost
     from matsm.planning.mpc import host_episode
@@ -97,7 +97,7 @@ def test_a_pettingzoo_env_of_agents_of_other_sizes_is_padded_as_a_host_env():
     padding zero in every action executed, and the episode is the env's own under them."""
     from mpe2 import simple_speaker_listener_v4
 
-    from matsm.data.exploration import ExplorationPolicy
+    from matsm.envs import ExplorationPolicy
     from matsm.envs.jaxmarl import to_box
     from matsm.envs.pettingzoo import ParallelHost
     from matsm.planning.mpc import host_episode

@@ -285,8 +285,7 @@ def test_mpc_executes_the_first_segment_of_each_plan(predator, prey):
 def test_the_host_runner_plays_the_compiled_runners_episode(warmup):
     """The same policies and key give the same episode whether the env is stepped inside
     the compiled function or from a Python loop around jitted decisions."""
-    from matsm.data import ExplorationPolicy
-    from matsm.envs import make
+    from matsm.envs import ExplorationPolicy, make
     from matsm.envs.host import JaxHost
     from matsm.planning.mpc import episode, host_episode
 
@@ -310,8 +309,7 @@ def test_warm_up_gives_the_first_plan_a_real_past_and_the_same_start_to_every_po
     """With ``warmup`` the first past is H real steps of the data's policy from the start,
     the same for every policy given the same key, and the episode proper starts where they
     end (at rest and zero actions without it)."""
-    from matsm.data import ExplorationPolicy
-    from matsm.envs import make
+    from matsm.envs import ExplorationPolicy, make
     from matsm.planning.mpc import episode
     from matsm.planning.policies import Explore
 

@@ -116,7 +116,7 @@ def test_exploration_in_any_action_size_and_with_any_number_of_agents():
     """Directions are unit vectors of the action space, for any number of agents; box
     bumper's pull and axis directions refuse what they cannot mean; to_box maps [-1, 1]
     into a box, and leaves [-1, 1] alone."""
-    from matsm.data.exploration import ExplorationPolicy
+    from matsm.envs import ExplorationPolicy
     from matsm.envs.jaxmarl import to_box
 
     ps = ExplorationPolicy().init(jax.random.PRNGKey(0), 4, 5)

@@ -9,16 +9,23 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import mujoco
 import numpy as np
 import pytest
 
 from matsm.envs.base import HostEnv
+from matsm.envs.exploration import HeldTorques
 from matsm.envs.spec import EnvSpec
-from matsm.envs.two_robot import TwoRobot, TwoRobotConfig, TwoRobotHost, build_model, explore, fell_off, scene_xml, yaw
+from matsm.envs.two_robot import TwoRobot, TwoRobotConfig, TwoRobotHost, build_model, fell_off, scene_xml, yaw
 
 C = TwoRobotConfig()
 ARM_Z = C.table_height + C.object_half
+
+
+def explore(seed: int, steps: int, scenes: int, hold: int = 5) -> np.ndarray:
+    """The two-robot exploration's torques [steps, scenes, 2, 2] (``HeldTorques.torques``)."""
+    return np.asarray(HeldTorques(hold=hold).torques(jax.random.PRNGKey(seed), steps, scenes), np.float64)
 
 
 def place(env, i, object_xy):
@@ -77,7 +84,7 @@ def test_arms_stay_planar():
     height, and every hinge axis stays vertical."""
     env = TwoRobot(scenes=8, seed=1, nthread=1)
     names = [f"{a}_{p}_pos" for a in ("left", "right") for p in ("upper", "lower", "hand")]
-    for a in explore(np.random.default_rng(0), 300, 8):
+    for a in explore(0, 300, 8):
         env.step(a)
         for n in names:
             np.testing.assert_allclose(env.batch.sensor(n).data[:, 2], ARM_Z, atol=1e-9)
@@ -95,7 +102,7 @@ def test_obs_equal_mujoco_state():
     headings from xquat, positions from site_xpos, velocities from mj_objectVelocity and
     the object's free-joint qvel."""
     env = TwoRobot(scenes=6, seed=2, nthread=2)
-    for a in explore(np.random.default_rng(1), 150, 6):
+    for a in explore(1, 150, 6):
         obs, _, _ = env.step(a)
     m = env.model
     for i in range(env.scenes):
@@ -144,7 +151,7 @@ def test_same_seed_same_episodes_any_thread_count():
     """Bit-identical obs, rewards and dones across 1 and 2 threads, over episodes that end
     by time and by falls and are reset; another seed starts elsewhere."""
     config = TwoRobotConfig(max_steps=150)
-    actions = explore(np.random.default_rng(5), 600, 8, hold=20)
+    actions = explore(5, 600, 8, hold=20)
     one = run(TwoRobot(config, scenes=8, seed=7, nthread=1), actions)
     two = run(TwoRobot(config, scenes=8, seed=7, nthread=2), actions)
     assert (one[1][..., 0] == 1).any() and (one[2] & (one[1][..., 0] < 0)).any()  # falls and time-outs
@@ -158,7 +165,7 @@ def test_reset_mask_resets_only_its_scenes():
     """Masked scenes start their next episode, the draw of (seed, scene, 1) whatever the
     others did; the rest keep their state and clock."""
     env = TwoRobot(scenes=4, seed=4, nthread=1)
-    for a in explore(np.random.default_rng(2), 30, 4):
+    for a in explore(2, 30, 4):
         env.step(a)
     before, state = env.obs(), env.batch.state.copy()
     mask = np.array([True, False, True, False])
@@ -206,7 +213,7 @@ def test_max_step_holds_on_random_episodes():
     rng = np.random.default_rng(3)
     bang = np.repeat(rng.choice([-1.0, 1.0], (40, 32, 2, 2)), 50, axis=0)
     largest = 0.0
-    for actions in (explore(rng, 2000, 32), bang):
+    for actions in (explore(3, 2000, 32), bang):
         env.reset()
         obs, _, dones = run(env, actions)
         moved = np.linalg.norm(np.diff(obs[..., 12:14], axis=0), axis=-1)[~dones]  # not across resets
@@ -263,7 +270,7 @@ def test_host_env_is_one_scene():
     assert host.spec == TwoRobot(scenes=1, seed=6).spec
     same = TwoRobot(scenes=1, seed=6, nthread=1)
     np.testing.assert_array_equal(host.observe(), same.obs()[0])
-    for a in explore(np.random.default_rng(4), 20, 1):
+    for a in explore(4, 20, 1):
         host.step(a[0], key=None)
         obs, rewards, _ = same.step(a)
     np.testing.assert_array_equal(host.observe(), obs[0])
@@ -273,12 +280,13 @@ def test_host_env_is_one_scene():
 
 
 def test_explore_holds_uniform_torques():
-    actions = explore(np.random.default_rng(0), 23, 3, hold=5)
+    """Uniform in [-1, 1], held 5 steps; the policy's decision is one such hold."""
+    actions = explore(0, 23, 3, hold=5)
     assert actions.shape == (23, 3, 2, 2) and np.abs(actions).max() <= 1
     blocks = actions[:20].reshape(4, 5, 3, 2, 2)
     np.testing.assert_array_equal(blocks, np.broadcast_to(blocks[:, :1], blocks.shape))
     assert not np.array_equal(actions[0], actions[5])
-    np.testing.assert_array_equal(actions, explore(np.random.default_rng(0), 23, 3, hold=5))
+    np.testing.assert_array_equal(actions, explore(0, 23, 3, hold=5))
 
 
 def test_collected_exploration_data_are_episodes_of_the_env(tmp_path):
@@ -302,7 +310,8 @@ def test_collected_exploration_data_are_episodes_of_the_env(tmp_path):
         assert not d.actions[e, n:].any() and not d.obs[e, n + 1:].any()
         if not fell:  # still over the platform at the end
             assert not fell_off(np.r_[d.obs[e, n, 0, 16:18], 1.0])
-    held = d.actions[0, :2000].reshape(400, 5, 2, 2)
+    n = data.lengths[0] // 5 * 5
+    held = d.actions[0, :n].reshape(-1, 5, 2, 2)  # each draw held 5 steps
     np.testing.assert_array_equal(held, np.broadcast_to(held[:, :1], held.shape))
     again = collect_host("two_robot_coop", 6, 2000, seed=3, scenes=4, progress=False)
     np.testing.assert_array_equal(again.obs, data.obs)

@@ -21,9 +21,19 @@ import numpy as np
 import matsm
 from matsm.config import to_dict
 from matsm.data.dataset import SCHEMA_VERSION, Dataset
-from matsm.data.exploration import ExplorationPolicy
+from matsm.envs.exploration import ExplorationPolicy, HeldTorques
 from matsm.io import fits
 from matsm.progress import progress_bar
+
+
+def policy_of(meta: dict) -> ExplorationPolicy:
+    """The exploration policy that collected a dataset, from its metadata."""
+    from matsm.config import from_dict
+
+    if meta["source"]["kind"] != "exploration":
+        raise ValueError(f"this dataset comes from {meta['source']['kind']}, not from an exploration policy")
+    fields = {k: v for k, v in meta["source"]["policy"].items() if k != "name"}
+    return from_dict(ExplorationPolicy, fields, where="dataset policy")
 
 
 def rollout(env, policy: ExplorationPolicy, key, steps: int):
@@ -95,16 +105,18 @@ def collect(env_name: str, episodes: int, steps: int, seed: int, policy: Explora
     return Dataset.from_grid(obs, actions, rewards, dones, lengths, meta).validate()
 
 
-def collect_host(env_name: str, episodes: int, steps: int, seed: int, scenes: int = 64, hold: int = 5,
-                 progress: bool = True) -> Dataset:
-    """Exploration data of a two-robot task: random torques held ``hold`` steps
-    (``two_robot.explore``); an episode ends when the object falls off, or after ``steps``."""
+def collect_host(env_name: str, episodes: int, steps: int, seed: int, scenes: int = 64,
+                 policy: HeldTorques | None = None, progress: bool = True) -> Dataset:
+    """Exploration data of a two-robot task: random torques held a few steps (``policy``, the
+    entry's ``HeldTorques`` by default; round r's from ``fold_in(PRNGKey(seed), r)``); an
+    episode ends when the object falls off, or after ``steps``."""
     from matsm.envs import config_of, entry
-    from matsm.envs.two_robot import TwoRobot, explore
+    from matsm.envs.two_robot import TwoRobot
 
     if episodes < 1 or steps < 1 or scenes < 1:
         raise ValueError(f"episodes, steps and scenes must be positive, got {episodes}, {steps} and {scenes}")
     cfg = config_of(env_name, max_steps=steps)
+    policy = policy or entry(env_name).explore
     spec = entry(env_name).spec_of(cfg)
     fits(episodes * (steps + 1) * spec.num_agents * (spec.obs_dim + spec.action_dim + 2) * 4,
          f"{episodes:,} episodes of {steps:,} steps")
@@ -121,7 +133,7 @@ def collect_host(env_name: str, episodes: int, steps: int, seed: int, scenes: in
         for r in range(rounds):
             rows = slice(r * b, (r + 1) * b)
             obs[rows, 0] = env.reset()
-            torques = explore(np.random.default_rng([seed, r]), steps, b, hold)
+            torques = np.asarray(policy.torques(jax.random.fold_in(jax.random.PRNGKey(seed), r), steps, b))
             live = np.ones(b, bool)
             for t in range(steps):
                 o, rew, done = env.step(torques[t])
@@ -137,7 +149,7 @@ def collect_host(env_name: str, episodes: int, steps: int, seed: int, scenes: in
             bar.advance(min(b, episodes - r * b))
     meta = {"schema_version": SCHEMA_VERSION, "matsm_version": matsm.__version__, "env": env_name,
             "env_config": to_dict(cfg), "spec": to_dict(env.spec),
-            "source": {"kind": "exploration", "policy": {"name": "held_random_torques", "hold": hold},
+            "source": {"kind": "exploration", "policy": {"name": "held_random_torques", **to_dict(policy)},
                        "seed": seed, "scenes": b},
             "episodes": episodes, "steps": steps}
     keep = slice(0, episodes)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from matsm.envs.base import Box, HostEnv, MultiAgentEnv
 from matsm.envs.box_bumper import BoxBumper
+from matsm.envs.exploration import ExplorationPolicy, HeldTorques
 from matsm.envs.particle import ParticleEnv, ParticleState
 from matsm.envs.predator_prey import PredatorPrey
 from matsm.envs.registry import (
@@ -21,6 +22,6 @@ from matsm.envs.registry import (
                                  spec_of,
 )
 
-__all__ = ["REGISTRY", "Box", "BoxBumper", "Entry", "HostEnv", "MultiAgentEnv", "ParticleEnv", "ParticleState",
-           "PredatorPrey", "config_of", "entry", "known", "make", "make_from_dict", "names", "plugin", "register",
-           "spec_of"]
+__all__ = ["REGISTRY", "Box", "BoxBumper", "Entry", "ExplorationPolicy", "HeldTorques", "HostEnv", "MultiAgentEnv",
+           "ParticleEnv", "ParticleState", "PredatorPrey", "config_of", "entry", "known", "make", "make_from_dict",
+           "names", "plugin", "register", "spec_of"]

@@ -24,12 +24,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from matsm.config import from_dict
-from matsm.data.exploration import ExplorationPolicy
 from matsm.envs.box_bumper import BoxBumper
 from matsm.envs.config import SAFE_ZONE, BoxBumperConfig, PredatorPreyConfig
+from matsm.envs.exploration import ExplorationPolicy, HeldTorques
 from matsm.envs.jaxmarl import PREFIX, JaxMARL, JaxMARLConfig, SpreadCost, TagCost
 from matsm.envs.predator_prey import PredatorPrey
-from matsm.planning.policies import HeldTorques
 
 
 @dataclass(frozen=True)

@@ -362,13 +362,3 @@ class TwoRobotHost(HostEnv):
     def restart_clock(self) -> None:
         self.env.t[:] = 0
         self.returns = np.zeros(2)
-
-
-def explore(rng: np.random.Generator, steps: int, scenes: int, hold: int = 5) -> np.ndarray:
-    """Exploration torques [steps, scenes, 2, 2]: uniform in [-1, 1]^2 per agent, each draw
-    held for ``hold`` steps (0.1 s at the defaults), so that the arms sweep rather than
-    jitter in place."""
-    if steps < 0 or scenes < 1 or hold < 1:
-        raise ValueError(f"need steps >= 0, scenes >= 1 and hold >= 1, got {steps}, {scenes} and {hold}")
-    draws = rng.uniform(-1, 1, (-(-steps // hold), scenes, 2, 2))
-    return np.repeat(draws, hold, axis=0)[:steps]

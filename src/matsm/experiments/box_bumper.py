@@ -52,7 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from matsm.config import to_dict
-from matsm.data.exploration import policy_of
+from matsm.data import policy_of
 from matsm.envs import BoxBumper, make_from_dict
 from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize

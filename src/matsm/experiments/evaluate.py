@@ -32,7 +32,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from matsm.data.exploration import policy_of
+from matsm.data import policy_of
 from matsm.envs import config_of, entry, make_from_dict
 from matsm.experiments import gap, report, stats
 from matsm.planning.latent import PlannerConfig

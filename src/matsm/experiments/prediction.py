@@ -24,8 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from matsm.data import Segments, collect
-from matsm.data.exploration import policy_of
+from matsm.data import Segments, collect, policy_of
 from matsm.envs import make_from_dict
 from matsm.experiments import report
 from matsm.experiments.gauges import GAUGES, depth_limit, gauges, summarize

@@ -62,7 +62,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from matsm.data.exploration import policy_of
+from matsm.data import policy_of
 from matsm.envs import PredatorPrey, make, make_from_dict
 from matsm.envs.config import SAFE_ZONE
 from matsm.experiments import report, stats

@@ -43,11 +43,11 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from matsm.data.exploration import ExplorationPolicy
 from matsm.envs.base import HostEnv
+from matsm.envs.exploration import ExplorationPolicy, static
 from matsm.io import fits
 from matsm.planning.latent import PlannerConfig, plan, plan_joint
-from matsm.planning.policies import Explore, static
+from matsm.planning.policies import Explore
 
 
 class Model(Protocol):

@@ -1,7 +1,8 @@
 """The policy interface, and the scripted policies.
 
 Every policy that plays an episode (``matsm.planning.mpc``) is a ``Policy``: the latent
-planner, MADDPG's actor (``matsm.baselines.maddpg.Actor``), and the scripted ones here.
+planner, MADDPG's actor (``matsm.baselines.maddpg.Actor``), the scripted ones here, and the
+two-robot exploration (``matsm.envs.exploration.HeldTorques``).
 A policy is a pytree (a ``flax.struct`` dataclass): its arrays are its leaves, its
 settings static fields that compare by value, so that compiled functions take policies
 as arguments and serve every policy of one structure.
@@ -9,16 +10,13 @@ as arguments and serve every policy of one structure.
 
 from __future__ import annotations
 
-from functools import partial
 from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from matsm.data.exploration import ExplorationPolicy
-
-static = partial(struct.field, pytree_node=False)  # a policy's setting: part of its compiled program's structure
+from matsm.envs.exploration import ExplorationPolicy, static
 
 
 class Policy(Protocol):
@@ -90,24 +88,3 @@ class Evader:
         if self.env.config.safe_zone is not None:
             d = d + unit(jnp.asarray(self.env.config.safe_zone.center) - pos[1])
         return unit(d)[None], state, None
-
-
-@struct.dataclass
-class HeldTorques:
-    """The two-robot exploration's torques (``matsm.envs.two_robot.explore``) as a policy, one
-    decision per hold: uniform in [-scale, scale]^2, held ``hold`` steps. ``scale = 0``
-    holds the arms still."""
-
-    hold: int = static(default=5)
-    scale: float = static(default=1.0)
-
-    @property
-    def steps(self) -> int:
-        return self.hold
-
-    def init(self, key):
-        return None
-
-    def act(self, key, state, agent: int, past, now):
-        u = jax.random.uniform(key, (1, 2), minval=-self.scale, maxval=self.scale)
-        return jnp.repeat(u, self.hold, 0), state, None

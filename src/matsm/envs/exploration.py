@@ -1,4 +1,9 @@
-"""The paper's semi-random exploration policy (appendix), vectorized in JAX.
+"""The envs' exploration policies, vectorized in JAX: the paper's semi-random one (appendix)
+for the particle domains, and held random torques for the two-robot task. An env's registry
+entry names its own (``matsm.envs.registry.Entry.explore``); collection, warm-up and the
+scripted players use it.
+
+``ExplorationPolicy``:
 
 Each agent pushes with a unit force in a random direction for ``push_steps`` steps,
 coasts on its inertia for ``coast_steps`` steps, then picks a new direction and repeats.
@@ -26,10 +31,13 @@ two agents, ``cardinal`` 2-D actions (box bumper's).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import jax
 import jax.numpy as jnp
 from flax import struct
+
+static = partial(struct.field, pytree_node=False)  # a policy's setting: part of its compiled program's structure
 
 
 @dataclass(frozen=True)
@@ -116,11 +124,31 @@ class PolicyState:
     coast: jax.Array  # [n_agents] coasting steps of the current cycle
 
 
-def policy_of(meta: dict) -> ExplorationPolicy:
-    """The exploration policy that collected a dataset, from its metadata."""
-    from matsm.config import from_dict
+@struct.dataclass
+class HeldTorques:
+    """The two-robot exploration: torques uniform in [-scale, scale]^2 per agent, each draw held
+    ``hold`` steps (0.1 s at the defaults), so that the arms sweep rather than jitter in place.
+    ``scale = 0`` holds the arms still. As a policy (``matsm.planning.policies.Policy``) it
+    decides once per hold; ``torques`` draws a whole batch of episodes' at once (collection)."""
 
-    if meta["source"]["kind"] != "exploration":
-        raise ValueError(f"this dataset comes from {meta['source']['kind']}, not from an exploration policy")
-    fields = {k: v for k, v in meta["source"]["policy"].items() if k != "name"}
-    return from_dict(ExplorationPolicy, fields, where="dataset policy")
+    hold: int = static(default=5)
+    scale: float = static(default=1.0)
+
+    @property
+    def steps(self) -> int:
+        return self.hold
+
+    def init(self, key):
+        return None
+
+    def act(self, key, state, agent: int, past, now):
+        u = jax.random.uniform(key, (1, 2), minval=-self.scale, maxval=self.scale)
+        return jnp.repeat(u, self.hold, 0), state, None
+
+    def torques(self, key, steps: int, scenes: int) -> jax.Array:
+        """[steps, scenes, 2 agents, 2] torques of ``scenes`` episodes of ``steps`` steps."""
+        if steps < 0 or scenes < 1 or self.hold < 1:
+            raise ValueError(f"need steps >= 0, scenes >= 1 and hold >= 1, got {steps}, {scenes} and {self.hold}")
+        draws = jax.random.uniform(key, (-(-steps // self.hold), scenes, 2, 2), minval=-self.scale,
+                                   maxval=self.scale)
+        return jnp.repeat(draws, self.hold, axis=0)[:steps]
