@@ -27,8 +27,8 @@ import numpy as np
 from matsm.config import load_toml
 from matsm.envs import entry, make
 from matsm.experiments.evaluate import EvaluateConfig
+from matsm.models.config import load_config
 from matsm.models.kinds import build
-from matsm.models.run import load_config
 from matsm.planning.mpc import Planner, at_rest
 from matsm.planning.oracle import EnvPhysics
 

@@ -20,8 +20,8 @@ import numpy as np
 import optax
 
 from matsm.data import Segments, collect
+from matsm.models.config import load_config
 from matsm.models.kinds import ConditionalTSM, JointTSM
-from matsm.models.run import load_config
 from matsm.models.train import make_epoch
 
 

@@ -35,8 +35,8 @@ import numpy as np
 
 from matsm.envs import make
 from matsm.envs.two_robot import PushCost, TwoRobotConfig, spec
+from matsm.models.config import load_config
 from matsm.models.kinds import SingleStepModel, TSMModel, build
-from matsm.models.run import load_config
 from matsm.models.single_step import SingleStepConfig
 from matsm.planning import PlannerConfig
 from matsm.planning.mpc import Planner

@@ -24,8 +24,8 @@ import numpy as np
 
 from matsm.envs import ExplorationPolicy, make
 from matsm.experiments.table1 import load
+from matsm.models.config import load_config
 from matsm.models.kinds import build
-from matsm.models.run import load_config
 from matsm.planning.mpc import Planner, play, rollouts
 from matsm.planning.policies import Evader
 

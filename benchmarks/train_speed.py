@@ -30,8 +30,8 @@ import optax
 from matsm.data import Segments, collect
 from matsm.data.collect import collect_host
 from matsm.data.segments import gather
+from matsm.models.config import load_config
 from matsm.models.kinds import TSMModel, build
-from matsm.models.run import load_config
 from matsm.models.train import make_epoch
 
 

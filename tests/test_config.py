@@ -24,7 +24,7 @@ from matsm.experiments.sweep import SweepConfig
 from matsm.experiments.table1 import Table1Config
 from matsm.experiments.two_robot import TwoRobotTablesConfig
 from matsm.io import atomic_path
-from matsm.models.run import RunConfig, load_config
+from matsm.models.config import RunConfig, load_config
 
 ROOT = Path(__file__).parent.parent
 
@@ -130,7 +130,7 @@ def test_numbers_fit_float_fields_and_infinity_reads_back():
 @pytest.mark.parametrize("rate", [math.inf, math.nan, 0.0])
 def test_a_learning_rate_must_be_positive_and_finite(rate):
     from matsm.baselines.maddpg import MADDPGConfig
-    from matsm.models.run import TrainConfig
+    from matsm.models.config import TrainConfig
     from matsm.planning import PlannerConfig
 
     for cls in (MADDPGConfig, TrainConfig, PlannerConfig):

@@ -6,8 +6,9 @@ import numpy as np
 import optax
 import pytest
 
+from matsm.models.config import JointConfig
 from matsm.models.disentangle import block_tangents, cross_ratios, jacobian_norms, jacobian_sq_norms, mi_lower_bound
-from matsm.models.kinds import JointConfig, JointTSM
+from matsm.models.kinds import JointTSM
 from matsm.models.tsm import TSMConfig
 
 

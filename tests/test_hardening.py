@@ -91,7 +91,8 @@ def test_a_nonsensical_env_config_in_a_dataset_is_refused(tmp_path):
 
 
 def test_eval_model_on_an_untrained_run_leaves_it_as_it_was(tmp_path, capsys):
-    from matsm.models.run import Run, RunConfig
+    from matsm.models.config import RunConfig
+    from matsm.models.run import Run
 
     run = Run.start(RunConfig(out=str(tmp_path / "r")), resume=False)
     before = sorted(p.name for p in run.out.iterdir())
@@ -103,7 +104,8 @@ def test_eval_model_on_an_untrained_run_leaves_it_as_it_was(tmp_path, capsys):
 def test_eval_model_refuses_either_runs_training_seed(tmp_path, capsys):
     from dataclasses import replace
 
-    from matsm.models.run import DataConfig, Run, RunConfig
+    from matsm.models.config import DataConfig, RunConfig
+    from matsm.models.run import Run
 
     tsm = Run.start(RunConfig(out=str(tmp_path / "tsm"), data=DataConfig(seed=1)), resume=False)
     ss = Run.start(RunConfig(out=str(tmp_path / "ss"), model="single_step", data=replace(DataConfig(), seed=7)),
@@ -188,7 +190,7 @@ def test_the_last_bad_inputs_are_one_line_before_any_work(tmp_path, capsys):
     that is no MP4 (r.txt gave r.mp4), no encoder layers, epochs beyond any run, and rollouts
     whose episodes alone overflow memory: each one line, exit status 2, before any work."""
     from matsm.cli import main
-    from matsm.models.run import TrainConfig
+    from matsm.models.config import TrainConfig
     from matsm.models.tsm import TSMConfig
 
     for argv, said in ((["collect", "predator_prey", "--out", ""], "empty"),
@@ -221,7 +223,7 @@ def test_a_start_that_fails_leaves_nothing(tmp_path):
     config names) leaves no folder, so it is not taken for a run started."""
     from matsm.data import collect, save
     from matsm.folder import TrainError
-    from matsm.models.run import DataConfig, RunConfig, TrainConfig
+    from matsm.models.config import DataConfig, RunConfig, TrainConfig
     from matsm.models.train import train
 
     save(tmp_path / "bb.npz", collect("box_bumper", episodes=4, steps=25, seed=0, progress=False))

@@ -196,7 +196,7 @@ def test_the_replay_dataset_up_to_a_step_is_what_the_buffer_had_seen(straight, t
     # a TSM trains on exactly these data (matsm maddpg-data, then data.file)
     from matsm.cli import main
     from matsm.data import load
-    from matsm.models.run import DataConfig, RunConfig, TrainConfig
+    from matsm.models.config import DataConfig, RunConfig, TrainConfig
     from matsm.models.train import train as train_model
     from matsm.models.tsm import TSMConfig
 

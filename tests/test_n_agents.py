@@ -98,8 +98,8 @@ def test_the_conditional_model_chains_three_agents_and_the_joint_model_refuses_t
     rollout's first segment does; each agent plans on it against the other two's samples."""
     from matsm.data import Segments, collect
     from matsm.envs import spec_of
+    from matsm.models.config import RunConfig
     from matsm.models.kinds import ConditionalTSM, build
-    from matsm.models.run import RunConfig
     from matsm.models.tsm import TSMConfig
 
     pytest.importorskip("jaxmarl")

@@ -339,7 +339,8 @@ def test_warm_up_gives_the_first_plan_a_real_past_and_the_same_start_to_every_po
 
 def both_agents_planner(model, cfg, env):
     """An untrained joint or conditional model of box bumper (C = 10 channels per agent)."""
-    from matsm.models.kinds import ConditionalTSM, JointConfig, JointTSM
+    from matsm.models.config import JointConfig
+    from matsm.models.kinds import ConditionalTSM, JointTSM
     from matsm.models.tsm import TSMConfig
     from matsm.planning.mpc import Planner
 

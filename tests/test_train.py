@@ -17,7 +17,8 @@ import pytest
 from matsm.data.dataset import DatasetError
 from matsm.folder import TrainError
 from matsm.models import train as train_module
-from matsm.models.run import DataConfig, Run, RunConfig, TrainConfig, load_config
+from matsm.models.config import DataConfig, RunConfig, TrainConfig, load_config
+from matsm.models.run import Run
 from matsm.models.train import train
 from matsm.models.tsm import TSMConfig
 

@@ -156,7 +156,7 @@ def test_a_curve_trains_one_model_per_budget_on_its_own_data(tmp_path):
     """With models_per_budget, each budget's model is the one config's recipe, with its own
     run and replay data file; the budgets' env steps are the MADDPG run's named steps."""
     from matsm.config import ConfigError, to_dict
-    from matsm.models.run import load_config
+    from matsm.models.config import load_config
 
     cfg = two_robot.load("configs/two_robot_tables_small.toml", out=str(tmp_path), budgets=("short", "long"),
                          models_per_budget=True)

@@ -158,8 +158,8 @@ def cmd_demo(args) -> None:
     from matsm.envs import make_from_dict
     from matsm.experiments import box_bumper, disentanglement, prediction, story, table1
     from matsm.experiments.runs import pair
-    from matsm.models.kinds import JointConfig
-    from matsm.models.run import DataConfig, Run, RunConfig, TrainConfig
+    from matsm.models.config import DataConfig, JointConfig, RunConfig, TrainConfig
+    from matsm.models.run import Run
     from matsm.models.train import train
     from matsm.models.tsm import TSMConfig
     from matsm.planning import PlannerConfig
@@ -249,7 +249,7 @@ def cmd_demo(args) -> None:
 
 
 def cmd_train(args) -> None:
-    from matsm.models.run import load_config
+    from matsm.models.config import load_config
     from matsm.models.train import train
 
     overrides = {"out": args.out} if args.out else {}

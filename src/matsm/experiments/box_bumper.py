@@ -119,7 +119,7 @@ def preflight(cfg: BoxBumperExperiment) -> None:
     """What the configs can tell before any model trains: both run configs are of box bumper,
     the conditional model and the joint one (``ConfigError``)."""
     from matsm.config import ConfigError
-    from matsm.models.run import load_config
+    from matsm.models.config import load_config
 
     for name in MODELS:
         path, kind = getattr(cfg, name), "conditional" if name == "conditional" else "joint"

@@ -104,7 +104,7 @@ def preflight(cfg: EvaluateConfig) -> tuple[str, tuple[int, ...]]:
     """(the env's name, the first team's agents) after every check that the configs allow,
     before any model trains."""
     from matsm.baselines.maddpg_run import load_config as maddpg_config
-    from matsm.models.run import load_config
+    from matsm.models.config import load_config
 
     ours = load_config(cfg.ours)
     name = ours.data.env

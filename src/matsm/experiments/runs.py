@@ -6,7 +6,8 @@ from pathlib import Path
 
 from matsm.config import ConfigError
 from matsm.folder import TrainError
-from matsm.models.run import Run, RunConfig, load_config
+from matsm.models.config import RunConfig, load_config
+from matsm.models.run import Run
 from matsm.models.train import train
 
 

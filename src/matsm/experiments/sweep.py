@@ -134,7 +134,7 @@ def merged(config, flat: dict, where: str):
 def run_configs(cfg: SweepConfig, exp, values: dict) -> dict:
     """The point's run configs, by the experiment field that names each, with the grid's
     (and the fixed) model fields applied and ``out`` the folder their content names."""
-    from matsm.models.run import load_config
+    from matsm.models.config import load_config
 
     values = cfg.fixed | values
     out = {}
@@ -179,7 +179,7 @@ def key(experiment: dict, runs: dict) -> str:
     """A point's hash: of its experiment and run configs as their classes read them (defaults
     of fields added since filled in), their folders left out."""
     from matsm.experiments.table1 import Table1Config
-    from matsm.models.run import RunConfig
+    from matsm.models.config import RunConfig
 
     def content(cls, d: dict) -> dict:
         return {k: v for k, v in to_dict(from_dict(cls, d, where="point.json")).items() if k != "out"}

@@ -136,7 +136,7 @@ def preflight(cfg: Table1Config) -> None:
     memory (``matsm.io.TooLarge``)."""
     from matsm.config import ConfigError
     from matsm.envs import spec_of
-    from matsm.models.run import load_config
+    from matsm.models.config import load_config
     from matsm.planning.mpc import fits_episodes
 
     fits_episodes(spec_of("predator_prey"), cfg.steps, cfg.rollouts)

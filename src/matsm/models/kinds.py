@@ -26,20 +26,18 @@ agent (what ``matsm.planning.oracle`` executes in the true env).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 
 from matsm.models import single_step, tsm
+from matsm.models.config import KINDS, JointConfig, RunConfig
 from matsm.models.disentangle import block_tangents, jacobian_sq_norms, mi_lower_bound
 from matsm.models.tsm import TSM, Encoder, TSMConfig
 
 if TYPE_CHECKING:
     from matsm.envs.spec import EnvSpec
-    from matsm.models.run import RunConfig
-
-KINDS: dict[str, type] = {}
 
 
 def kind(name: str):
@@ -190,37 +188,6 @@ class ConditionalTSM(TSMBased):
             windows.append(jnp.concatenate([past[:, :, a], x], 1))  # [B, 2H, C]
             actions.append(x[..., -self.action_dim:])
         return tuple(actions)
-
-
-@dataclass(frozen=True)
-class JointConfig:
-    """The joint model's latent layout and disentanglement (the ``[joint]`` table).
-
-    Z = [Z_x, Z_y, Z_n]: Z_x and Z_y have ``tsm.latent`` dimensions each, Z_n (noise, the
-    appendix's unconstrained part for stochastic dynamics) ``noise``. ``disentangle``
-    picks the term the loss adds, weighted by ``gamma``: "none" (the control),
-    "mutual_information" (auxiliary encoders with ``aux_channels``-channel layers, the
-    main encoder's depth and dilations: the paper's 16) or "gradient" (squared cross
-    Jacobian norms, ``jacobian`` "random" with ``directions`` JVPs per block, or "exact").
-    The paper's two-robot values: beta = 0.002, gamma = 0.001.
-    """
-
-    noise: int = 0
-    disentangle: Literal["none", "mutual_information", "gradient"] = "mutual_information"
-    gamma: float = 0.001
-    aux_channels: int = 16
-    jacobian: Literal["random", "exact"] = "random"
-    directions: int = 1
-
-    def __post_init__(self):
-        if self.disentangle not in ("none", "mutual_information", "gradient"):
-            raise ValueError(f"unknown disentangle {self.disentangle!r}: use none, mutual_information or gradient")
-        if self.jacobian not in ("random", "exact"):
-            raise ValueError(f"unknown jacobian {self.jacobian!r}: use random or exact")
-        if self.noise < 0 or self.aux_channels < 1 or self.directions < 1:
-            raise ValueError("noise must be >= 0, aux_channels and directions positive")
-        if not 0 <= self.gamma < float("inf"):
-            raise ValueError(f"gamma must be a finite number >= 0, got {self.gamma}")
 
 
 @kind("joint")

@@ -19,8 +19,9 @@ import optax
 from matsm.data import Segments
 from matsm.data.segments import gather
 from matsm.folder import Metrics, TrainError, all_finite, diverged
+from matsm.models.config import RunConfig, TrainConfig
 from matsm.models.kinds import build
-from matsm.models.run import Run, RunConfig, TrainConfig, preflight, split_episodes
+from matsm.models.run import Run, preflight, split_episodes
 from matsm.progress import progress_bar
 
 

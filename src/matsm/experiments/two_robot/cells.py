@@ -78,7 +78,8 @@ def model_config(cfg: TwoRobotTablesConfig, cell: Cell) -> tuple[str, str, str]:
 
 def model_check(cfg: TwoRobotTablesConfig, cell: Cell, progress: bool = True) -> dict:
     """A cell's model's ``prior_errors`` on its run's validation episodes; {} for the conditional kind."""
-    from matsm.models.run import load_config, split_episodes
+    from matsm.models.config import load_config
+    from matsm.models.run import split_episodes
 
     name, maddpg, policy = model_config(cfg, cell)
     m, params, data = replay_model(name, maddpg, policy, progress)
@@ -104,7 +105,7 @@ def cell_key(cfg: TwoRobotTablesConfig, cell: Cell) -> dict:
     if "model" in key:
         key |= {"reach": cfg.reach, "planner": to_dict(planner_config(cfg, cell.row, cell.task == "coop"))}
     from matsm.baselines import maddpg_run
-    from matsm.models.run import load_config
+    from matsm.models.config import load_config
 
     key["maddpg"] = to_dict(maddpg_run.load_config(key["maddpg"]))  # what the files say, not their names
     if "model" in key:
