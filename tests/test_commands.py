@@ -134,7 +134,7 @@ def test_evaluate_plays_single_step_and_maddpg_against_a_chosen_opponent_in_chun
     from matsm.data import policy_of
     from matsm.envs import make_from_dict
     from matsm.experiments.runs import maddpg_actor, trained_model
-    from matsm.planning.mpc import play
+    from matsm.planning.mpc import play, starts
     from matsm.planning.policies import Explore
 
     ss = ('model = "single_step"\n[data]\nenv = "predator_prey"\nepisodes = 30\nsteps = 50\n'
@@ -154,10 +154,9 @@ def test_evaluate_plays_single_step_and_maddpg_against_a_chosen_opponent_in_chun
     assert list(result["cells"]) == ["ours", "single_step", "random", "maddpg"] and result["team"] == ["predator"]
     data = trained_model(str(tmp_path / "ours.toml"), progress=False)[2]
     env = make_from_dict("predator_prey", data.meta["env_config"])
-    k_start, k_run = jax.random.split(jax.random.PRNGKey(0))
-    states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, 3))
+    states, keys = starts(env, jax.random.PRNGKey(0), 3)
     prey = Explore(policy_of(data.meta))
-    ep = play(env, (maddpg_actor(str(tmp_path / "maddpg.toml"), "final"), prey), jax.random.split(k_run, 3), states,
+    ep = play(env, (maddpg_actor(str(tmp_path / "maddpg.toml"), "final"), prey), keys, states,
               True, prey.policy, 5, rewards=True)
     np.testing.assert_allclose(result["cells"]["maddpg"]["values"], np.asarray(ep.rewards[:, :, 0].sum(1)), rtol=1e-5)
 

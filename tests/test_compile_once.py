@@ -33,12 +33,12 @@ def test_a_second_table1_on_other_parameters_compiles_nothing():
     the tests' persistent compilation cache the first run reuses its programs.)"""
     cfg = table1.Table1Config(rollouts=3, steps=20, seed=5, prey=("exploration",), planner=SMALL)
     tsm, tsm_params, ss, ss_params, data = tiny_models()
-    first = table1.run(cfg, (tsm, tsm_params, ss, ss_params, data), progress=False)
+    first = table1.run_models(cfg, (tsm, tsm_params, ss, ss_params, data), progress=False)
     zeros = jnp.zeros((1, 10, 8))
     other = (tsm, tsm.init(jax.random.PRNGKey(7), zeros, zeros), ss, ss.init(jax.random.PRNGKey(8), zeros, zeros),
              data)
     with Compiles() as c:
-        second = table1.run(cfg, other, progress=False)
+        second = table1.run_models(cfg, other, progress=False)
     assert c.of("lower") == []
     for column in ("ours", "oracle_prior"):  # the oracle plans on the TSM's action prior: its parameters too
         cells = [(first, second)[i]["cells"]["exploration"]["different_sides"][column].values for i in (0, 1)]

@@ -70,7 +70,7 @@ def test_config_rejects_what_cannot_be_run():
 def test_table1_cells_statistics_and_files(tmp_path):
     cfg = table1.Table1Config(out=str(tmp_path), rollouts=3, steps=20, seed=5, prey=("exploration",),
                               planner=PlannerConfig(restarts=2, opponent_samples=2, segments=2, iterations=1))
-    result = table1.run(cfg, tiny_models(), progress=False)
+    result = table1.run_models(cfg, tiny_models(), progress=False)
     paths = table1.write(result, tmp_path)
     assert {p.name for p in paths} == {"table1.json", "table1.csv", "table1.md", "table1.png", "figure3_chase.png",
                                        "figure3_safe_zone.png"}
@@ -140,7 +140,7 @@ def test_the_mirror_prey_plays_each_columns_own_policy(tmp_path):
     cfg = table1.Table1Config(out=str(tmp_path), rollouts=3, steps=20, seed=7, columns=("ours", "random"),
                               prey=("mirror", "planner", "exploration"),
                               planner=PlannerConfig(restarts=2, opponent_samples=2, segments=2, iterations=1))
-    cells = table1.run(cfg, tiny_models(), progress=False)["cells"]
+    cells = table1.run_models(cfg, tiny_models(), progress=False)["cells"]
     for row in table1.ROWS:
         assert tuple(cells["mirror"][row]) == ("ours", "random")
         np.testing.assert_array_equal(cells["mirror"][row]["ours"].values, cells["planner"][row]["ours"].values)

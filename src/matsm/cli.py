@@ -13,8 +13,9 @@ from pathlib import Path
 from matsm.config import ConfigError
 from matsm.data.dataset import DatasetError
 from matsm.envs import entry, known, names, plugin
+from matsm.experiments.reproduce import EXPERIMENTS
 from matsm.folder import TrainError
-from matsm.io import TooLarge, fits, said, shown
+from matsm.io import TooLarge, fits, said
 
 
 class UserError(Exception):
@@ -152,100 +153,17 @@ def cmd_info(args) -> None:
 
 
 def cmd_demo(args) -> None:
-    import dataclasses
-
-    from matsm.data import collect, load, save
-    from matsm.envs import make_from_dict
-    from matsm.experiments import box_bumper, disentanglement, prediction, story, table1
-    from matsm.experiments.runs import pair
-    from matsm.models.config import DataConfig, JointConfig, RunConfig, TrainConfig
-    from matsm.models.run import Run
-    from matsm.models.train import train
-    from matsm.models.tsm import TSMConfig
-    from matsm.planning import PlannerConfig
-    from matsm.plot import plot_data
+    from matsm.experiments import demo
 
     out = writable(Path(args.out))
-    prey = {"prey": tuple(args.prey.split(","))}
     try:  # before the work
-        planner = PlannerConfig(restarts=args.restarts, opponent_samples=args.opponents, iterations=args.iterations)
-        table_cfg = table1.Table1Config(out=str(out / "table1"), rollouts=args.rollouts, seed=args.seed,
-                                        planner=planner, **prey)
-        bumper_cfg = box_bumper.BoxBumperExperiment(out=str(out / "box_bumper"), starts=args.starts, seed=args.seed,
-                                                    planner=planner)
+        cfg = demo.DemoConfig(out=str(out), episodes=args.episodes, epochs=args.epochs, held_out=args.held_out,
+                              rollouts=args.rollouts, prey=tuple(args.prey.split(",")), starts=args.starts,
+                              restarts=args.restarts, opponents=args.opponents, iterations=args.iterations,
+                              seed=args.seed)
     except ValueError as e:
         raise UserError(str(e)) from None
-    from matsm.experiments import two_robot
-
-    try:  # every config file the two-robot part reads, found before any work
-        robot_cfg = two_robot.moved("configs/two_robot_tables_small.toml", out / "two_robot")
-    except ValueError as e:
-        raise UserError(f"{e}; run matsm demo from the repository's root (it reads its configs/)") from None
-
-    def dataset(env_name: str, path: Path) -> Path:
-        """The domain's exploration data, collected once: every model of it trains on the file."""
-        if not path.exists():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            policy = dataclasses.replace(entry(env_name).explore, random_coast=True)
-            save(path, collect(env_name, args.episodes, 50, args.seed, policy=policy))
-        return path
-
-    env_name = "predator_prey"
-    path = dataset(env_name, out / f"{env_name}.npz")
-    data = load(path)
-    env = make_from_dict(env_name, data.meta["env_config"])
-    png = plot_data(env, data.grid().obs, f"{env_name}: {args.episodes} exploration episodes, seed {args.seed}",
-                    out / f"{env_name}.png")
-    print(f"wrote {path} and {png}")
-    fit = TrainConfig(epochs=args.epochs, batch_size=256, checkpoint_every=5, seed=args.seed)
-    ours = TSMConfig(dynamics="steps")  # the recipe of configs/table1_medium.toml, on random-coast data
-    runs = {}
-    for model in ("tsm", "single_step"):
-        cfg = RunConfig(out=str(out / model), model=model, tsm=ours, train=fit,
-                        data=DataConfig(env_name, file=str(path)))
-        train(cfg, resume=(out / model / "config.json").exists())
-        runs[model] = cfg.out
-    result = prediction.prediction_error(runs["tsm"], runs["single_step"], episodes=args.held_out,
-                                         seed=args.seed + 12345)
-    paths = prediction.write(result, out / "eval")
-    print(prediction.markdown(result))
-    print("wrote " + ", ".join(str(p) for p in paths))
-    parts = [story.prediction(result, [png, *paths])]
-    result = table1.run(table_cfg, pair(runs["tsm"], runs["single_step"]))
-    paths = table1.write(result, table_cfg.out)
-    print(table1.markdown(result))
-    print("wrote " + ", ".join(str(p) for p in paths))
-    parts.append(story.table1(result, paths))
-
-    # box bumper: the conditional and the mutual-information model (configs/medium_box_bumper_rc_*.toml, smaller;
-    # their chains rolled: the demo's planners compile for a few decisions each)
-    bumper = {"conditional": ("conditional", JointConfig()),
-              "disentangled": ("joint", JointConfig(disentangle="mutual_information", gamma=1.0))}
-    bumper_data = dataset("box_bumper", out / "box_bumper" / "box_bumper.npz")
-    for name, (model, joint) in bumper.items():
-        cfg = RunConfig(out=str(out / "box_bumper" / name), model=model,
-                        tsm=TSMConfig(dynamics="segment", unroll=False), joint=joint, train=fit,
-                        data=DataConfig("box_bumper", file=str(bumper_data)))
-        train(cfg, resume=Path(cfg.out, "config.json").exists())
-    folders = [str(out / "box_bumper" / name) for name in bumper]
-    result = box_bumper.run(bumper_cfg, {name: Run.open(f).model_and_params() for name, f in zip(bumper, folders)})
-    paths = box_bumper.write(result, bumper_cfg.out)
-    print(box_bumper.markdown(result))
-    parts.append(story.box_bumper(result, paths))
-    result = disentanglement.evaluate_runs(folders, episodes=args.held_out, seed=args.seed + 4321)
-    more = disentanglement.write(result, out / "box_bumper")
-    print(disentanglement.markdown(result))
-    print("wrote " + ", ".join(str(p) for p in paths + more))
-    parts.append(story.disentanglement(result, more))
-
-    # two-robot: Table 2 on a MADDPG run and a model of seconds (configs/two_robot_tables_small.toml)
-    result, episodes = two_robot.run(robot_cfg, "table2")
-    paths = two_robot.write(result, robot_cfg.out, episodes)
-    print(two_robot.markdown(result))
-    print("wrote " + ", ".join(shown(p) for p in paths))
-    parts.append(story.table2(result, [p for p in paths if p.suffix != ".npz"]))
-    story.index(out, parts)
-    print("\n" + story.screen(out, parts))
+    demo.run(cfg)
 
 
 def cmd_train(args) -> None:
@@ -289,52 +207,18 @@ def cmd_eval_model(args) -> None:
 
 
 def cmd_reproduce(args) -> None:
-    from matsm.experiments import box_bumper, table1
-    from matsm.experiments.runs import trained_model, trained_pair
-
-    applies = {"table1": ("rollouts", "prey"), "box-bumper": ("starts",)}.get(args.experiment, ())
+    exp = EXPERIMENTS[args.experiment]
     for option in ("rollouts", "starts", "prey"):
-        if option not in applies and getattr(args, option) is not None:
+        if option not in exp.options and getattr(args, option) is not None:
             raise UserError(f"--{option} does not apply to {args.experiment}")
-    config = args.config or CONFIGS[args.experiment]
-    if args.experiment == "maddpg":
-        from matsm.experiments import maddpg
-
-        cfg = maddpg.load(config, out=args.out, seed=args.seed)
-        writable(Path(cfg.out))
-        result = maddpg.run(cfg, progress=not args.quiet)
-        paths = maddpg.write(result, cfg.out)
-        print(maddpg.markdown(result))
-        print("wrote " + ", ".join(str(p) for p in paths))
-        return
-    if args.experiment in ("table2", "table3", "table4"):
-        from matsm.experiments import two_robot
-
-        cfg = two_robot.load(config, out=args.out, seed=args.seed)
-        writable(Path(cfg.out))
-        result, episodes = two_robot.run(cfg, args.experiment, progress=not args.quiet)
-        paths = two_robot.write(result, cfg.out, episodes)
-        print(two_robot.markdown(result))
-        print("wrote " + ", ".join(str(p) for p in paths))
-        return
-    if args.experiment == "table1":
-        module = table1
-        prey = tuple(args.prey.split(",")) if args.prey else None
-        t1 = table1.load(config, out=args.out, rollouts=args.rollouts, seed=args.seed, prey=prey)
-        table1.preflight(t1)
-        cfg = t1
-        writable(Path(cfg.out))
-        models = trained_pair(cfg.tsm, cfg.single_step, progress=not args.quiet)
-    else:
-        module = box_bumper
-        bb = box_bumper.load(config, out=args.out, starts=args.starts, seed=args.seed)
-        box_bumper.preflight(bb)
-        cfg = bb
-        writable(Path(cfg.out))
-        models = {name: trained_model(getattr(cfg, name), progress=not args.quiet) for name in box_bumper.MODELS}
-    result = module.run(cfg, models, progress=not args.quiet)
-    paths = module.write(result, cfg.out)
-    print(module.markdown(result))
+    chosen = {o: getattr(args, o) for o in exp.options}
+    if chosen.get("prey"):
+        chosen["prey"] = tuple(chosen["prey"].split(","))
+    cfg = exp.load(args.config or exp.config, out=args.out, seed=args.seed, **chosen)
+    writable(Path(cfg.out))
+    result = exp.run(cfg, progress=not args.quiet)
+    paths = exp.write(result, cfg.out)
+    print(exp.markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))
 
 
@@ -491,11 +375,6 @@ def cmd_holds(args) -> None:
     print("wrote " + ", ".join(str(p) for p in paths))
 
 
-CONFIGS = {"table1": "configs/table1.toml", "box-bumper": "configs/box_bumper.toml",
-           "maddpg": "configs/maddpg_checks.toml", **{t: "configs/two_robot_tables.toml"
-                                                      for t in ("table2", "table3", "table4")}}
-
-
 def parser() -> argparse.ArgumentParser:
     p = Parser(prog="matsm", description="Multi-agent model-based RL with Temporal Segment Models.")
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
@@ -592,7 +471,7 @@ def parser() -> argparse.ArgumentParser:
                                    "the ablations) with t-tests and the planner's gauges; writes TABLE.{md,csv,json}. "
                                    "The config names the run configs; each is trained first unless its run is "
                                    "finished.")
-    c.add_argument("experiment", choices=list(CONFIGS), help="which one")
+    c.add_argument("experiment", choices=list(EXPERIMENTS), help="which one")
     c.add_argument("--config", help="experiment config (default: configs/table1.toml, the paper's models, "
                                     "configs/box_bumper.toml, "
                                     "configs/maddpg_checks.toml or configs/two_robot_tables.toml; "

@@ -53,11 +53,12 @@ import numpy as np
 
 from matsm.config import to_dict
 from matsm.data import policy_of
-from matsm.envs import BoxBumper, make_from_dict
+from matsm.envs import BoxBumper, config_of, make_from_dict
 from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
+from matsm.experiments.runs import trained_model
 from matsm.planning import PlannerConfig
-from matsm.planning.mpc import Planner, rollouts, zero_sum
+from matsm.planning.mpc import Planner, rollouts, starts, zero_sum
 from matsm.planning.oracle import JointPhysics
 from matsm.planning.policies import Explore
 from matsm.progress import progress_bar
@@ -134,8 +135,8 @@ def experiment_env(data_meta: dict, steps: int) -> BoxBumper:
     if data_meta["env"] != "box_bumper":
         from matsm.folder import TrainError
         raise TrainError(f"the box-bumper experiment needs models of box_bumper, not {data_meta['env']}")
-    env = make_from_dict("box_bumper", data_meta["env_config"])
-    return BoxBumper(dataclasses.replace(env.config, start="above_wall", max_steps=steps))
+    config = config_of("box_bumper", data_meta["env_config"])
+    return BoxBumper(dataclasses.replace(config, start="above_wall", max_steps=steps))
 
 
 def mcnemar_greater(optimistic: int, pessimistic: int) -> float:
@@ -146,7 +147,13 @@ def mcnemar_greater(optimistic: int, pessimistic: int) -> float:
     return float(stats.binomtest(optimistic, n, 0.5, alternative="greater").pvalue) if n else 1.0
 
 
-def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
+def run(cfg: BoxBumperExperiment, progress: bool = True) -> dict:
+    """The experiment of the config: its checks, its two models trained unless finished, then ``run_models``."""
+    preflight(cfg)
+    return run_models(cfg, {name: trained_model(getattr(cfg, name), progress=progress) for name in MODELS}, progress)
+
+
+def run_models(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
     """models: {"conditional": (model, params, data), "disentangled": (...)}."""
     for name, (model, _, _) in models.items():
         expected = "conditional" if name == "conditional" else "joint"
@@ -163,9 +170,7 @@ def run(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
     blocker = planners[cfg.blocker]
     explore = policy_of(data.meta)
     in_data = depth_limit(env, jnp.asarray(data.obs[..., :2]))
-    k_start, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
-    states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, cfg.starts))
-    keys = jax.random.split(k_run, cfg.starts)
+    states, keys = starts(env, jax.random.PRNGKey(cfg.seed), cfg.starts)
     results, figure = {}, {}
     with progress_bar("box bumper", total=len(cfg.planners), unit="models", enabled=progress) as bar:
         for name in cfg.planners:

@@ -36,7 +36,7 @@ from matsm.data import policy_of
 from matsm.envs import config_of, entry, make_from_dict
 from matsm.experiments import gap, report, stats
 from matsm.planning.latent import PlannerConfig
-from matsm.planning.mpc import Planner, fits_episodes, play
+from matsm.planning.mpc import Planner, fits_episodes, play, starts
 from matsm.planning.oracle import CEILINGS, EnvPhysics
 from matsm.planning.policies import Explore
 from matsm.progress import progress_bar
@@ -177,9 +177,7 @@ def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
     team = columns["ours"].team
     explore = columns["random"].policy
     horizon = columns["ours"].steps
-    k_start, k_run = jax.random.split(jax.random.PRNGKey(cfg.seed))
-    states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, cfg.rollouts))
-    keys = jax.random.split(k_run, cfg.rollouts)
+    states, keys = starts(env, jax.random.PRNGKey(cfg.seed), cfg.rollouts)
     cells = {}
     with progress_bar("evaluate", total=len(columns), unit="columns", enabled=progress) as bar:
         for name, policy in columns.items():

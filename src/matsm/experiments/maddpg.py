@@ -132,15 +132,13 @@ def predator(run: MADDPGRun, episodes: int, seed: int) -> dict:
     """The MADDPG predator and the exploration policy as the predator, against the exploration
     prey from the same starts and keys: the predator's mean distance to the prey over the steps."""
     from matsm.envs import entry
-    from matsm.planning.mpc import rollouts
+    from matsm.planning.mpc import rollouts, starts
     from matsm.planning.policies import Explore
 
     env = make_env(run.cfg)
     alg, actor = load_policy(run)
     explore = Explore(entry(run.cfg.env).explore)
-    k_start, k_run = jax.random.split(jax.random.PRNGKey(seed))
-    states = jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, episodes))
-    keys = jax.random.split(k_run, episodes)
+    states, keys = starts(env, jax.random.PRNGKey(seed), episodes)
     out = {}
     for name, first in (("maddpg", Actor(alg, actor)), ("random", explore)):
         eps = rollouts(env, (first, explore), keys, states, horizon=10)

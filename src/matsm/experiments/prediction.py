@@ -139,11 +139,12 @@ def single_step_predictions(model: SingleStepModel, params, seqs, h: int):
 def prediction_error(tsm_run: str, single_step_run: str, episodes: int = 200, samples: int = 32,
                      seed: int = 12345) -> dict:
     """Per-step position errors of both models on held-out episodes, and held-out ELBO terms."""
-    trained_on = {Run.open(r).cfg.data.seed for r in (tsm_run, single_step_run)}
+    runs = [Run.open(r) for r in (tsm_run, single_step_run)]
+    trained_on = {r.cfg.data.seed for r in runs}
     if seed in trained_on:
         raise TrainError(f"seed {seed} is a training data seed of these runs ({sorted(trained_on)}); "
                          f"held-out episodes need another")
-    tsm_model, tsm_params, ss_model, ss_params, data = pair(tsm_run, single_step_run)
+    tsm_model, tsm_params, ss_model, ss_params, data = pair(*runs)
     h = tsm_model.horizon
     k = math.ceil(STEPS / h)
     test = held_out(data.meta, episodes, (k + 1) * h, seed)

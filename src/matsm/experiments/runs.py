@@ -11,15 +11,20 @@ from matsm.models.run import Run
 from matsm.models.train import train
 
 
-def pair(tsm_run: str | Path, single_step_run: str | Path):
-    """(tsm model, params, single-step model, params, the TSM's data) from two finished run folders."""
-    tsm_model, tsm_params, data = Run.open(tsm_run).model_and_params()
-    ss_model, ss_params, ss_data = Run.open(single_step_run).model_and_params()
+def pair(tsm_run: str | Path | Run, single_step_run: str | Path | Run):
+    """(tsm model, params, single-step model, params, the TSM's data) from two finished run
+    folders (or the runs, opened)."""
+    tsm_model, tsm_params, data = opened(tsm_run).model_and_params()
+    ss_model, ss_params, ss_data = opened(single_step_run).model_and_params()
     if (tsm_model.name, ss_model.name) != ("tsm", "single_step"):
         raise TrainError(f"expected a tsm run and a single_step run, got {tsm_model.name} and {ss_model.name}")
     if data.meta["env"] != ss_data.meta["env"] or data.meta["env_config"] != ss_data.meta["env_config"]:
         raise TrainError("the two runs were trained on different environments")
     return tsm_model, tsm_params, ss_model, ss_params, data
+
+
+def opened(run: str | Path | Run) -> Run:
+    return run if isinstance(run, Run) else Run.open(run)
 
 
 def trained(config: str | Path | RunConfig, progress: bool = True) -> str:

@@ -216,7 +216,7 @@ def play_point(point: Point, folders: dict, progress: bool = True) -> dict:
     from matsm.experiments.runs import pair
 
     exp = point.experiment
-    result = table1.run(exp, pair(folders["tsm"], folders["single_step"]), progress)
+    result = table1.run_models(exp, pair(folders["tsm"], folders["single_step"]), progress)
     table1.write(result, exp.out)
     record = {"point": point.name, "values": point.values, "key": point.key, "experiment": to_dict(exp),
               "runs": {w: to_dict(rc) for w, rc in point.runs.items()}, "summary": summary(result)}

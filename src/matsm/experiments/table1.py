@@ -63,12 +63,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from matsm.data import policy_of
-from matsm.envs import PredatorPrey, make, make_from_dict
+from matsm.envs import PredatorPrey, config_of, make
 from matsm.envs.config import SAFE_ZONE
 from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
+from matsm.experiments.runs import trained_pair
 from matsm.planning import PlannerConfig, plan
-from matsm.planning.mpc import Planner, play, zero_sum
+from matsm.planning.mpc import Planner, play, starts, zero_sum
 from matsm.planning.oracle import CEILINGS, TruePhysics
 from matsm.planning.policies import Evader, Explore
 from matsm.progress import progress_bar
@@ -152,8 +153,8 @@ def table_env(data_meta: dict, start: str, steps: int) -> PredatorPrey:
     if data_meta["env"] not in ("predator_prey", "predator_prey_safe_zone"):
         from matsm.folder import TrainError
         raise TrainError(f"Table 1 needs models of predator-prey, these were trained on {data_meta['env']}")
-    env = make_from_dict(data_meta["env"], data_meta["env_config"])
-    return PredatorPrey(dataclasses.replace(env.config, safe_zone=SAFE_ZONE, start=start, max_steps=steps))
+    config = config_of(data_meta["env"], data_meta["env_config"])
+    return PredatorPrey(dataclasses.replace(config, safe_zone=SAFE_ZONE, start=start, max_steps=steps))
 
 
 def distance_outside_safe_zone(env: PredatorPrey, pos) -> jax.Array:
@@ -165,7 +166,13 @@ def distance_outside_safe_zone(env: PredatorPrey, pos) -> jax.Array:
     return jnp.sum(jnp.where(outside, dist, 0.0)) / jnp.where(jnp.any(outside), jnp.sum(outside), jnp.nan)
 
 
-def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
+def run(cfg: Table1Config, progress: bool = True) -> dict:
+    """Table 1 of the config: its checks, its two models trained unless finished, then ``run_models``."""
+    preflight(cfg)
+    return run_models(cfg, trained_pair(cfg.tsm, cfg.single_step, progress=progress), progress)
+
+
+def run_models(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
     """Table 1 and Figure 3's data. models: (tsm model, params, single-step model, params,
     their data), as ``matsm.experiments.runs.pair`` returns them."""
     tsm_model, tsm_params, ss_model, ss_params, data = models
@@ -188,10 +195,7 @@ def run(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
         for prey in cfg.prey:
             cells[prey] = {}
             for r, row in enumerate(ROWS):
-                k_start, k_run = jax.random.split(jax.random.fold_in(base, r))
-                starts = table_env(data.meta, row, cfg.steps)
-                states = jax.vmap(lambda k: starts.reset(k)[1])(jax.random.split(k_start, cfg.rollouts))
-                keys = jax.random.split(k_run, cfg.rollouts)
+                states, keys = starts(table_env(data.meta, row, cfg.steps), jax.random.fold_in(base, r), cfg.rollouts)
                 cells[prey][row] = {}
                 for column, predator in predators.items():
                     opponent = predator if prey == "mirror" else fixed[prey]

@@ -402,6 +402,13 @@ def play(env, policies: tuple, keys, states, warmup: bool = False, explore: Expl
     return jax.tree.map(lambda *x: jnp.concatenate(x)[:r], *parts)
 
 
+def starts(env, key, n: int) -> tuple:
+    """(n start states, n episode keys) from one key: the paired starts that every column of a
+    table plays from, with the same keys."""
+    k_start, k_run = jax.random.split(key)
+    return jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, n)), jax.random.split(k_run, n)
+
+
 # host_episode's compiled steps: the policies are arguments, so every episode, cell and model
 # of one structure shares each program
 _decide = jax.jit(decide)

@@ -1,0 +1,45 @@
+"""The experiments ``matsm reproduce`` runs, one interface: each module has a frozen config
+loaded from TOML (``load(path, **overrides)``), ``run(cfg, progress)`` (checking the config,
+training whatever it names unless finished, then playing), ``markdown(result)`` and
+``write(result, out)`` (the files written). A module is imported when its experiment runs,
+so that the command line starts without them."""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Experiment:
+    module: str
+    config: str  # the default config file
+    options: tuple[str, ...] = ()  # config fields beyond out and seed that the command line may set
+    table: str = ""  # a two-robot table: its run gives (result, episodes), the episodes written beside it
+
+    @property
+    def code(self) -> Any:
+        return importlib.import_module(self.module)
+
+    def load(self, path: str | Path, **overrides) -> Any:
+        return self.code.load(path, **overrides)
+
+    def run(self, cfg, progress: bool = True) -> Any:
+        return self.code.run(cfg, self.table, progress) if self.table else self.code.run(cfg, progress)
+
+    def markdown(self, result) -> str:
+        return self.code.markdown(result[0] if self.table else result)
+
+    def write(self, result, out: str | Path) -> list[Path]:
+        return self.code.write(result[0], out, result[1]) if self.table else self.code.write(result, out)
+
+
+EXPERIMENTS = {
+    "table1": Experiment("matsm.experiments.table1", "configs/table1.toml", ("rollouts", "prey")),
+    "box-bumper": Experiment("matsm.experiments.box_bumper", "configs/box_bumper.toml", ("starts",)),
+    "maddpg": Experiment("matsm.experiments.maddpg", "configs/maddpg_checks.toml"),
+    **{t: Experiment("matsm.experiments.two_robot", "configs/two_robot_tables.toml", table=t)
+       for t in ("table2", "table3", "table4")},
+}
