@@ -29,7 +29,8 @@ from matsm.envs import entry, make
 from matsm.experiments.evaluate import EvaluateConfig
 from matsm.models.config import load_config
 from matsm.models.kinds import build
-from matsm.planning.mpc import Planner, at_rest
+from matsm.planning.episode import at_rest
+from matsm.planning.mpc import Planner
 from matsm.planning.oracle import EnvPhysics
 
 CONFIGS = {"tag": ("evaluate_tag_small", "small_tag_tsm_rc", "small_tag_single_step"),

@@ -7,10 +7,10 @@ The cell: the headline's "ours" column at the medium budget (configs/table1_medi
 the predator plans with the paper's planner (N = m = 10, k = 5, 30 Adam iterations) on the
 medium recipe's TSM (configs/medium_rc_factored.toml, random weights: speed does not depend
 on them) against the evader, from different-sides starts, 50 steps after H steps of warm-up.
-Every batch size is one vmapped program (``mpc.rollouts``), compiled ahead and timed on its
+Every batch size is one vmapped program (``episode.rollouts``), compiled ahead and timed on its
 first call. Memory is XLA's for the program (arguments, outputs and temporaries). Then
 ``--total`` rollouts in chunks of ``--chunk`` (default: the batch of the least time per
-rollout), as Table 1 plays them (``mpc.play``), with the process's peak resident set.
+rollout), as Table 1 plays them (``episode.play``), with the process's peak resident set.
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ from matsm.envs import ExplorationPolicy, make
 from matsm.experiments.table1 import load
 from matsm.models.config import load_config
 from matsm.models.kinds import build
-from matsm.planning.mpc import Planner, play, rollouts
+from matsm.planning.episode import play, rollouts
+from matsm.planning.mpc import Planner
 from matsm.planning.policies import Evader
 
 

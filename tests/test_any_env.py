@@ -138,7 +138,7 @@ def test_agents_of_different_action_sizes_collect_train_and_plan(tmp_path):
 
     from matsm.envs import make
     from matsm.experiments import evaluate
-    from matsm.planning.mpc import play
+    from matsm.planning.episode import play
 
     data = collect("line_wide", episodes=20, steps=25, seed=0, progress=False)
     assert np.all(data.actions[:, 0, 1] == 0) and np.abs(data.actions[:, 1, 1]).max() > 0.5

@@ -134,7 +134,7 @@ def test_evaluate_plays_single_step_and_maddpg_against_a_chosen_opponent_in_chun
     from matsm.data import policy_of
     from matsm.envs import make_from_dict
     from matsm.experiments.runs import maddpg_actor, trained_model
-    from matsm.planning.mpc import play, starts
+    from matsm.planning.episode import play, starts
     from matsm.planning.policies import Explore
 
     ss = ('model = "single_step"\n[data]\nenv = "predator_prey"\nepisodes = 30\nsteps = 50\n'

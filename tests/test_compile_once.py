@@ -15,7 +15,7 @@ from matsm.envs import make
 from matsm.envs.host import JaxHost
 from matsm.experiments import table1
 from matsm.planning import PlannerConfig
-from matsm.planning.mpc import host_episode, rollouts
+from matsm.planning.episode import host_episode, rollouts
 
 SMALL = PlannerConfig(restarts=2, opponent_samples=2, segments=2, iterations=1)
 

@@ -304,7 +304,7 @@ def test_a_trained_actor_plays_in_both_runners_on_its_observations(straight):
     from matsm.baselines.maddpg import Actor
     from matsm.envs import entry
     from matsm.envs.host import JaxHost
-    from matsm.planning.mpc import episode, host_episode
+    from matsm.planning.episode import episode, host_episode
     from matsm.planning.policies import Explore
 
     alg, actor = maddpg_run.load_policy(straight, "short")

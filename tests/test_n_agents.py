@@ -150,7 +150,7 @@ def test_simple_spread_plans_score_the_envs_own_rewards_and_beat_exploration(tmp
     from matsm.config import load_toml
     from matsm.envs.jaxmarl import to_box
     from matsm.experiments import evaluate, stats
-    from matsm.planning.mpc import play
+    from matsm.planning.episode import play
 
     (tmp_path / "ss.toml").write_text(f'base = "{Path("configs/small_spread_single_step.toml").absolute()}"\n'
                                       f'out = "{tmp_path / "ss"}"\n[data]\nepisodes = 300\n'
@@ -200,7 +200,7 @@ def test_maddpg_trains_on_simple_tag_through_the_wrapper_and_its_replay_is_a_dat
     from matsm.baselines.maddpg import Actor, MADDPGConfig
     from matsm.baselines.maddpg_run import MADDPGRunConfig, load_policy, replay_dataset, train
     from matsm.envs import make, spec_of
-    from matsm.planning.mpc import play
+    from matsm.planning.episode import play
 
     cfg = MADDPGRunConfig(out=str(tmp_path / "tag"), env="jaxmarl:MPE_simple_tag_v3", max_steps=25, steps=1000,
                           scenes=4, checkpoint_every=500, log_every=500, named=(500,), names=("half",),

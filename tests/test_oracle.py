@@ -7,7 +7,8 @@ from test_table1 import tiny_models
 
 from matsm.envs import make
 from matsm.planning import PlannerConfig
-from matsm.planning.mpc import Planner, play
+from matsm.planning.episode import play
+from matsm.planning.mpc import Planner
 from matsm.planning.oracle import TruePhysics
 
 

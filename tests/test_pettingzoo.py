@@ -42,7 +42,7 @@ def test_a_pettingzoo_env_with_box_spaces_is_played_as_a_host_env():
     from matsm.envs import ExplorationPolicy
     from matsm.envs.jaxmarl import to_box
     from matsm.envs.pettingzoo import ParallelHost
-    from matsm.planning.mpc import host_episode
+    from matsm.planning.episode import host_episode
     from matsm.planning.policies import Explore
 
     host = ParallelHost(simple_spread_v4.parallel_env(continuous_actions=True, max_cycles=25))
@@ -100,7 +100,7 @@ def test_a_pettingzoo_env_of_agents_of_other_sizes_is_padded_as_a_host_env():
     from matsm.envs import ExplorationPolicy
     from matsm.envs.jaxmarl import to_box
     from matsm.envs.pettingzoo import ParallelHost
-    from matsm.planning.mpc import host_episode
+    from matsm.planning.episode import host_episode
     from matsm.planning.policies import Explore
 
     make = lambda: simple_speaker_listener_v4.parallel_env(continuous_actions=True, max_cycles=25)  # noqa: E731

@@ -252,7 +252,8 @@ def test_mpc_executes_the_first_segment_of_each_plan(predator, prey):
     first segment, and replaying the executed actions through the physics gives the path."""
     from matsm.envs import make
     from matsm.experiments.table1 import distance_outside_safe_zone
-    from matsm.planning.mpc import Planner, episode
+    from matsm.planning.episode import episode
+    from matsm.planning.mpc import Planner
 
     env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
     cfg = PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=2)
@@ -287,7 +288,7 @@ def test_the_host_runner_plays_the_compiled_runners_episode(warmup):
     the compiled function or from a Python loop around jitted decisions."""
     from matsm.envs import ExplorationPolicy, make
     from matsm.envs.host import JaxHost
-    from matsm.planning.mpc import episode, host_episode
+    from matsm.planning.episode import episode, host_episode
 
     env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
     cfg = PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=2)
@@ -310,7 +311,7 @@ def test_warm_up_gives_the_first_plan_a_real_past_and_the_same_start_to_every_po
     the same for every policy given the same key, and the episode proper starts where they
     end (at rest and zero actions without it)."""
     from matsm.envs import ExplorationPolicy, make
-    from matsm.planning.mpc import episode
+    from matsm.planning.episode import episode
     from matsm.planning.policies import Explore
 
     env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
@@ -355,7 +356,7 @@ def test_mpc_plans_on_models_of_both_agents_in_box_bumper():
     executes the first segment of its plan; the conditional model's x path ignores z_y,
     the joint model's does not."""
     from matsm.envs import make
-    from matsm.planning.mpc import episode
+    from matsm.planning.episode import episode
 
     env = make("box_bumper", start="above_wall", max_steps=20)
     cfg = PlannerConfig(restarts=3, opponent_samples=2, segments=2, iterations=2)
@@ -382,7 +383,7 @@ def test_mpc_plans_on_models_of_both_agents_in_box_bumper():
 
 def test_the_evader_flees_the_predator_towards_the_safe_zone():
     from matsm.envs import make
-    from matsm.planning.mpc import episode
+    from matsm.planning.episode import episode
 
     env = make("predator_prey_safe_zone", start="different_sides", max_steps=20)
     state = env.reset(jax.random.PRNGKey(1))[1]

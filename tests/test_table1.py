@@ -42,7 +42,7 @@ def test_claim_is_decided_by_the_paired_interval_against_the_papers_difference()
 def test_fidelity_compares_each_plan_with_the_steps_it_predicted():
     """A plan whose step h is the state h steps after the decision, exactly, has error 0;
     shifted by (0.3, 0.4) it has error 0.5."""
-    from matsm.planning.mpc import Episode
+    from matsm.planning.episode import Episode
 
     r, s, h, k = 2, 3, 4, 2
     pos = jax.random.normal(jax.random.PRNGKey(0), (r, s * h + 1, 2, 2))

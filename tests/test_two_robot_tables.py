@@ -14,7 +14,8 @@ from flax import struct
 
 from matsm.envs.two_robot import PushCost, TwoRobotConfig, TwoRobotHost
 from matsm.experiments import two_robot
-from matsm.planning.mpc import Episode, host_episode, shared, zero_sum
+from matsm.planning.episode import Episode, host_episode
+from matsm.planning.mpc import shared, zero_sum
 from tests.test_two_robot import place
 
 

@@ -230,7 +230,7 @@ def cmd_render(args) -> None:
     from matsm.envs.exploration import HeldTorques
     from matsm.envs.render import FRAME_BYTES, frames, write_strip, write_video
     from matsm.envs.two_robot import TwoRobotHost
-    from matsm.planning.mpc import host_episode
+    from matsm.planning.episode import host_episode
 
     policy = HeldTorques(scale=1.0 if args.policy == "explore" else 0.0)
     if args.steps % policy.hold:

@@ -142,7 +142,7 @@ class BoundMethod:
 
 
 class HostEnv:
-    """An env stepped outside JAX, for ``matsm.planning.mpc.host_episode``: ``num_agents``, ``max_steps``,
+    """An env stepped outside JAX, for ``matsm.planning.episode.host_episode``: ``num_agents``, ``max_steps``,
     ``spec``, ``observe() -> [A, D]`` (numpy, every agent's current observation, whose leading
     ``spec.model_features`` are its model features),
     ``step(actions [A, U], key)``, which moves it on one step and sets ``rewards`` [A] (the

@@ -14,7 +14,7 @@ from matsm.envs.base import HostEnv
 @dataclass
 class JaxHost(HostEnv):
     """``env`` (a ``MultiAgentEnv`` with a ``spec``) from ``state``, as a ``HostEnv``: what
-    ``matsm.planning.mpc.host_episode`` plays, and where the code for host envs meets JAX envs.
+    ``matsm.planning.episode.host_episode`` plays, and where the code for host envs meets JAX envs.
     ``done`` is the env's own (``dones["__all__"]``); nothing resets it."""
 
     env: object

@@ -16,7 +16,7 @@ jitted ``step_env`` on the actions (in [-1, 1]^U, as the pipeline's), an episode
 where the env says it is done before ``max_steps`` and is truncated at ``max_steps``.
 
 ``ParallelHost(env, spec)`` plays any PettingZoo parallel env whose spaces are Boxes (mpe2's
-particle envs, say) as a ``matsm.envs.base.HostEnv``, so ``matsm.planning.mpc.host_episode``
+particle envs, say) as a ``matsm.envs.base.HostEnv``, so ``matsm.planning.episode.host_episode``
 runs planners in it: actions in [-1, 1]^U mapped into the env's boxes (``jaxmarl.to_box``),
 observations stacked in agent order (agents of fewer observation values or action components
 padded with zeros to the largest, as the JaxMARL wrapper pads), the episode done once any

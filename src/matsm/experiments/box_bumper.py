@@ -58,7 +58,8 @@ from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.experiments.runs import trained_model
 from matsm.planning import PlannerConfig
-from matsm.planning.mpc import Planner, rollouts, starts, zero_sum
+from matsm.planning.episode import rollouts, starts
+from matsm.planning.mpc import Planner, zero_sum
 from matsm.planning.oracle import JointPhysics
 from matsm.planning.policies import Explore
 from matsm.progress import progress_bar
@@ -79,7 +80,7 @@ class BoxBumperExperiment:
     steps: int = 50
     seed: int = 0
     figure_start: int = 0  # which start Figure 5 draws
-    warmup: bool = True  # H steps of the data's exploration policy before the first plan (mpc.episode)
+    warmup: bool = True  # H steps of the data's exploration policy before the first plan (episode.episode)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     planners: tuple[str, ...] = (*MODELS, *CEILINGS)  # x's models played: both MODELS, and any ceilings
 

@@ -35,8 +35,9 @@ import numpy as np
 from matsm.data import policy_of
 from matsm.envs import config_of, entry, make_from_dict
 from matsm.experiments import gap, report, stats
+from matsm.planning.episode import fits_episodes, play, starts
 from matsm.planning.latent import PlannerConfig
-from matsm.planning.mpc import Planner, fits_episodes, play, starts
+from matsm.planning.mpc import Planner
 from matsm.planning.oracle import CEILINGS, EnvPhysics
 from matsm.planning.policies import Explore
 from matsm.progress import progress_bar
@@ -69,7 +70,7 @@ class EvaluateConfig:
     warmup: bool = True  # H steps of the data's exploration policy before the first plan
     opponent: str = "same"  # the teams after the first: "same" (the column's policy) or a column
     horizon: int = 0  # steps per decision where ours is a single-step model (0: ours' segment length)
-    chunk: int = 0  # rollouts per compiled batch (mpc.play; 0: all at once)
+    chunk: int = 0  # rollouts per compiled batch (episode.play; 0: all at once)
     ceilings: bool = True  # play oracle_actions and oracle_prior (ours a TSM) on the env's own step
     cost: str = "registry"  # the planners' cost: the registry's (the env's reward where it has none), or "reward":
     # the env's own reward, learned from ours' data (matsm.models.reward)

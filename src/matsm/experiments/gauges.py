@@ -81,7 +81,7 @@ def plan_gauges(env: ParticleEnv, cost, agent: int, limit, pos, vel, own, other)
 
 @partial(jax.jit, static_argnames=("env", "cost", "agent"))
 def episode_plan_gauges(env: ParticleEnv, cost, agent: int, limit, ep) -> dict:
-    """Every plan of ``agent`` in a batch of MPC episodes (``mpc.Episode`` with leading axis
+    """Every plan of ``agent`` in a batch of MPC episodes (``episode.Episode`` with leading axis
     R) -> the gauges of each, [R, decisions]."""
     decisions = ep.predicted[agent].shape[1]
     h = ep.actions.shape[1] // decisions

@@ -132,7 +132,7 @@ def predator(run: MADDPGRun, episodes: int, seed: int) -> dict:
     """The MADDPG predator and the exploration policy as the predator, against the exploration
     prey from the same starts and keys: the predator's mean distance to the prey over the steps."""
     from matsm.envs import entry
-    from matsm.planning.mpc import rollouts, starts
+    from matsm.planning.episode import rollouts, starts
     from matsm.planning.policies import Explore
 
     env = make_env(run.cfg)

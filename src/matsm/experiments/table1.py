@@ -69,7 +69,8 @@ from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.experiments.runs import trained_pair
 from matsm.planning import PlannerConfig, plan
-from matsm.planning.mpc import Planner, play, starts, zero_sum
+from matsm.planning.episode import play, starts
+from matsm.planning.mpc import Planner, zero_sum
 from matsm.planning.oracle import CEILINGS, TruePhysics
 from matsm.planning.policies import Evader, Explore
 from matsm.progress import progress_bar
@@ -94,8 +95,8 @@ class Table1Config:
     prey: tuple[str, ...] = PREY  # prey policies, one table each; the first is the headline
     planner: PlannerConfig = field(default_factory=PlannerConfig)  # N, m, k, iterations (both models)
     warm_start: bool = False  # MPC: start one restart from the previous plan, shifted
-    warmup: bool = True  # H steps of the data's exploration policy before the first plan (mpc.episode)
-    chunk: int = 0  # rollouts per compiled batch (mpc.play; 0: a cell's all at once)
+    warmup: bool = True  # H steps of the data's exploration policy before the first plan (episode.episode)
+    chunk: int = 0  # rollouts per compiled batch (episode.play; 0: a cell's all at once)
     columns: tuple[str, ...] = (*COLUMNS, *CEILINGS)  # the predators played: ours and any of the others
 
     def __post_init__(self):
@@ -138,7 +139,7 @@ def preflight(cfg: Table1Config) -> None:
     from matsm.config import ConfigError
     from matsm.envs import spec_of
     from matsm.models.config import load_config
-    from matsm.planning.mpc import fits_episodes
+    from matsm.planning.episode import fits_episodes
 
     fits_episodes(spec_of("predator_prey"), cfg.steps, cfg.rollouts)
     for path, kind in ((cfg.tsm, "tsm"), (cfg.single_step, "single_step")):

@@ -36,6 +36,11 @@ class Policy(Protocol):
     def act(self, key, state, agent: int, past, now) -> tuple[jax.Array, Any, Any]: ...
 
 
+def needs_state(policy) -> bool:
+    """Whether a policy (or a planner's model) decides from the env's true state: a planner on the true physics."""
+    return getattr(policy, "needs_state", False)
+
+
 @struct.dataclass
 class Explore:
     """The data's exploration policy for one agent. Its state is the joint policy state of

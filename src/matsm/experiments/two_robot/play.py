@@ -13,7 +13,8 @@ import numpy as np
 
 from matsm.experiments import stats
 from matsm.experiments.two_robot.config import Cell, TwoRobotTablesConfig
-from matsm.planning.mpc import OBJECTIVES, Planner, host_episode
+from matsm.planning.episode import host_episode
+from matsm.planning.mpc import OBJECTIVES, Planner
 from matsm.progress import progress_bar
 
 
