@@ -20,7 +20,8 @@ import jax
 import numpy as np
 
 from matsm.baselines.maddpg import MADDPGConfig
-from matsm.baselines.maddpg_run import MADDPGRunConfig, algorithm, initial_state, learn_fn, make_env, stepper
+from matsm.baselines.maddpg_run import MADDPGRunConfig, initial_state, learn_fn
+from matsm.baselines.steppers import algorithm, make_env, stepper
 
 
 def seconds(fn, repeats: int) -> float:

@@ -12,7 +12,8 @@ import pytest
 
 from matsm.baselines import maddpg_run
 from matsm.baselines.maddpg import MADDPG, Buffer, MADDPGConfig
-from matsm.baselines.maddpg_run import MADDPGRun, MADDPGRunConfig, replay_dataset, train
+from matsm.baselines.maddpg_run import MADDPGRun, MADDPGRunConfig, train
+from matsm.baselines.replay import replay_dataset
 from matsm.config import ConfigError
 from matsm.data import Segments
 from matsm.envs.base import Box, MultiAgentEnv, State

@@ -198,7 +198,8 @@ def test_maddpg_trains_on_simple_tag_through_the_wrapper_and_its_replay_is_a_dat
     policy of the planners' episodes."""
     pytest.importorskip("jaxmarl")
     from matsm.baselines.maddpg import Actor, MADDPGConfig
-    from matsm.baselines.maddpg_run import MADDPGRunConfig, load_policy, replay_dataset, train
+    from matsm.baselines.maddpg_run import MADDPGRunConfig, load_policy, train
+    from matsm.baselines.replay import replay_dataset
     from matsm.envs import make, spec_of
     from matsm.planning.episode import play
 

@@ -186,7 +186,8 @@ def cmd_maddpg(args) -> None:
 
 
 def cmd_maddpg_data(args) -> None:
-    from matsm.baselines.maddpg_run import MADDPGRun, replay_dataset
+    from matsm.baselines.maddpg_run import MADDPGRun
+    from matsm.baselines.replay import replay_dataset
     from matsm.data import save
 
     upto = int(args.upto) if args.upto and args.upto.lstrip("-").isdigit() else args.upto

@@ -1,8 +1,10 @@
 """Run folders: a config (``config.json``), Orbax checkpoints and metrics.
 
-``RunFolder`` and ``Metrics`` are what every kind of run shares: a model's
-(``matsm.models.run.Run``) and MADDPG's (``matsm.baselines.maddpg_run.MADDPGRun``).
-``TrainError`` is a run that cannot start or go on; ``diverged`` is the NaN guard's.
+``RunFolder``, ``Metrics``, ``training`` (start or resume, and clean up a failed start) and
+``Loop`` (the NaN guard, the metrics and the checkpoint cadence) are what every kind of run
+shares: a model's (``matsm.models.run.Run``, ``matsm.models.train``) and MADDPG's
+(``matsm.baselines.maddpg_run``). ``TrainError`` is a run that cannot start or go on;
+``diverged`` is the NaN guard's.
 """
 
 from __future__ import annotations
@@ -12,8 +14,10 @@ import hashlib
 import json
 import math
 import os
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -259,3 +263,54 @@ class Metrics:
         self.writer.close()
 
 
+
+
+def training(folder_type: type[RunFolder], cfg, resume: bool, work: Callable[[RunFolder], Any]) -> Any:
+    """Start ``cfg``'s run folder (or resume it) and do ``work(run)`` in it, holding its lock: a
+    first start that fails leaves nothing behind. Every trainer starts this way."""
+    run = folder_type.start(cfg, resume)
+    try:
+        return work(run)
+    except BaseException:
+        if not resume:
+            run.abandon()
+        raise
+    finally:
+        run.release()
+
+
+class Loop:
+    """The loop every trainer runs in its folder, over units of ``index`` (epochs, env steps):
+    from the last checkpoint (``start``, when resuming) on, each unit's record checked by the NaN
+    guard and written to the metrics, the state checkpointed every ``every`` units and at
+    ``last``. A context: its metrics and checkpoint manager close on leaving it."""
+
+    def __init__(self, run: RunFolder, resume: bool, index: str, every: int, last: int):
+        self.run, self.index, self.every, self.last = run, index, every, last
+        latest = run.latest() if resume else None
+        self.start = latest or 0
+
+    def __enter__(self) -> Loop:
+        self.metrics, self.mngr = Metrics(self.run.out, self.start, self.index), self.run.manager()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.metrics.close()
+        self.mngr.close()
+
+    def restored(self, state):
+        """``state`` (a template of the state) as the checkpoint at ``start`` holds it, or itself at 0."""
+        return self.run.restore(state, self.start) if self.start else state
+
+    def guard(self, at: int, bad: list[str]) -> None:
+        """The NaN guard: ``bad`` names what is not finite at unit ``at``; training stops, the last
+        good checkpoint named."""
+        if bad:
+            raise diverged(f"{self.index} {at}", bad, self.mngr.latest_step(), self.run.ckpt_dir, self.index)
+
+    def due(self, at: int) -> bool:
+        return at % self.every == 0 or at == self.last
+
+    def checkpoint(self, at: int, state) -> None:
+        if self.due(at):
+            self.run.save(self.mngr, at, state)

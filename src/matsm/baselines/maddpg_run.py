@@ -32,26 +32,22 @@ original MADDPG bootstraps too.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 import time
-import zipfile
 from dataclasses import dataclass, field
 from functools import cache, partial
-from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-import matsm
 from matsm.baselines.maddpg import MADDPG, Buffer, Learner, MADDPGConfig
-from matsm.config import ConfigError, load_toml, to_dict
-from matsm.folder import Metrics, RunFolder, TrainError, all_finite, diverged
-from matsm.io import atomic_path
+from matsm.baselines.replay import ReplayLog
+from matsm.baselines.steppers import algorithm, make_env, stepper
+from matsm.config import ConfigError, load_toml
+from matsm.folder import Loop, RunFolder, TrainError, all_finite, training
 from matsm.progress import progress_bar
-
-TRANSITION = ("obs", "actions", "rewards", "next_obs", "over", "terminal")
 
 
 @dataclass(frozen=True)
@@ -116,239 +112,6 @@ class MADDPGRun(RunFolder):
         return step
 
 
-# -- the envs ----------------------------------------------------------------------------------
-
-
-def make_env(cfg: MADDPGRunConfig, scenes: int | None = None, seed: int | None = None):
-    """The env of a run: a JAX env (the registry's, JaxMARL's through its wrapper), or a two-robot
-    ``TwoRobot`` of ``scenes`` scenes (default: the run's) whose episodes start from ``seed``
-    (default: the run's)."""
-    from matsm.envs import config_of, entry, make, names
-
-    try:
-        entry(cfg.env)
-    except (KeyError, ValueError, ImportError) as err:
-        raise TrainError(f"{cfg.env}: {err.args[0]}" if cfg.env.startswith("jaxmarl:") else
-                         f"unknown env {cfg.env!r}: choose one of {', '.join(names())} or jaxmarl:NAME") from None
-    if entry(cfg.env).host:
-        from matsm.envs.two_robot import TwoRobot
-
-        return TwoRobot(config_of(cfg.env, max_steps=cfg.max_steps), scenes=scenes or cfg.scenes,
-                        seed=cfg.seed if seed is None else seed)
-    return make(cfg.env, max_steps=cfg.max_steps)
-
-
-def algorithm(cfg: MADDPGRunConfig, env, maddpg: MADDPGConfig | None = None) -> MADDPG:
-    spaces = [env.action_space(a) for a in env.agents] if hasattr(env, "action_space") else None
-    obs_dims = {env.observation_space(a).shape[0] for a in env.agents} if spaces else {env.spec.obs_dim}
-    boxes = {tuple(tuple(float(x) for x in np.broadcast_to(b, s.shape)) for b in (s.low, s.high))
-             for s in spaces} if spaces else set()
-    if len(boxes) > 1 or len(obs_dims) > 1:
-        raise TrainError(f"{cfg.env}: MADDPG here needs every agent to have the same observation and action spaces")
-    if spaces:
-        low, high = boxes.pop()
-    else:
-        low, high = (-1.0,) * env.spec.action_dim, (1.0,) * env.spec.action_dim
-    return MADDPG(maddpg or cfg.maddpg, len(env.agents), obs_dims.pop(), low, high)
-
-
-class JaxStepper:
-    """``scenes`` copies of a JAX env stepped by a compiled round; its state is a pytree."""
-
-    def __init__(self, env, alg: MADDPG, scenes: int, steps: int):
-        self.env, self.alg, self.scenes, self.steps = env, alg, scenes, steps
-
-    def stack(self, d):
-        return jnp.stack([d[a] for a in self.env.agents], -1 if jnp.ndim(d[self.env.agents[0]]) == 1 else -2)
-
-    def start(self, key) -> dict:
-        obs, state = jax.vmap(self.env.reset)(jax.random.split(key, self.scenes))
-        return {"env": state, "obs": self.stack(obs), "returns": jnp.zeros((self.scenes, self.alg.agents))}
-
-    @partial(jax.jit, static_argnums=(0, 4))
-    def play(self, actor, carry: dict, key, noise: bool = True):
-        """-> (the carry after ``steps`` steps, {TRANSITION..., returns} [steps, scenes, ...])."""
-        env, agents = self.env, self.env.agents
-
-        def body(carry, k):
-            k_act, k_step, k_reset = jax.random.split(k, 3)
-            obs = carry["obs"]
-            actions = self.alg.explore(actor, obs, k_act) if noise else self.alg.policy(actor, obs)
-            act = {a: actions[:, i] for i, a in enumerate(agents)}
-            next_obs, state, rewards, dones, _ = jax.vmap(env.step_env)(
-                jax.random.split(k_step, self.scenes), carry["env"], act)
-            next_obs, rewards, over = self.stack(next_obs), self.stack(rewards), dones["__all__"]
-            reset_obs, reset_state = jax.vmap(env.reset)(jax.random.split(k_reset, self.scenes))
-            pick = lambda x, y: jnp.where(over.reshape(over.shape + (1,) * (x.ndim - 1)), x, y)  # noqa: E731
-            returns = carry["returns"] + rewards
-            out = {"obs": obs, "actions": actions, "rewards": rewards, "next_obs": next_obs, "over": over,
-                   "terminal": over & (state.step < env.max_steps), "returns": returns}
-            carry = {"env": jax.tree.map(pick, reset_state, state), "obs": pick(self.stack(reset_obs), next_obs),
-                     "returns": jnp.where(over[:, None], 0.0, returns)}
-            return carry, out
-
-        return jax.lax.scan(body, carry, jax.random.split(key, self.steps))
-
-
-class HostStepper:
-    """A two-robot ``TwoRobot`` of ``scenes`` scenes stepped on the host; the carry is its
-    state (``TwoRobot.state``) with the running returns."""
-
-    def __init__(self, env, alg: MADDPG, scenes: int, steps: int):
-        self.env, self.alg, self.scenes, self.steps = env, alg, scenes, steps
-        self.act = host_actor(alg)
-
-    def start(self, key) -> dict:
-        """The scenes as ``TwoRobot`` starts them (its seed decides; ``key`` is not used)."""
-        return {"env": self.env.state(), "returns": np.zeros((self.scenes, self.alg.agents))}
-
-    def play(self, actor, carry, key, noise: bool = True):
-        env = self.env
-        env.set_state(carry["env"])
-        returns = np.array(carry["returns"])
-        obs = env.obs()
-        out = {k: [] for k in (*TRANSITION, "returns")}
-        for s in range(self.steps):
-            actions = np.asarray(self.act(actor, obs.astype(np.float32), key, s, noise))
-            next_obs, rewards, over = env.step(actions)
-            returns = returns + rewards
-            for k, v in zip(out, (obs, actions, rewards, next_obs, over, env.fell.copy(), returns)):
-                out[k].append(v)
-            returns = np.where(over[:, None], 0.0, returns)
-            obs = env.reset(over)
-        trans = {k: np.stack(v).astype(np.float32 if k not in ("over", "terminal") else bool) for k, v in out.items()}
-        return {"env": env.state(), "returns": returns}, trans
-
-
-@cache  # one compilation per algorithm in a process (evaluating many policies)
-def host_actor(alg: MADDPG):
-    """(actor, obs [B, A, D], key, step, noise) -> actions [B, A, U], jitted."""
-    return jax.jit(lambda actor, obs, key, s, noise: alg.explore(actor, obs, jax.random.fold_in(key, s))
-                   if noise else alg.policy(actor, obs), static_argnums=4)
-
-
-def stepper(env, alg: MADDPG, scenes: int, steps: int):
-    """The stepper of ``env``: ``steps`` steps of ``scenes`` scenes per ``play``."""
-    return (JaxStepper if hasattr(env, "step_env") else HostStepper)(env, alg, scenes, steps)
-
-
-# -- the replay log and its datasets -------------------------------------------------------------
-
-
-class ReplayLog:
-    """Transitions of the rounds since the last flush, written as ``replay/{first step}.npz``
-    ([rounds x steps, scenes, ...] per array of ``TRANSITION``)."""
-
-    def __init__(self, folder: Path):
-        self.folder, self.parts = folder / "replay", []
-
-    def discard_from(self, step: int) -> None:
-        """Remove the files of steps from ``step`` on (written after the checkpoint resumed from)."""
-        for f in self.files():
-            if first_step(f) >= step:
-                f.unlink()
-
-    def files(self) -> list[Path]:
-        return sorted(self.folder.glob("*.npz")) if self.folder.exists() else []
-
-    def read(self, scenes: int, upto: int | None = None, keys: tuple[str, ...] = TRANSITION) -> list[dict]:
-        """The arrays ``keys`` of the files up to the one that holds step ``upto`` (None: all),
-        checked to follow on from step 0 without a gap or an overlap, each holding the steps its
-        name says, before any is used: one line names the fault."""
-        parts, expected, files = [], 0, self.files()
-        for f, start in zip(files, [first_step(f) for f in files]):  # every name checked first
-            if upto is not None and expected >= upto:
-                break
-            if start > expected:
-                raise TrainError(f"{self.folder}: the replay data of steps {expected:,} to {start:,} are missing "
-                                 f"(before {f.name}); the run's data are incomplete")
-            if start < expected:
-                raise TrainError(f"{self.folder}: the replay data of steps {start:,} to {expected:,} are in two "
-                                 f"files ({f.name} and the one before it); remove the one that is not this run's")
-            try:
-                with np.load(f) as z:
-                    part = {k: z[k] for k in keys}
-                    held = int(z["first"]) if "first" in z.files else start  # files before "first": unchecked
-            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
-                raise TrainError(f"{f}: not a readable replay file ({type(err).__name__}: {err})") from None
-            if held != start:
-                raise TrainError(f"{f}: holds the steps from {held:,}, not from {start:,} (its name): a copied or "
-                                 "renamed file; restore the run's own")
-            if len({(a.shape[:2] if a.ndim >= 2 else None) for a in part.values()} | {(len(part["over"]), scenes)}) > 1:
-                raise TrainError(f"{f}: not this run's replay file (its arrays are not [rounds x steps, {scenes} "
-                                 f"scenes, ...]: {', '.join(f'{k} {v.shape}' for k, v in part.items())})")
-            parts.append(part)
-            expected += part["over"].shape[0] * scenes
-        return parts
-
-    def append(self, trans: dict) -> None:
-        self.parts.append({k: np.asarray(trans[k]) for k in TRANSITION})
-
-    def flush(self, start: int) -> None:
-        if not self.parts:
-            return
-        self.folder.mkdir(parents=True, exist_ok=True)
-        with atomic_path(self.folder / f"{start:010d}.npz") as tmp, open(tmp, "wb") as f:
-            np.savez(f, first=np.array(start), **{k: np.concatenate([p[k] for p in self.parts]) for k in TRANSITION})
-        self.parts = []
-
-
-def first_step(f: Path) -> int:
-    """The env step a replay file starts at (its name)."""
-    if not f.stem.isdigit():
-        raise TrainError(f"{f}: not one of the run's replay files (each is named by the env step it starts at); "
-                         "move it out of replay/")
-    return int(f.stem)
-
-
-def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
-    """A dataset of every transition that the buffer had seen at env step ``upto``
-    (a step, a policy's name, or None for all): each scene's stream cut into its episodes,
-    ordered by start (then scene); an episode still running at ``upto`` ends there."""
-    from matsm.data.dataset import SCHEMA_VERSION, Dataset
-    from matsm.envs import config_of, entry
-
-    cfg = run.cfg
-    log = ReplayLog(run.out)
-    if not log.files():
-        raise TrainError(f"{run.out}: no replay data (train the run first, with replay = true)")
-    upto = run.policy_step(upto) if isinstance(upto, str) else upto
-    if upto is not None and (upto < cfg.scenes or upto % cfg.scenes):
-        raise TrainError(f"upto ({upto}) must be a positive multiple of the run's {cfg.scenes} scenes")
-    parts = log.read(cfg.scenes, upto)
-    arrays = {k: np.concatenate([p[k] for p in parts]) for k in TRANSITION}
-    if upto is None and (last := run.latest()) and arrays["over"].shape[0] * cfg.scenes < last:
-        raise TrainError(f"{log.folder}: the replay data reach step {arrays['over'].shape[0] * cfg.scenes:,}, not "
-                         f"the run's last checkpoint {last:,}: the last files are missing")
-    rows = arrays["over"].shape[0] if upto is None else upto // cfg.scenes
-    if rows > arrays["over"].shape[0]:
-        raise TrainError(f"{run.out}: replay data reach step {arrays['over'].shape[0] * cfg.scenes}, not {upto}")
-    arrays = {k: v[:rows] for k, v in arrays.items()}
-    spans = []  # (start row, scene, length)
-    for b in range(cfg.scenes):
-        ends = np.flatnonzero(arrays["over"][:, b]) + 1
-        starts = np.concatenate([[0], ends])
-        stops = np.concatenate([ends, [rows]])
-        spans += [(s, b, e - s) for s, e in zip(starts, stops) if e > s]
-    spans.sort()
-    lengths = np.array([n for _, _, n in spans], np.int32)
-    row = np.concatenate([np.arange(s, s + n) for s, _, n in spans])  # each step's row and scene, in order
-    scene = np.repeat([b for _, b, _ in spans], lengths)
-    last = np.cumsum(lengths) - 1  # each episode's last step
-    obs = np.insert(arrays["obs"][row, scene], last + 1, arrays["next_obs"][row[last], scene[last]], 0)
-    dones = np.zeros(row.shape + arrays["rewards"].shape[2:], bool)
-    dones[last] = arrays["over"][row[last], scene[last], None]
-    env_config = config_of(cfg.env, max_steps=cfg.max_steps)
-    env_spec = entry(cfg.env).spec_of(env_config)
-    meta = {"schema_version": SCHEMA_VERSION, "matsm_version": matsm.__version__, "env": cfg.env,
-            "env_config": to_dict(env_config), "spec": to_dict(env_spec),
-            "source": {"kind": "maddpg", "run": str(run.out), "step": rows * cfg.scenes, "seed": cfg.seed,
-                       "scenes": cfg.scenes},
-            "episodes": len(spans), "steps": int(lengths.max())}
-    return Dataset(obs=obs, actions=arrays["actions"][row, scene], rewards=arrays["rewards"][row, scene],
-                   dones=dones, lengths=lengths, meta=meta).validate()
-
-
 # -- training ----------------------------------------------------------------------------------
 
 
@@ -378,16 +141,7 @@ def initial_state(cfg: MADDPGRunConfig, alg: MADDPG, play) -> dict:
 def train(cfg: MADDPGRunConfig, resume: bool = False, progress: bool = True, stop_after: int | None = None):
     """Train (or resume) the run; returns its folder. ``stop_after``: end this call after that
     many env steps (for tests of resuming)."""
-
-    run = MADDPGRun.start(cfg, resume)
-    try:
-        return fit(run, resume, progress, stop_after)
-    except BaseException:
-        if not resume:
-            run.abandon()
-        raise
-    finally:
-        run.release()
+    return training(MADDPGRun, cfg, resume, lambda run: fit(run, resume, progress, stop_after))
 
 
 def fit(run: MADDPGRun, resume: bool, progress: bool, stop_after: int | None) -> MADDPGRun:
@@ -396,10 +150,10 @@ def fit(run: MADDPGRun, resume: bool, progress: bool, stop_after: int | None) ->
     env = make_env(cfg)
     alg = algorithm(cfg, env)
     play, learn = stepper(env, alg, cfg.scenes, alg.cfg.round // cfg.scenes), learn_fn(alg)
-    state = initial_state(cfg, alg, play)
-    start = run.latest() if resume and run.latest() is not None else 0
+    loop = Loop(run, resume, "step", cfg.checkpoint_every, cfg.steps)
+    start = loop.start
+    state = loop.restored(initial_state(cfg, alg, play))
     if start:
-        state = run.restore(state, start)
         every = set(range(cfg.checkpoint_every, start + 1, cfg.checkpoint_every))
         saved = {s for s in cfg.named if s <= start} | every | ({cfg.steps} if start >= cfg.steps else set())
         kept = set(run.manager("policies", None).all_steps()) if (run.out / "policies").exists() else set()
@@ -417,46 +171,39 @@ def fit(run: MADDPGRun, resume: bool, progress: bool, stop_after: int | None) ->
                              "the run's data are incomplete")
     root, per_round = jax.random.PRNGKey(cfg.seed), alg.cfg.round
     end = cfg.steps if stop_after is None else min(cfg.steps, start + stop_after)
-    metrics, mngr, policies = Metrics(run.out, start, "step"), run.manager(), run.manager("policies", None)
     fresh = lambda: {"returns": [], "critic_loss": [], "actor_loss": [], "steps": 0, "began": time.perf_counter()}  # noqa: E731
     window, flushed = fresh(), start
-    try:
-        with progress_bar(f"MADDPG {cfg.env}", total=cfg.steps, unit="steps", enabled=progress) as bar:
-            bar.advance(start)
-            for step in range(start + per_round, end + 1, per_round):
-                k_play, k_learn = jax.random.split(jax.random.fold_in(root, step // per_round))
-                carry, trans = play.play(state["learner"].actor, state["carry"], k_play)
-                learner, buffer, losses = learn(state["learner"], state["buffer"], trans, k_learn)
-                state = {"learner": learner, "buffer": buffer, "carry": carry, "step": np.array(step, np.int32)}
-                if cfg.replay:
-                    log.append(trans)
-                over, window["steps"] = np.asarray(trans["over"]), window["steps"] + per_round
-                window["returns"].append(np.asarray(trans["returns"])[over])
-                for k in ("critic_loss", "actor_loss"):
-                    window[k].append(np.asarray(losses[k]))
-                bad = []
-                if step % cfg.log_every == 0 or step == cfg.steps:
-                    record = summary(step, window, env, alg.cfg.learning_starts)
-                    metrics.write(record)
-                    window = fresh()
-                    bar.advance(0, **{k.split("/")[-1]: v for k, v in record.items() if k.startswith("return/")})
-                    bad = [k for k, v in record.items() if isinstance(v, float) and not math.isfinite(v)]
-                saving = step in cfg.named or step % cfg.checkpoint_every == 0 or step == cfg.steps
-                if bad or (saving and not bool(finite(state["learner"]))):
-                    raise diverged(f"step {step}", bad or ["the parameters"], mngr.latest_step(), run.ckpt_dir,
-                                   "step")
-                if step in cfg.named or step % cfg.checkpoint_every == 0 or step == cfg.steps:
-                    run.save(policies, step, {"actor": state["learner"].actor, "critic": state["learner"].critic},
-                             "policies")
-                if step % cfg.checkpoint_every == 0 or step == cfg.steps:
-                    log.flush(flushed)
-                    flushed = step
-                    run.save(mngr, step, state)
-                bar.advance(per_round)
-    finally:
-        metrics.close()
-        mngr.close()
-        policies.close()
+    with loop, contextlib.closing(run.manager("policies", None)) as policies, \
+            progress_bar(f"MADDPG {cfg.env}", total=cfg.steps, unit="steps", enabled=progress) as bar:
+        bar.advance(start)
+        for step in range(start + per_round, end + 1, per_round):
+            k_play, k_learn = jax.random.split(jax.random.fold_in(root, step // per_round))
+            carry, trans = play.play(state["learner"].actor, state["carry"], k_play)
+            learner, buffer, losses = learn(state["learner"], state["buffer"], trans, k_learn)
+            state = {"learner": learner, "buffer": buffer, "carry": carry, "step": np.array(step, np.int32)}
+            if cfg.replay:
+                log.append(trans)
+            over, window["steps"] = np.asarray(trans["over"]), window["steps"] + per_round
+            window["returns"].append(np.asarray(trans["returns"])[over])
+            for k in ("critic_loss", "actor_loss"):
+                window[k].append(np.asarray(losses[k]))
+            bad = []
+            if step % cfg.log_every == 0 or step == cfg.steps:
+                record = summary(step, window, env, alg.cfg.learning_starts)
+                loop.metrics.write(record)
+                window = fresh()
+                bar.advance(0, **{k.split("/")[-1]: v for k, v in record.items() if k.startswith("return/")})
+                bad = [k for k, v in record.items() if isinstance(v, float) and not math.isfinite(v)]
+            saving = step in cfg.named or loop.due(step)
+            loop.guard(step, bad or (["the parameters"] if saving and not bool(finite(state["learner"])) else []))
+            if saving:
+                run.save(policies, step, {"actor": state["learner"].actor, "critic": state["learner"].critic},
+                         "policies")
+            if loop.due(step):
+                log.flush(flushed)
+                flushed = step
+                loop.checkpoint(step, state)
+            bar.advance(per_round)
     return run
 
 
@@ -503,4 +250,4 @@ def evaluate(run: MADDPGRun, name: str | int | None = None, episodes: int = 20, 
     return total
 
 
-__all__ = ["MADDPGRun", "MADDPGRunConfig", "evaluate", "load_config", "load_policy", "replay_dataset", "train"]
+__all__ = ["MADDPGRun", "MADDPGRunConfig", "evaluate", "load_config", "load_policy", "train"]

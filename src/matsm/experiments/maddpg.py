@@ -28,7 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from matsm.baselines.maddpg import Actor
-from matsm.baselines.maddpg_run import MADDPGRun, evaluate, load_policy, make_env
+from matsm.baselines.maddpg_run import MADDPGRun, evaluate, load_policy
+from matsm.baselines.steppers import make_env
 from matsm.config import load_toml
 from matsm.experiments import report, stats
 from matsm.experiments.runs import maddpg_run

@@ -70,7 +70,7 @@ def maddpg_run(config: str, policy: str, progress: bool = True):
 def replay_model(config: str, maddpg: str, policy: str, progress: bool = True):
     """(model, params, data) of a model config, its data file first written from the MADDPG
     run's replay data up to ``policy`` if missing, then trained unless its run is finished."""
-    from matsm.baselines.maddpg_run import replay_dataset
+    from matsm.baselines.replay import replay_dataset
     from matsm.data import save
 
     file = Path(load_config(config).data.file)

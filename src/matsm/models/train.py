@@ -18,7 +18,7 @@ import optax
 
 from matsm.data import Segments
 from matsm.data.segments import gather
-from matsm.folder import Metrics, TrainError, all_finite, diverged
+from matsm.folder import Loop, TrainError, all_finite, training
 from matsm.models.config import RunConfig, TrainConfig
 from matsm.models.kinds import build
 from matsm.models.run import Run, preflight, split_episodes
@@ -75,15 +75,7 @@ def train(cfg: RunConfig, resume: bool = False, progress: bool = True, stop_afte
     """Train (or resume) the run; returns (model, params). ``stop_after`` ends the call after
     that many epochs of this call (for tests of resuming)."""
     preflight(cfg)
-    run = Run.start(cfg, resume)
-    try:
-        return fit(run, resume, progress, stop_after)
-    except BaseException:
-        if not resume:
-            run.abandon()
-        raise
-    finally:
-        run.release()
+    return training(Run, cfg, resume, lambda run: fit(run, resume, progress, stop_after))
 
 
 def fit(run: Run, resume: bool, progress: bool, stop_after: int | None):
@@ -97,42 +89,32 @@ def fit(run: Run, resume: bool, progress: bool, stop_after: int | None):
     optimizer = optax.adam(t.learning_rate)
     past, future = train_seg.batch(jnp.arange(2))
     params = model.init(jax.random.PRNGKey(t.seed), past, future)
-    state = {"params": params, "opt_state": optimizer.init(params)}
-    start = run.latest() if resume and run.latest() is not None else 0
-    if start:
-        state = run.restore(state, start)
+    loop = Loop(run, resume, "epoch", t.checkpoint_every, t.epochs)
+    state = loop.restored({"params": params, "opt_state": optimizer.init(params)})
     epoch_fn = make_epoch(model, optimizer, train_seg)
     if val_seg is not None:
         val_windows = val_seg.windows[val_seg.order(t.seed)[: t.validation_windows]]
-    metrics, mngr = Metrics(run.out, start), run.manager()
-    end = t.epochs if stop_after is None else min(t.epochs, start + stop_after)
-    try:
-        with progress_bar(f"training {cfg.model}", total=t.epochs, unit="epochs", enabled=progress) as bar:
-            bar.advance(start)
-            for epoch in range(start + 1, end + 1):
-                began = time.perf_counter()
-                idx = train_seg.epoch(t.batch_size, seed=t.seed * 1_000_003 + epoch)
-                idx = idx[:t.batches] if t.batches else idx
-                key = jax.random.fold_in(jax.random.PRNGKey(t.seed), epoch)
-                params, opt_state, terms = epoch_fn(state["params"], state["opt_state"], train_seg.steps,
-                                                    train_seg.windows, idx, key)
-                finite = terms.pop("parameters")
-                record = {"epoch": epoch, **{f"train/{k}": float(v) for k, v in terms.items()}}
-                if val_seg is not None:
-                    val = evaluate(model, params, val_seg.steps, val_windows, model.horizon, val_seg.offset,
-                                   val_seg.joint, jax.random.PRNGKey(t.seed + 1))
-                    record |= {f"val/{k}": float(v) for k, v in val.items()}
-                bad = not_finite(record, finite)
-                if bad:
-                    raise diverged(f"epoch {epoch}", bad, mngr.latest_step(), run.ckpt_dir, "epoch")
-                state = {"params": params, "opt_state": opt_state}
-                record["seconds"] = round(time.perf_counter() - began, 3)
-                metrics.write(record)
-                if epoch % t.checkpoint_every == 0 or epoch == t.epochs:
-                    run.save(mngr, epoch, state)
-                bar.advance(1, **{k.split("/")[-1] if k.startswith("train") else k: v
-                                  for k, v in record.items() if k.startswith(("train/", "val/"))})
-    finally:
-        metrics.close()
-        mngr.close()
+    end = t.epochs if stop_after is None else min(t.epochs, loop.start + stop_after)
+    with loop, progress_bar(f"training {cfg.model}", total=t.epochs, unit="epochs", enabled=progress) as bar:
+        bar.advance(loop.start)
+        for epoch in range(loop.start + 1, end + 1):
+            began = time.perf_counter()
+            idx = train_seg.epoch(t.batch_size, seed=t.seed * 1_000_003 + epoch)
+            idx = idx[:t.batches] if t.batches else idx
+            key = jax.random.fold_in(jax.random.PRNGKey(t.seed), epoch)
+            params, opt_state, terms = epoch_fn(state["params"], state["opt_state"], train_seg.steps,
+                                                train_seg.windows, idx, key)
+            finite = terms.pop("parameters")
+            record = {"epoch": epoch, **{f"train/{k}": float(v) for k, v in terms.items()}}
+            if val_seg is not None:
+                val = evaluate(model, params, val_seg.steps, val_windows, model.horizon, val_seg.offset,
+                               val_seg.joint, jax.random.PRNGKey(t.seed + 1))
+                record |= {f"val/{k}": float(v) for k, v in val.items()}
+            loop.guard(epoch, not_finite(record, finite))
+            state = {"params": params, "opt_state": opt_state}
+            record["seconds"] = round(time.perf_counter() - began, 3)
+            loop.metrics.write(record)
+            loop.checkpoint(epoch, state)
+            bar.advance(1, **{k.split("/")[-1] if k.startswith("train") else k: v
+                              for k, v in record.items() if k.startswith(("train/", "val/"))})
     return model, state["params"]
