@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# The checks beyond the tests: lint (ruff), types (mypy on src/ against its baseline), and the
+# The checks beyond the tests: lint (ruff), types (mypy on src/, every function body checked), and the
 # docs site built with --strict (every link and cross-reference resolved). CI runs it after the tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh check
 .venv/bin/ruff check src tests benchmarks scripts
-.venv/bin/python scripts/typecheck.py
+.venv/bin/python -m mypy src
 .venv/bin/python scripts/readme_links.py
 NO_MKDOCS_2_WARNING=1 .venv/bin/mkdocs build --strict --quiet --site-dir "$(mktemp -d)"
 echo "checks passed"

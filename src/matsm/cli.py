@@ -409,28 +409,26 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("dataset")
     c.set_defaults(run=cmd_info)
 
-    c = sub.add_parser("train", help="train a model from a config file",
-                       description="Train the model a TOML config describes (see configs/). The run folder "
-                                   "(config's out) gets the data, Orbax checkpoints, metrics.jsonl and "
-                                   "TensorBoard events. A run killed at any moment continues with --resume "
-                                   "and ends with the parameters of an uninterrupted run.")
-    c.add_argument("config", help="TOML config, e.g. configs/small_tsm.toml")
-    c.add_argument("--resume", action="store_true", help="continue the run in the config's out folder")
-    c.add_argument("--out", type=nonempty, help="run folder (default: the config's out)")
-    c.add_argument("--quiet", action="store_true", help="no progress bar")
-    c.set_defaults(run=cmd_train)
+    def trainer(name: str, what: str, description: str, example: str, run) -> None:
+        """A training command: a run config, resumable, in its folder."""
+        c = sub.add_parser(name, help=f"train {what} from a config file", description=description)
+        c.add_argument("config", help=f"TOML config, e.g. {example}")
+        c.add_argument("--resume", action="store_true", help="continue the run in the config's out folder")
+        c.add_argument("--out", type=nonempty, help="run folder (default: the config's out)")
+        c.add_argument("--quiet", action="store_true", help="no progress bar")
+        c.set_defaults(run=run)
 
-    c = sub.add_parser("maddpg", help="train MADDPG from a config file",
-                       description="Train MADDPG as a TOML config describes (configs/maddpg_*.toml). The run "
-                                   "folder gets Orbax checkpoints (with the replay buffer and the env's state), "
-                                   "the policies at the named steps, every transition in replay/, metrics.jsonl "
-                                   "and TensorBoard events. A run killed at any moment continues with --resume "
-                                   "exactly as if it had not stopped.")
-    c.add_argument("config", help="TOML config, e.g. configs/maddpg_two_robot_coop.toml")
-    c.add_argument("--resume", action="store_true", help="continue the run in the config's out folder")
-    c.add_argument("--out", type=nonempty, help="run folder (default: the config's out)")
-    c.add_argument("--quiet", action="store_true", help="no progress bar")
-    c.set_defaults(run=cmd_maddpg)
+    trainer("train", "a model", "Train the model a TOML config describes (see configs/). The run folder "
+                                "(config's out) gets the data, Orbax checkpoints, metrics.jsonl and "
+                                "TensorBoard events. A run killed at any moment continues with --resume "
+                                "and ends with the parameters of an uninterrupted run.",
+            "configs/small_tsm.toml", cmd_train)
+    trainer("maddpg", "MADDPG", "Train MADDPG as a TOML config describes (configs/maddpg_*.toml). The run "
+                                "folder gets Orbax checkpoints (with the replay buffer and the env's state), "
+                                "the policies at the named steps, every transition in replay/, metrics.jsonl "
+                                "and TensorBoard events. A run killed at any moment continues with --resume "
+                                "exactly as if it had not stopped.",
+            "configs/maddpg_two_robot_coop.toml", cmd_maddpg)
 
     c = sub.add_parser("maddpg-data", help="a MADDPG run's replay data as a dataset",
                        description="Write the transitions a MADDPG run's buffer had seen by an env step as a "

@@ -44,7 +44,8 @@ class Compiles:
 
     def by_name(self, stage: str = "compile") -> list[tuple[str, int, float]]:
         """(name, count, seconds) per function name, the most seconds first."""
-        count, secs = collections.Counter(), collections.Counter()
+        count: collections.Counter[str] = collections.Counter()
+        secs: dict[str, float] = collections.defaultdict(float)
         for name, s in self.of(stage):
             count[name] += 1
             secs[name] += s
@@ -54,11 +55,11 @@ class Compiles:
 _ACTIVE: list[Compiles] = []
 
 
-def _dispatch(event: str, duration: float, **kwargs) -> None:
+def _dispatch(event: str, duration_secs: float, **kwargs: str | int) -> None:
     stage = EVENTS.get(event)
     if stage is not None:
         for c in _ACTIVE:
-            c.events.append((stage, str(kwargs.get("fun_name", "?")), duration))
+            c.events.append((stage, str(kwargs.get("fun_name", "?")), duration_secs))
 
 
 monitoring.register_event_duration_secs_listener(_dispatch)  # once per process: jax keeps its listeners

@@ -17,13 +17,15 @@ import os
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TypeVar
 
 import jax
 import jax.numpy as jnp
 
 from matsm.config import from_dict, to_dict
 from matsm.io import atomic_path
+
+T = TypeVar("T")
 
 
 class TrainError(Exception):
@@ -71,7 +73,7 @@ class RunFolder:
     flipped bit or a truncated file stops a restore in one line instead of loading wrong values.
     A checkpoint without a manifest (written before them) is restored unverified."""
 
-    config_type: type = None  # the dataclass of config.json; it has an ``out`` field
+    config_type: type  # the dataclass of config.json (each kind of run's); it has an ``out`` field
 
     def __init__(self, cfg):
         self.cfg = cfg
@@ -177,9 +179,9 @@ class RunFolder:
             kept = f"checkpoint {last} is intact" if last is not None else "no checkpoint was saved before it"
             raise TrainError(f"{self.out / folder}: checkpoint {step} not written ({err.strerror or err}); "
                              f"{kept}: free the space and resume with --resume") from None
-        kept = {str(s) for s in mngr.all_steps()}
+        steps = {str(s) for s in mngr.all_steps()}
         for old in path.parent.glob("*.json"):
-            if old.stem not in kept:
+            if old.stem not in steps:
                 old.unlink()
 
     def manifest(self, folder: str, step: int) -> Path:
@@ -265,7 +267,9 @@ class Metrics:
 
 
 
-def training(folder_type: type[RunFolder], cfg, resume: bool, work: Callable[[RunFolder], Any]) -> Any:
+Folder = TypeVar("Folder", bound=RunFolder)
+
+def training(folder_type: type[Folder], cfg, resume: bool, work: Callable[[Folder], T]) -> T:
     """Start ``cfg``'s run folder (or resume it) and do ``work(run)`` in it, holding its lock: a
     first start that fails leaves nothing behind. Every trainer starts this way."""
     run = folder_type.start(cfg, resume)

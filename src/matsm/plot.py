@@ -47,6 +47,8 @@ def draw_arena(ax, env, a: float | None = None) -> None:
         goal = getattr(env.config, "goal", None)
         if goal is not None:
             ax.add_patch(CirclePatch(goal, env.config.goal_radius, color="tab:green", alpha=0.5, label="goal"))
+    elif a is None:
+        raise ValueError("draw_arena needs the half size a of an env without an arena")
     ax.set_xlim(-a * 1.12, a * 1.12)  # soft contacts let agents' centres sink a little into the sides
     ax.set_ylim(-a * 1.12, a * 1.12)
     ax.set_aspect("equal")

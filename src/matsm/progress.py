@@ -16,7 +16,10 @@ class Bar:
     def advance(self, n: float = 1, **fields) -> None:
         """Move on by n; keyword fields show after the bar (e.g. loss terms)."""
         info = "  ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in fields.items())
-        self._progress.update(self._task, advance=n, **({"info": info} if fields else {}))
+        if fields:
+            self._progress.update(self._task, advance=n, info=info)
+        else:
+            self._progress.update(self._task, advance=n)
 
 
 @contextmanager

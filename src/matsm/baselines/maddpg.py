@@ -26,8 +26,10 @@ row), so matsm does not use it.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import partial
+from typing import Any, cast
 
 import jax
 import jax.numpy as jnp
@@ -117,12 +119,12 @@ class Buffer:
 class Learner:
     """Every agent's networks, target networks and optimizer states, stacked on axis 0."""
 
-    actor: dict
-    critic: dict
-    actor_target: dict
-    critic_target: dict
-    actor_opt: tuple
-    critic_opt: tuple
+    actor: Any  # parameter pytrees
+    critic: Any
+    actor_target: Any
+    critic_target: Any
+    actor_opt: Any  # optimizer states
+    critic_opt: Any
 
 
 def clip_each(max_norm: float) -> optax.GradientTransformation:
@@ -188,7 +190,7 @@ class MADDPG:
     def q(self, critic_i, obs, actions):
         """Q_i of a batch: obs [B, A, D], actions [B, A, U] -> [B]."""
         x = jnp.concatenate([obs.reshape(obs.shape[0], -1), actions.reshape(actions.shape[0], -1)], -1)
-        return self.critic_net.apply(critic_i, x)[:, 0]
+        return cast(jax.Array, self.critic_net.apply(critic_i, x))[:, 0]
 
     def target(self, learner: Learner, i, batch):
         """The critic target y of agent i on its batch [B]."""
@@ -208,7 +210,7 @@ class MADDPG:
         critic_i = optax.apply_updates(critic_i, updates)
 
         def actor_loss(p):
-            pre = self.actor_net.apply(p, batch["obs"][:, i])
+            pre = cast(jax.Array, self.actor_net.apply(p, batch["obs"][:, i]))
             actions = batch["actions"].at[:, i].set(self.squash(pre))
             return -jnp.mean(self.q(critic_i, batch["obs"], actions)) + self.cfg.actor_reg * jnp.mean(jnp.square(pre))
 
@@ -222,13 +224,13 @@ class MADDPG:
         actor, critic, actor_opt, critic_opt, (c_loss, a_loss) = jax.vmap(
             partial(self.update_agent, learner))(jnp.arange(self.agents), learner.actor, learner.critic,
                                                   learner.actor_opt, learner.critic_opt, batch)
-        learner = learner.replace(actor=actor, critic=critic, actor_opt=actor_opt, critic_opt=critic_opt)
+        learner = dataclasses.replace(learner, actor=actor, critic=critic, actor_opt=actor_opt, critic_opt=critic_opt)
         return learner, {"critic_loss": c_loss, "actor_loss": a_loss}
 
     def soft_update(self, learner: Learner) -> Learner:
         mix = lambda target, online: (1 - self.cfg.tau) * target + self.cfg.tau * online  # noqa: E731
-        return learner.replace(actor_target=jax.tree.map(mix, learner.actor_target, learner.actor),
-                               critic_target=jax.tree.map(mix, learner.critic_target, learner.critic))
+        return dataclasses.replace(learner, actor_target=jax.tree.map(mix, learner.actor_target, learner.actor),
+                                   critic_target=jax.tree.map(mix, learner.critic_target, learner.critic))
 
     def learn(self, learner: Learner, buffer: Buffer, key) -> tuple[Learner, dict]:
         """One phase: ``updates`` updates, then a target update; losses [A] averaged over them.

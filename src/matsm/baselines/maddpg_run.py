@@ -38,6 +38,7 @@ import re
 import time
 from dataclasses import dataclass, field
 from functools import cache, partial
+from typing import Any
 
 import jax
 import numpy as np
@@ -171,7 +172,9 @@ def fit(run: MADDPGRun, resume: bool, progress: bool, stop_after: int | None) ->
                              "the run's data are incomplete")
     root, per_round = jax.random.PRNGKey(cfg.seed), alg.cfg.round
     end = cfg.steps if stop_after is None else min(cfg.steps, start + stop_after)
-    fresh = lambda: {"returns": [], "critic_loss": [], "actor_loss": [], "steps": 0, "began": time.perf_counter()}  # noqa: E731
+    def fresh() -> dict[str, Any]:
+        return {"returns": [], "critic_loss": [], "actor_loss": [], "steps": 0, "began": time.perf_counter()}
+
     window, flushed = fresh(), start
     with loop, contextlib.closing(run.manager("policies", None)) as policies, \
             progress_bar(f"MADDPG {cfg.env}", total=cfg.steps, unit="steps", enabled=progress) as bar:
@@ -211,7 +214,7 @@ def summary(step: int, window: dict, env, learning_starts: int) -> dict:
     """A metrics record of the rounds in ``window``: its losses are NaN before learning starts
     (then left out) or when learning diverged (then kept, for the NaN guard)."""
     returns = np.concatenate(window["returns"]) if window["returns"] else np.zeros((0, len(env.agents)))
-    record = {"step": step, "episodes": int(returns.shape[0])}
+    record: dict[str, float] = {"step": step, "episodes": int(returns.shape[0])}
     for i, a in enumerate(env.agents):
         if len(returns):
             record[f"return/{a}"] = float(returns[:, i].mean())

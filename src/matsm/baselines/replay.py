@@ -24,7 +24,7 @@ class ReplayLog:
     ([rounds x steps, scenes, ...] per array of ``TRANSITION``)."""
 
     def __init__(self, folder: Path):
-        self.folder, self.parts = folder / "replay", []
+        self.folder, self.parts = folder / "replay", list[dict[str, np.ndarray]]()
 
     def discard_from(self, step: int) -> None:
         """Remove the files of steps from ``step`` on (written after the checkpoint resumed from)."""
@@ -73,7 +73,8 @@ class ReplayLog:
             return
         self.folder.mkdir(parents=True, exist_ok=True)
         with atomic_path(self.folder / f"{start:010d}.npz") as tmp, open(tmp, "wb") as f:
-            np.savez(f, first=np.array(start), **{k: np.concatenate([p[k] for p in self.parts]) for k in TRANSITION})
+            arrays = {k: np.concatenate([p[k] for p in self.parts]) for k in TRANSITION}
+            np.savez(f, first=np.array(start), **arrays)  # type: ignore[arg-type]  # numpy's stub: **kwds as bool
         self.parts = []
 
 
@@ -108,7 +109,7 @@ def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
     if rows > arrays["over"].shape[0]:
         raise TrainError(f"{run.out}: replay data reach step {arrays['over'].shape[0] * cfg.scenes}, not {upto}")
     arrays = {k: v[:rows] for k, v in arrays.items()}
-    spans = []  # (start row, scene, length)
+    spans: list[tuple[int, int, int]] = []  # (start row, scene, length)
     for b in range(cfg.scenes):
         ends = np.flatnonzero(arrays["over"][:, b]) + 1
         starts = np.concatenate([[0], ends])
@@ -118,10 +119,10 @@ def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
     lengths = np.array([n for _, _, n in spans], np.int32)
     row = np.concatenate([np.arange(s, s + n) for s, _, n in spans])  # each step's row and scene, in order
     scene = np.repeat([b for _, b, _ in spans], lengths)
-    last = np.cumsum(lengths) - 1  # each episode's last step
-    obs = np.insert(arrays["obs"][row, scene], last + 1, arrays["next_obs"][row[last], scene[last]], 0)
+    ends_at = np.cumsum(lengths) - 1  # each episode's last step
+    obs = np.insert(arrays["obs"][row, scene], ends_at + 1, arrays["next_obs"][row[ends_at], scene[ends_at]], 0)
     dones = np.zeros(row.shape + arrays["rewards"].shape[2:], bool)
-    dones[last] = arrays["over"][row[last], scene[last], None]
+    dones[ends_at] = arrays["over"][row[ends_at], scene[ends_at], None]
     env_config = config_of(cfg.env, max_steps=cfg.max_steps)
     env_spec = entry(cfg.env).spec_of(env_config)
     meta = {"schema_version": SCHEMA_VERSION, "matsm_version": matsm.__version__, "env": cfg.env,

@@ -111,7 +111,7 @@ class HostStepper:
         env.set_state(carry["env"])
         returns = np.array(carry["returns"])
         obs = env.obs()
-        out = {k: [] for k in (*TRANSITION, "returns")}
+        out: dict[str, list] = {k: [] for k in (*TRANSITION, "returns")}
         for s in range(self.steps):
             actions = np.asarray(self.act(actor, obs.astype(np.float32), key, s, noise))
             next_obs, rewards, over = env.step(actions)

@@ -39,11 +39,16 @@ class Box:
 
 
 class MultiAgentEnv:
-    """Jittable multi-agent environment: pure ``reset`` and ``step`` over dicts per agent."""
+    """Jittable multi-agent environment: pure ``reset`` and ``step`` over dicts per agent. Ours
+    also have a ``config`` (a frozen dataclass: equal configs, equal envs), a ``spec``
+    (``matsm.envs.spec.EnvSpec``), ``max_steps`` and the registry ``name`` they were made by."""
 
     agents: list[str]
     observation_spaces: dict[str, Box]
     action_spaces: dict[str, Box]
+    config: Any
+    spec: Any  # its EnvSpec
+    max_steps: int
 
     @property
     def num_agents(self) -> int:
@@ -149,6 +154,17 @@ class HostEnv:
     step's), ``restart_clock()``, which makes the current state the episode's first (after
     a warm-up), and ``done``, true once the episode has ended (``host_episode`` stops there)."""
 
-    done: bool = False
-    rewards = None
+    num_agents: int
+    max_steps: int
     spec: Any  # its EnvSpec
+    done: bool = False
+    rewards: Any = None  # [A], numpy: the last step's
+
+    def observe(self) -> Any:
+        raise NotImplementedError
+
+    def step(self, actions, key) -> None:
+        raise NotImplementedError
+
+    def restart_clock(self) -> None:
+        raise NotImplementedError

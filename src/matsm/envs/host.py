@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from matsm.envs.base import HostEnv
+from matsm.envs.base import HostEnv, MultiAgentEnv
 
 
 @dataclass
@@ -17,8 +18,8 @@ class JaxHost(HostEnv):
     ``matsm.planning.episode.host_episode`` plays, and where the code for host envs meets JAX envs.
     ``done`` is the env's own (``dones["__all__"]``); nothing resets it."""
 
-    env: object
-    state: object
+    env: MultiAgentEnv
+    state: Any
 
     def __post_init__(self):
         self.num_agents, self.max_steps, self.spec = self.env.num_agents, self.env.max_steps, self.env.spec

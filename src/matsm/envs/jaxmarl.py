@@ -138,7 +138,7 @@ class JaxMARL(MultiAgentEnv):
         except ImportError:
             raise ImportError(f"{PREFIX}{config.name} needs jaxmarl: pip install jaxmarl") from None
         self.config = config
-        kwargs = {"max_steps": config.max_steps}
+        kwargs: dict[str, object] = {"max_steps": config.max_steps}
         if config.name.startswith("MPE_"):
             kwargs["action_type"] = config.action_type
         try:

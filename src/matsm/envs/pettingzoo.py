@@ -37,7 +37,7 @@ try:
     from gymnasium import spaces
     from pettingzoo import ParallelEnv
 except ImportError:  # the faces need pettingzoo (the test extra has it, through mpe2)
-    ParallelEnv, spaces = object, None
+    ParallelEnv, spaces = object, None  # type: ignore[assignment,misc]
 
 
 class TwoRobotParallel(ParallelEnv):
@@ -79,7 +79,7 @@ class TwoRobotParallel(ParallelEnv):
         obs, rewards, _ = self.scene.step(u)
         fell, late = bool(self.scene.fell[0]), bool(self.scene.t[0] >= self.config.max_steps)
         agents = self.agents
-        out = (self.observations(obs), {a: float(rewards[0, i]) for i, a in enumerate(self.possible_agents)},
+        out: tuple = (self.observations(obs), {a: float(rewards[0, i]) for i, a in enumerate(self.possible_agents)},
                {a: fell for a in agents}, {a: late and not fell for a in agents}, {a: {} for a in agents})
         if fell or late:
             self.agents = []
@@ -136,7 +136,7 @@ class JaxParallel(ParallelEnv):
         late = self.t >= self.env.max_steps
         over = bool(dones["__all__"]) and not late
         agents = self.agents
-        out = (self.observations(obs), {a: float(rewards[a]) for a in self.possible_agents},
+        out: tuple = (self.observations(obs), {a: float(rewards[a]) for a in self.possible_agents},
                {a: over for a in agents}, {a: late for a in agents}, {a: {} for a in agents})
         if over or late:
             self.agents = []

@@ -188,6 +188,7 @@ def arena_forces(scene: Scene, physics: Physics, pos):
 
 def arena_distance(scene: Scene, pos):
     """Distance from circle centres to the nearest side of the arena: [n]."""
+    assert scene.arena is not None, "a scene without an arena has no sides"
     return jnp.min(scene.arena - jnp.abs(pos), -1)
 
 

@@ -21,7 +21,7 @@ import dataclasses
 import importlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 from matsm.config import from_dict
 from matsm.envs.box_bumper import BoxBumper
@@ -79,7 +79,7 @@ class Entry:
 DOCS = "docs/add_your_environment.md"
 
 
-def _two_robot(task: str) -> Entry:
+def _two_robot(task: Literal["coop", "push_keep"]) -> Entry:
     def config():
         from matsm.envs.two_robot import TwoRobotConfig
 

@@ -302,7 +302,7 @@ class TwoRobot:
         self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
         c, (hx, hy) = self.config, self.config.table_half
         for i in ids:
-            rng = np.random.default_rng([self.seed, i, self.episodes[i]])
+            rng = np.random.default_rng([self.seed, int(i), int(self.episodes[i])])
             x, y = rng.uniform(-1, 1, 2) * (hx - c.start_margin, hy - c.start_margin)
             heading = rng.uniform(-np.pi, np.pi)
             self.qpos[i, self.object_adr:self.object_adr + 7] = [x, y, c.table_height + c.object_half,

@@ -20,6 +20,7 @@ held-out exploration episodes (a seed the models were not trained on):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
 
@@ -106,7 +107,7 @@ def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: 
             "norms": {k: float(jnp.mean(v)) for k, v in norms.items()}, "freeze": freeze, "figure": figure}
 
 
-def evaluate_runs(runs: list[str | Path], progress: bool = True, **kwargs) -> dict:
+def evaluate_runs(runs: Sequence[str | Path], progress: bool = True, **kwargs) -> dict:
     from matsm.progress import progress_bar
 
     for run in runs:  # before the work

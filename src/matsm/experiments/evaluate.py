@@ -153,7 +153,7 @@ def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[Any, dict, str
                       action_mask=env.spec.action_mask)
     ours = planner(model, params, cost, cfg.planner, None if model.horizon > 1 else cfg.horizon)
     raw = dataclasses.replace(cfg.planner, action_residual=0.0)  # raw actions need no residual
-    out = {"ours": ours}
+    out: dict[str, Any] = {"ours": ours}
     if cfg.single_step:
         ss, ss_params, ss_data = trained_model(cfg.single_step, progress)
         if ss_data.meta["env_config"] != data.meta["env_config"]:
@@ -186,6 +186,7 @@ def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
             agents = tuple(policy if a in team else other for a in range(env.num_agents))
             start = time.perf_counter()
             ep = play(env, agents, keys, states, cfg.warmup, explore, horizon, cfg.chunk, rewards=True)
+            assert ep.rewards is not None  # play's, asked for
             returns = np.asarray(ep.rewards[:, :, np.asarray(team)].sum(1).mean(-1))
             cells[name] = Column(**vars(stats.sample(returns)), seconds=time.perf_counter() - start)
             bar.advance(1, column=name, mean=cells[name].mean)

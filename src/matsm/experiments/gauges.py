@@ -41,7 +41,7 @@ def replay(env: ParticleEnv, pos, vel, actions):
     """The true physics from pos, vel [A, 2] under actions [T, A, 2] (clipped to the action
     space, as the env does) -> the positions after each action [T, A, 2]."""
     def body(carry, u):
-        p, v = env.step_physics(*carry, jnp.clip(u, -1.0, 1.0))
+        p, v = env.step_physics(carry[0], carry[1], jnp.clip(u, -1.0, 1.0))
         return (p, v), p
 
     return jax.lax.scan(body, (pos, vel), actions)[1]

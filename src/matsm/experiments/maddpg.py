@@ -22,6 +22,7 @@ import json
 from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -118,7 +119,7 @@ def spread(run: MADDPGRun, episodes: int, seed: int, steps: int = 25) -> dict:
     env = make_env(run.cfg)
     alg, actor = load_policy(run)
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
-    out = {}
+    out: dict[str, Any] = {}
     for name in SPREAD_POLICIES:
         dist, coll, ret = (np.asarray(x) for x in spread_episodes(env, alg, name, steps, actor, keys))
         out[name] = {"distance": stats.sample(dist), "collisions": stats.sample(coll), "return": stats.sample(ret)}
@@ -140,7 +141,7 @@ def predator(run: MADDPGRun, episodes: int, seed: int) -> dict:
     alg, actor = load_policy(run)
     explore = Explore(entry(run.cfg.env).explore)
     states, keys = starts(env, jax.random.PRNGKey(seed), episodes)
-    out = {}
+    out: dict[str, Any] = {}
     for name, first in (("maddpg", Actor(alg, actor)), ("random", explore)):
         eps = rollouts(env, (first, explore), keys, states, horizon=10)
         dist = np.asarray(jnp.linalg.norm(eps.pos[:, 1:, 0] - eps.pos[:, 1:, 1], axis=-1).mean(-1))

@@ -208,7 +208,7 @@ def markdown(result: dict) -> str:
 def write(result: dict, out: str | Path) -> list[Path]:
     """prediction_error.{json,csv,md,png} in out."""
     names = list(result["per_step"])
-    rows = [["step"] + [f"{n}_{s}" for n in names for s in ("mean", "sem")]]
+    rows: list[list] = [["step"] + [f"{n}_{s}" for n in names for s in ("mean", "sem")]]
     rows += [[i + 1] + [f"{result['per_step'][n][s][i]:.6f}" for n in names for s in ("mean", "sem")]
              for i in range(STEPS)]
     return report.write(out, "prediction_error", result, markdown(result), rows,

@@ -190,7 +190,8 @@ def run_models(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
     fixed = {"evader": Evader(env), "exploration": Explore(explore), "planner": predators["ours"]}  # its own MPC
     base = jax.random.PRNGKey(cfg.seed)
     deepest = depth_limit(env, jnp.asarray(data.obs[..., :2]))  # grown by every executed step below
-    cells, plans = {}, {c: [] for c in ("ours", "single_step") if c in predators}
+    cells: dict[str, dict] = {}
+    plans: dict[str, list] = {c: [] for c in ("ours", "single_step") if c in predators}
     with progress_bar("Table 1", total=len(cfg.prey) * len(ROWS) * len(predators), unit="cells",
                       enabled=progress) as bar:
         for prey in cfg.prey:
@@ -403,7 +404,7 @@ def write(result: dict, out: str | Path) -> list[Path]:
                       else [""] * 7)
                 rows.append([prey, row, col, f"{c.mean:.6f}", *(f"{x:.6f}" for x in c.mean_ci),
                              f"{c.std:.6f}", f"{c.iqm:.6f}", c.n, c.missing, *vs,
-                             PAPER[row].get(col, "")])
+                             str(PAPER[row].get(col, ""))])
     return report.write(out, "table1", result, markdown(result), rows,
                         (lambda r, o: plot_table1(r, o / "table1.png"), plot_figure3))
 

@@ -6,13 +6,42 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, ClassVar, Literal, Protocol
+
+import jax
 
 from matsm.config import load_toml
 from matsm.models.single_step import SingleStepConfig
 from matsm.models.tsm import TSMConfig
 
-KINDS: dict[str, type] = {}  # name -> model class (matsm.models.kinds; importing matsm.models fills it)
+
+class ModelKind(Protocol):
+    """What a model kind is (``matsm.models.kinds``): built from a run config and an env spec,
+    trained on its windows with its one loss, and planned on through its latents."""
+
+    name: ClassVar[str]  # its registry name, a run config's ``model``
+    agents: ClassVar[int | None]  # the agents it models (None: any number)
+    joint_windows: ClassVar[bool]  # windows of every agent together, or one agent's
+    both_agents: ClassVar[bool]  # a planner's rollout decodes every agent at once
+    offset: tuple[int, ...]  # the position features a segment is offset by
+
+    @classmethod
+    def build(cls, cfg: RunConfig, spec: Any) -> ModelKind: ...
+
+    @classmethod
+    def windows(cls, cfg: RunConfig) -> tuple[int, bool]: ...
+
+    @property
+    def horizon(self) -> int: ...
+
+    def init(self, key: jax.Array, past: jax.Array, future: jax.Array) -> Any: ...
+
+    def loss(self, params: Any, past: jax.Array, future: jax.Array, key: jax.Array) -> tuple[jax.Array, dict]: ...
+
+    def plan_shape(self, segments: int, replan: int) -> tuple[int, int]: ...
+
+
+KINDS: dict[str, type[ModelKind]] = {}  # name -> model class (matsm.models.kinds; importing matsm.models fills it)
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,7 @@ def jacobian_norms(f: Callable, z, blocks: tuple[slice, slice]):
 
     @jax.jit
     def norms(z):
-        out = {}
+        out: dict[str, jax.Array] = {}
         for name, block in zip(("z_x", "z_y"), blocks):
             u, w = jacobian_sq_norms(f, z, block_tangents(None, b, size, block, "exact", 0), "exact")
             out |= {f"U/{name}": jnp.sqrt(u), f"W/{name}": jnp.sqrt(w)}

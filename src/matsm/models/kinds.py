@@ -25,14 +25,15 @@ agent (what ``matsm.planning.oracle`` executes in the true env).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar, cast
 
 import jax
 import jax.numpy as jnp
 
 from matsm.models import single_step, tsm
-from matsm.models.config import KINDS, JointConfig, RunConfig
+from matsm.models.config import KINDS, JointConfig, ModelKind, RunConfig
 from matsm.models.disentangle import block_tangents, jacobian_sq_norms, mi_lower_bound
 from matsm.models.tsm import TSM, Encoder, TSMConfig
 
@@ -40,7 +41,7 @@ if TYPE_CHECKING:
     from matsm.envs.spec import EnvSpec
 
 
-def kind(name: str):
+def kind(name: str) -> Callable[[type], type]:
     """Register a model class under ``name`` (a run config's ``model``)."""
     def register(cls):
         cls.name = name
@@ -49,7 +50,7 @@ def kind(name: str):
     return register
 
 
-def build(cfg: RunConfig, spec: EnvSpec):
+def build(cfg: RunConfig, spec: EnvSpec) -> ModelKind:
     """The model of a run config, for data of this spec."""
     cls = KINDS[cfg.model]
     if cls.agents is not None and spec.num_agents != cls.agents:
@@ -63,8 +64,10 @@ class TSMBased:
     channels: int
     offset: tuple[int, ...] = ()  # the position features a segment is offset by (the spec's)
     action_dim: int = 2  # U: an agent's action, the last channels of its step
-    both_agents = True
-    agents = 2  # the agents it models (None: any number); a class attribute, not a field
+    both_agents: ClassVar[bool] = True
+    agents: ClassVar[int | None] = 2  # the agents it models (None: any number); a class attribute, not a field
+    joint_windows: ClassVar[bool]
+    name: ClassVar[str]
 
     @classmethod
     def build(cls, cfg: RunConfig, spec: EnvSpec):
@@ -157,7 +160,7 @@ class ConditionalTSM(TSMBased):
     def loss(self, params, past, future, key):
         n = past.shape[2]
         contexts = [None, *self.contexts(past, future)]
-        losses, terms = [], {}
+        losses, terms = [], dict[str, jax.Array]()
         for a, (name, k) in enumerate(zip(self.names(n), jax.random.split(key, n))):
             loss, t = tsm.loss(self.module, params[name], past[:, :, a], future[:, :, a], k, contexts[a])
             losses.append(loss)
@@ -168,7 +171,7 @@ class ConditionalTSM(TSMBased):
         """Agent 0's segments from its latents alone, then each next agent's from its own and
         the earlier agents' steps."""
         module, h, names = self.module, self.horizon, self.names(len(z))
-        trajs, windows = [], []
+        trajs, windows = [], list[jax.Array]()
         for a, z_a in enumerate(z):
             context = jnp.concatenate(windows, -1) if windows else None
             trajs.append(tsm.rollout(module, params[names[a]], past[:, a], z_a, self.offset, context))
@@ -181,10 +184,11 @@ class ConditionalTSM(TSMBased):
         """Each agent's actions [B, H, U], from pasts [B, H, A, C] in their frames and z = the
         agents' latents side by side [B, A l]."""
         module, lat = self.module, self.cfg.latent
-        windows, actions = [], []
+        windows, actions = list[jax.Array](), []
         for a, name in enumerate(self.names(past.shape[2])):
             context = jnp.concatenate(windows, -1) if windows else None
-            x = module.apply(params[name], past[:, :, a], z[:, a * lat:(a + 1) * lat], context, method=TSM.decode)
+            x = cast(jax.Array, module.apply(params[name], past[:, :, a], z[:, a * lat:(a + 1) * lat], context,
+                                             method=TSM.decode))
             windows.append(jnp.concatenate([past[:, :, a], x], 1))  # [B, 2H, C]
             actions.append(x[..., -self.action_dim:])
         return tuple(actions)
@@ -225,7 +229,7 @@ class JointTSM(TSMBased):
 
     def flat_actions(self, params, past, z):
         """(U, W), each [B, H, U], decoded from flat pasts [B, H, 2C] and z [B, latent]."""
-        uw = self.module.apply(params["tsm"], past, z, method=TSM.decode_actions)
+        uw = cast(jax.Array, self.module.apply(params["tsm"], past, z, method=TSM.decode_actions))
         return uw[..., :self.action_dim], uw[..., self.action_dim:]
 
     def actions(self, params, past, z):
@@ -244,7 +248,7 @@ class JointTSM(TSMBased):
     def decode(self, params, past, z):
         """past [B, H, 2, C], z [B, latent] -> the decoded future [B, H, 2, C]."""
         b, h = past.shape[:2]
-        out = self.module.apply(params["tsm"], past.reshape(b, h, -1), z, method=TSM.decode)
+        out = cast(jax.Array, self.module.apply(params["tsm"], past.reshape(b, h, -1), z, method=TSM.decode))
         return out.reshape(b, h, 2, self.channels)
 
     def init(self, key, past, future):

@@ -41,7 +41,7 @@ P(Y+ | X+) could: y reacts to what x has done, as a physical agent would.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Literal, cast
 
 import flax.linen as nn
 import jax
@@ -192,7 +192,8 @@ class Decoder(nn.Module):
         all of them; one ``lax.scan`` over the steps, so that tracing and compiling it do not
         grow with them. (Its modules must already hold their parameters: generation is not
         for ``init``.)"""
-        k, width, blocks = self.cfg.kernel, seq.shape[-1], []
+        k, width = self.cfg.kernel, seq.shape[-1]
+        blocks: list[tuple[int, nn.Dense | None, Gated, Gated | None]] = []
         for ch, d in zip(self.cfg.decoder_channels, self.cfg.decoder_dilations):
             if self.cfg.residual:  # (outer, inner) in the modules' order of creation, which names them
                 skip = None if width == ch else nn.Dense(ch, use_bias=False)
@@ -377,7 +378,7 @@ def kl_standard_normal(mean, logvar):
 def elbo_terms(model: TSM, params, past, future, eps, context=None):
     """Batch means of the two ELBO terms, recon = 0.5 ||future - D(past, z)||^2 with
     z = mean + std * eps ~ Q(Z | future) (reparameterized) and kl = KL(Q || N(0, I)); and z."""
-    pred, mean, logvar = model.apply(params, past, future, eps, context)
+    pred, mean, logvar = cast(tuple, model.apply(params, past, future, eps, context))
     recon = 0.5 * jnp.sum(jnp.square(pred - future), axis=(1, 2))
     z = mean + jnp.exp(0.5 * logvar) * eps
     return {"recon": jnp.mean(recon), "kl": jnp.mean(kl_standard_normal(mean, logvar))}, z

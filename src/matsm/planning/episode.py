@@ -146,6 +146,7 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
     k_policy, k_agents, k_run, k_warm = keys(key, n)
     states = initial_states(policies, k_policy, k_agents)
     if warmup:
+        assert explore is not None  # check's
         guide = Explore.of(explore, env.spec)
 
         def warm(carry, k):
@@ -247,6 +248,7 @@ def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
     k_policy, k_agents, k_run, k_warm = keys(key, n)
     states = initial_states(policies, k_policy, k_agents)
     if warmup:
+        assert explore is not None  # check's
         guide = Explore.of(explore, env.spec)
         ps, rows = guide.init(k_policy), []
         for k in jax.random.split(k_warm, h):

@@ -94,7 +94,7 @@ class Planner:
     model's; the single-step model needs one), k segments planned with Algorithm 1. A pytree:
     ``params`` its leaves, the rest static."""
 
-    model: Model = static()  # a kind of matsm.models.kinds, or a ceiling
+    model: Model = struct.field(pytree_node=False)  # a kind of matsm.models.kinds, or a ceiling
     params: dict = struct.field()
     cost: Callable = static()  # the task's cost of ``team`` per step, from every agent's features
     cfg: PlannerConfig = static(default_factory=PlannerConfig)

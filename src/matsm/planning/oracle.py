@@ -57,7 +57,7 @@ class Oracle:
     """What the oracles share: the search space, a prior's latents or raw actions."""
 
     env: ParticleEnv
-    prior: object | None = None  # plan over this model's latents and decoded actions; None: raw actions
+    prior: Any = None  # plan over this model's (a ModelKind's) latents and decoded actions; None: raw actions
     steps: int = 10  # H, for raw actions (a prior's is its own)
     needs_state = False  # plans from the past alone
 
@@ -138,7 +138,7 @@ class JointPhysics(Oracle):
         """The steps [T, 2, C] of both agents' actions [T, 2, 2] after past [H, 2, C] (step t:
         the state before action t, and action t; step 0 the past's last state moved by its action)."""
         def body(carry, u):
-            pos, vel = self.env.step_physics(*carry, u)
+            pos, vel = self.env.step_physics(carry[0], carry[1], u)
             return (pos, vel), self.features(pos, vel)
 
         start = (past[-1, :, :2], past[-1, :, 2:4])
@@ -200,9 +200,9 @@ class EnvPhysics(Oracle):
         state. residual [k H, A, U]: added to a prior's decoded actions."""
         if self.prior is None:
             return self.follow(state, jnp.tanh(jnp.stack(z, 1)))[0]
-        offset, z = self.prior.offset, jnp.stack(z, 1)
-        du = jnp.zeros((z.shape[0], self.horizon, *z.shape[1:2], self.action_dim)) if residual is None else \
-            residual.reshape(z.shape[0], self.horizon, *residual.shape[1:])
+        offset, zs = self.prior.offset, jnp.stack(z, 1)  # [k, A, l]
+        du = jnp.zeros((zs.shape[0], self.horizon, *zs.shape[1:2], self.action_dim)) if residual is None else \
+            residual.reshape(zs.shape[0], self.horizon, *residual.shape[1:])
 
         def segment(carry, xs):  # z_i [A, l], du_i [H, A, U]
             (state, past), (z_i, du_i) = carry, xs
@@ -211,4 +211,4 @@ class EnvPhysics(Oracle):
             seg, state = self.follow(state, jnp.clip(u + du_i, -1.0, 1.0))
             return (state, seg), seg
 
-        return jax.lax.scan(segment, (state, past), (z, du))[1].reshape(-1, *past.shape[1:])
+        return jax.lax.scan(segment, (state, past), (zs, du))[1].reshape(-1, *past.shape[1:])

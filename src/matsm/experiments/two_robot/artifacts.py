@@ -58,7 +58,8 @@ def figure4(result: dict, episodes: dict, out: str | Path, panels=None) -> list[
     from matsm.envs.render import frames, write_strip, write_video
     from matsm.envs.two_robot import build_model
 
-    found, paths = {}, []
+    found: dict[str, tuple | None] = {}
+    paths: list[Path] = []
     for panel, (table, group, row, _) in FIGURE4.items():
         if table != result["table"] or (panels is not None and panel not in panels):
             continue

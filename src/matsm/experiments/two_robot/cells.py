@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -107,9 +108,9 @@ def cell_key(cfg: TwoRobotTablesConfig, cell: Cell) -> dict:
     from matsm.baselines import maddpg_run
     from matsm.models.config import load_config
 
-    key["maddpg"] = to_dict(maddpg_run.load_config(key["maddpg"]))  # what the files say, not their names
+    key["maddpg"] = to_dict(maddpg_run.load_config(str(key["maddpg"])))  # what the files say, not their names
     if "model" in key:
-        key["model"] = to_dict(load_config(key["model"]))
+        key["model"] = to_dict(load_config(str(key["model"])))
     return key
 
 
@@ -129,7 +130,8 @@ def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[d
     from matsm.envs import config_of
     from matsm.envs.two_robot import PushCost
 
-    result, episodes = {"table": table, "config": to_dict(cfg), "groups": {}, "models": {}}, {}
+    result: dict[str, Any] = {"table": table, "config": to_dict(cfg), "groups": {}, "models": {}}
+    episodes: dict[str, dict] = {}
     if table != "table3":
         steps = env_steps(cfg)
         result["env_steps"] = {b: steps[b] for b in cfg.budgets}

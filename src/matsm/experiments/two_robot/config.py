@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from matsm.config import ConfigError, load_toml
 from matsm.planning import PlannerConfig
@@ -120,9 +121,9 @@ def moved(path: str | Path, out: str | Path) -> TwoRobotTablesConfig:
         (out / "configs" / f"{stem}.toml").write_text(text)
         return str(out / "configs" / f"{stem}.toml")
 
+    kinds: dict[str, Any] = {k: tuple(move(n, True) for n in getattr(cfg, k)) for k in KINDS}
     return dataclasses.replace(cfg, maddpg=move(cfg.maddpg, False), maddpg_push_keep=move(cfg.maddpg_push_keep, False),
-                               comp=move(cfg.comp, True),
-                               **{k: tuple(move(n, True) for n in getattr(cfg, k)) for k in KINDS})
+                               comp=move(cfg.comp, True), **kinds)
 
 
 def planner_config(cfg: TwoRobotTablesConfig, row: str, cooperative: bool) -> PlannerConfig:

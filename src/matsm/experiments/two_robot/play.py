@@ -24,7 +24,7 @@ def decision_gauges(cost, objective: str, agent: int, ep, h: int) -> dict:
     keeper), and the mean distance between predicted and real object and own hand over them."""
     obj = OBJECTIVES[objective](cost, agent)
     real = np.asarray(ep.features)
-    out = {"predicted_cost": [], "achieved_cost": [], "object_error": [], "hand_error": []}
+    out: dict[str, list] = {"predicted_cost": [], "achieved_cost": [], "object_error": [], "hand_error": []}
     for d in range(ep.predicted[agent].shape[0]):
         steps = real[d * h:(d + 1) * h]  # the states at which the segment's actions were taken
         n = len(steps)
@@ -37,13 +37,14 @@ def decision_gauges(cost, objective: str, agent: int, ep, h: int) -> dict:
     return out
 
 
-def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: bool = True) -> dict:
+def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: bool = True) -> tuple[dict, list]:
     """The cell's episodes: both agents' returns, lengths, falls and, for each planning agent, its gauges."""
     from matsm.envs import config_of
     from matsm.envs.two_robot import TwoRobotHost
 
     env_cfg = config_of(f"two_robot_{cell.task}", max_steps=cfg.max_steps)
-    returns, lengths, fell, gauges, episodes = [], [], [], {}, []
+    returns, lengths, fell, episodes = [], [], [], []
+    gauges: dict[str, list] = {}
     with progress_bar(f"{cell.table} {cell.group} {cell.row}", total=cfg.episodes, unit="episodes",
                       enabled=progress) as bar:
         for e in range(cfg.episodes):

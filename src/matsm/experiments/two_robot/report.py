@@ -128,7 +128,7 @@ def claim(result: dict) -> dict:
     row: the headroom it leaves MADDPG (the ceiling's mean minus MADDPG's) and ours' share.
     In Table 4 also each ablation's claim, "KIND - KIND_no_opt": the full planner minus the
     same model without that part, paired, against the paper's difference of the two."""
-    out = {}
+    out: dict[str, dict] = {}
     scale = result.get("config", {}).get("max_steps", PAPER_STEPS) / PAPER_STEPS
     for g, rows_ in result["groups"].items():
         paper = PAPER[result["table"]].get(g, {})
@@ -150,7 +150,7 @@ def claim(result: dict) -> dict:
     return out
 
 
-def fmt(s: dict) -> str:
+def fmt(s) -> str:
     return f"{s.mean:.2f} ± {s.std:.2f}"
 
 
