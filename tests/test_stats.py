@@ -117,9 +117,11 @@ def test_paired_interval_covers_at_every_size_that_gets_a_verdict():
               "lognormal": (lambda n: rng.lognormal(0.0, 1.0, n), math.exp(0.5)),
               "mixture": (lambda n: np.where(rng.random(n) < 0.1, rng.normal(2.8, 0.4, n), rng.normal(0.08, 0.05, n)),
                           0.1 * 2.8 + 0.9 * 0.08)}
+    d = rng.normal(size=stats.MIN_PAIRS)
+    assert stats.paired(d, np.zeros_like(d)).diff_ci == stats.mean_interval(d)  # the interval that decides
     for n in (stats.MIN_PAIRS, 50, 100):
         for name, (draw, truth) in shapes.items():
-            hits = [lo <= truth <= hi for lo, hi in (stats.paired(draw(n), np.zeros(n)).diff_ci for _ in range(600))]
+            hits = [lo <= truth <= hi for lo, hi in (stats.mean_interval(draw(n)) for _ in range(600))]
             assert np.mean(hits) >= 0.93 - 2 * 0.009, (name, n, np.mean(hits))
 
 
