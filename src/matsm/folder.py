@@ -271,7 +271,17 @@ Folder = TypeVar("Folder", bound=RunFolder)
 
 def training(folder_type: type[Folder], cfg, resume: bool, work: Callable[[Folder], T]) -> T:
     """Start ``cfg``'s run folder (or resume it) and do ``work(run)`` in it, holding its lock: a
-    first start that fails leaves nothing behind. Every trainer starts this way."""
+    first start that fails leaves nothing behind. Every trainer starts this way.
+
+    Args:
+        folder_type: the kind of run folder (``matsm.models.run.Run``, ``MADDPGRun``).
+        cfg: its config (with ``out``).
+        resume: go on from the folder's last checkpoint rather than start it.
+        work: the training, given the folder.
+
+    Returns:
+        What ``work`` returns.
+    """
     run = folder_type.start(cfg, resume)
     try:
         return work(run)

@@ -14,10 +14,19 @@ from typing import Any
 
 @dataclass(frozen=True)
 class Experiment:
+    """One experiment of ``matsm reproduce``.
+
+    Attributes:
+        module: the module that implements the interface.
+        config: its default config file.
+        options: config fields beyond ``out`` and ``seed`` that the command line may set.
+        table: for a two-robot table, its name; its run gives (result, episodes).
+    """
+
     module: str
-    config: str  # the default config file
-    options: tuple[str, ...] = ()  # config fields beyond out and seed that the command line may set
-    table: str = ""  # a two-robot table: its run gives (result, episodes), the episodes written beside it
+    config: str
+    options: tuple[str, ...] = ()
+    table: str = ""
 
     @property
     def code(self) -> Any:

@@ -221,8 +221,16 @@ def play(env, policies: tuple, keys, states, warmup: bool = False, explore: Expl
 
 
 def starts(env, key, n: int) -> tuple:
-    """(n start states, n episode keys) from one key: the paired starts that every column of a
-    table plays from, with the same keys."""
+    """The paired starts that every column of a table plays from, with the same keys.
+
+    Args:
+        env: a JAX env (its ``reset``).
+        key: the one key they all come from.
+        n: how many.
+
+    Returns:
+        (start states, a pytree with leading axis n; episode keys [n]).
+    """
     k_start, k_run = jax.random.split(key)
     return jax.vmap(lambda k: env.reset(k)[1])(jax.random.split(k_start, n)), jax.random.split(k_run, n)
 
