@@ -204,22 +204,30 @@ class Dataset:
 
 
 def check_env(meta: dict, spec: EnvSpec, source: str) -> None:
-    """A registered env's config must load (its checks refuse a negative size, say) and
-    agree with the spec; an env that is not registered here is described by its spec alone."""
-    from matsm.envs import known, names, spec_of
+    """A registered env's config must load and agree with the spec; an env that is not
+    registered here (a file's source) is described by its spec alone."""
+    from matsm.envs import known, names
+
+    if not known(meta["env"]) and meta["source"].get("kind") == "file":
+        return
+    expected = registered_spec(meta, known, [*names(), "jaxmarl:NAME"], f"{source}: ")
+    if expected != spec:
+        raise DatasetError(f"{source}: its spec {spec} is not {meta['env']}'s, {expected}")
+
+
+def registered_spec(meta: dict, known, choices: list[str], where: str) -> EnvSpec:
+    """The spec of the metadata's env from its config, in one line if the env is not ``known``
+    (``choices`` named) or its config does not load (its checks refuse a negative size, say)."""
+    from matsm.envs import spec_of
     from matsm.envs.registry import DOCS
 
     if not known(meta["env"]):
-        if meta["source"].get("kind") == "file":
-            return
-        raise DatasetError(f"{source}: unknown environment {meta['env']!r} (known: {', '.join(names())}, jaxmarl:NAME; "
-                           f"an env of your own: {DOCS})")
+        raise DatasetError(f"{where}unknown environment {meta['env']!r} (known: {', '.join(choices)}; an env of "
+                           f"your own: {DOCS})")
     try:
-        expected = spec_of(meta["env"], meta["env_config"])
+        return spec_of(meta["env"], meta["env_config"])
     except (ValueError, TypeError) as err:
-        raise DatasetError(f"{source}: its environment config does not load ({err})") from None
-    if expected != spec:
-        raise DatasetError(f"{source}: its spec {spec} is not {meta['env']}'s, {expected}")
+        raise DatasetError(f"{where}its environment config does not load ({err})") from None
 
 
 def upgrade(meta: dict, arrays: dict) -> tuple[dict, dict]:
@@ -238,20 +246,14 @@ def upgrade(meta: dict, arrays: dict) -> tuple[dict, dict]:
 
 def upgrade_1(meta: dict, arrays: dict) -> tuple[dict, dict]:
     """Schema 1 to schema 2."""
-    from matsm.envs import names, spec_of
-    from matsm.envs.registry import DOCS
+    from matsm.config import to_dict
+    from matsm.envs import names
 
     missing = [k for k in ("env", "env_config", "agents", "policy", "seed", "episodes", "steps") if k not in meta]
     if missing:
         raise DatasetError(f"metadata lacks {', '.join(missing)}")
-    if meta["env"] not in names(host=False):
-        raise DatasetError(f"unknown environment {meta['env']!r} (known: {', '.join(names(host=False))}; an env "
-                           f"of your own: {DOCS})")
-    try:
-        spec = spec_of(meta["env"], meta["env_config"])
-    except (ValueError, TypeError) as err:
-        raise DatasetError(f"its environment config does not load ({err})") from None
-    from matsm.config import to_dict
+    jax_envs = names(host=False)  # schema 1 predates the host envs
+    spec = registered_spec(meta, jax_envs.__contains__, jax_envs, "")
 
     meta = {k: meta[k] for k in ("matsm_version", "env", "env_config", "episodes", "steps") if k in meta} | {
         "spec": to_dict(spec), "source": {"kind": "exploration", "policy": meta["policy"], "seed": meta["seed"]}}
