@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+from jaxtyping import Array, Float
 
 from matsm.envs.base import HostEnv
 from matsm.envs.exploration import ExplorationPolicy
@@ -32,10 +33,14 @@ from matsm.planning.policies import Explore, needs_state
 
 @struct.dataclass
 class Episode:
-    features: jax.Array  # [T + 1, A, F] every agent's model features, the start included
-    past: jax.Array  # [H, A, C] the first decision's past (the warm-up, or agents at rest)
-    actions: jax.Array  # [T, A, U] executed actions
-    rewards: jax.Array | None  # [T, A] the env's rewards for them (a JAX env's only if asked: ``rewards``)
+    """One episode (a batch of them from ``rollouts`` and ``play``: a leading axis R on every
+    array): T steps of A agents, model features F, steps of C channels (features, then the
+    U action components), decisions every H steps."""
+
+    features: Float[Array, "T+1 A F"]  # every agent's model features, the start included
+    past: Float[Array, "H A C"]  # the first decision's past (the warm-up, or agents at rest)
+    actions: Float[Array, "T A U"]  # executed actions
+    rewards: Float[Array, "T A"] | None  # the env's rewards for them (a JAX env's only if asked: ``rewards``)
     predicted: tuple  # per agent: [segments, k * H, C] its chosen plan at each decision (None if scripted)
     against: tuple  # per agent: the others' trajectories it was chosen against, a tuple of [segments, k * H, C]
 

@@ -44,6 +44,7 @@ import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
+from jaxtyping import Array, Float, Int
 
 
 @dataclass(frozen=True)
@@ -85,13 +86,13 @@ class PlannerConfig:
 
 @struct.dataclass
 class Plan:
-    z_x: jax.Array  # the chosen restart's variables: latents [k, l] (or raw actions)
-    x: jax.Array  # [T, C] its predicted trajectory
-    y: jax.Array | tuple  # the chosen sample of the other's trajectory (worst or best case) [T, C], or the others'
-    # (a tuple of [T, C])
-    losses: jax.Array  # [N, m] final loss matrix
-    i: jax.Array
-    j: jax.Array
+    z_x: Float[Array, "k l"]  # the chosen restart's variables: latents (or raw actions [k H, U])
+    x: Float[Array, "T C"]  # its predicted trajectory
+    y: Float[Array, "T C"] | tuple  # the chosen sample of the other's trajectory (worst or best case), or the
+    # others' (a tuple of [T, C])
+    losses: Float[Array, "N m"]  # final loss matrix: N restarts against m samples of the others
+    i: Int[Array, ""]  # the chosen restart
+    j: Int[Array, ""]  # and the sample it was chosen against
 
 
 def aggregate(cfg: PlannerConfig, losses):
