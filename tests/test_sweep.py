@@ -3,6 +3,7 @@
 import json
 import subprocess
 
+import numpy as np
 import pytest
 
 from matsm.experiments import sweep
@@ -157,9 +158,56 @@ def test_the_extrapolation_fits_a_line_in_log_budget_through_the_largest_epochs(
             rows = {"same_side": {"ours_minus_single_step": y, "ci": [y - 0.0392, y + 0.0392]}}
             pts.append({"values": {"models.data.episodes": e, "models.train.epochs": p}, "summary": {"rows": rows}})
     target = {"models.data.episodes": 30000, "models.train.epochs": 2000}
-    ex = sweep.extrapolate({"config": {"grid": grid, "target": target}, "points": pts})
+    ex = sweep.extrapolate({"config": {"experiment": "table1", "grid": grid, "target": target}, "points": pts})
     r = ex["rows"]["same_side"]
     assert r["slope_per_decade"] == pytest.approx(-0.05) and r["value"] == pytest.approx(0.1 - 0.05 * math.log10(3e4))
     assert r["se"] > r["slope_se"] > 0 and ex["beyond"] == {"models.data.episodes": 3.0, "models.train.epochs": 50.0}
     assert ex["at"] == {"models.train.epochs": 40}
-    assert sweep.extrapolate({"config": {"grid": grid, "target": {}}, "points": pts}) == {}
+    assert sweep.extrapolate({"config": {"experiment": "table1", "grid": grid, "target": {}}, "points": pts}) == {}
+
+
+BUMPER = """model = "{model}"
+out = "unused"
+[data]
+env = "box_bumper"
+episodes = 20
+[tsm]
+latent = 2
+encoder_channels = [4, 4]
+decoder_channels = [4, 4, 4]
+dynamics = "segment"
+unroll = false
+[joint]
+disentangle = "{disentangle}"
+[train]
+epochs = 1
+batch_size = 64
+"""
+
+
+def test_a_sweep_plays_box_bumper_from_its_run_configs(tmp_path):
+    """Any experiment with the interface sweeps: box bumper over two seeds of its starts, its two
+    models trained once for both points; each point's summary is that of its own result file."""
+    for name, model, disentangle in (("cond", "conditional", "none"), ("mi", "joint", "mutual_information")):
+        (tmp_path / f"{name}.toml").write_text(BUMPER.format(model=model, disentangle=disentangle))
+    (tmp_path / "bb.toml").write_text(
+        f'conditional = "{tmp_path / "cond.toml"}"\ndisentangled = "{tmp_path / "mi.toml"}"\nstarts = 2\n'
+        'steps = 20\nplanners = ["conditional", "disentangled"]\n'
+        '[planner]\nrestarts = 2\nopponent_samples = 2\nsegments = 1\niterations = 1\n')
+    (tmp_path / "sweep.toml").write_text(f'experiment = "box-bumper"\nconfig = "{tmp_path / "bb.toml"}"\n'
+                                         f'out = "{tmp_path / "sweep"}"\n[grid]\nseed = [0, 1]\n')
+    result = sweep.run(sweep.load(tmp_path / "sweep.toml"), progress=False)
+    assert sorted(p.name.split("-")[0] for p in (tmp_path / "sweep" / "models").iterdir()) == \
+        ["conditional", "disentangled"]
+    assert [p["point"] for p in result["points"]] == ["seed=0", "seed=1"]
+    for p in result["points"]:
+        played = json.loads((tmp_path / "sweep" / "results" / p["point"] / "box_bumper.json").read_text())
+        executed = {m: np.array(r["per_start"]["executed"], float) for m, r in played["models"].items()}
+        s = p["summary"]
+        assert s["disentangled_minus_conditional"] == pytest.approx(np.mean(executed["disentangled"]
+                                                                            - executed["conditional"]))
+        assert s["models"]["conditional"]["executed"] == pytest.approx(executed["conditional"].mean())
+        assert played["config"]["seed"] == p["values"]["seed"]
+    paths = sweep.write(result, tmp_path / "summary")
+    assert [q.name for q in paths] == ["sweep.json", "sweep.md"]  # Table 1's figure is not drawn
+    assert "| seed=1 |" in paths[1].read_text()

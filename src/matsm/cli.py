@@ -527,9 +527,10 @@ def parser() -> argparse.ArgumentParser:
     c.set_defaults(run=cmd_rescore)
 
     c = sub.add_parser("sweep", help="an experiment over a grid of budgets or settings",
-                       description="Plays the sweep config's experiment (table1) at every point of its grid "
-                                   "(fields of the experiment config, or of its run configs: tsm.*, "
-                                   "single_step.*, models.* for both), training each distinct model once; a "
+                       description="Plays the sweep config's experiment (table1 or box-bumper) at every point "
+                                   "of its grid (fields of the experiment config, or of its run configs: tsm.*, "
+                                   "single_step.*, box bumper's conditional.* and disentangled.*, models.* for "
+                                   "all), training each distinct model once; a "
                                    "finished point is kept (results/POINT, committed with commit = true) and not "
                                    "played again. Writes sweep.{json,md,png} beside the points' results.")
     c.add_argument("config", help="sweep config (TOML), e.g. configs/sweep_table1_budget.toml")

@@ -57,6 +57,7 @@ from matsm.envs import BoxBumper, config_of, make_from_dict
 from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
 from matsm.experiments.runs import trained_model
+from matsm.models.run import Run
 from matsm.planning import PlannerConfig
 from matsm.planning.episode import rollouts, starts
 from matsm.planning.mpc import Planner, zero_sum
@@ -138,6 +139,20 @@ def experiment_env(data_meta: dict, steps: int) -> BoxBumper:
         raise TrainError(f"the box-bumper experiment needs models of box_bumper, not {data_meta['env']}")
     config = config_of("box_bumper", data_meta["env_config"])
     return BoxBumper(dataclasses.replace(config, start="above_wall", max_steps=steps))
+
+
+def models_of(folders: dict) -> dict:
+    """``run_models``' models from trained run folders ({field of MODELS: folder})."""
+    return {name: Run.open(folders[name]).model_and_params() for name in MODELS}
+
+
+def summary(result: dict) -> dict:
+    """The experiment in a few numbers (a sweep's point): each model's predicted and executed
+    reach, and the disentangled model's reach minus the conditional one's, paired."""
+    reach = result["reach_disentangled_vs_conditional"]
+    return {"claim": result["claim"], "disentangled_minus_conditional": reach.diff, "ci": list(reach.diff_ci),
+            "n": reach.n, "models": {m: {k: r[k] for k in ("predicted", "executed", "optimistic", "pessimistic")}
+                                     for m, r in result["models"].items()}}
 
 
 def mcnemar_greater(optimistic: int, pessimistic: int) -> float:

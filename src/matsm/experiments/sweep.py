@@ -1,12 +1,14 @@
 """A study over a grid (``matsm sweep CONFIG``): an experiment played at every point, each
 point trained and played once, cached and resumable, its results kept as it completes.
 
-A sweep config names the experiment, the experiment config every point starts from
-(``config``), and a grid of dotted field names to lists of values:
+A sweep config names the experiment (``table1`` or ``box-bumper``: any of ``EXPERIMENTS``, a
+module with the interface below), the experiment config every point starts from (``config``),
+and a grid of dotted field names to lists of values:
 
 * a field of the experiment config (``rollouts``, ``planner.iterations``);
-* a field of one of its run configs (``tsm.train.epochs``, ``single_step.data.episodes``),
-  or of both (``models.data.episodes``: the models' data budget).
+* a field of one of its run configs (``tsm.train.epochs``, ``single_step.data.episodes``;
+  box bumper's ``conditional.*``, ``disentangled.*``), or of all (``models.data.episodes``:
+  the models' data budget).
 
 ``fixed`` sets fields the same way for every point (``rollouts``, ``prey``).
 
@@ -19,14 +21,16 @@ sweep resumes each run where it stopped (``matsm.models.train``). A finished poi
 ``point.json``, which records its resolved configs: it is not played again while they hash the
 same (``key``), whatever its name.
 
-Each point's result files (``table1.{json,md,csv,png}``, ``point.json``; no checkpoints)
+Each point's result files (the experiment's, such as ``table1.{json,md,csv,png}``, and
+``point.json``; no checkpoints)
 are copied to ``results/POINT/`` as it completes, and with ``commit`` committed to git,
 so that a study that runs for days loses no finished point when its machine goes.
 ``sweep.{json,md,png}`` (in ``results/``, committed with the points; ``matsm sweep
 --summary`` writes them from the finished points alone, playing none) summarise the points:
 for Table 1, per row, ours minus single step with its paired interval, the verdict, the
 headroom to the true-physics ceiling, each model's plans through the wall, and each model's
-predicted against achieved plan cost; and with ``target``, the extrapolation to it.
+predicted against achieved plan cost; and with ``target``, the extrapolation to it; for box
+bumper, each model's predicted and executed reach and their paired difference.
 
 With ``ray`` (an address, or ``"local"`` for a Ray instance of ``cpus`` CPUs on this machine,
 whatever cluster the environment names) the graph runs as Ray tasks of ``cpus`` CPUs and
@@ -44,6 +48,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib
 import itertools
 import json
 import subprocess
@@ -54,8 +59,9 @@ from typing import Any
 from matsm.config import ConfigError, from_dict, load_toml, merge, to_dict
 from matsm.io import atomic_path
 
-EXPERIMENTS = ("table1",)
-MODEL_KEYS = ("tsm", "single_step", "models")  # grid prefixes that vary run configs
+# The experiments a sweep plays: each module's MODELS (its config's run-config fields), preflight,
+# models_of (run_models' models from the trained folders), run_models, write and summary (a point in numbers).
+EXPERIMENTS = {"table1": "matsm.experiments.table1", "box-bumper": "matsm.experiments.box_bumper"}
 RESULT_SUFFIXES = (".json", ".md", ".csv", ".png")
 
 
@@ -95,6 +101,15 @@ class SweepConfig:
     @property
     def results_dir(self) -> Path:
         return Path(self.results or Path(self.out) / "results")
+
+    @property
+    def module(self) -> Any:
+        return importlib.import_module(EXPERIMENTS[self.experiment])
+
+    @property
+    def model_keys(self) -> tuple[str, ...]:
+        """The grid prefixes that vary run configs: each run-config field, and ``models`` for all."""
+        return (*self.module.MODELS, "models")
 
 
 def load(path: str | Path, **overrides) -> SweepConfig:
@@ -138,7 +153,7 @@ def run_configs(cfg: SweepConfig, exp, values: dict) -> dict:
 
     values = cfg.fixed | values
     out = {}
-    for which in ("tsm", "single_step"):
+    for which in cfg.module.MODELS:
         flat = {k.split(".", 1)[1]: v for k, v in values.items() if k.split(".", 1)[0] in (which, "models")}
         rc = merged(load_config(getattr(exp, which)), flat, f"{cfg.config}: {which}")
         content = json.dumps({k: v for k, v in to_dict(rc).items() if k != "out"}, sort_keys=True)
@@ -149,11 +164,10 @@ def run_configs(cfg: SweepConfig, exp, values: dict) -> dict:
 
 def experiment_config(cfg: SweepConfig, values: dict):
     """The point's experiment config: the base with the grid's experiment fields applied."""
-    from matsm.experiments import table1
-
-    flat = {k: v for k, v in (cfg.fixed | values).items() if k.split(".", 1)[0] not in MODEL_KEYS}
-    exp = merged(table1.load(cfg.config), flat, str(cfg.config))
-    if "single_step" not in exp.columns:
+    flat = {k: v for k, v in (cfg.fixed | values).items() if k.split(".", 1)[0] not in cfg.model_keys}
+    exp = merged(cfg.module.load(cfg.config), flat, str(cfg.config))
+    cfg.module.preflight(exp)  # the run configs' envs and kinds, before any work
+    if cfg.experiment == "table1" and "single_step" not in exp.columns:
         raise ConfigError(f"{cfg.config}: a sweep compares ours with single_step; columns must hold both")
     return dataclasses.replace(exp, out=str(Path(cfg.out) / "points" / name(values)))
 
@@ -172,18 +186,17 @@ class Point:
 
     @property
     def key(self) -> str:
-        return key(to_dict(self.experiment), {w: to_dict(rc) for w, rc in self.runs.items()})
+        return key(type(self.experiment), to_dict(self.experiment), {w: to_dict(rc) for w, rc in self.runs.items()})
 
 
-def key(experiment: dict, runs: dict) -> str:
-    """A point's hash: of its experiment and run configs as their classes read them (defaults
-    of fields added since filled in), their folders left out."""
-    from matsm.experiments.table1 import Table1Config
+def key(kind: type, experiment: dict, runs: dict) -> str:
+    """A point's hash: of its experiment (a ``kind``) and run configs as their classes read them
+    (defaults of fields added since filled in), their folders left out."""
     from matsm.models.config import RunConfig
 
     def content(cls, d: dict) -> dict:
         return {k: v for k, v in to_dict(from_dict(cls, d, where="point.json")).items() if k != "out"}
-    blob = {"experiment": content(Table1Config, experiment),
+    blob = {"experiment": content(kind, experiment),
             "runs": {w: content(RunConfig, d) for w, d in runs.items()}}
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -212,34 +225,15 @@ def check(cfg: SweepConfig) -> list[dict]:
 def play_point(point: Point, folders: dict, progress: bool = True) -> dict:
     """Play a point's experiment on its trained models ({which: run folder}), and return its
     result files {name: bytes} (``point.json``, with its summary, among them)."""
-    from matsm.experiments import table1
-    from matsm.experiments.runs import pair
-
     exp = point.experiment
-    result = table1.run_models(exp, pair(folders["tsm"], folders["single_step"]), progress)
-    table1.write(result, exp.out)
+    module = importlib.import_module(type(exp).__module__)
+    result = module.run_models(exp, module.models_of(folders), progress)
+    module.write(result, exp.out)
     record = {"point": point.name, "values": point.values, "key": point.key, "experiment": to_dict(exp),
-              "runs": {w: to_dict(rc) for w, rc in point.runs.items()}, "summary": summary(result)}
+              "runs": {w: to_dict(rc) for w, rc in point.runs.items()}, "summary": module.summary(result)}
     with atomic_path(Path(exp.out) / "point.json") as tmp:
         tmp.write_text(json.dumps(record, indent=2))
     return {p.name: p.read_bytes() for p in sorted(Path(exp.out).iterdir()) if p.suffix in RESULT_SUFFIXES}
-
-
-def summary(result: dict) -> dict:
-    """A Table 1 point in a few numbers, per row of the headline prey."""
-    from matsm.experiments import table1
-
-    prey = result["headline_prey"]
-    chase = result["figure3"]["chase"]
-    out = {"prey": prey, "claim": result["claim"], "rows": {}}
-    for row, vs in result["comparisons"][prey].items():
-        ss = vs["single_step"]
-        out["rows"][row] = {"ours_minus_single_step": ss.diff, "ci": list(ss.diff_ci), "mde": ss.mde,
-                            "n": ss.n, **{f"headroom_{c}": vs[c].headroom for c in table1.CEILINGS if c in vs}}
-    out["through_wall"] = {m: chase[m]["gauges"]["through_wall"] for m in chase}
-    out["predicted_minus_achieved"] = {m: chase[m]["gauges"]["predicted_cost"] - chase[m]["gauges"]["achieved_cost"]
-                                       for m in chase}
-    return out
 
 
 def keep(cfg: SweepConfig, point: str, files: dict) -> Path:
@@ -275,7 +269,7 @@ def done(cfg: SweepConfig, point: Point) -> dict | None:
         return None
     record = json.loads(path.read_text())
     try:
-        same = key(record["experiment"], record["runs"]) == point.key
+        same = key(type(point.experiment), record["experiment"], record["runs"]) == point.key
     except (KeyError, TypeError, ValueError):  # a point.json of another shape, or configs that no longer load
         same = False
     return record if same else None
@@ -320,6 +314,8 @@ def extrapolate(result: dict) -> dict:
     import numpy as np
 
     cfg = result["config"]
+    if cfg["experiment"] != "table1":  # a line through Table 1's ours minus single step
+        return {}
     first, target = next(iter(cfg["grid"])), cfg["target"]
     top = {k: max(v) for k, v in cfg["grid"].items() if k != first}
     line = [p for p in result["points"] if all(p["values"][k] == v for k, v in top.items())]
@@ -343,6 +339,8 @@ def markdown(result: dict) -> str:
     from matsm.experiments import table1
 
     cfg = result["config"]
+    if cfg["experiment"] == "box-bumper":
+        return box_bumper_markdown(result)
     lines = [f"# Sweep of {cfg['experiment']} from {cfg['config']}", "",
              "Per point and row of the headline prey: ours minus single step, paired, with its 95% interval and "
              "minimal detectable difference (80% power); the verdict against the paper's difference; the "
@@ -370,6 +368,22 @@ def markdown(result: dict) -> str:
                               f"{r['slope_per_decade']:+.3f} ± {r['slope_se']:.3f} a decade)"
                               for row, r in ex["rows"].items())
                   + ". A line through few points, and no extrapolation along the other fields: read it as a trend."]
+    return "\n".join(lines) + "\n"
+
+
+def box_bumper_markdown(result: dict) -> str:
+    cfg = result["config"]
+    lines = [f"# Sweep of box-bumper from {cfg['config']}", "",
+             "Per point: how often x's first worst-case plan predicts reaching the goal and how often x reaches it, "
+             "on each model; the disentangled model's reach minus the conditional one's, paired, and its verdict.",
+             "", "| point | conditional: predicted / executed | disentangled: predicted / executed | "
+             "disentangled - conditional [95% CI] | n | verdict |", "|---|---|---|---|---|---|"]
+    for p in result["points"]:
+        s, m = p["summary"], p["summary"]["models"]
+        lines.append(f"| {p['point']} | {m['conditional']['predicted']:.0%} / {m['conditional']['executed']:.0%} | "
+                     f"{m['disentangled']['predicted']:.0%} / {m['disentangled']['executed']:.0%} | "
+                     f"{s['disentangled_minus_conditional']:+.2f} [{s['ci'][0]:+.2f}, {s['ci'][1]:+.2f}] | {s['n']} | "
+                     f"{s['claim']['disentangled_reaches_more']} |")
     return "\n".join(lines) + "\n"
 
 
@@ -414,5 +428,6 @@ def plot(result: dict, out) -> Path:
 def write(result: dict, out: str | Path) -> list[Path]:
     from matsm.experiments import report
 
-    return report.write(out, "sweep", result, markdown(result), figures=(plot,))
+    figures = (plot,) if result["config"]["experiment"] == "table1" else ()
+    return report.write(out, "sweep", result, markdown(result), figures=figures)
 

@@ -67,7 +67,7 @@ from matsm.envs import PredatorPrey, config_of, make
 from matsm.envs.config import SAFE_ZONE
 from matsm.experiments import report, stats
 from matsm.experiments.gauges import depth_limit, episode_plan_gauges, summarize
-from matsm.experiments.runs import trained_pair
+from matsm.experiments.runs import pair, trained_pair
 from matsm.planning import PlannerConfig, plan
 from matsm.planning.episode import play, starts
 from matsm.planning.mpc import Planner, zero_sum
@@ -80,6 +80,9 @@ COLUMNS = ("ours", "single_step", "random")
 PREY = ("planner", "evader", "exploration", "mirror")
 PAPER = {"same_side": {"ours": 0.7204, "single_step": 0.9223, "random": 1.5512},
          "different_sides": {"ours": 0.9486, "single_step": 1.2537, "random": 1.7213}}
+
+
+MODELS = ("tsm", "single_step")  # the config's run-config fields
 
 
 @dataclass(frozen=True)
@@ -213,6 +216,26 @@ def run_models(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
     return {"config": dataclasses.asdict(cfg), "headline_prey": cfg.prey[0], "cells": cells,
             "comparisons": j["comparisons"], "paper": PAPER, "figure3": figure, "claim": j["claim"],
             "paper_fit": paper_fit(cells)}
+
+
+def models_of(folders: dict) -> tuple:
+    """``run_models``' models from trained run folders ({field of MODELS: folder})."""
+    return pair(folders["tsm"], folders["single_step"])
+
+
+def summary(result: dict) -> dict:
+    """A Table 1 in a few numbers (a sweep's point), per row of the headline prey."""
+    prey = result["headline_prey"]
+    chase = result["figure3"]["chase"]
+    out = {"prey": prey, "claim": result["claim"], "rows": {}}
+    for row, vs in result["comparisons"][prey].items():
+        ss = vs["single_step"]
+        out["rows"][row] = {"ours_minus_single_step": ss.diff, "ci": list(ss.diff_ci), "mde": ss.mde,
+                            "n": ss.n, **{f"headroom_{c}": vs[c].headroom for c in CEILINGS if c in vs}}
+    out["through_wall"] = {m: chase[m]["gauges"]["through_wall"] for m in chase}
+    out["predicted_minus_achieved"] = {m: chase[m]["gauges"]["predicted_cost"] - chase[m]["gauges"]["achieved_cost"]
+                                       for m in chase}
+    return out
 
 
 def judged(cells: dict, headline: str) -> dict:
