@@ -43,7 +43,8 @@ def cluster(tmp_path_factory):
                    capture_output=True)
     subprocess.run([*start, f"--address=127.0.0.1:{port}"], check=True, cwd=home, env=env, capture_output=True)
     yield f"127.0.0.1:{port}"
-    for pid in processes(f":{port}"):  # this cluster's processes, no other Ray
+    # this cluster's processes, no other Ray: those that name its address, and its GCS server (by its port)
+    for pid in {*processes(f":{port}"), *processes(f"--gcs_server_port={port}")}:
         with contextlib.suppress(OSError):
             os.kill(pid, signal.SIGKILL)
 

@@ -80,9 +80,10 @@ def test_a_sweep_plays_every_point_trains_each_model_once_and_commits_each_point
     monkeypatch.setattr(sweep, "play_point", lambda *a, **k: pytest.fail("a finished point was played again"))
     assert sweep.run(cfg, progress=False)["points"] == result["points"]
     monkeypatch.setattr(sweep, "play_point", play)
-    pytest.importorskip("ray")
+    ray = pytest.importorskip("ray")
     cfg = configs(tmp_path, "seed = [0, 1, 2]\n", results=results, commit=True)
     more = sweep.run(cfg, ray="local", progress=False)
+    assert not ray.is_initialized()  # its local instance stopped with it (in a test worker, it outlived the suite)
     assert more["points"][:2] == result["points"] and more["points"][2]["values"]["seed"] == 2
     assert sorted(p.name.split("-")[0] for p in (tmp_path / "sweep" / "models").iterdir()) == models
     log = subprocess.run(["git", "-C", str(repo), "log", "--format=%s"], capture_output=True, text=True).stdout

@@ -127,6 +127,15 @@ def connect(ray, address: str, cpus: int) -> None:
         raise ClusterError(f"--ray {address}: {str(err).strip().splitlines()[0]}") from None
 
 
+def disconnect() -> None:
+    """End this process's Ray connection, and with it a local instance: a process that never
+    runs its atexit handlers (a pytest-xdist worker) would leave its GCS server running."""
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+
+
 def say(text: str) -> None:
     print(f"matsm sweep: {text}", file=sys.stderr, flush=True)
 

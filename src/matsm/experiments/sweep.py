@@ -295,7 +295,10 @@ def run(cfg: SweepConfig, ray: str | None = None, progress: bool = True) -> dict
     elif todo:
         from matsm.experiments import cluster
 
-        failed = cluster.run(cfg, todo, models(todo), ray, keep, play_point, progress)
+        try:
+            failed = cluster.run(cfg, todo, models(todo), ray, keep, play_point, progress)
+        finally:
+            cluster.disconnect()
     return summarize(cfg) | {"failed": failed}
 
 
