@@ -56,6 +56,11 @@ plugins:
           paths: [src]
           options:
             docstring_style: google
+            # types come from the signatures; a duck-typed parameter (a JAX env, a config) needs none.
+            # A documented parameter that the signature lacks still fails the build.
+            docstring_options:
+              warn_missing_types: false
+              returns_named_value: false
             show_source: false
             show_root_heading: true
             members_order: source
