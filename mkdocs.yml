@@ -58,9 +58,10 @@ plugins:
             docstring_style: google
             # types come from the signatures; a duck-typed parameter (a JAX env, a config) needs none.
             # A documented parameter that the signature lacks still fails the build.
+            # A Returns section is one value, in prose (a colon in it is not a type's).
             docstring_options:
               warn_missing_types: false
-              returns_named_value: false
+              returns_multiple_items: false
             show_source: false
             show_root_heading: true
             members_order: source

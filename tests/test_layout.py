@@ -1,6 +1,8 @@
-"""The package's layout: no module imports another that imports it back, lazily or not."""
+"""The package's layout: no module imports another that imports it back, lazily or not, nor one
+above its floor; and the API the docs render documents every parameter."""
 
 import ast
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).parent.parent / "src" / "matsm"
@@ -63,3 +65,53 @@ def floor(module: str) -> int:
 def test_no_module_imports_a_floor_above_its_own():
     up = sorted(f"{m} -> {d}" for m, deps in imports().items() for d in deps if floor(d) > floor(m))
     assert not up, "imports up a floor: " + "; ".join(up)
+
+
+def undocumented(tree: ast.Module) -> list[str]:
+    """The public functions and methods (``__call__`` too) of a module whose Google docstring's
+    Args do not name exactly their parameters, or that return a value and have no Returns."""
+    found = []
+
+    def own(fn):  # fn's nodes, not those of the functions it defines
+        stack = [n for n in fn.body if not isinstance(n, ast.FunctionDef | ast.ClassDef)]
+        while stack:
+            n = stack.pop()
+            yield n
+            stack += [c for c in ast.iter_child_nodes(n)
+                      if not isinstance(c, ast.FunctionDef | ast.Lambda | ast.ClassDef)]
+
+    def check(fn, where):
+        if {getattr(d, "id", None) for d in fn.decorator_list} & {"property", "cached_property", "overload"}:
+            return
+        a = fn.args
+        params = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs]
+        params = params[1:] if params[:1] in (["self"], ["cls"]) else params
+        params += [f"*{a.vararg.arg}"] if a.vararg else []
+        params += [f"**{a.kwarg.arg}"] if a.kwarg else []
+        doc = ast.get_docstring(fn) or ""
+        args = re.search(r"^Args:\n((?: {4}.*\n?|\n)*)", doc, re.M)
+        named = re.findall(r"^ {4}(\*{0,2}\w+):", args.group(1), re.M) if args else []
+        if not doc or sorted(named) != sorted(params):
+            found.append(f"{where}{fn.name} (Args {named}, parameters {params})")
+        elif any(isinstance(n, ast.Return) and n.value is not None and getattr(n.value, "value", 0) is not None
+                 for n in own(fn)) and not re.search(r"^(Returns|Yields):", doc, re.M):
+            found.append(f"{where}{fn.name} (no Returns)")
+
+    def visit(body, where):
+        for n in body:
+            if isinstance(n, ast.ClassDef) and not n.name.startswith("_"):
+                visit(n.body, f"{where}{n.name}.")
+            elif isinstance(n, ast.FunctionDef) and (not n.name.startswith("_") or n.name == "__call__"):
+                check(n, where)
+
+    visit(tree.body, "")
+    return found
+
+
+def test_the_public_api_documents_its_parameters_and_returns():
+    """The docs render every module but the command line (docs/api): its public functions name
+    every parameter in Args, as the signature spells it (mkdocs --strict refuses a name the
+    signature lacks, not one left out)."""
+    missing = [f"{f.relative_to(ROOT)}: {what}" for f in sorted(ROOT.rglob("*.py")) if f.name != "cli.py"
+               for what in undocumented(ast.parse(f.read_text()))]
+    assert not missing, "undocumented:\n" + "\n".join(missing)

@@ -32,18 +32,48 @@ class Compiles:
         _ACTIVE.remove(self)
 
     def of(self, stage: str = "compile") -> list[tuple[str, float]]:
-        """(function name, seconds) of each event of one stage."""
+        """(function name, seconds) of each event of one stage.
+
+        Args:
+            stage: "trace", "lower" or "compile".
+
+        Returns:
+            The pairs, in the order of the events.
+        """
         return [(name, s) for st, name, s in self.events if st == stage]
 
     def count(self, name: str, stage: str = "compile") -> int:
-        """How many times ``name`` went through ``stage``."""
+        """How many times ``name`` went through ``stage``.
+
+        Args:
+            name: the function's name, as jax reports it.
+            stage: "trace", "lower" or "compile".
+
+        Returns:
+            The count.
+        """
         return sum(n == name for n, _ in self.of(stage))
 
     def seconds(self, stage: str = "compile") -> float:
+        """The seconds every function spent in one stage, together.
+
+        Args:
+            stage: "trace", "lower" or "compile".
+
+        Returns:
+            The sum of its events' seconds.
+        """
         return sum(s for _, s in self.of(stage))
 
     def by_name(self, stage: str = "compile") -> list[tuple[str, int, float]]:
-        """(name, count, seconds) per function name, the most seconds first."""
+        """(name, count, seconds) per function name, the most seconds first.
+
+        Args:
+            stage: "trace", "lower" or "compile".
+
+        Returns:
+            One triple per function name.
+        """
         count: collections.Counter[str] = collections.Counter()
         secs: dict[str, float] = collections.defaultdict(float)
         for name, s in self.of(stage):

@@ -14,7 +14,14 @@ class ConfigError(ValueError):
 
 
 def to_dict(config) -> dict:
-    """A dataclass as nested dicts and lists; infinities become the string "inf"."""
+    """A dataclass as nested dicts and lists; infinities become the string "inf".
+
+    Args:
+        config: the dataclass (its nested dataclasses too).
+
+    Returns:
+        Its fields by name, JSON's kinds of values only ("-inf" for minus infinity).
+    """
     def plain(v):
         if isinstance(v, float) and math.isinf(v):
             return "inf" if v > 0 else "-inf"
@@ -27,7 +34,19 @@ def to_dict(config) -> dict:
 
 
 def from_dict(cls, data: dict, where: str = ""):
-    """Build dataclass ``cls`` from a dict; missing fields keep their defaults."""
+    """Build dataclass ``cls`` from a dict; missing fields keep their defaults.
+
+    Args:
+        data: the fields by name (a nested dataclass's as a dict; infinities as ``to_dict`` writes them).
+        where: where ``data`` comes from (a file, a field's path), named in errors; "": ``cls``'s name.
+
+    Returns:
+        The dataclass, every value checked against its field's type.
+
+    Raises:
+        ConfigError: when ``data`` is not a dict, names an unknown field, holds a value of the wrong type, or
+            ``cls`` refuses it.
+    """
     if not isinstance(data, dict):
         raise ConfigError(f"{where or cls.__name__}: expected a table of fields, got {data!r}")
     names = {f.name for f in dataclasses.fields(cls)}
@@ -44,12 +63,23 @@ def from_dict(cls, data: dict, where: str = ""):
 
 
 def load_toml(cls, path, **overrides):
-    """Dataclass ``cls`` from a TOML file; keyword arguments that are not None replace
-    top-level fields (a command line's options that were not given pass None).
+    """Dataclass ``cls`` from a TOML file, fields of ``overrides`` replacing the file's.
 
     A top-level ``base = "other.toml"`` (relative to the file's folder) names a config to
     start from: the base, resolved the same way, is deep-merged under this file (tables merge
     key by key; any other value, lists included, replaces the base's).
+
+    Args:
+        path: the TOML file.
+        **overrides: top-level fields to replace; None leaves a field as the file has it (a command line's
+            options that were not given pass None).
+
+    Returns:
+        The dataclass.
+
+    Raises:
+        ConfigError: when the file (or a base) is missing or not TOML, the bases form a cycle, the file sets no
+            field, or a field does not fit.
     """
     given = {k: v for k, v in overrides.items() if v is not None}
     table = _read_toml(Path(path))
@@ -82,7 +112,15 @@ def _read_toml(path: Path, chain: tuple[Path, ...] = ()) -> dict:
 
 
 def merge(base: dict, over: dict) -> dict:
-    """``over`` deep-merged onto ``base``: tables key by key, any other value replaced."""
+    """``over`` deep-merged onto ``base``: tables key by key, any other value replaced.
+
+    Args:
+        base: the table merged onto.
+        over: the table whose values win.
+
+    Returns:
+        A new dict; ``base`` and ``over`` are left as they were.
+    """
     out = dict(base)
     for k, v in over.items():
         out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v

@@ -34,19 +34,44 @@ class TrainError(Exception):
 
 def all_finite(tree) -> jax.Array:
     """Whether every value of a pytree of arrays is finite (traced into the caller's program,
-    or jitted alone)."""
+    or jitted alone).
+
+    Args:
+        tree: the pytree of arrays to check (a state, a step's losses).
+
+    Returns:
+        A scalar bool array.
+    """
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 
 
 def diverged(where: str, bad: list[str], last: int | None, ckpt_dir: Path, unit: str) -> TrainError:
-    """The NaN guard's error: what was not finite, and the last good checkpoint to go on from."""
+    """The NaN guard's error: what was not finite, and the last good checkpoint to go on from.
+
+    Args:
+        where: where it was found, the message's start (``epoch 12``).
+        bad: the names of what was not finite.
+        last: the last good checkpoint's step; None where none was saved.
+        ckpt_dir: the run's checkpoint folder.
+        unit: what a checkpoint's step counts (``epoch``, ``step``), named before ``last``.
+
+    Returns:
+        The ``TrainError`` to raise.
+    """
     kept = (f"the last good checkpoint is {unit} {last} in {ckpt_dir}" if last is not None
             else "no checkpoint was saved before it")
     return TrainError(f"{where}: {', '.join(bad)} not finite; training stopped, {kept}")
 
 
 def read_config(path: Path) -> dict:
-    """A run folder's config.json, or one line saying it is unreadable."""
+    """A run folder's config.json, or one line saying it is unreadable.
+
+    Args:
+        path: the config.json.
+
+    Returns:
+        Its JSON, as a dict.
+    """
     try:
         return json.loads(path.read_text())
     except (ValueError, UnicodeDecodeError) as err:
@@ -55,7 +80,14 @@ def read_config(path: Path) -> dict:
 
 
 def checksums(folder: Path) -> dict[str, str]:
-    """{path relative to ``folder``: sha256} of every file under it."""
+    """{path relative to ``folder``: sha256} of every file under it.
+
+    Args:
+        folder: the folder to hash (a checkpoint's).
+
+    Returns:
+        The hex digests by POSIX path, in path order.
+    """
     out = {}
     for p in sorted(folder.rglob("*")):
         if p.is_file():
@@ -84,7 +116,14 @@ class RunFolder:
 
     @classmethod
     def open(cls, out: str | Path):
-        """An existing run folder (for evaluation or resuming)."""
+        """An existing run folder (for evaluation or resuming).
+
+        Args:
+            out: the run's folder; its config's ``out`` is taken to be this (the folder may have moved).
+
+        Returns:
+            The run, its config read from its config.json.
+        """
         path = Path(out) / "config.json"
         if not path.is_file():
             raise TrainError(f"{out}: not a training run (no config.json)")
@@ -96,7 +135,15 @@ class RunFolder:
         """The run folder of ``cfg``, locked for this process until ``release``: a new one
         (refused where a run exists; a start that failed before any training is redone), or with
         ``resume`` the existing one, refused unless it was started with the same config (its
-        ``out`` aside: the folder itself, however it is spelled)."""
+        ``out`` aside: the folder itself, however it is spelled).
+
+        Args:
+            cfg: the run's config (of ``config_type``); its ``out`` names the folder, which may not be ``.``.
+            resume: open the existing run rather than start a new one.
+
+        Returns:
+            The run folder, started or resumed.
+        """
         if Path(cfg.out) == Path("."):  # "" too: a run's files would land among the working folder's own
             raise TrainError(f"out is {cfg.out!r}: name a folder of its own for the run")
         run = cls(cfg)
@@ -139,6 +186,7 @@ class RunFolder:
         self.held.flush()
 
     def release(self) -> None:
+        """Let go of ``.lock`` if this process holds it (``lock``'s): another may train the folder."""
         if self.held is not None:
             self.held.close()  # closing drops the flock
             self.held = None
@@ -156,15 +204,30 @@ class RunFolder:
                 folder.rmdir()
 
     def manager(self, folder: str = "checkpoints", keep: int | None = 2):
-        """Orbax's manager of ``folder`` (``keep``: how many of the latest to keep; None: all)."""
+        """Orbax's manager of ``folder``, saving synchronously.
+
+        Args:
+            folder: the checkpoint folder, under the run's.
+            keep: how many of the latest checkpoints to keep; None: all.
+
+        Returns:
+            An ``orbax.checkpoint.CheckpointManager``.
+        """
         import orbax.checkpoint as ocp
 
         return ocp.CheckpointManager((self.out / folder).absolute(), options=ocp.CheckpointManagerOptions(
             max_to_keep=keep, enable_async_checkpointing=False))
 
     def save(self, mngr, step: int, state, folder: str = "checkpoints") -> None:
-        """Checkpoint ``state`` at ``step`` with ``mngr`` (``manager(folder)``), then its manifest;
-        manifests of the checkpoints that the manager dropped go with them."""
+        """Checkpoint ``state`` at ``step`` with ``mngr``, then its manifest; manifests of the
+        checkpoints that the manager dropped go with them.
+
+        Args:
+            mngr: the manager of ``folder`` (``manager(folder)``).
+            step: the checkpoint's step (an epoch, or env steps).
+            state: the pytree to save.
+            folder: the checkpoint folder, under the run's.
+        """
         import orbax.checkpoint as ocp
 
         path = self.manifest(folder, step)
@@ -185,11 +248,25 @@ class RunFolder:
                 old.unlink()
 
     def manifest(self, folder: str, step: int) -> Path:
+        """Where checkpoint ``step``'s manifest is (or would be): ``manifests/FOLDER/STEP.json``.
+
+        Args:
+            folder: the checkpoint folder, under the run's.
+            step: the checkpoint's step.
+
+        Returns:
+            The manifest's path.
+        """
         return self.out / "manifests" / folder / f"{step}.json"
 
     def verify(self, step: int, folder: str = "checkpoints") -> None:
         """Checkpoint ``step`` against its manifest; a difference stops here in one line that
-        says how to fall back on an earlier checkpoint."""
+        says how to fall back on an earlier checkpoint.
+
+        Args:
+            step: the checkpoint's step.
+            folder: the checkpoint folder, under the run's.
+        """
         path, ckpt = self.manifest(folder, step), self.out / folder / str(step)
         if not path.exists():
             if any(path.parent.glob("*.json")):  # this run writes manifests: a checkpoint without one is not its own
@@ -209,11 +286,27 @@ class RunFolder:
             raise TrainError(f"{ckpt}: checkpoint damaged ({bad[0]}{more} changed since it was saved); {fallback}")
 
     def latest(self, folder: str = "checkpoints") -> int | None:
-        """The latest checkpoint's step (an epoch, or env steps), None if there is none."""
+        """The latest checkpoint's step (an epoch, or env steps), None if there is none.
+
+        Args:
+            folder: the checkpoint folder, under the run's.
+
+        Returns:
+            The step, or None.
+        """
         return self.manager(folder).latest_step() if (self.out / folder).exists() else None
 
     def restore(self, target, step: int | None = None, folder: str = "checkpoints"):
-        """Checkpoint ``step`` (default: the latest) in the structure of ``target``."""
+        """Checkpoint ``step`` in the structure of ``target``, verified against its manifest first.
+
+        Args:
+            target: a pytree of the checkpoint's structure (its leaves' shapes and dtypes are what is read).
+            step: the checkpoint's step; None: the latest.
+            folder: the checkpoint folder, under the run's.
+
+        Returns:
+            The checkpointed state, a pytree like ``target``.
+        """
         import orbax.checkpoint as ocp
 
         step = self.latest(folder) if step is None else step
@@ -252,7 +345,11 @@ class Metrics:
 
     def write(self, record: dict) -> None:
         """One line of JSON: a value that is not finite is written as the string "nan", "inf" or
-        "-inf" (JSON has no such numbers), and as itself to TensorBoard."""
+        "-inf" (JSON has no such numbers), and as itself to TensorBoard.
+
+        Args:
+            record: one unit's values by name, ``index`` among them (every other value's step on TensorBoard).
+        """
         valid = {k: str(v) if isinstance(v, float) and not math.isfinite(v) else v for k, v in record.items()}
         self.file.write(json.dumps(valid, allow_nan=False) + "\n")
         self.file.flush()
@@ -261,6 +358,7 @@ class Metrics:
                 self.writer.add_scalar(k, v, record[self.index])
 
     def close(self) -> None:
+        """Close metrics.jsonl and the TensorBoard writer."""
         self.file.close()
         self.writer.close()
 
@@ -313,18 +411,43 @@ class Loop:
         self.mngr.close()
 
     def restored(self, state):
-        """``state`` (a template of the state) as the checkpoint at ``start`` holds it, or itself at 0."""
+        """``state`` as the checkpoint at ``start`` holds it, or itself at 0.
+
+        Args:
+            state: a template of the state (a freshly initialised one).
+
+        Returns:
+            The restored state, or ``state`` itself where the loop starts at 0.
+        """
         return self.run.restore(state, self.start) if self.start else state
 
     def guard(self, at: int, bad: list[str]) -> None:
-        """The NaN guard: ``bad`` names what is not finite at unit ``at``; training stops, the last
-        good checkpoint named."""
+        """The NaN guard: training stops where anything is not finite, the last good checkpoint named.
+
+        Args:
+            at: the unit (an epoch, an env step) just done.
+            bad: the names of what is not finite at ``at``; empty where all is.
+        """
         if bad:
             raise diverged(f"{self.index} {at}", bad, self.mngr.latest_step(), self.run.ckpt_dir, self.index)
 
     def due(self, at: int) -> bool:
+        """Whether unit ``at`` is checkpointed: every ``every`` units, and at ``last``.
+
+        Args:
+            at: the unit (an epoch, an env step) just done.
+
+        Returns:
+            True where ``at`` is due.
+        """
         return at % self.every == 0 or at == self.last
 
     def checkpoint(self, at: int, state) -> None:
+        """Checkpoint ``state`` at unit ``at`` where it is ``due``.
+
+        Args:
+            at: the unit (an epoch, an env step) just done.
+            state: the pytree to save.
+        """
         if self.due(at):
             self.run.save(self.mngr, at, state)

@@ -12,7 +12,11 @@ from pathlib import Path
 
 
 def memory() -> int:
-    """This machine's physical memory, in bytes."""
+    """This machine's physical memory, in bytes.
+
+    Returns:
+        The size, in bytes.
+    """
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
 
@@ -22,7 +26,14 @@ class TooLarge(ValueError):
 
 def said(err: OSError) -> str:
     """An OS error in one line: the file it concerns (an ``atomic_path`` temporary as the file
-    it was to become) and why, without Python's "[Errno N]"."""
+    it was to become) and why, without Python's "[Errno N]".
+
+    Args:
+        err: the error; one without a ``strerror`` is shown as ``str(err)``.
+
+    Returns:
+        The line, ``FILE: reason`` (the reason alone where it names no file).
+    """
     if not err.strerror:
         return str(err)
     name = err.filename and re.sub(r"(^|/)\.(.+)\.[^./]+\.partial$", r"\1\2", os.fsdecode(err.filename))
@@ -30,7 +41,15 @@ def said(err: OSError) -> str:
 
 
 def fits(nbytes: int, what: str) -> None:
-    """Refuse, in one line that names the size, ``what`` would take more memory than the machine has."""
+    """Refuse, in one line that names the size, ``what`` would take more memory than the machine has.
+
+    Args:
+        nbytes: the request's size, in bytes.
+        what: the request, as the message names it.
+
+    Raises:
+        TooLarge: when ``nbytes`` exceeds this machine's physical memory.
+    """
     if nbytes > memory():
         raise TooLarge(f"{what} would take {nbytes / 2 ** 30:,.1f} GiB, more than this machine's "
                          f"{memory() / 2 ** 30:,.1f} GiB")
@@ -70,6 +89,12 @@ def atomic_path(path: str | os.PathLike):
     call first removes the leftover temporary files of the same target that are not in use,
     by this rule: unmodified for over an hour (``STALE_S``, by mtime). A writer that holds its
     temporary file that long without writing to it may lose it (the rename then fails).
+
+    Args:
+        path: the file to write (not a folder); its folder is made where missing.
+
+    Yields:
+        The temporary file's path, ``.NAME.RANDOM.partial`` beside ``path``.
     """
     path = Path(path)
     if path.is_dir():
@@ -87,7 +112,15 @@ def atomic_path(path: str | os.PathLike):
 
 
 def shown(path: str | os.PathLike, root: str | os.PathLike = ".") -> str:
-    """A path as printed: relative to ``root`` where it lies under it, else as given."""
+    """A path as printed: relative to ``root`` where it lies under it, else as given.
+
+    Args:
+        path: the path to print.
+        root: the folder it is shown relative to (default: the working folder).
+
+    Returns:
+        The path, as text.
+    """
     path, root = Path(path), Path(root)
     try:
         return str(path.absolute().relative_to(root.absolute()))

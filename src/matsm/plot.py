@@ -23,15 +23,31 @@ MARK_EVERY = 10
 
 
 def extent(env, positions: np.ndarray) -> float:
-    """The half size of the square to draw: a particle env's arena, else what the positions span."""
+    """The half size of the square to draw: a particle env's arena, else what the positions span.
+
+    Args:
+        env: the env drawn.
+        positions: the positions to fit, [..., 2].
+
+    Returns:
+        The half size (1.0 for no positions and no arena).
+    """
     if isinstance(env, ParticleEnv):
         return env.arena
     return float(np.abs(positions).max()) if positions.size else 1.0
 
 
 def draw_arena(ax, env, a: float | None = None) -> None:
-    """The arena's square of half size ``a`` (a particle env's own by default), and a
-    particle env's walls, safe zone and goal."""
+    """The arena's square, and a particle env's walls, safe zone and goal.
+
+    Args:
+        ax: the matplotlib axes to draw on.
+        env: the env drawn.
+        a: the square's half size; None: a particle env's arena.
+
+    Raises:
+        ValueError: when ``a`` is None and ``env`` is not a particle env.
+    """
     if isinstance(env, ParticleEnv):
         a = env.arena if a is None else a
         ax.add_patch(Rectangle((-a, -a), 2 * a, 2 * a, fill=False, lw=1.5, color="black"))
@@ -58,9 +74,18 @@ def draw_arena(ax, env, a: float | None = None) -> None:
 
 def draw_trajectory(ax, xy: np.ndarray, color, radius: float, label: str | None = None, start=None,
                     **line) -> None:
-    """xy: [T, 2]. The agent's body at the start, dots every MARK_EVERY steps. ``start`` [2]: the
-    true start of a predicted path (its body drawn there, joined to the path's first point,
-    so that a prediction that begins off the true state shows it)."""
+    """One agent's path: its body at the start, dots every MARK_EVERY steps.
+
+    Args:
+        ax: the matplotlib axes to draw on.
+        xy: the agent's positions, [T, 2].
+        color: the line's, dots' and body's colour.
+        radius: the body's radius.
+        label: the line's legend label; None: none.
+        start: [2], the true start of a predicted path (its body drawn there, joined to the path's first
+            point, so that a prediction that begins off the true state shows it); None: ``xy``'s first.
+        **line: more keywords of the line's ``ax.plot`` (``alpha``, ``ls``).
+    """
     path = xy if start is None else np.concatenate([np.reshape(start, (1, 2)), xy])
     ax.plot(path[:, 0], path[:, 1], color=color, lw=1.2, label=label, **line)
     ax.plot(xy[::MARK_EVERY, 0], xy[::MARK_EVERY, 1], "o", color=color, ms=3.5)
@@ -68,7 +93,14 @@ def draw_trajectory(ax, xy: np.ndarray, color, radius: float, label: str | None 
 
 
 def draw_episodes(ax, env, positions: np.ndarray, a: float | None = None) -> None:
-    """positions: [episodes, T, agents, 2]."""
+    """Episodes' paths in the arena, each agent in its colour, with a legend of the agents beneath.
+
+    Args:
+        ax: the matplotlib axes to draw on.
+        env: the env (its spec names the agents).
+        positions: the agents' positions, [episodes, T, agents, 2].
+        a: the arena's half size; None: ``extent``'s.
+    """
     draw_arena(ax, env, extent(env, positions) if a is None else a)
     for e, traj in enumerate(positions):
         for i, agent in enumerate(env.spec.agents):  # the spec: host envs too
@@ -79,7 +111,13 @@ def draw_episodes(ax, env, positions: np.ndarray, a: float | None = None) -> Non
 
 
 def draw_occupancy(ax, env, positions: np.ndarray) -> None:
-    """A log-scale histogram of where all agents were, over all of positions [..., 2]."""
+    """A log-scale histogram of where all agents were, in the arena.
+
+    Args:
+        ax: the matplotlib axes to draw on.
+        env: the env drawn.
+        positions: every agent's positions, [..., 2], all counted.
+    """
     a = extent(env, positions)
     h, xe, ye = np.histogram2d(positions[..., 0].ravel(), positions[..., 1].ravel(), bins=60,
                                range=[[-a, a], [-a, a]])
@@ -89,7 +127,15 @@ def draw_occupancy(ax, env, positions: np.ndarray) -> None:
 
 
 def save_figure(fig, out: str | os.PathLike) -> Path:
-    """Write a PNG atomically (temporary file, then rename) and close the figure."""
+    """Write a PNG atomically (temporary file, then rename) and close the figure.
+
+    Args:
+        fig: the matplotlib figure; closed even where writing fails.
+        out: the PNG's path.
+
+    Returns:
+        ``out``, as a Path.
+    """
     try:
         with atomic_path(out) as tmp:
             fig.savefig(tmp, dpi=130, bbox_inches="tight", format="png")
@@ -100,7 +146,20 @@ def save_figure(fig, out: str | os.PathLike) -> Path:
 
 def plot_data(env, obs: np.ndarray, title: str, out, shown: int = 4) -> Path:
     """Sample episodes next to the occupancy of the whole dataset, at the spec's positions.
-    obs: [E, T + 1, A, D]."""
+
+    Args:
+        env: the dataset's env; its spec's ``position`` names the two features plotted.
+        obs: the dataset's observations, [E, T + 1, A, D].
+        title: the figure's title.
+        out: the PNG's path.
+        shown: how many episodes are drawn (the first ones).
+
+    Returns:
+        The PNG's path.
+
+    Raises:
+        ValueError: when the env's spec names no 2-D position.
+    """
     if len(env.spec.position) != 2:
         raise ValueError(f"{env.name}'s spec names no 2-D position to plot (position: {env.spec.position})")
     positions = obs[..., list(env.spec.position)]

@@ -14,7 +14,12 @@ class Bar:
         self._progress, self._task = progress, task
 
     def advance(self, n: float = 1, **fields) -> None:
-        """Move on by n; keyword fields show after the bar (e.g. loss terms)."""
+        """Move on by ``n``; keyword fields show after the bar (e.g. loss terms).
+
+        Args:
+            n: how far, in the bar's units.
+            **fields: values by name, shown after the bar (floats to 4 significant digits); none: the last kept.
+        """
         info = "  ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in fields.items())
         if fields:
             self._progress.update(self._task, advance=n, info=info)
@@ -24,6 +29,18 @@ class Bar:
 
 @contextmanager
 def progress_bar(description: str, total: float, unit: str = "", enabled: bool = True):
+    """A rich progress bar while the ``with`` lasts: the count, time elapsed and eta, then ``Bar.advance``'s
+    fields (160 columns wide where stdout is not a terminal).
+
+    Args:
+        description: the text before the bar.
+        total: the count when done.
+        unit: the text after the count ("episodes").
+        enabled: False: nothing is shown.
+
+    Yields:
+        The ``Bar`` to advance.
+    """
     columns = [TextColumn("{task.description}"), BarColumn(bar_width=24), MofNCompleteColumn(), TextColumn(unit),
                TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(), TextColumn("{task.fields[info]}")]
     # Not a terminal (a log, CI): rich would assume 80 columns and cut the loss terms off.

@@ -88,6 +88,20 @@ class Buffer:
 
     @classmethod
     def empty(cls, capacity: int, agents: int, obs_dim: int, action_dim: int) -> Buffer:
+        """An empty buffer, refused (``matsm.io.TooLarge``, one line) where it would not fit in memory.
+
+        Args:
+            capacity: the transitions it holds, N.
+            agents: the number of agents A.
+            obs_dim: an agent's observation size D.
+            action_dim: an agent's action size U.
+
+        Returns:
+            The buffer, ``size`` and ``pos`` 0.
+
+        Raises:
+            TooLarge: when it would take more memory than the machine has.
+        """
         fits(capacity * (agents * (2 * obs_dim + action_dim + 1) * 4 + 1), f"a replay buffer of {capacity:,}")
         z = jnp.zeros
         data = {"obs": z((capacity, agents, obs_dim)), "actions": z((capacity, agents, action_dim)),
@@ -100,14 +114,29 @@ class Buffer:
         return self.data["terminal"].shape[0]
 
     def add(self, items: dict) -> Buffer:
-        """Append n transitions (each leaf [n, ...]), overwriting the oldest once full."""
+        """Append n transitions, overwriting the oldest once full.
+
+        Args:
+            items: one leaf per key of ``data``, each [n, ...].
+
+        Returns:
+            The buffer with them.
+        """
         n = items["terminal"].shape[0]
         idx = (self.pos + jnp.arange(n)) % self.capacity
         data = {k: v.at[idx].set(items[k].astype(v.dtype)) for k, v in self.data.items()}
         return Buffer(data, jnp.minimum(self.size + n, self.capacity), (self.pos + n) % self.capacity)
 
     def sample(self, key, shape: tuple[int, ...]) -> dict:
-        """Transitions drawn uniformly with replacement, each leaf [*shape, ...]."""
+        """Transitions drawn uniformly with replacement from the filled entries.
+
+        Args:
+            key: the draw.
+            shape: the batch's leading shape, e.g. (A, B): a batch per agent.
+
+        Returns:
+            The transitions, one leaf per key of ``data``, each [*shape, ...].
+        """
         idx = jax.random.randint(key, shape, 0, jnp.maximum(self.size, 1))
         return {k: v[idx] for k, v in self.data.items()}
 
@@ -128,7 +157,14 @@ class Learner:
 
 
 def clip_each(max_norm: float) -> optax.GradientTransformation:
-    """Each leaf scaled down to norm ``max_norm`` (TF's clip_by_norm, variable by variable)."""
+    """Each leaf scaled down to norm ``max_norm`` (TF's clip_by_norm, variable by variable).
+
+    Args:
+        max_norm: the largest norm a variable's gradient keeps.
+
+    Returns:
+        The stateless gradient transformation.
+    """
     def scale(g):
         norm = jnp.sqrt(jnp.sum(jnp.square(g)))
         return g * jnp.minimum(1.0, max_norm / jnp.maximum(norm, 1e-12))
@@ -163,6 +199,14 @@ class MADDPG:
         return optax.chain(clip_each(self.cfg.grad_clip), optax.adam(self.cfg.learning_rate))
 
     def init(self, key) -> Learner:
+        """A new learner: every agent's actor and critic drawn, the targets copies of them.
+
+        Args:
+            key: the networks' initialisation.
+
+        Returns:
+            The learner, every agent's networks and optimizer states stacked on axis 0.
+        """
         k_actor, k_critic = jax.random.split(key)
         obs = jnp.zeros(self.obs_dim)
         joint = jnp.zeros(self.agents * (self.obs_dim + self.action_dim))
@@ -173,33 +217,89 @@ class MADDPG:
         return Learner(actor, critic, copy(actor), copy(critic), opt(actor), opt(critic))
 
     def squash(self, pre):
+        """Pre-tanh actor outputs into the action box [low, high].
+
+        Args:
+            pre: the actor's outputs [..., U].
+
+        Returns:
+            The actions [..., U].
+        """
         low, high = jnp.asarray(self.low), jnp.asarray(self.high)
         return low + (jnp.tanh(pre) + 1) * (high - low) / 2
 
     def policy(self, actor, obs):
-        """Actions [..., A, U] of the actors (stacked params) on observations [..., A, D]."""
+        """Actions [..., A, U] of the actors (stacked params) on observations [..., A, D].
+
+        Args:
+            actor: every agent's actor parameters, stacked on axis 0.
+            obs: every agent's observation [..., A, D].
+
+        Returns:
+            The actions [..., A, U], in the box.
+        """
         return jax.vmap(lambda p, o: self.squash(self.actor_net.apply(p, o)), in_axes=(0, -2), out_axes=-2)(actor, obs)
 
     def explore(self, actor, obs, key):
-        """The actors' actions plus Gaussian noise, clipped to the box."""
+        """The actors' actions plus Gaussian noise, clipped to the box.
+
+        Args:
+            actor: every agent's actor parameters, stacked on axis 0.
+            obs: every agent's observation [..., A, D].
+            key: the noise's draw (std ``noise`` in half-widths of the box).
+
+        Returns:
+            The actions [..., A, U].
+        """
         low, high = jnp.asarray(self.low), jnp.asarray(self.high)
         a = self.policy(actor, obs) + self.cfg.noise * (high - low) / 2 * jax.random.normal(key, obs.shape[:-1] +
                                                                                             (self.action_dim,))
         return jnp.clip(a, low, high)
 
     def q(self, critic_i, obs, actions):
-        """Q_i of a batch: obs [B, A, D], actions [B, A, U] -> [B]."""
+        """Q_i of a batch.
+
+        Args:
+            critic_i: agent i's critic parameters.
+            obs: every agent's observation [B, A, D].
+            actions: every agent's action [B, A, U].
+
+        Returns:
+            The values [B].
+        """
         x = jnp.concatenate([obs.reshape(obs.shape[0], -1), actions.reshape(actions.shape[0], -1)], -1)
         return cast(jax.Array, self.critic_net.apply(critic_i, x))[:, 0]
 
     def target(self, learner: Learner, i, batch):
-        """The critic target y of agent i on its batch [B]."""
+        """The critic target y of agent i on its batch.
+
+        Args:
+            learner: the networks (their targets give y).
+            i: the agent's index.
+            batch: agent i's transitions (``Buffer.sample``), each leaf [B, ...].
+
+        Returns:
+            The targets [B]: r_i + gamma (1 - terminal) Q'_i(o', mu'(o')).
+        """
         next_actions = self.policy(learner.actor_target, batch["next_obs"])
         q_next = self.q(jax.tree.map(lambda x: x[i], learner.critic_target), batch["next_obs"], next_actions)
         return batch["rewards"][:, i] + self.cfg.gamma * (1.0 - batch["terminal"]) * q_next
 
     def update_agent(self, learner: Learner, i, actor_i, critic_i, actor_opt, critic_opt, batch):
-        """One update of agent i (its own networks and optimizer states) -> (them, losses)."""
+        """One update of agent i: the critic's step, then the actor's against the updated critic.
+
+        Args:
+            learner: every agent's networks (their targets give the critic's target y).
+            i: the agent's index.
+            actor_i: its actor parameters.
+            critic_i: its critic parameters.
+            actor_opt: its actor's optimizer state.
+            critic_opt: its critic's optimizer state.
+            batch: its transitions, each leaf [B, ...].
+
+        Returns:
+            (actor_i, critic_i, actor_opt, critic_opt updated; (the critic's loss, the actor's)).
+        """
         y = jax.lax.stop_gradient(self.target(learner, i, batch))
 
         def critic_loss(c):
@@ -219,7 +319,16 @@ class MADDPG:
         return optax.apply_updates(actor_i, updates), critic_i, actor_opt, critic_opt, (c_loss, a_loss)
 
     def update(self, learner: Learner, buffer: Buffer, key) -> tuple[Learner, dict]:
-        """One update of every agent, each on its own batch."""
+        """One update of every agent, each on its own batch.
+
+        Args:
+            learner: every agent's networks and optimizer states.
+            buffer: the replay buffer to sample from.
+            key: the batches' draw.
+
+        Returns:
+            (the updated learner, {"critic_loss": [A], "actor_loss": [A]}).
+        """
         batch = buffer.sample(key, (self.agents, self.cfg.batch_size))
         actor, critic, actor_opt, critic_opt, (c_loss, a_loss) = jax.vmap(
             partial(self.update_agent, learner))(jnp.arange(self.agents), learner.actor, learner.critic,
@@ -228,13 +337,31 @@ class MADDPG:
         return learner, {"critic_loss": c_loss, "actor_loss": a_loss}
 
     def soft_update(self, learner: Learner) -> Learner:
+        """The target networks moved ``tau`` of the way to the online ones.
+
+        Args:
+            learner: every agent's networks.
+
+        Returns:
+            The learner with the new targets.
+        """
         mix = lambda target, online: (1 - self.cfg.tau) * target + self.cfg.tau * online  # noqa: E731
         return dataclasses.replace(learner, actor_target=jax.tree.map(mix, learner.actor_target, learner.actor),
                                    critic_target=jax.tree.map(mix, learner.critic_target, learner.critic))
 
     def learn(self, learner: Learner, buffer: Buffer, key) -> tuple[Learner, dict]:
-        """One phase: ``updates`` updates, then a target update; losses [A] averaged over them.
-        Nothing happens (losses NaN) until the buffer holds ``learning_starts`` transitions."""
+        """One phase: ``updates`` updates, then a target update.
+
+        Nothing happens (losses NaN) until the buffer holds ``learning_starts`` transitions.
+
+        Args:
+            learner: every agent's networks and optimizer states.
+            buffer: the replay buffer.
+            key: the phase's randomness.
+
+        Returns:
+            (the learner, {"critic_loss": [A], "actor_loss": [A]} averaged over the updates).
+        """
         def phase():
             def body(lr, k):
                 return self.update(lr, buffer, k)
@@ -258,8 +385,25 @@ class Actor:
     steps = 1
 
     def init(self, key):
+        """No state.
+
+        Args:
+            key: not used.
+        """
         return None
 
     def act(self, key, state, agent: int, past, now):
+        """Agent ``agent``'s deterministic action on its own observation ``now[agent]``.
+
+        Args:
+            key: not used (no noise).
+            state: passed through.
+            agent: the acting agent's index.
+            past: not used.
+            now: every agent's observation [A, D].
+
+        Returns:
+            (the action [1, U], ``state``, None).
+        """
         params = jax.tree.map(lambda x: x[agent], self.actor)
         return self.alg.squash(self.alg.actor_net.apply(params, now[agent]))[None], state, None

@@ -85,14 +85,32 @@ class MADDPGRunConfig:
 
 
     def step_of(self, name: str) -> int:
-        """The env step of a policy's name: one of ``names``, or "final" for ``steps``; any
-        other name fails here, in one line."""
+        """The env step of a policy's name; any other name fails here, in one line.
+
+        Args:
+            name: one of ``names``, or "final" for ``steps``.
+
+        Returns:
+            The env step it was saved at.
+
+        Raises:
+            ConfigError: when ``name`` is neither one of ``names`` nor "final".
+        """
         if name != "final" and name not in self.names:
             raise ConfigError(f"no policy named {name!r} (named: {', '.join([*self.names, 'final'])})")
         return self.steps if name == "final" else self.named[self.names.index(name)]
 
 
 def load_config(path, **overrides) -> MADDPGRunConfig:
+    """A run's config from a TOML file (``matsm.config.load_toml``).
+
+    Args:
+        path: the TOML file.
+        **overrides: top-level fields to replace; those that are None are left as the file sets them.
+
+    Returns:
+        The config.
+    """
     return load_toml(MADDPGRunConfig, path, **overrides)
 
 
@@ -100,8 +118,14 @@ class MADDPGRun(RunFolder):
     config_type = MADDPGRunConfig
 
     def policy_step(self, name: str | int | None = None) -> int:
-        """The env step of a saved policy: a name of ``named`` or "final" (the run's last
-        step), a step, or None for the last saved."""
+        """The env step of a saved policy.
+
+        Args:
+            name: a name of ``named`` or "final" (the run's last step), a step, or None for the last saved.
+
+        Returns:
+            The step, whose policy is in ``policies/``.
+        """
         if isinstance(name, str):
             try:
                 return self.cfg.step_of(name)
@@ -121,6 +145,15 @@ finite = jax.jit(all_finite)  # the NaN guard's check of the learner, before any
 
 @cache  # one compilation for every run of the same algorithm in a process
 def learn_fn(alg: MADDPG):
+    """A round's learning, jitted once per algorithm: the transitions added to the buffer, then a phase.
+
+    Args:
+        alg: the algorithm.
+
+    Returns:
+        learn(learner, buffer, transitions [steps, scenes, ...], key) -> (learner, buffer, losses),
+        updating the learner and buffer in place (their arguments donated).
+    """
     @partial(jax.jit, donate_argnums=(0, 1))  # updated in place: no copy of the buffer per round
     def learn(learner: Learner, buffer: Buffer, trans: dict, key):
         flat = {k: trans[k].reshape((-1, *trans[k].shape[2:])) for k in ("obs", "actions", "rewards", "next_obs",
@@ -132,7 +165,16 @@ def learn_fn(alg: MADDPG):
 
 
 def initial_state(cfg: MADDPGRunConfig, alg: MADDPG, play) -> dict:
-    """A new run's state (round r >= 1 draws from ``fold_in(root, r)``, the start from r = 0)."""
+    """A new run's state (round r >= 1 draws from ``fold_in(root, r)``, the start from r = 0).
+
+    Args:
+        cfg: the run's config (its seed).
+        alg: the algorithm.
+        play: the stepper (its ``start``).
+
+    Returns:
+        {"learner", "buffer" (empty), "carry" (the scenes' start), "step" (0)}.
+    """
     k_init, k_env = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 0))
     return {"learner": alg.init(k_init), "buffer": Buffer.empty(alg.cfg.buffer, alg.agents, alg.obs_dim,
                                                                 alg.action_dim),
@@ -140,13 +182,32 @@ def initial_state(cfg: MADDPGRunConfig, alg: MADDPG, play) -> dict:
 
 
 def train(cfg: MADDPGRunConfig, resume: bool = False, progress: bool = True, stop_after: int | None = None):
-    """Train (or resume) the run; returns its folder. ``stop_after``: end this call after that
-    many env steps (for tests of resuming)."""
+    """Train (or resume) the run.
+
+    Args:
+        cfg: the run's config (its folder ``out``).
+        resume: go on from the folder's last checkpoint rather than start it.
+        progress: show a progress bar.
+        stop_after: end this call after that many env steps (for tests of resuming), or None.
+
+    Returns:
+        The run's folder.
+    """
     return training(MADDPGRun, cfg, resume, lambda run: fit(run, resume, progress, stop_after))
 
 
 def fit(run: MADDPGRun, resume: bool, progress: bool, stop_after: int | None) -> MADDPGRun:
-    """``train``'s work, in the folder it holds."""
+    """``train``'s work, in the folder it holds.
+
+    Args:
+        run: the run's folder.
+        resume: go on from its last checkpoint (after checking its policies and replay data).
+        progress: show a progress bar.
+        stop_after: end after that many env steps, or None.
+
+    Returns:
+        ``run``.
+    """
     cfg = run.cfg
     env = make_env(cfg)
     alg = algorithm(cfg, env)
@@ -211,8 +272,21 @@ def fit(run: MADDPGRun, resume: bool, progress: bool, stop_after: int | None) ->
 
 
 def summary(step: int, window: dict, env, learning_starts: int) -> dict:
-    """A metrics record of the rounds in ``window``: its losses are NaN before learning starts
-    (then left out) or when learning diverged (then kept, for the NaN guard)."""
+    """A metrics record of the rounds in ``window``.
+
+    Its losses are NaN before learning starts (then left out) or when learning diverged (then
+    kept, for the NaN guard).
+
+    Args:
+        step: the env step the record is of.
+        window: the rounds' ended episodes' "returns", their "critic_loss" and "actor_loss" [A]
+            each, "steps" and the time they "began".
+        env: the env (its agents name the record's keys).
+        learning_starts: the step before which NaN losses are expected.
+
+    Returns:
+        {"step", "episodes", "return/AGENT", "critic_loss/AGENT", "actor_loss/AGENT", "steps_per_second"}.
+    """
     returns = np.concatenate(window["returns"]) if window["returns"] else np.zeros((0, len(env.agents)))
     record: dict[str, float] = {"step": step, "episodes": int(returns.shape[0])}
     for i, a in enumerate(env.agents):
@@ -229,7 +303,15 @@ def summary(step: int, window: dict, env, learning_starts: int) -> dict:
 
 
 def load_policy(run: MADDPGRun, name: str | int | None = None):
-    """(the algorithm, the actors' parameters) of a saved policy (``MADDPGRun.policy_step``)."""
+    """A saved policy.
+
+    Args:
+        run: the run's folder.
+        name: as ``MADDPGRun.policy_step``: a name, a step, or None for the last saved.
+
+    Returns:
+        (the algorithm, the actors' parameters, stacked on axis 0).
+    """
     alg = algorithm(run.cfg, make_env(run.cfg, scenes=1))
     step = run.policy_step(name)
     learner = jax.eval_shape(alg.init, jax.random.PRNGKey(0))  # its shapes: restore needs no values
@@ -239,7 +321,17 @@ def load_policy(run: MADDPGRun, name: str | int | None = None):
 
 def evaluate(run: MADDPGRun, name: str | int | None = None, episodes: int = 20, seed: int = 1) -> np.ndarray:
     """Returns [episodes, A] of the saved actors without noise, on fresh episodes of seed ``seed``
-    played to their end (all at once, one scene each)."""
+    played to their end (all at once, one scene each).
+
+    Args:
+        run: the run's folder.
+        name: the policy (as ``MADDPGRun.policy_step``).
+        episodes: how many.
+        seed: the episodes' seed.
+
+    Returns:
+        Every episode's return per agent [episodes, A].
+    """
     alg, actor = load_policy(run, name)
     play = stepper(make_env(run.cfg, scenes=episodes, seed=seed), alg, episodes, 1)
     carry = play.start(jax.random.PRNGKey(seed))

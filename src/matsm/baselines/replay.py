@@ -27,18 +27,37 @@ class ReplayLog:
         self.folder, self.parts = folder / "replay", list[dict[str, np.ndarray]]()
 
     def discard_from(self, step: int) -> None:
-        """Remove the files of steps from ``step`` on (written after the checkpoint resumed from)."""
+        """Remove the files of steps from ``step`` on (written after the checkpoint resumed from).
+
+        Args:
+            step: the env step resumed from.
+        """
         for f in self.files():
             if first_step(f) >= step:
                 f.unlink()
 
     def files(self) -> list[Path]:
+        """The replay files, in step order.
+
+        Returns:
+            Their paths (none where ``replay/`` does not exist).
+        """
         return sorted(self.folder.glob("*.npz")) if self.folder.exists() else []
 
     def read(self, scenes: int, upto: int | None = None, keys: tuple[str, ...] = TRANSITION) -> list[dict]:
-        """The arrays ``keys`` of the files up to the one that holds step ``upto`` (None: all),
-        checked to follow on from step 0 without a gap or an overlap, each holding the steps its
-        name says, before any is used: one line names the fault."""
+        """The arrays ``keys`` of the files up to the one that holds step ``upto``.
+
+        They are checked to follow on from step 0 without a gap or an overlap, each holding the
+        steps its name says, before any is used: one line names the fault.
+
+        Args:
+            scenes: the run's scenes (every array's second axis).
+            upto: the env step to read up to, or None for all.
+            keys: the arrays to read, of ``TRANSITION``.
+
+        Returns:
+            One dict per file, of arrays [rounds x steps, scenes, ...].
+        """
         parts, expected, files = [], 0, self.files()
         for f, start in zip(files, [first_step(f) for f in files]):  # every name checked first
             if upto is not None and expected >= upto:
@@ -66,9 +85,19 @@ class ReplayLog:
         return parts
 
     def append(self, trans: dict) -> None:
+        """Keep a round's transitions until the next ``flush``.
+
+        Args:
+            trans: the round's transitions, one array [steps, scenes, ...] per ``TRANSITION``.
+        """
         self.parts.append({k: np.asarray(trans[k]) for k in TRANSITION})
 
     def flush(self, start: int) -> None:
+        """Write the kept rounds as one file, ``replay/{start}.npz``, atomically (nothing if none).
+
+        Args:
+            start: the env step that the kept rounds start at.
+        """
         if not self.parts:
             return
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -79,7 +108,14 @@ class ReplayLog:
 
 
 def first_step(f: Path) -> int:
-    """The env step a replay file starts at (its name)."""
+    """The env step a replay file starts at (its name).
+
+    Args:
+        f: the replay file.
+
+    Returns:
+        The step.
+    """
     if not f.stem.isdigit():
         raise TrainError(f"{f}: not one of the run's replay files (each is named by the env step it starts at); "
                          "move it out of replay/")
@@ -87,9 +123,18 @@ def first_step(f: Path) -> int:
 
 
 def replay_dataset(run: MADDPGRun, upto: int | str | None = None):
-    """A dataset of every transition that the buffer had seen at env step ``upto``
-    (a step, a policy's name, or None for all): each scene's stream cut into its episodes,
-    ordered by start (then scene); an episode still running at ``upto`` ends there."""
+    """A dataset of every transition that the buffer had seen at env step ``upto``.
+
+    Each scene's stream is cut into its episodes, ordered by start (then scene); an episode
+    still running at ``upto`` ends there.
+
+    Args:
+        run: the run's folder.
+        upto: a step (a positive multiple of the scenes), a policy's name, or None for all.
+
+    Returns:
+        The validated ``Dataset`` (source ``maddpg``).
+    """
     from matsm.data.dataset import SCHEMA_VERSION, Dataset
     from matsm.envs import config_of, entry
 

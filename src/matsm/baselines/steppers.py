@@ -24,9 +24,18 @@ TRANSITION = ("obs", "actions", "rewards", "next_obs", "over", "terminal")
 
 
 def make_env(cfg: MADDPGRunConfig, scenes: int | None = None, seed: int | None = None):
-    """The env of a run: a JAX env (the registry's, JaxMARL's through its wrapper), or a two-robot
-    ``TwoRobot`` of ``scenes`` scenes (default: the run's) whose episodes start from ``seed``
-    (default: the run's)."""
+    """The env of a run.
+
+    A JAX env (the registry's, JaxMARL's through its wrapper), or a two-robot ``TwoRobot``.
+
+    Args:
+        cfg: the run's config (its ``env`` and ``max_steps``).
+        scenes: a ``TwoRobot``'s scenes (default: the run's).
+        seed: the seed a ``TwoRobot``'s episodes start from (default: the run's).
+
+    Returns:
+        The env.
+    """
     from matsm.envs import config_of, entry, make, names
 
     try:
@@ -43,6 +52,16 @@ def make_env(cfg: MADDPGRunConfig, scenes: int | None = None, seed: int | None =
 
 
 def algorithm(cfg: MADDPGRunConfig, env, maddpg: MADDPGConfig | None = None) -> MADDPG:
+    """The MADDPG of ``env``'s agents, which must share their observation and action spaces.
+
+    Args:
+        cfg: the run's config (its env's name and ``maddpg``).
+        env: the run's env (a host env's actions in [-1, 1]).
+        maddpg: settings in place of ``cfg.maddpg``, or None.
+
+    Returns:
+        The algorithm.
+    """
     spaces = [env.action_space(a) for a in env.agents] if isinstance(env, MultiAgentEnv) else None
     obs_dims = {env.observation_space(a).shape[0] for a in env.agents} if spaces else {env.spec.obs_dim}
     boxes = {tuple(tuple(float(x) for x in np.broadcast_to(b, s.shape)) for b in (s.low, s.high))
@@ -63,15 +82,41 @@ class JaxStepper:
         self.env, self.alg, self.scenes, self.steps = env, alg, scenes, steps
 
     def stack(self, d):
+        """Per-agent values as one array, agents on the last axis of [scenes] leaves, else the second last.
+
+        Args:
+            d: agent name -> [scenes] or [scenes, D].
+
+        Returns:
+            [scenes, A] or [scenes, A, D].
+        """
         return jnp.stack([d[a] for a in self.env.agents], -1 if jnp.ndim(d[self.env.agents[0]]) == 1 else -2)
 
     def start(self, key) -> dict:
+        """The scenes' first states.
+
+        Args:
+            key: the resets' draws.
+
+        Returns:
+            The carry: {"env": the states, "obs" [scenes, A, D], "returns" [scenes, A] zero}.
+        """
         obs, state = jax.vmap(self.env.reset)(jax.random.split(key, self.scenes))
         return {"env": state, "obs": self.stack(obs), "returns": jnp.zeros((self.scenes, self.alg.agents))}
 
     @partial(jax.jit, static_argnums=(0, 4))
     def play(self, actor, carry: dict, key, noise: bool = True):
-        """-> (the carry after ``steps`` steps, {TRANSITION..., returns} [steps, scenes, ...])."""
+        """One round: ``steps`` steps of every scene, each ended episode reset at once.
+
+        Args:
+            actor: every agent's actor parameters, stacked.
+            carry: the scenes' carry (``start``'s, or the last round's).
+            key: the round's randomness.
+            noise: explore with the algorithm's noise; else the deterministic actors.
+
+        Returns:
+            (the carry after ``steps`` steps, {TRANSITION..., returns} [steps, scenes, ...]).
+        """
         env, agents = self.env, self.env.agents
 
         def body(carry, k):
@@ -103,10 +148,28 @@ class HostStepper:
         self.act = host_actor(alg)
 
     def start(self, key) -> dict:
-        """The scenes as ``TwoRobot`` starts them (its seed decides; ``key`` is not used)."""
+        """The scenes as ``TwoRobot`` starts them (its seed decides; ``key`` is not used).
+
+        Args:
+            key: not used.
+
+        Returns:
+            The carry: {"env": ``TwoRobot.state()``, "returns" [scenes, A] zero}.
+        """
         return {"env": self.env.state(), "returns": np.zeros((self.scenes, self.alg.agents))}
 
     def play(self, actor, carry, key, noise: bool = True):
+        """One round: ``steps`` steps of every scene, each ended episode reset at once.
+
+        Args:
+            actor: every agent's actor parameters, stacked.
+            carry: the scenes' carry (``start``'s, or the last round's).
+            key: the round's randomness, folded with each step's index.
+            noise: explore with the algorithm's noise; else the deterministic actors.
+
+        Returns:
+            (the carry after ``steps`` steps, {TRANSITION..., returns} [steps, scenes, ...], numpy).
+        """
         env = self.env
         env.set_state(carry["env"])
         returns = np.array(carry["returns"])
@@ -126,12 +189,28 @@ class HostStepper:
 
 @cache  # one compilation per algorithm in a process (evaluating many policies)
 def host_actor(alg: MADDPG):
-    """(actor, obs [B, A, D], key, step, noise) -> actions [B, A, U], jitted."""
+    """The jitted actor of a host stepper.
+
+    Args:
+        alg: the algorithm.
+
+    Returns:
+        (actor, obs [B, A, D], key, step, noise) -> actions [B, A, U].
+    """
     return jax.jit(lambda actor, obs, key, s, noise: alg.explore(actor, obs, jax.random.fold_in(key, s))
                    if noise else alg.policy(actor, obs), static_argnums=4)
 
 
 def stepper(env, alg: MADDPG, scenes: int, steps: int):
-    """The stepper of ``env`` by its interface (a JAX ``MultiAgentEnv``, or a batched host env):
-    ``steps`` steps of ``scenes`` scenes per ``play``."""
+    """The stepper of ``env`` by its interface (a JAX ``MultiAgentEnv``, or a batched host env).
+
+    Args:
+        env: the env.
+        alg: the algorithm whose actors act.
+        scenes: the scenes played at once.
+        steps: the steps of every scene per ``play``.
+
+    Returns:
+        A ``JaxStepper`` or a ``HostStepper``.
+    """
     return (JaxStepper if isinstance(env, MultiAgentEnv) else HostStepper)(env, alg, scenes, steps)

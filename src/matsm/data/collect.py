@@ -27,7 +27,17 @@ from matsm.progress import progress_bar
 
 
 def policy_of(meta: dict) -> ExplorationPolicy:
-    """The exploration policy that collected a dataset, from its metadata."""
+    """The exploration policy that collected a dataset, from its metadata.
+
+    Args:
+        meta: the dataset's metadata (its ``source``).
+
+    Returns:
+        The policy.
+
+    Raises:
+        ValueError: when the dataset's source is not an exploration policy (MADDPG's data, a file's).
+    """
     from matsm.config import from_dict
 
     if meta["source"]["kind"] != "exploration":
@@ -40,7 +50,17 @@ def rollout(env, policy: ExplorationPolicy, key, steps: int):
     """One episode: (obs [T + 1, A, D], actions [T, A, U], rewards [T, A], dones [T, A]).
     The policy's pull towards another agent (``toward_other``) reads the particle state's
     positions (ours and JaxMARL's MPE). Its actions lie in [-1, 1]^U, as every env's here
-    (``matsm.envs.jaxmarl`` maps them into a JaxMARL env's box)."""
+    (``matsm.envs.jaxmarl`` maps them into a JaxMARL env's box).
+
+    Args:
+        env: a JAX env (its ``reset`` and ``step_env``).
+        policy: the exploration policy.
+        key: the episode's PRNG key.
+        steps: T, the episode's steps.
+
+    Returns:
+        (obs [T + 1, A, D], actions [T, A, U], rewards [T, A], dones [T, A]).
+    """
     k_reset, k_policy, k_run = jax.random.split(key, 3)
     obs, state = env.reset(k_reset)
     ps = policy.init(k_policy, env.num_agents, env.spec.action_dim)
@@ -60,17 +80,54 @@ def rollout(env, policy: ExplorationPolicy, key, steps: int):
 
 
 def stack(env, per_agent: dict) -> jax.Array:
+    """A per-agent dict's values, stacked in the env's agent order.
+
+    Args:
+        env: the env (its ``agents``).
+        per_agent: agent name -> array.
+
+    Returns:
+        The arrays stacked, [A, ...].
+    """
     return jnp.stack([per_agent[a] for a in env.agents])
 
 
 @partial(jax.jit, static_argnums=(0, 1, 3))
 def rollouts(env, policy, keys, steps):
+    """``rollout`` for every key, vmapped and jitted.
+
+    Args:
+        env: a JAX env; static.
+        policy: the exploration policy; static.
+        keys: one episode's PRNG key each, [N].
+        steps: T, each episode's steps; static.
+
+    Returns:
+        ``rollout``'s four arrays, each with a leading axis N.
+    """
     return jax.vmap(lambda k: rollout(env, policy, k, steps))(keys)
 
 
 def collect(env_name: str, episodes: int, steps: int, seed: int, policy: ExplorationPolicy | None = None,
             chunk: int = 8192, progress: bool = True, **env_overrides) -> Dataset:
-    """Exploration data for ``env_name``, episodes of exactly ``steps`` steps."""
+    """Exploration data for ``env_name``, episodes of exactly ``steps`` steps.
+
+    Args:
+        env_name: a registered JAX env.
+        episodes: E, the episodes.
+        steps: T, each episode's steps (also the env's ``max_steps``).
+        seed: episode i's key is ``fold_in(PRNGKey(seed), i)``.
+        policy: the exploration policy (default: the env entry's ``explore``).
+        chunk: the episodes per compiled call.
+        progress: whether to show a progress bar.
+        **env_overrides: the env config's fields to replace (``matsm.envs.make``).
+
+    Returns:
+        The validated dataset.
+
+    Raises:
+        ValueError: when episodes or steps is below 1.
+    """
     if episodes < 1 or steps < 1:
         raise ValueError(f"episodes and steps must be positive, got {episodes} and {steps}")
     from matsm.envs import entry, make
@@ -109,7 +166,23 @@ def collect_host(env_name: str, episodes: int, steps: int, seed: int, scenes: in
                  policy: HeldTorques | None = None, progress: bool = True) -> Dataset:
     """Exploration data of a two-robot task: random torques held a few steps (``policy``, the
     entry's ``HeldTorques`` by default; round r's from ``fold_in(PRNGKey(seed), r)``); an
-    episode ends when the object falls off, or after ``steps``."""
+    episode ends when the object falls off, or after ``steps``.
+
+    Args:
+        env_name: a registered two-robot (host) env.
+        episodes: E, the episodes.
+        steps: the most steps an episode takes (also the env's ``max_steps``).
+        seed: seeds the scenes and, with the round, the torques.
+        scenes: B, the scenes run at once (at most ``episodes``); the data depend on it.
+        policy: the held torques (default: the env entry's ``explore``).
+        progress: whether to show a progress bar.
+
+    Returns:
+        The validated dataset.
+
+    Raises:
+        ValueError: when episodes, steps or scenes is below 1.
+    """
     from matsm.envs import config_of, entry
     from matsm.envs.two_robot import TwoRobot
 

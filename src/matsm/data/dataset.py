@@ -56,7 +56,15 @@ class DatasetError(ValueError):
 
 
 def masks(lengths: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
-    """Which of T padded steps [E, T] and T + 1 observations [E, T + 1] each episode has."""
+    """Which of T padded steps and T + 1 observations each episode has.
+
+    Args:
+        lengths: each episode's steps n_e, [E].
+        t: T, the padded steps.
+
+    Returns:
+        (step mask [E, T], observation mask [E, T + 1]).
+    """
     return np.arange(t)[None] < lengths[:, None], np.arange(t + 1)[None] <= lengths[:, None]
 
 
@@ -80,14 +88,33 @@ class Dataset:
 
     @classmethod
     def from_grid(cls, obs, actions, rewards, dones, lengths, meta: dict) -> Dataset:
-        """From padded arrays (``Grid``'s shapes): each episode's first lengths[e] steps."""
+        """From padded arrays (``Grid``'s shapes): each episode's first lengths[e] steps.
+
+        Args:
+            obs: [E, T + 1, A, D].
+            actions: [E, T, A, U].
+            rewards: [E, T, A].
+            dones: [E, T, A].
+            lengths: each episode's steps, [E].
+            meta: the metadata (``Dataset.meta``).
+
+        Returns:
+            The dataset, not validated.
+        """
         lengths = np.asarray(lengths, np.int32)
         steps, seen = masks(lengths, actions.shape[1])
         return cls(obs=obs[seen], actions=actions[steps], rewards=rewards[steps], dones=dones[steps],
                    lengths=lengths, meta=meta)
 
     def grid(self) -> Grid:
-        """The episodes padded with zeros to the longest an episode may be (``steps``)."""
+        """The episodes padded with zeros to the longest an episode may be (``steps``).
+
+        Returns:
+            The ``Grid``: obs [E, T + 1, A, D], actions [E, T, A, U], rewards and dones [E, T, A].
+
+        Raises:
+            DatasetError: when the padded grid would not fit in memory.
+        """
         per_step = self.obs.shape[1] * (self.obs.shape[2] + self.actions.shape[2] + 2) * 4  # bytes, all arrays
         try:
             fits(self.episodes * (self.steps + 1) * per_step,
@@ -118,7 +145,11 @@ class Dataset:
         return np.cumsum(self.lengths) - self.lengths
 
     def step_obs(self) -> np.ndarray:
-        """The observation at each step (before its action): obs without each episode's last, [S, A, D]."""
+        """The observation at each step (before its action).
+
+        Returns:
+            obs without each episode's last, [S, A, D].
+        """
         return self.obs[np.arange(self.actions.shape[0]) + np.repeat(np.arange(self.episodes), self.lengths)]
 
     @property
@@ -136,6 +167,17 @@ class Dataset:
         return self.meta["source"]
 
     def validate(self, source: str = "dataset") -> Dataset:
+        """Check the arrays' dtypes and shapes, the metadata, the spec and the values against each other.
+
+        Args:
+            source: what the messages call the dataset (a file's path).
+
+        Returns:
+            The dataset itself.
+
+        Raises:
+            DatasetError: when anything disagrees; the message says what.
+        """
         from matsm.config import ConfigError
 
         for key, dtype in ARRAYS.items():
@@ -205,7 +247,17 @@ class Dataset:
 
 def check_env(meta: dict, spec: EnvSpec, source: str) -> None:
     """A registered env's config must load and agree with the spec; an env that is not
-    registered here (a file's source) is described by its spec alone."""
+    registered here (a file's source) is described by its spec alone.
+
+    Args:
+        meta: the dataset's metadata (its env, env config and source).
+        spec: the spec it carries.
+        source: what the messages call the dataset.
+
+    Raises:
+        DatasetError: when the env is unknown (for a source other than a file), its config does not
+            load or its spec is not the one carried.
+    """
     from matsm.envs import known, names
 
     if not known(meta["env"]) and meta["source"].get("kind") == "file":
@@ -217,7 +269,20 @@ def check_env(meta: dict, spec: EnvSpec, source: str) -> None:
 
 def registered_spec(meta: dict, known, choices: list[str], where: str) -> EnvSpec:
     """The spec of the metadata's env from its config, in one line if the env is not ``known``
-    (``choices`` named) or its config does not load (its checks refuse a negative size, say)."""
+    (``choices`` named) or its config does not load (its checks refuse a negative size, say).
+
+    Args:
+        meta: the metadata (its env and env config).
+        known: whether an env name is registered, name -> bool.
+        choices: the env names the message lists.
+        where: the messages' prefix.
+
+    Returns:
+        The env's spec.
+
+    Raises:
+        DatasetError: when the env is not ``known`` or its config does not load.
+    """
     from matsm.envs import spec_of
     from matsm.envs.registry import DOCS
 
@@ -233,7 +298,18 @@ def registered_spec(meta: dict, known, choices: list[str], where: str) -> EnvSpe
 def upgrade(meta: dict, arrays: dict) -> tuple[dict, dict]:
     """A schema-1 or schema-2 file's metadata and arrays in this schema. Schema 1: fixed-length
     episodes, and neither spec (its env's is taken) nor source (its exploration policy and
-    seed); schema 2: the padded grid (``Grid``) with lengths."""
+    seed); schema 2: the padded grid (``Grid``) with lengths.
+
+    Args:
+        meta: the file's metadata.
+        arrays: the file's arrays by name.
+
+    Returns:
+        (metadata, arrays) of schema 3.
+
+    Raises:
+        DatasetError: when the metadata lack a key or the padded arrays do not agree.
+    """
     if meta.get("schema_version") == 1:
         meta, arrays = upgrade_1(meta, arrays)
     try:
@@ -245,7 +321,18 @@ def upgrade(meta: dict, arrays: dict) -> tuple[dict, dict]:
 
 
 def upgrade_1(meta: dict, arrays: dict) -> tuple[dict, dict]:
-    """Schema 1 to schema 2."""
+    """Schema 1 to schema 2.
+
+    Args:
+        meta: a schema-1 file's metadata.
+        arrays: its arrays (fixed-length episodes).
+
+    Returns:
+        (metadata, arrays) of schema 2, lengths added.
+
+    Raises:
+        DatasetError: when the metadata lack a key, or their env is unknown or its config does not load.
+    """
     from matsm.config import to_dict
     from matsm.envs import names
 
@@ -262,7 +349,18 @@ def upgrade_1(meta: dict, arrays: dict) -> tuple[dict, dict]:
 
 
 def save(path: str | os.PathLike, data: Dataset) -> Path:
-    """Validate and write atomically; returns the final path."""
+    """Validate and write atomically.
+
+    Args:
+        path: the file to write (an ``.npz``).
+        data: the dataset.
+
+    Returns:
+        The final path.
+
+    Raises:
+        DatasetError: when the data are not valid or ``path`` is a folder.
+    """
     data.validate()
     path = Path(path)
     if path.is_dir():
@@ -276,7 +374,17 @@ def save(path: str | os.PathLike, data: Dataset) -> Path:
 
 
 def load(path: str | os.PathLike) -> Dataset:
-    """Read and validate a dataset; any problem raises DatasetError naming it."""
+    """Read and validate a dataset; schema-1 and schema-2 files are upgraded in memory.
+
+    Args:
+        path: the ``.npz`` file.
+
+    Returns:
+        The validated dataset.
+
+    Raises:
+        DatasetError: on any problem, naming it: no such file, not a matsm dataset, bad metadata or arrays.
+    """
     path = Path(path)
     if path.is_dir():
         raise DatasetError(f"{path} is a folder, not a dataset file")

@@ -61,18 +61,43 @@ class Segments:
         return self.windows.shape[0]
 
     def order(self, seed: int) -> np.ndarray:
-        """A permutation of the windows, the same for the same seed."""
+        """A permutation of the windows, the same for the same seed.
+
+        Args:
+            seed: the shuffle's seed.
+
+        Returns:
+            The window indices [N], shuffled.
+        """
         return np.random.default_rng(seed).permutation(len(self))
 
     def epoch(self, batch_size: int, seed: int) -> jax.Array:
-        """Window indices [n_batches, batch_size] of one shuffled epoch (remainder dropped)."""
+        """Window indices of one shuffled epoch (remainder dropped).
+
+        Args:
+            batch_size: B, the windows per batch.
+            seed: the shuffle's seed (``order``).
+
+        Returns:
+            The indices [n_batches, batch_size].
+
+        Raises:
+            ValueError: when batch_size exceeds the windows.
+        """
         n = len(self) // batch_size
         if n == 0:
             raise ValueError(f"batch size {batch_size} exceeds the {len(self)} windows")
         return jnp.asarray(self.order(seed)[: n * batch_size].reshape(n, batch_size))
 
     def batch(self, idx):
-        """Windows idx [B] -> (past, future), each [B, H, C] (joint: [B, H, A, C])."""
+        """The (past, future) segments of some windows.
+
+        Args:
+            idx: the windows' indices [B], in [0, N) (IndexError otherwise, when not traced).
+
+        Returns:
+            (past, future), each [B, H, C] (joint: [B, H, A, C]).
+        """
         if not isinstance(idx, jax.core.Tracer):
             i = np.asarray(idx)
             if i.size and (i.min() < 0 or i.max() >= len(self)):
@@ -82,6 +107,18 @@ class Segments:
 
 @partial(jax.jit, static_argnums=(2, 3, 4))
 def gather(steps, windows, horizon: int, offset: tuple[int, ...], joint: bool):
+    """The (past, future) segments of windows, positions offset by their value at each window's first step.
+
+    Args:
+        steps: the dataset's steps [S, A, C] (``Segments.steps``).
+        windows: the windows' rows [B, 3] of ``Segments.windows``: episode, first step's row, agent.
+        horizon: H; static.
+        offset: the indices of the position features; static.
+        joint: every agent's steps side by side (the agent column unused); static.
+
+    Returns:
+        (past, future), each [B, H, C] (joint: [B, H, A, C], each agent offset by its own first step).
+    """
     t = windows[:, 1, None] + jnp.arange(2 * horizon)
     seg = steps[t] if joint else steps[t, windows[:, 2, None]]
     if offset:

@@ -32,9 +32,25 @@ class Box:
         self.low, self.high, self.shape, self.dtype = low, high, shape, dtype
 
     def sample(self, rng):
+        """A point drawn uniformly from the box.
+
+        Args:
+            rng: a JAX PRNG key.
+
+        Returns:
+            An array of the box's shape and dtype in [low, high].
+        """
         return jax.random.uniform(rng, self.shape, minval=self.low, maxval=self.high).astype(self.dtype)
 
     def contains(self, x):
+        """Whether a point lies in the box.
+
+        Args:
+            x: an array of the box's shape.
+
+        Returns:
+            A boolean scalar array: every component within [low, high].
+        """
         return jnp.logical_and(jnp.all(x >= self.low), jnp.all(x <= self.high))
 
 
@@ -55,12 +71,32 @@ class MultiAgentEnv:
         return len(self.agents)
 
     def reset(self, key):
-        """key -> (obs {agent: [obs_dim]}, state)."""
+        """A new episode's start.
+
+        Args:
+            key: a JAX PRNG key.
+
+        Returns:
+            The observations {agent: [obs_dim]} and the start state.
+        """
         raise NotImplementedError
 
     @partial(jax.jit, static_argnums=(0,))
     def step(self, key, state, actions, reset_state=None):
-        """Step, and reset where the episode ended: (obs, state, rewards, dones, infos)."""
+        """Step, and reset where the episode ended: (obs, state, rewards, dones, infos).
+
+        Args:
+            key: a JAX PRNG key, split into the step's and the reset's.
+            state: the env state.
+            actions: {agent: [U]}.
+            reset_state: the state to start again from where the episode ended (its observations
+                with it); None: a fresh ``reset``, run lazily (``reset_where_done``).
+
+        Returns:
+            ``step_env``'s observations {agent: [obs_dim]}, state, rewards {agent: scalar}, dones
+            (per agent and ``"__all__"``) and infos, with the reset's observations and state where
+            the episode ended.
+        """
         key, key_reset = jax.random.split(key)
         obs_st, states_st, rewards, dones, infos = self.step_env(key, state, actions)
         if reset_state is None:
@@ -78,6 +114,15 @@ class MultiAgentEnv:
         the reset only in steps where some episode of the batch ended, which for our
         fixed-length episodes started together is one step in ``max_steps``. The lazy part
         sees only ``done`` and ``key`` (no floats), so gradients flow through the step.
+
+        Args:
+            done: whether the episode ended, a boolean scalar (one per episode under ``vmap``).
+            key: the reset's key.
+            obs: the step's observations {agent: [obs_dim]}.
+            state: the step's state.
+
+        Returns:
+            The observations and state: ``reset(key)``'s where done, else ``obs`` and ``state``.
         """
         shapes = jax.eval_shape(self.reset, key)
 
@@ -99,16 +144,50 @@ class MultiAgentEnv:
         return jax.tree.map(pick, fresh(done, key), (obs, state))
 
     def step_env(self, key, state, actions):
-        """One transition without auto-reset."""
+        """One transition without auto-reset.
+
+        Args:
+            key: a JAX PRNG key.
+            state: the env state.
+            actions: {agent: [U]}.
+
+        Returns:
+            The observations {agent: [obs_dim]}, next state, rewards {agent: scalar}, dones (per
+            agent and ``"__all__"``) and infos.
+        """
         raise NotImplementedError
 
     def get_obs(self, state):
+        """Every agent's observation of a state.
+
+        Args:
+            state: the env state.
+
+        Returns:
+            The observations {agent: [obs_dim]}.
+        """
         raise NotImplementedError
 
     def observation_space(self, agent: str) -> Box:
+        """An agent's observation space.
+
+        Args:
+            agent: its name.
+
+        Returns:
+            Its ``Box``.
+        """
         return self.observation_spaces[agent]
 
     def action_space(self, agent: str) -> Box:
+        """An agent's action space.
+
+        Args:
+            agent: its name.
+
+        Returns:
+            Its ``Box``.
+        """
         return self.action_spaces[agent]
 
     @property
@@ -134,6 +213,15 @@ class value_method:
         return self if obj is None else BoundMethod(self.fn, obj)
 
     def __call__(self, *args, **kwargs):
+        """The method called unbound, its object passed first.
+
+        Args:
+            *args: the object, then the method's arguments.
+            **kwargs: the method's keyword arguments.
+
+        Returns:
+            What the method returns.
+        """
         return self.fn(*args, **kwargs)
 
 
@@ -143,6 +231,15 @@ class BoundMethod:
     obj: object
 
     def __call__(self, *args, **kwargs):
+        """The method called on ``obj``.
+
+        Args:
+            *args: the method's arguments after its object.
+            **kwargs: the method's keyword arguments.
+
+        Returns:
+            What the method returns.
+        """
         return self.fn(self.obj, *args, **kwargs)
 
 
@@ -161,10 +258,23 @@ class HostEnv:
     rewards: Any = None  # [A], numpy: the last step's
 
     def observe(self) -> Any:
+        """Every agent's current observation.
+
+        Returns:
+            The observations [A, D], numpy; the leading ``spec.model_features`` of a row are its
+            model features.
+        """
         raise NotImplementedError
 
     def step(self, actions, key) -> None:
+        """Move on one step, and set ``rewards`` [A] (the step's) and ``done``.
+
+        Args:
+            actions: every agent's action [A, U], in [-1, 1].
+            key: a JAX PRNG key, for an env whose step draws (ignored by deterministic ones).
+        """
         raise NotImplementedError
 
     def restart_clock(self) -> None:
+        """Make the current state the episode's first (after a warm-up)."""
         raise NotImplementedError

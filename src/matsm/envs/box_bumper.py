@@ -30,6 +30,14 @@ class BoxBumper(ParticleEnv):
                          config.arena, config.physics, config.max_steps)
 
     def initial_positions(self, key):
+        """Start positions: uniform over free space, or with ``start = "above_wall"`` above the wall.
+
+        Args:
+            key: a JAX PRNG key.
+
+        Returns:
+            The agents' positions [2, 2], x's then y's.
+        """
         low, high = self.free_space()
         if self.config.start == "above_wall":
             wall_top = self.config.wall.center[1] + self.config.wall.half[1]
@@ -37,25 +45,73 @@ class BoxBumper(ParticleEnv):
         return self.sample_free(key, low, high)
 
     def get_obs(self, state):
+        """Each agent's observation: its own position and velocity, then the other's.
+
+        Args:
+            state: a ``ParticleState``.
+
+        Returns:
+            The observations {agent: [8]}.
+        """
         pos, vel = state.p_pos, state.p_vel
         own = jnp.concatenate([pos, vel, pos[::-1], vel[::-1]], axis=-1)
         return {a: own[i] for i, a in enumerate(self.agents)}
 
     def goal_distance(self, x_pos):
+        """Distance from positions to the goal.
+
+        Args:
+            x_pos: agent x's positions [..., 2].
+
+        Returns:
+            The distances [...].
+        """
         return jnp.linalg.norm(x_pos - jnp.asarray(self.config.goal), axis=-1)
 
     @value_method
     def cost(self, x, y):
         """Agent x's cost per step from both agents' model features [..., F], its distance to
-        the goal (y's is the negation): what planners optimise."""
+        the goal (y's is the negation): what planners optimise.
+
+        Args:
+            x: agent x's model features [..., F].
+            y: agent y's model features [..., F] (unused: the cost reads x's position alone).
+
+        Returns:
+            The costs [...].
+        """
         return self.goal_distance(x[..., :2])
 
     def reached(self, x_pos):
+        """Whether agent x is within ``goal_radius`` of the goal.
+
+        Args:
+            x_pos: agent x's positions [..., 2].
+
+        Returns:
+            Booleans [...].
+        """
         return self.goal_distance(x_pos) < self.config.goal_radius
 
     def rewards(self, state):
+        """The rewards at a state: minus x's distance to the goal for x, the distance for y.
+
+        Args:
+            state: a ``ParticleState``.
+
+        Returns:
+            The rewards {agent: scalar}.
+        """
         dist = self.goal_distance(state.p_pos[0])
         return {"x": -dist, "y": dist}
 
     def info(self, state):
+        """The step's infos: ``"reached"``, whether x is within ``goal_radius`` of the goal.
+
+        Args:
+            state: a ``ParticleState``.
+
+        Returns:
+            {"reached": a boolean scalar}.
+        """
         return {"reached": self.reached(state.p_pos[0])}

@@ -75,5 +75,14 @@ class BoxBumperConfig:
 
 
 def check_arena(arena: float, max_steps: int) -> None:
+    """Check a particle config's arena and episode length.
+
+    Args:
+        arena: the arena's half size (MPE units).
+        max_steps: steps per episode.
+
+    Raises:
+        ValueError: when ``arena`` <= 0 or ``max_steps`` < 1.
+    """
     if not (arena > 0 and max_steps >= 1):
         raise ValueError(f"the arena's half size must be positive and max_steps >= 1, got {arena} and {max_steps}")

@@ -61,12 +61,33 @@ class ExplorationPolicy:
             raise ValueError("toward_other and cardinal turn unit directions; corners are not unit")
 
     def draw(self, key, n: int, dim: int) -> jax.Array:
-        """n new push directions [n, dim]."""
+        """n new push directions [n, dim].
+
+        Args:
+            key: a JAX PRNG key.
+            n: how many (one per agent).
+            dim: the action size U.
+
+        Returns:
+            Unit vectors [n, dim] (``"sphere"``), or corners of [-1, 1]^dim, every component +-1
+            (``"corners"``).
+        """
         if self.directions == "corners":
             return jnp.where(jax.random.bernoulli(key, 0.5, (n, dim)), 1.0, -1.0)
         return random_unit(key, n, dim)
 
     def init(self, key, n_agents: int, action_dim: int = 2) -> PolicyState:
+        """The policy state of a new episode: a first direction per agent, and each agent at a random
+        point of its push-coast cycle, so that agents do not turn in lockstep.
+
+        Args:
+            key: a JAX PRNG key.
+            n_agents: how many agents.
+            action_dim: the action size U.
+
+        Returns:
+            The ``PolicyState``, rows [n_agents].
+        """
         k_dir, k_phase = jax.random.split(key)
         coast = self.coast_length(jax.random.fold_in(key, 1), n_agents)
         return PolicyState(direction=self.snap(self.draw(k_dir, n_agents, action_dim)),
@@ -74,13 +95,31 @@ class ExplorationPolicy:
                            coast=coast)
 
     def coast_length(self, key, n: int) -> jax.Array:
-        """Steps of coasting of a new cycle, per agent: [n]."""
+        """Steps of coasting of a new cycle, per agent: [n].
+
+        Args:
+            key: a JAX PRNG key (read only with ``random_coast``).
+            n: how many agents.
+
+        Returns:
+            Int32 counts [n]: ``coast_steps``, or with ``random_coast`` uniform in 0..coast_steps.
+        """
         if not self.random_coast:
             return jnp.full((n,), self.coast_steps, jnp.int32)
         return jax.random.randint(key, (n,), 0, self.coast_steps + 1)
 
     def snap(self, direction):
-        """With ``cardinal``, unit directions [n, 2] rounded to the nearest axis direction."""
+        """With ``cardinal``, unit directions [n, 2] rounded to the nearest axis direction.
+
+        Args:
+            direction: directions [n, U] (U = 2 with ``cardinal``).
+
+        Returns:
+            The directions [n, U]: rounded with ``cardinal``, else unchanged.
+
+        Raises:
+            ValueError: when ``cardinal`` is set and the directions are not 2-D.
+        """
         if not self.cardinal:
             return direction
         if direction.shape[-1] != 2:
@@ -89,7 +128,22 @@ class ExplorationPolicy:
         return jnp.sign(direction) * jnp.concatenate([along_x, ~along_x], -1)
 
     def act(self, key, ps: PolicyState, pos) -> tuple[jax.Array, PolicyState]:
-        """pos: [n_agents, 2] (only ``toward_other`` reads it) -> (actions [n_agents, U], next policy state)."""
+        """One step of every agent: it pushes along its direction, or coasts, and draws a new
+        direction where its cycle starts again.
+
+        Args:
+            key: a JAX PRNG key.
+            ps: the policy state (``init``'s, or the last ``act``'s).
+            pos: every agent's position [n_agents, 2] (only ``toward_other`` reads it).
+
+        Returns:
+            The actions [n_agents, U] (``force`` times the direction while pushing, 0 while
+            coasting) and the next policy state.
+
+        Raises:
+            ValueError: when ``toward_other`` is set and there are not two agents whose actions
+                have as many components as their positions.
+        """
         n, u = ps.direction.shape
         fresh = self.draw(key, n, u)
         if self.toward_other:
@@ -109,7 +163,16 @@ class ExplorationPolicy:
 
 
 def random_unit(key, n: int, dim: int = 2) -> jax.Array:
-    """n unit vectors uniform on the sphere of ``dim`` dimensions: [n, dim] (in 2-D by an angle)."""
+    """n unit vectors uniform on the sphere of ``dim`` dimensions: [n, dim] (in 2-D by an angle).
+
+    Args:
+        key: a JAX PRNG key.
+        n: how many.
+        dim: their dimension.
+
+    Returns:
+        The unit vectors [n, dim].
+    """
     if dim == 2:
         angle = jax.random.uniform(key, (n,), maxval=2 * jnp.pi)
         return jnp.stack([jnp.cos(angle), jnp.sin(angle)], -1)
@@ -139,14 +202,43 @@ class HeldTorques:
         return self.hold
 
     def init(self, key):
+        """The policy state: none (the ``matsm.planning.policies.Policy`` interface).
+
+        Args:
+            key: unused.
+        """
         return None
 
     def act(self, key, state, agent: int, past, now):
+        """One decision: a torque pair uniform in [-scale, scale]^2, held ``hold`` steps.
+
+        Args:
+            key: a JAX PRNG key.
+            state: the policy state (None), passed through.
+            agent: the acting agent's index (unused).
+            past: the last H real steps of every agent [H, A, C] (unused).
+            now: every agent's observation [A, D] (unused).
+
+        Returns:
+            The torques [hold, 2], the state unchanged, and no info (None).
+        """
         u = jax.random.uniform(key, (1, 2), minval=-self.scale, maxval=self.scale)
         return jnp.repeat(u, self.hold, 0), state, None
 
     def torques(self, key, steps: int, scenes: int) -> jax.Array:
-        """[steps, scenes, 2 agents, 2] torques of ``scenes`` episodes of ``steps`` steps."""
+        """[steps, scenes, 2 agents, 2] torques of ``scenes`` episodes of ``steps`` steps.
+
+        Args:
+            key: a JAX PRNG key.
+            steps: steps per episode, >= 0.
+            scenes: how many episodes, >= 1.
+
+        Returns:
+            The torques [steps, scenes, 2, 2], each draw held ``hold`` steps.
+
+        Raises:
+            ValueError: when ``steps`` < 0, ``scenes`` < 1 or ``hold`` < 1.
+        """
         if steps < 0 or scenes < 1 or self.hold < 1:
             raise ValueError(f"need steps >= 0, scenes >= 1 and hold >= 1, got {steps}, {scenes} and {self.hold}")
         draws = jax.random.uniform(key, (-(-steps // self.hold), scenes, 2, 2), minval=-self.scale,

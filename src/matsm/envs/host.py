@@ -32,11 +32,23 @@ class JaxHost(HostEnv):
         self._step = jax.jit(step)
 
     def observe(self) -> np.ndarray:
+        """Every agent's current observation.
+
+        Returns:
+            The observations [A, D], numpy, in the env's agent order.
+        """
         return np.asarray(self._observe(self.state))
 
     def step(self, actions, key) -> None:
+        """One jitted ``step_env`` (no auto-reset); sets ``rewards`` [A] and ``done`` (``dones["__all__"]``).
+
+        Args:
+            actions: every agent's action [A, U], in the env's agent order.
+            key: the step's JAX PRNG key.
+        """
         self.state, rewards, done = self._step(key, self.state, jnp.asarray(actions))
         self.rewards, self.done = np.asarray(rewards), bool(done)
 
     def restart_clock(self) -> None:
+        """Make the current state the episode's first: the state's step count back to 0, ``done`` false."""
         self.state, self.done = self.state.replace(step=jnp.zeros_like(self.state.step)), False

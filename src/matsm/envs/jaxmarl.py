@@ -117,7 +117,14 @@ class JaxMARLConfig:
 
 def quiet_import(name: str):
     """Import a module with its prints at import silenced (JaxMARL's go to file descriptor 1,
-    past ``contextlib.redirect_stdout``, on every command that names a JaxMARL env)."""
+    past ``contextlib.redirect_stdout``, on every command that names a JaxMARL env).
+
+    Args:
+        name: the module's dotted name.
+
+    Returns:
+        The module (``sys.modules``' own where it is imported already).
+    """
     if name in sys.modules:
         return sys.modules[name]
     sys.stdout.flush()
@@ -173,19 +180,54 @@ class JaxMARL(MultiAgentEnv):
         return hash((type(self), self.config))
 
     def reset(self, key):
+        """JaxMARL's reset, its observations padded to ``obs_dim``.
+
+        Args:
+            key: a JAX PRNG key.
+
+        Returns:
+            The observations {agent: [obs_dim]} and JaxMARL's state.
+        """
         obs, state = self.env.reset(key)
         return self.padded(obs), state
 
     def step_env(self, key, state, actions):
+        """JaxMARL's ``step_env`` on the actions mapped into its boxes (``to_box``), the observations padded.
+
+        Args:
+            key: a JAX PRNG key.
+            state: JaxMARL's state.
+            actions: {agent: [U]} in [-1, 1]^U, of which each agent's step reads its first
+                ``action_sizes`` components.
+
+        Returns:
+            The observations {agent: [obs_dim]}, then JaxMARL's next state, rewards, dones and infos.
+        """
         obs, state, rewards, dones, infos = self.env.step_env(
             key, state, {a: to_box(u[:self.sizes[a]], self.boxes[a].low, self.boxes[a].high)
                          for a, u in actions.items()})
         return self.padded(obs), state, rewards, dones, infos
 
     def get_obs(self, state):
+        """JaxMARL's observations of a state, padded to ``obs_dim``.
+
+        Args:
+            state: JaxMARL's state.
+
+        Returns:
+            The observations {agent: [obs_dim]}.
+        """
         return self.padded(self.env.get_obs(state))
 
     def padded(self, obs: dict) -> dict:
+        """Observations padded with zeros at the end to ``obs_dim``.
+
+        Args:
+            obs: {agent: [its own observation size]}.
+
+        Returns:
+            The observations {agent: [obs_dim]}.
+        """
         return {a: o if not self.pad[a] else jnp.pad(o, (0, self.pad[a])) for a, o in obs.items()}
 
     @property
@@ -195,7 +237,11 @@ class JaxMARL(MultiAgentEnv):
 
     def layout(self) -> MPELayout | None:
         """This env's row of ``MPE_LAYOUTS`` where every agent observes its velocity and then
-        its own position there; else None, with a warning (once per env name) saying why."""
+        its own position there; else None, with a warning (once per env name) saying why.
+
+        Returns:
+            The ``MPELayout``, or None.
+        """
         row = MPE_LAYOUTS.get(self.config.name)
         made = type(self.env).__name__
         if row is not None and row.scenario == made and row.position:
@@ -213,6 +259,12 @@ class JaxMARL(MultiAgentEnv):
         return None
 
     def read_spec(self) -> EnvSpec:
+        """The env's ``EnvSpec``, from its spaces, its MPE physics (``mpe_max_step``) and ``layout``.
+
+        Returns:
+            The spec: positions and offsets the layout's, model features the config's (0: 4 with a
+            layout, else every feature).
+        """
         d, f, n = self.obs_dim, self.config.model_features, len(self.agents)
         u = max(self.sizes.values())
         sizes = {"action_sizes": tuple(self.sizes[a] for a in self.agents)} if len(set(self.sizes.values())) > 1 else {}
@@ -230,7 +282,15 @@ def mpe_max_step(mpe, n: int) -> tuple[float, ...]:
     force (accel sqrt(2), its two components' differences at their extremes) against
     damping, accel sqrt(2) dt / (damping mass), capped by its max speed where it has one
     (>= 0, as JaxMARL caps), times dt. An agent that cannot move (not moveable, accel 0 or a
-    cap of 0) gets ``STILL_SPEED`` times dt instead, so that every max_step is positive."""
+    cap of 0) gets ``STILL_SPEED`` times dt instead, so that every max_step is positive.
+
+    Args:
+        mpe: a JaxMARL MPE env (its ``accel``, ``mass``, ``max_speed``, ``moveable``, ``dt``, ``damping``).
+        n: how many agents (its first n entities).
+
+    Returns:
+        The agents' max steps, n positive floats.
+    """
     accel, mass, cap, moveable = (np.asarray(x)[:n] for x in (mpe.accel, mpe.mass, mpe.max_speed, mpe.moveable))
     speed = accel * math.sqrt(2) * mpe.dt / (mpe.damping * mass) * moveable
     speed = np.where(cap >= 0, np.minimum(speed, cap), speed)
@@ -242,7 +302,11 @@ def differentiable(mpe) -> None:
     """Give a JaxMARL MPE env (0.2.0) a physics step whose gradient is finite where its
     values are: the two methods that take a norm at zero, rewritten with the norm's
     argument replaced where its value is not used (an entity's offset from itself, a speed
-    under the cap), so that no 0 / 0 reaches the backward pass. Every value is unchanged."""
+    under the cap), so that no 0 / 0 reaches the backward pass. Every value is unchanged.
+
+    Args:
+        mpe: the env; its ``_integrate_state`` and ``_get_collision_force`` are replaced in place.
+    """
     def integrate(p_force, p_pos, p_vel, mass, moveable, max_speed):  # one entity's (JaxMARL's vmaps it)
         p_pos = p_pos + p_vel * mpe.dt
         p_vel = p_vel * (1 - mpe.damping)
@@ -269,7 +333,16 @@ def differentiable(mpe) -> None:
 
 def to_box(actions, low, high):
     """Actions in [-1, 1]^U mapped into the box [low, high] (its middle for 0); unchanged
-    where the box is [-1, 1]^U. low, high: numbers or [U] (numpy: not traced)."""
+    where the box is [-1, 1]^U.
+
+    Args:
+        actions: the actions [..., U], in [-1, 1].
+        low: the box's lower bounds, a number or [U] (numpy: not traced).
+        high: the box's upper bounds, a number or [U] (numpy: not traced).
+
+    Returns:
+        The actions [..., U], in [low, high].
+    """
     low, high = np.broadcast_arrays(np.asarray(low, np.float32), np.asarray(high, np.float32))
     if np.all(low == -1) and np.all(high == 1):
         return actions
@@ -290,6 +363,14 @@ class SpreadCost:
     collision: float = 1.0
 
     def __call__(self, *features):
+        """The task cost per step.
+
+        Args:
+            *features: each agent's model features [T, F], in the env's agent order.
+
+        Returns:
+            The costs [T].
+        """
         f = jnp.stack(features, 1)  # [T, A, F]
         rel = f[..., 4:4 + 2 * self.landmarks].reshape(*f.shape[:2], self.landmarks, 2)
         cover = jnp.sum(jnp.min(jnp.linalg.norm(rel, axis=-1), 1), -1)  # [T]
@@ -309,6 +390,14 @@ class TagCost:
     predators: int = 3
 
     def __call__(self, *features):
+        """The predators' task cost per step.
+
+        Args:
+            *features: each agent's model features [T, F], in the env's agent order, predators first.
+
+        Returns:
+            The costs [T].
+        """
         f = jnp.stack(features, 1)  # [T, A, F]
         chase, prey = f[:, :self.predators, 2:4], f[:, self.predators:, 2:4]
         gap = jnp.linalg.norm(chase[:, :, None] - prey[:, None], axis=-1)  # [T, predators, prey]

@@ -25,7 +25,18 @@ class ParticleState:
 
 def free_rects(obstacles: tuple[Rect, ...], size: np.ndarray, low: np.ndarray, high: np.ndarray):
     """The box [low, high] minus an obstacle grown by each radius, as four rectangles
-    (left, right, below, above; some may be empty): (lo, hi), [n, 4, 2] each."""
+    (left, right, below, above; some may be empty): (lo, hi), [n, 4, 2] each.
+
+    Args:
+        obstacles: the obstacles; only the first is cut out (none: the whole box is one rectangle).
+        size: each circle's radius [n].
+        low: each circle's box's lower corner [n, 2].
+        high: each circle's box's upper corner [n, 2].
+
+    Returns:
+        The rectangles' lower and upper corners, numpy [n, 4, 2] each ([n, 1, 2] without
+        obstacles); an empty one has hi = lo along an axis.
+    """
     if not obstacles:
         return low[:, None], high[:, None]
     r = obstacles[0]
@@ -82,6 +93,14 @@ class ParticleEnv(MultiAgentEnv):
     # -- the interface -------------------------------------------------------------
     @partial(jax.jit, static_argnums=(0,))
     def reset(self, key):
+        """A new episode: the agents at ``initial_positions``, at rest, at step 0.
+
+        Args:
+            key: a JAX PRNG key.
+
+        Returns:
+            The observations {agent: [obs_dim]} and the ``ParticleState``.
+        """
         pos = self.initial_positions(key)
         state = ParticleState(p_pos=pos, p_vel=jnp.zeros_like(pos), done=jnp.array(False),
                               step=jnp.array(0, jnp.int32))
@@ -89,6 +108,17 @@ class ParticleEnv(MultiAgentEnv):
 
     @partial(jax.jit, static_argnums=(0,))
     def step_env(self, key, state, actions):
+        """One physics step of the actions (clipped to [-1, 1]); done once ``max_steps`` steps are taken.
+
+        Args:
+            key: unused (the physics is deterministic).
+            state: a ``ParticleState``.
+            actions: {agent: [2]}.
+
+        Returns:
+            The observations {agent: [obs_dim]}, next state, rewards {agent: scalar}, dones (per
+            agent and ``"__all__"``) and ``info``'s infos.
+        """
         pos, vel = self.step_physics(state.p_pos, state.p_vel, self.stack(actions))
         step = state.step + 1
         done = step >= self.max_steps
@@ -98,19 +128,50 @@ class ParticleEnv(MultiAgentEnv):
 
     # -- helpers -------------------------------------------------------------------
     def stack(self, actions: dict) -> jax.Array:
-        """{agent: [2]} -> [n_agents, 2], clipped to the action space [-1, 1]."""
+        """The actions as one array, clipped to the action space [-1, 1].
+
+        Args:
+            actions: {agent: [2]}.
+
+        Returns:
+            The actions [n_agents, 2], in agent order.
+        """
         return jnp.clip(jnp.stack([actions[a] for a in self.agents]), -1.0, 1.0)
 
     def step_physics(self, pos, vel, action):
+        """One world step of the scene (``matsm.envs.physics.step``).
+
+        Args:
+            pos: every circle's position [n, 2].
+            vel: every circle's velocity [n, 2].
+            action: the agents' actions [n_agents, 2].
+
+        Returns:
+            The new positions and velocities, [n, 2] each.
+        """
         return physics.step(self.scene, self.physics, pos, vel, action)
 
     def wall_depth(self, xy):
-        """How deep points [..., 2] lie inside the walls (<= 0 outside them)."""
+        """How deep points [..., 2] lie inside the walls (<= 0 outside them).
+
+        Args:
+            xy: the points [..., 2].
+
+        Returns:
+            The depth in the deepest wall [...].
+        """
         d, _ = physics.rect_distance(self.scene.rects, xy.reshape(-1, 2))
         return -jnp.min(d, axis=1).reshape(xy.shape[:-1])
 
     def clearance(self, pos):
-        """How far each circle is from touching a wall, a side or another circle: [n]."""
+        """How far each circle is from touching a wall, a side or another circle: [n].
+
+        Args:
+            pos: the circles' positions [n, 2].
+
+        Returns:
+            The clearances [n] (<= 0 where touching).
+        """
         size = self.scene.column("size")
         walls = physics.arena_distance(self.scene, pos)
         if self.scene.rects:
@@ -131,6 +192,14 @@ class ParticleEnv(MultiAgentEnv):
         draws the first that touches nothing else (the other agent, other obstacles) is
         kept, or the last if none does (chance below 1e-8 in our domains). The rectangles
         are numpy constants: only the draws and the checks run per reset.
+
+        Args:
+            key: a JAX PRNG key.
+            low: each circle's box's lower corner, numpy [n, 2].
+            high: each circle's box's upper corner, numpy [n, 2].
+
+        Returns:
+            The positions [n, 2].
         """
         r_lo, r_hi = free_rects(self.obstacles[:1], self.scene.column("size"),
                                 np.asarray(low, float), np.asarray(high, float))  # [n, R, 2]
@@ -147,21 +216,56 @@ class ParticleEnv(MultiAgentEnv):
         return cand[jnp.where(jnp.any(valid), jnp.argmax(valid), self.start_draws - 1)]
 
     def overlaps(self, pos):
-        """Whether any two circles touch. pos: [n, 2]."""
+        """Whether any two circles touch.
+
+        Args:
+            pos: the circles' positions [n, 2].
+
+        Returns:
+            A boolean scalar (of the pairs that collide: ``Scene.pairs``).
+        """
         i, j, _ = self.scene.pairs
         size = self.scene.column("size")
         return jnp.any(jnp.sum(jnp.square(pos[i] - pos[j]), -1) <= (size[i] + size[j]) ** 2)
 
     def free_space(self):
-        """Bounds of the arena, shrunk by each agent's radius: (low, high), [n, 2] each."""
+        """Bounds of the arena, shrunk by each agent's radius: (low, high), [n, 2] each.
+
+        Returns:
+            The lower and upper bounds, numpy [n, 2] each.
+        """
         size = self.scene.column("size")[:, None]
         return -self.arena + size * np.ones((1, 2)), self.arena - size * np.ones((1, 2))
 
     def initial_positions(self, key) -> jax.Array:
+        """The agents' start positions, drawn; each scenario defines it.
+
+        Args:
+            key: a JAX PRNG key.
+
+        Returns:
+            The positions [n_agents, 2].
+        """
         raise NotImplementedError
 
     def rewards(self, state) -> dict:
+        """Each agent's reward at a state; each scenario defines it.
+
+        Args:
+            state: a ``ParticleState``.
+
+        Returns:
+            The rewards {agent: scalar}.
+        """
         raise NotImplementedError
 
     def info(self, state) -> dict:
+        """The step's infos: none here; a scenario may add some.
+
+        Args:
+            state: a ``ParticleState``.
+
+        Returns:
+            The infos, a dict (empty here).
+        """
         return {}

@@ -57,15 +57,48 @@ class TwoRobotParallel(ParallelEnv):
         self._act = {a: spaces.Box(-1.0, 1.0, (u,), np.float32) for a in self.possible_agents}
 
     def observation_space(self, agent):
+        """An agent's observation space: ``obs_dim`` (21) unbounded float32 values.
+
+        Args:
+            agent: its name.
+
+        Returns:
+            A gymnasium ``Box``.
+        """
         return self._obs[agent]
 
     def action_space(self, agent):
+        """An agent's action space: its torques in [-1, 1]^2.
+
+        Args:
+            agent: its name.
+
+        Returns:
+            A gymnasium ``Box``.
+        """
         return self._act[agent]
 
     def observations(self, obs) -> dict:
+        """The scene's observations as PettingZoo's dict.
+
+        Args:
+            obs: ``TwoRobot.obs``'s [1, 2, 21].
+
+        Returns:
+            The observations {agent: float32 [21]}.
+        """
         return {a: obs[0, i].astype(np.float32) for i, a in enumerate(self.possible_agents)}
 
     def reset(self, seed=None, options=None):
+        """Start an episode: with a seed, a new scene's first; without, the scene's next.
+
+        Args:
+            seed: the scene's seed (``TwoRobot``'s); None: go on with the current scene.
+            options: unused (PettingZoo's API).
+
+        Returns:
+            The observations {agent: float32 [21]} and an empty info per agent.
+        """
         from matsm.envs.two_robot import TwoRobot
 
         if seed is not None:
@@ -75,6 +108,15 @@ class TwoRobotParallel(ParallelEnv):
         return self.observations(obs), {a: {} for a in self.agents}
 
     def step(self, actions):
+        """One step of both arms; ``agents`` empties when the episode ends.
+
+        Args:
+            actions: {agent: torques [2]}, clipped to [-1, 1].
+
+        Returns:
+            The observations, rewards, terminations (the object fell), truncations (``max_steps``
+            reached without a fall) and infos, dicts per agent.
+        """
         u = np.stack([np.asarray(actions[a], np.float64) for a in self.possible_agents])[None]
         obs, rewards, _ = self.scene.step(u)
         fell, late = bool(self.scene.fell[0]), bool(self.scene.t[0] >= self.config.max_steps)
@@ -109,15 +151,48 @@ class JaxParallel(ParallelEnv):
         self.key, self.state, self.t = jax.random.PRNGKey(0), None, 0
 
     def observation_space(self, agent):
+        """An agent's observation space: ``obs_dim`` unbounded float32 values.
+
+        Args:
+            agent: its name.
+
+        Returns:
+            A gymnasium ``Box``.
+        """
         return self._obs[agent]
 
     def action_space(self, agent):
+        """An agent's action space: [-1, 1]^U, as the pipeline's.
+
+        Args:
+            agent: its name.
+
+        Returns:
+            A gymnasium ``Box``.
+        """
         return self._act[agent]
 
     def observations(self, obs) -> dict:
+        """The env's observations as numpy float32.
+
+        Args:
+            obs: {agent: [obs_dim]}.
+
+        Returns:
+            The observations {agent: float32 [obs_dim]}.
+        """
         return {a: np.asarray(obs[a], np.float32) for a in self.possible_agents}
 
     def reset(self, seed=None, options=None):
+        """Start an episode from ``PRNGKey(seed)``, or without a seed from the next key of its own chain.
+
+        Args:
+            seed: the key's seed; None: go on with the current chain.
+            options: unused (PettingZoo's API).
+
+        Returns:
+            The observations {agent: float32 [obs_dim]} and an empty info per agent.
+        """
         import jax
 
         self.key = jax.random.PRNGKey(seed) if seed is not None else self.key
@@ -127,6 +202,15 @@ class JaxParallel(ParallelEnv):
         return self.observations(obs), {a: {} for a in self.agents}
 
     def step(self, actions):
+        """One jitted ``step_env`` of the actions, clipped to [-1, 1]; ``agents`` empties when the episode ends.
+
+        Args:
+            actions: {agent: [U]}.
+
+        Returns:
+            The observations, rewards, terminations (the env done before ``max_steps``),
+            truncations (at ``max_steps``) and infos, dicts per agent.
+        """
         import jax
 
         self.key, k = jax.random.split(self.key)
@@ -164,15 +248,32 @@ class ParallelHost(HostEnv):
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
+        """Start an episode.
+
+        Args:
+            seed: the env's ``reset`` seed; None: the env's own choice.
+        """
         obs, _ = self.env.reset(seed=seed)
         self._obs, self.t, self.done, self.rewards = obs, 0, False, np.zeros(self.num_agents, np.float32)
 
     def observe(self) -> np.ndarray:
+        """Every agent's current observation, padded with zeros to the largest.
+
+        Returns:
+            The observations [A, D], float32 numpy, in agent order.
+        """
         d = max(self.dims)
         return np.stack([np.pad(np.asarray(self._obs[a], np.float32), (0, d - n))
                          for a, n in zip(self.names, self.dims)])
 
     def step(self, actions, key=None) -> None:
+        """Move on one step: each agent's own action components mapped into its box (``to_box``);
+        sets ``rewards`` [A] and ``done``.
+
+        Args:
+            actions: every agent's action [A, U] in [-1, 1], in agent order.
+            key: unused.
+        """
         acts = {a: np.asarray(to_box(np.asarray(actions[i][:n], np.float32), b.low, b.high), np.float32)
                 for i, (a, b, n) in enumerate(zip(self.names, self.boxes, self.sizes))}
         self._obs, rewards, terminations, truncations, _ = self.env.step(acts)
@@ -181,4 +282,5 @@ class ParallelHost(HostEnv):
         self.done = any(terminations.values()) or any(truncations.values()) or self.t >= self.max_steps
 
     def restart_clock(self) -> None:
+        """Make the current state the episode's first: the step count back to 0."""
         self.t = 0

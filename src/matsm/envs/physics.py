@@ -101,7 +101,14 @@ class Scene:
     arena: float | None = None
 
     def column(self, name: str) -> np.ndarray:
-        """One property of every circle, e.g. column("size"): [n] (a constant under jit)."""
+        """One property of every circle, e.g. column("size"): [n] (a constant under jit).
+
+        Args:
+            name: a ``Circle`` field.
+
+        Returns:
+            Its values, numpy [n], in the circles' order.
+        """
         return np.array([getattr(c, name) for c in self.circles])
 
     @cached_property
@@ -123,13 +130,29 @@ def soft_penetration(gap, margin):
 
     Written out as logaddexp(0, x) = max(x, 0) + log1p(exp(-|x|)), without jnp.logaddexp's
     handling of infinities, which costs time and never applies here.
+
+    Args:
+        gap: distances between the surfaces (negative where they overlap), any shape.
+        margin: k, the contact margin.
+
+    Returns:
+        The penetrations, of ``gap``'s shape.
     """
     x = -gap / margin
     return (jnp.maximum(x, 0.0) + jnp.log1p(jnp.exp(-jnp.abs(x)))) * margin
 
 
 def circle_forces(scene: Scene, physics: Physics, pos):
-    """Contact forces between circles. pos: [n, 2] -> [n, 2]."""
+    """Contact forces between circles.
+
+    Args:
+        scene: the geometry (its colliding ``pairs``).
+        physics: the world constants (``contact_force``, ``contact_margin``).
+        pos: the circles' positions [n, 2].
+
+    Returns:
+        Each circle's contact force from the others [n, 2].
+    """
     i, j, incidence = scene.pairs
     if len(i) == 0:
         return jnp.zeros_like(pos)
@@ -144,7 +167,12 @@ def circle_forces(scene: Scene, physics: Physics, pos):
 def rect_distance(rects: tuple[Rect, ...], pos):
     """Signed distance from points to boxes and the outward normal there.
 
-    pos: [n, 2] -> (distance [n, B], normal [n, B, 2]).
+    Args:
+        rects: the B boxes.
+        pos: the points [n, 2].
+
+    Returns:
+        The signed distances [n, B] (negative inside) and the outward normals [n, B, 2].
     """
     center = np.array([r.center for r in rects])
     half = np.array([r.half for r in rects])
@@ -164,7 +192,16 @@ def rect_distance(rects: tuple[Rect, ...], pos):
 
 
 def rect_forces(scene: Scene, physics: Physics, pos):
-    """Contact forces from the boxes on the circles. pos: [n, 2] -> [n, 2]."""
+    """Contact forces from the boxes on the circles.
+
+    Args:
+        scene: the geometry (its ``rects``).
+        physics: the world constants (``contact_force``, ``contact_margin``).
+        pos: the circles' positions [n, 2].
+
+    Returns:
+        Each circle's force from the boxes [n, 2] (zeros without boxes).
+    """
     if not scene.rects:
         return jnp.zeros_like(pos)
     dist, normal = rect_distance(scene.rects, pos)
@@ -178,6 +215,14 @@ def arena_forces(scene: Scene, physics: Physics, pos):
 
     The farther side's term, k log(1 + exp(-gap / k)) with a gap of nearly the arena's
     width, is below the smallest float64 and is left out.
+
+    Args:
+        scene: the geometry (its ``arena``).
+        physics: the world constants (``contact_force``, ``contact_margin``).
+        pos: the circles' positions [n, 2].
+
+    Returns:
+        Each circle's force from the sides [n, 2] (zeros without an arena).
     """
     if scene.arena is None:
         return jnp.zeros_like(pos)
@@ -187,12 +232,30 @@ def arena_forces(scene: Scene, physics: Physics, pos):
 
 
 def arena_distance(scene: Scene, pos):
-    """Distance from circle centres to the nearest side of the arena: [n]."""
+    """Distance from circle centres to the nearest side of the arena: [n].
+
+    Args:
+        scene: the geometry, with an arena.
+        pos: the circles' centres [n, 2].
+
+    Returns:
+        The distances [n] (negative outside).
+    """
     assert scene.arena is not None, "a scene without an arena has no sides"
     return jnp.min(scene.arena - jnp.abs(pos), -1)
 
 
 def contact_forces(scene: Scene, physics: Physics, pos):
+    """All contact forces on the circles: from the other circles, the boxes and the arena's sides.
+
+    Args:
+        scene: the geometry.
+        physics: the world constants (``contact_force``, ``contact_margin``).
+        pos: the circles' positions [n, 2].
+
+    Returns:
+        Each circle's contact force [n, 2], zero on circles that do not collide.
+    """
     force = circle_forces(scene, physics, pos) + rect_forces(scene, physics, pos) + arena_forces(scene, physics, pos)
     collide = scene.column("collide")
     return force if collide.all() else jnp.where(collide[:, None], force, 0.0)
@@ -201,9 +264,16 @@ def contact_forces(scene: Scene, physics: Physics, pos):
 def step(scene: Scene, physics: Physics, pos, vel, action):
     """One world step.
 
-    pos, vel: [n, 2] for all circles; action: [n_agents, 2] for the first circles
-    (the agents), in the units of MPE's ``action.u`` before scaling by ``accel``.
-    Returns the new (pos, vel).
+    Args:
+        scene: the geometry and the circles' kinematics.
+        physics: the world constants (``dt``, ``damping``, the contact law, ``integration``).
+        pos: all circles' positions [n, 2].
+        vel: all circles' velocities [n, 2].
+        action: the agents' actions [n_agents, 2], for the first circles (the agents), in the
+            units of MPE's ``action.u`` before scaling by ``accel``.
+
+    Returns:
+        The new positions and velocities, [n, 2] each (unchanged for immovable circles).
     """
     n_agents = action.shape[0]
     accel = scene.column("accel")[:n_agents, None]
@@ -225,7 +295,15 @@ def step(scene: Scene, physics: Physics, pos, vel, action):
 
 
 def clip_speed(vel, max_speed):
-    """Rescale velocities faster than max_speed [n] to exactly max_speed."""
+    """Rescale velocities faster than max_speed [n] to exactly max_speed.
+
+    Args:
+        vel: the velocities [n, 2].
+        max_speed: each one's top speed [n] (inf: unbounded).
+
+    Returns:
+        The velocities [n, 2].
+    """
     speed = jnp.sqrt(jnp.maximum(jnp.sum(jnp.square(vel), -1, keepdims=True), 1e-30))  # finite gradients at rest
     over = speed > max_speed[:, None]
     return jnp.where(over, vel * (max_speed[:, None] / jnp.where(over, speed, 1.0)), vel)

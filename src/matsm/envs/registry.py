@@ -59,7 +59,17 @@ class Entry:
 
     def team_of(self, agents: Sequence[str]) -> tuple[int, ...]:
         """The first team's agents' indices in ``agents`` (the env's order), once the teams are
-        checked to name each of them exactly once."""
+        checked to name each of them exactly once.
+
+        Args:
+            agents: the env's agents' names, in its order.
+
+        Returns:
+            The indices, a tuple; (0,) where the entry names no teams.
+
+        Raises:
+            ValueError: when the teams do not name each of the agents exactly once.
+        """
         if not self.teams:
             return (0,)
         named = self.agents
@@ -73,6 +83,14 @@ class Entry:
         return tuple(agents.index(a) for a in self.teams[0])
 
     def spec_of(self, config):
+        """The env's ``EnvSpec`` for a config: by the entry's ``spec``, else by building the env.
+
+        Args:
+            config: the env's config.
+
+        Returns:
+            The ``EnvSpec``.
+        """
         return self.spec(config) if self.spec else self.build(config).spec
 
 
@@ -131,13 +149,33 @@ REGISTRY: dict[str, Entry] = {
 
 
 def register(name: str, entry: Entry) -> None:
-    """Add an environment (its name must be new)."""
+    """Add an environment (its name must be new).
+
+    Args:
+        name: its registry name.
+        entry: how to build it and what the pipeline needs to know of it.
+
+    Raises:
+        ValueError: when an environment of that name is registered already.
+    """
     if name in REGISTRY:
         raise ValueError(f"an environment named {name!r} is registered already")
     REGISTRY[name] = entry
 
 
 def entry(name: str) -> Entry:
+    """A name's entry: a ``jaxmarl:NAME`` registered when first asked for, the plugins loaded
+    where the name is not found.
+
+    Args:
+        name: a registry name.
+
+    Returns:
+        The ``Entry``.
+
+    Raises:
+        KeyError: when no environment has that name.
+    """
     if name not in REGISTRY and name.startswith(PREFIX):
         REGISTRY[name] = jaxmarl_entry(name)
     if name not in REGISTRY:
@@ -149,7 +187,11 @@ def entry(name: str) -> Entry:
 
 
 def plugin(module: str) -> None:
-    """Import a module that registers envs (``matsm --plugin MODULE``)."""
+    """Import a module that registers envs (``matsm --plugin MODULE``).
+
+    Args:
+        module: its dotted name.
+    """
     try:
         importlib.import_module(module)
     except ImportError as err:
@@ -174,6 +216,14 @@ def plugins() -> None:
 
 
 def known(name: str) -> bool:
+    """Whether a name is an environment's (``entry`` finds it without an error).
+
+    Args:
+        name: a registry name.
+
+    Returns:
+        True where it is.
+    """
     try:
         entry(name)
     except (KeyError, ValueError, ImportError):
@@ -184,7 +234,14 @@ def known(name: str) -> bool:
 def jaxmarl_entry(name: str) -> Entry:
     """A JaxMARL env's entry: its teams by JaxMARL's own roles (its ``adversaries`` against its
     ``good_agents``, adversaries first; one team of every agent where it names no adversaries),
-    the exploration policy in its action space, the env's reward as its cost."""
+    the exploration policy in its action space, the env's reward as its cost.
+
+    Args:
+        name: ``jaxmarl:NAME``, NAME JaxMARL's.
+
+    Returns:
+        The ``Entry``.
+    """
     config = JaxMARLConfig(name=name[len(PREFIX):])
     env = JaxMARL(config).env
     bad, good = list(getattr(env, "adversaries", [])), list(getattr(env, "good_agents", []))
@@ -193,13 +250,32 @@ def jaxmarl_entry(name: str) -> Entry:
 
 
 def names(host: bool | None = None) -> list[str]:
-    """The registered names: all, or only those stepped on the host (True) or in JAX (False)."""
+    """The registered names: all, or only those stepped on the host (True) or in JAX (False).
+
+    Args:
+        host: True: host envs only; False: JAX envs only; None: all.
+
+    Returns:
+        The names, in the order they were registered.
+    """
     return [n for n, e in REGISTRY.items() if host is None or e.host == host]
 
 
 def config_of(name: str, config: dict | None = None, **overrides):
     """An env's config: its default, or one written by ``matsm.config.to_dict`` (dataset
-    metadata), with ``overrides`` of its fields."""
+    metadata), with ``overrides`` of its fields.
+
+    Args:
+        name: a registry name.
+        config: a config as ``matsm.config.to_dict`` writes it; None: the default.
+        **overrides: fields of the config to replace.
+
+    Returns:
+        The config, a frozen dataclass.
+
+    Raises:
+        ValueError: when ``config`` or ``overrides`` change one of the entry's ``fixed`` fields.
+    """
     e = entry(name)
     default = e.config()
     if config is None:
@@ -212,21 +288,54 @@ def config_of(name: str, config: dict | None = None, **overrides):
 
 
 def named(name: str, env):
-    """``env`` with the name it was made by recorded (its ``name``)."""
+    """``env`` with the name it was made by recorded (its ``name``).
+
+    Args:
+        name: its registry name.
+        env: the env, changed in place.
+
+    Returns:
+        ``env``.
+    """
     env.registered = name
     return env
 
 
 def make(name: str, **overrides):
-    """An environment by name; keyword arguments override fields of its default config."""
+    """An environment by name; keyword arguments override fields of its default config.
+
+    Args:
+        name: a registry name.
+        **overrides: fields of its default config to replace.
+
+    Returns:
+        The env, its ``name`` recorded.
+    """
     return named(name, entry(name).build(config_of(name, **overrides)))
 
 
 def make_from_dict(name: str, config: dict):
-    """An environment from a config written by ``matsm.config.to_dict`` (dataset metadata)."""
+    """An environment from a config written by ``matsm.config.to_dict`` (dataset metadata).
+
+    Args:
+        name: a registry name.
+        config: the written config.
+
+    Returns:
+        The env, its ``name`` recorded.
+    """
     return named(name, entry(name).build(config_of(name, config)))
 
 
 def spec_of(name: str, config: dict | None = None, **overrides):
-    """The ``EnvSpec`` of an env by name and config (``config_of``'s arguments)."""
+    """The ``EnvSpec`` of an env by name and config (``config_of``'s arguments).
+
+    Args:
+        name: a registry name.
+        config: a config as ``matsm.config.to_dict`` writes it; None: the default.
+        **overrides: fields of the config to replace.
+
+    Returns:
+        The ``EnvSpec``, built without the env where the entry's ``spec`` can.
+    """
     return entry(name).spec_of(config_of(name, config, **overrides))

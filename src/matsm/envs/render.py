@@ -27,7 +27,21 @@ FLAGS_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
 
 def frames(model: mujoco.MjModel, qpos, camera: str = "view", height: int = FRAME[0],
            width: int = FRAME[1]) -> np.ndarray:
-    """The scene at each row of qpos [T, nq], uint8 [T, height, width, 3]."""
+    """The scene at each row of qpos [T, nq], uint8 [T, height, width, 3].
+
+    Args:
+        model: the scene's MuJoCo model (``matsm.envs.two_robot.build_model``).
+        qpos: the joint positions of each frame [T, nq].
+        camera: the MJCF's camera: "view" (oblique) or "top" (straight down).
+        height: the frames' height, pixels.
+        width: the frames' width, pixels.
+
+    Returns:
+        The frames, uint8 [T, height, width, 3].
+
+    Raises:
+        ConfigError: when ``MUJOCO_GL``'s backend gives no OpenGL context.
+    """
     data = mujoco.MjData(model)
     try:
         with warnings.catch_warnings():  # GLFW warns of each failed step first; the one line below says it
@@ -52,7 +66,16 @@ def frames(model: mujoco.MjModel, qpos, camera: str = "view", height: int = FRAM
 
 def write_video(images: np.ndarray, path: str | os.PathLike, fps: int = FPS) -> list[Path]:
     """``path`` as MP4 (H.264 through imageio-ffmpeg's bundled ffmpeg) and beside it a GIF
-    at a quarter of the frame rate. Returns both paths."""
+    at a quarter of the frame rate.
+
+    Args:
+        images: the frames, uint8 [T, H, W, 3].
+        path: where; its suffix is replaced by .mp4 and .gif.
+        fps: the MP4's frames per second (the GIF shows every fourth frame, as long each).
+
+    Returns:
+        The MP4's and the GIF's paths.
+    """
     import imageio.v3 as iio
 
     mp4, gif = Path(path).with_suffix(".mp4"), Path(path).with_suffix(".gif")
@@ -66,7 +89,16 @@ def write_video(images: np.ndarray, path: str | os.PathLike, fps: int = FPS) -> 
 
 
 def write_strip(images: np.ndarray, path: str | os.PathLike, shown: int = 6) -> Path:
-    """``shown`` frames evenly spaced over the episode, side by side, as one PNG."""
+    """``shown`` frames evenly spaced over the episode, side by side, as one PNG.
+
+    Args:
+        images: the frames, uint8 [T, H, W, 3].
+        path: where; its suffix is replaced by .png.
+        shown: how many frames (at most T).
+
+    Returns:
+        The PNG's path.
+    """
     import imageio.v3 as iio
 
     picks = np.linspace(0, len(images) - 1, min(shown, len(images))).round().astype(int)

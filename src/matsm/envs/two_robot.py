@@ -123,7 +123,14 @@ class TwoRobotConfig:
 
 
 def scene_xml(config: TwoRobotConfig = TwoRobotConfig()) -> str:
-    """The scene's MJCF: the package's template filled in from the config."""
+    """The scene's MJCF: the package's template filled in from the config.
+
+    Args:
+        config: the scene's constants.
+
+    Returns:
+        The MJCF, as a string.
+    """
     c = config
     template = files("matsm.envs").joinpath("assets/two_robot.xml").read_text()
     upper, lower = c.link_lengths
@@ -140,6 +147,14 @@ def scene_xml(config: TwoRobotConfig = TwoRobotConfig()) -> str:
 
 
 def build_model(config: TwoRobotConfig = TwoRobotConfig()) -> mujoco.MjModel:
+    """The scene's MuJoCo model, compiled from ``scene_xml``.
+
+    Args:
+        config: the scene's constants.
+
+    Returns:
+        The ``mujoco.MjModel``.
+    """
     return mujoco.MjModel.from_xml_string(scene_xml(config))
 
 
@@ -154,6 +169,13 @@ def hand_speed_bound(model: mujoco.MjModel, config: TwoRobotConfig) -> float:
     sqrt(2 E max eig(J M^-1 J^T)). Joint limits and damping only take energy out; only a hit
     by the other arm or the object can put some in, which the tests cover with random-torque
     episodes. The arms are mirror images, so the left one stands for both.
+
+    Args:
+        model: the scene's model (``build_model(config)``).
+        config: its constants (``gear``, ``damping``, ``elbow_limit``).
+
+    Returns:
+        The bound, m/s.
     """
     data, dofs = mujoco.MjData(model), [model.joint(f"left_{j}").dofadr[0] for j in ("shoulder", "elbow")]
     angle = np.linspace(0, 2 * np.pi, 1441)
@@ -174,7 +196,15 @@ def hand_speed_bound(model: mujoco.MjModel, config: TwoRobotConfig) -> float:
 
 def spec(config: TwoRobotConfig, model: mujoco.MjModel | None = None) -> EnvSpec:
     """The domain's spec: 21 model features per agent, none offset (the platform's edges are
-    fixed in the world), the own hand as the position, and ``hand_speed_bound`` per step."""
+    fixed in the world), the own hand as the position, and ``hand_speed_bound`` per step.
+
+    Args:
+        config: the scene's constants (its ``task`` names the agents).
+        model: its model; None: built from ``config``.
+
+    Returns:
+        The ``EnvSpec``.
+    """
     step = hand_speed_bound(model or build_model(config), config) * config.dt
     return EnvSpec(agents=AGENTS[config.task], obs_dim=21, action_dim=2, model_features=21, offset_features=(),
                    position=(12, 13), max_step=(step, step))
@@ -182,7 +212,15 @@ def spec(config: TwoRobotConfig, model: mujoco.MjModel | None = None) -> EnvSpec
 
 def fell_off(object_pos, config: TwoRobotConfig = TwoRobotConfig()) -> np.ndarray:
     """Whether the object is off the platform, from its centre [..., 3]: below the
-    platform's top, or outside its rectangle in x or y."""
+    platform's top, or outside its rectangle in x or y.
+
+    Args:
+        object_pos: the object's centre [..., 3], m.
+        config: the platform's size and height.
+
+    Returns:
+        Booleans [...], numpy.
+    """
     p = np.asarray(object_pos)
     hx, hy = config.table_half
     return (p[..., 2] < config.table_height) | (np.abs(p[..., 0]) > hx) | (np.abs(p[..., 1]) > hy)
@@ -205,9 +243,28 @@ class PushCost:
 
     @classmethod
     def of(cls, config: TwoRobotConfig, reach: float = 0.0) -> PushCost:
+        """The cost of a config's task: its platform, and as pushers both agents in ``coop``, the
+        pusher in ``push_keep``.
+
+        Args:
+            config: the scene's constants.
+            reach: the weight of the pushers' hands' mean distance to the object.
+
+        Returns:
+            The ``PushCost``.
+        """
         return cls(config.table_half, reach, (0, 1) if config.task == "coop" else (0,))
 
     def __call__(self, first, second):
+        """The cost per step of a plan.
+
+        Args:
+            first: agent 0's features [T, 21].
+            second: agent 1's features [T, 21].
+
+        Returns:
+            The costs [T].
+        """
         import jax.numpy as jnp
 
         both = (first, second)
@@ -220,7 +277,14 @@ class PushCost:
 
 
 def yaw(quat) -> np.ndarray:
-    """Heading about z of unit quaternions [..., 4] (w, x, y, z), in (-pi, pi]."""
+    """Heading about z of unit quaternions [..., 4] (w, x, y, z), in (-pi, pi].
+
+    Args:
+        quat: the quaternions [..., 4], (w, x, y, z).
+
+    Returns:
+        The headings [...], radians.
+    """
     w, x, y, z = np.moveaxis(np.asarray(quat), -1, 0)
     return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
@@ -268,7 +332,11 @@ class TwoRobot:
     def sensor_layout(self) -> np.ndarray:
         """[2, 21] indices into sensordata of each agent's observation; the angles (0, 6)
         point at the joint angles and the object's yaw (18) at its quaternion's w, all
-        turned into angles in ``obs``."""
+        turned into angles in ``obs``.
+
+        Returns:
+            The indices, int [2, 21].
+        """
         m = self.model
 
         def at(name, k=0):
@@ -285,7 +353,11 @@ class TwoRobot:
         return np.array(rows)
 
     def obs(self) -> np.ndarray:
-        """[B, 2, 21], the layout of the module's docstring."""
+        """Every scene's observations: [B, 2, 21], the layout of the module's docstring.
+
+        Returns:
+            The observations [B, 2, 21], numpy, agents in ``agents``' order.
+        """
         s = self.sensordata
         o = s[:, self.layout]
         o[..., 0] += np.array(BASE_YAW)  # the shoulder angle -> the upper link's heading
@@ -295,7 +367,14 @@ class TwoRobot:
         return o
 
     def reset(self, mask=None) -> np.ndarray:
-        """Start new episodes in the scenes of ``mask`` [B] (all if None); -> obs."""
+        """Start new episodes in the scenes of ``mask`` [B] (all if None).
+
+        Args:
+            mask: booleans [B]; None: every scene.
+
+        Returns:
+            Every scene's observations [B, 2, 21] (``obs``).
+        """
         ids = np.arange(self.scenes) if mask is None else np.flatnonzero(mask)
         if not len(ids):
             return self.obs()
@@ -315,7 +394,15 @@ class TwoRobot:
         return self.obs()
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """actions [B, 2, 2] (clipped to [-1, 1]) -> (obs [B, 2, 21], rewards [B, 2], dones [B])."""
+        """Step every scene ``frame_skip`` physics steps.
+
+        Args:
+            actions: the torques [B, 2, 2] (per scene and agent: shoulder, elbow), clipped to [-1, 1].
+
+        Returns:
+            The observations [B, 2, 21], rewards [B, 2] and dones [B] (the object fell, or
+            ``max_steps`` reached).
+        """
         self.ctrl[:] = np.clip(np.asarray(actions, np.float64), -1, 1).reshape(self.scenes, 4)
         # stage VEL: the sensors describe the state after the last substep, not before it
         self.batch.step(nstep=self.config.frame_skip, stage=mujoco.mjtStage.mjSTAGE_VEL)
@@ -326,11 +413,20 @@ class TwoRobot:
         return self.obs(), reward[:, None] * np.array(sign), fell | (self.t >= self.config.max_steps)
 
     def state(self) -> dict:
-        """Copies of the scenes' state: restoring it (``set_state``) continues them bit for bit."""
+        """Copies of the scenes' state: restoring it (``set_state``) continues them bit for bit.
+
+        Returns:
+            A dict of numpy copies: MuJoCo's ``STATE`` arrays, and the clocks ``t``, ``episodes`` and ``fell``.
+        """
         return {**{k: self.batch.bind(k).copy() for k in self.STATE}, "t": self.t.copy(),
                 "episodes": self.episodes.copy(), "fell": self.fell.copy()}
 
     def set_state(self, state: dict) -> None:
+        """Restore a saved state: the following steps and resets continue from it bit for bit.
+
+        Args:
+            state: a dict from ``state``.
+        """
         for k in self.STATE:
             self.batch.bind(k)[:] = state[k]
         self.t[:], self.episodes[:], self.fell[:] = state["t"], state["episodes"], state["fell"]
@@ -351,14 +447,27 @@ class TwoRobotHost(HostEnv):
         self.trace = [self.env.qpos[0].copy()]
 
     def observe(self) -> np.ndarray:
+        """Both agents' current observations.
+
+        Returns:
+            The observations [2, 21], numpy.
+        """
         return self._obs[0]
 
     def step(self, actions, key=None) -> None:
+        """One step of the scene; sets ``rewards`` [2] and ``done``, adds to ``returns`` and appends
+        the qpos to ``trace``.
+
+        Args:
+            actions: the torques [2, 2] (per agent: shoulder, elbow), clipped to [-1, 1].
+            key: unused (the physics is deterministic).
+        """
         obs, rewards, dones = self.env.step(np.asarray(actions)[None])
         self._obs, self.rewards, self.done = obs, rewards[0], bool(dones[0])
         self.returns = self.returns + self.rewards
         self.trace.append(self.env.qpos[0].copy())
 
     def restart_clock(self) -> None:
+        """Make the current state the episode's first: the scene's step count and ``returns`` back to 0."""
         self.env.t[:] = 0
         self.returns = np.zeros(2)

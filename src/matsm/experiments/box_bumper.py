@@ -112,7 +112,15 @@ class Reach(stats.Record):
 
 
 def load(path: str | Path, **overrides) -> BoxBumperExperiment:
-    """A BoxBumperExperiment from a TOML file; keyword arguments that are not None replace its fields."""
+    """A BoxBumperExperiment from a TOML file; keyword arguments that are not None replace its fields.
+
+    Args:
+        path: the TOML file.
+        **overrides: fields to replace; None leaves the file's value.
+
+    Returns:
+        The experiment's config.
+    """
     from matsm.config import load_toml
 
     return load_toml(BoxBumperExperiment, path, **overrides)
@@ -120,7 +128,14 @@ def load(path: str | Path, **overrides) -> BoxBumperExperiment:
 
 def preflight(cfg: BoxBumperExperiment) -> None:
     """What the configs can tell before any model trains: both run configs are of box bumper,
-    the conditional model and the joint one (``ConfigError``)."""
+    the conditional model and the joint one (``ConfigError``).
+
+    Args:
+        cfg: the experiment; its ``conditional`` and ``disentangled`` run configs are read.
+
+    Raises:
+        ConfigError: when either run config is not of box_bumper, or of another kind of model than its field needs.
+    """
     from matsm.config import ConfigError
     from matsm.models.config import load_config
 
@@ -133,7 +148,15 @@ def preflight(cfg: BoxBumperExperiment) -> None:
 
 
 def experiment_env(data_meta: dict, steps: int) -> BoxBumper:
-    """The training data's box bumper with both agents starting above the wall."""
+    """The training data's box bumper with both agents starting above the wall.
+
+    Args:
+        data_meta: the training data's meta (its ``env`` and ``env_config``).
+        steps: the episode length (``max_steps``).
+
+    Returns:
+        The env, ``start = "above_wall"``.
+    """
     if data_meta["env"] != "box_bumper":
         from matsm.folder import TrainError
         raise TrainError(f"the box-bumper experiment needs models of box_bumper, not {data_meta['env']}")
@@ -142,13 +165,28 @@ def experiment_env(data_meta: dict, steps: int) -> BoxBumper:
 
 
 def models_of(folders: dict) -> dict:
-    """``run_models``' models from trained run folders ({field of MODELS: folder})."""
+    """``run_models``' models from trained run folders ({field of MODELS: folder}).
+
+    Args:
+        folders: {field of MODELS: a finished run folder}, both fields.
+
+    Returns:
+        {field of MODELS: (model, params, data)}.
+    """
     return {name: Run.open(folders[name]).model_and_params() for name in MODELS}
 
 
 def summary(result: dict) -> dict:
     """The experiment in a few numbers (a sweep's point): each model's predicted and executed
-    reach, and the disentangled model's reach minus the conditional one's, paired."""
+    reach, and the disentangled model's reach minus the conditional one's, paired.
+
+    Args:
+        result: ``run``'s (or ``rescore``'s) result.
+
+    Returns:
+        {"claim", "disentangled_minus_conditional" (the paired difference of executed reach), its "ci" and "n",
+        "models": {x's model: its predicted and executed reach, optimistic and pessimistic starts}}.
+    """
     reach = result["reach_disentangled_vs_conditional"]
     return {"claim": result["claim"], "disentangled_minus_conditional": reach.diff, "ci": list(reach.diff_ci),
             "n": reach.n, "models": {m: {k: r[k] for k in ("predicted", "executed", "optimistic", "pessimistic")}
@@ -156,7 +194,15 @@ def summary(result: dict) -> dict:
 
 
 def mcnemar_greater(optimistic: int, pessimistic: int) -> float:
-    """Exact one-sided McNemar p: more optimistic than pessimistic discordant pairs than chance."""
+    """Exact one-sided McNemar p: more optimistic than pessimistic discordant pairs than chance.
+
+    Args:
+        optimistic: starts whose prediction reaches the goal and whose episode does not.
+        pessimistic: starts whose episode reaches the goal and whose prediction does not.
+
+    Returns:
+        The p-value (binomial, one-sided, of optimistic among the discordant); 1.0 where none are discordant.
+    """
     from scipy import stats
 
     n = optimistic + pessimistic
@@ -164,13 +210,32 @@ def mcnemar_greater(optimistic: int, pessimistic: int) -> float:
 
 
 def run(cfg: BoxBumperExperiment, progress: bool = True) -> dict:
-    """The experiment of the config: its checks, its two models trained unless finished, then ``run_models``."""
+    """The experiment of the config: its checks, its two models trained unless finished, then ``run_models``.
+
+    Args:
+        cfg: the experiment.
+        progress: show progress bars (training and play).
+
+    Returns:
+        ``run_models``' result.
+    """
     preflight(cfg)
     return run_models(cfg, {name: trained_model(getattr(cfg, name), progress=progress) for name in MODELS}, progress)
 
 
 def run_models(cfg: BoxBumperExperiment, models: dict, progress: bool = True) -> dict:
-    """models: {"conditional": (model, params, data), "disentangled": (...)}."""
+    """Every planner of ``cfg.planners`` played as x against the blocker from the same starts and keys, judged.
+
+    Args:
+        cfg: the experiment.
+        models: {"conditional": (model, params, data), "disentangled": (...)}, trained; the conditional's data
+            give the env, the exploration policy and the wall depth reached in the data.
+        progress: show a progress bar over x's planners.
+
+    Returns:
+        The result: the config, the env's config, per x planner its reach, McNemar p, gauges and per-start
+        outcomes ("models"), Figure 5's paths ("figure5"), the horizon, and ``judged``'s entries.
+    """
     for name, (model, _, _) in models.items():
         expected = "conditional" if name == "conditional" else "joint"
         if model.name != expected:
@@ -223,19 +288,44 @@ def run_models(cfg: BoxBumperExperiment, models: dict, progress: bool = True) ->
 
 
 def reach_of(predicted, executed) -> Reach:
+    """The ``Reach`` of per-start outcomes: Wilson's interval of each rate, and predicted minus executed, paired.
+
+    Args:
+        predicted: per start, whether x's first worst-case plan reaches the goal [starts].
+        executed: per start, whether x reaches it in the episode [starts].
+
+    Returns:
+        Their Reach.
+    """
     return Reach(stats.wilson(predicted), stats.wilson(executed), stats.paired(predicted, executed))
 
 
 def judged(models: dict) -> dict:
     """From every model's per-start reach: the two models' executed reach paired, the ceilings
-    and the claim."""
+    and the claim.
+
+    Args:
+        models: {x's planner: its result}, both MODELS among them (``per_start``, ``predicted``, ``executed``,
+            ``p_over_optimistic``).
+
+    Returns:
+        {"reach_disentangled_vs_conditional": the disentangled minus the conditional, paired; "ceilings":
+        ``ceilings``'; "claim": ``claim``'s}.
+    """
     reach = stats.paired(*(models[m]["per_start"]["executed"] for m in ("disentangled", "conditional")))
     return {"reach_disentangled_vs_conditional": reach, "ceilings": ceilings(models), "claim": claim(models, reach)}
 
 
 def rescore(result: dict) -> dict:
     """A box bumper result's JSON (``write``'s) scored again with today's statistics from its
-    per-start reach (``matsm rescore``); plays nothing."""
+    per-start reach (``matsm rescore``); plays nothing.
+
+    Args:
+        result: the JSON, loaded.
+
+    Returns:
+        The result with each model's ``stats`` and ``judged``'s entries recomputed.
+    """
     models = {m: {**r, "stats": reach_of(*(np.asarray(r["per_start"][k], float) for k in ("predicted", "executed")))}
               for m, r in result["models"].items()}
     return {**result, "models": models, **judged(models)}
@@ -244,7 +334,14 @@ def rescore(result: dict) -> dict:
 def ceilings(results: dict) -> dict:
     """Per ceiling played: x's executed reach on it against the disentangled model's (paired
     over starts: the ceiling minus it), the headroom it leaves the conditional model (its
-    reach minus the conditional's) and the disentangled model's share of that."""
+    reach minus the conditional's) and the disentangled model's share of that.
+
+    Args:
+        results: {x's planner: its result with ``per_start`` outcomes}; ceilings not among them are left out.
+
+    Returns:
+        {ceiling: its ``stats.Ceiling``}.
+    """
     def reach(m):
         return np.asarray(results[m]["per_start"]["executed"], float)
 
@@ -258,7 +355,15 @@ def claim(results: dict, reach: stats.Paired) -> dict:
     """The paper's Figure 5 claims, each decided: the conditional model over-optimistic
     (McNemar), the disentangled not; the conditional's over-optimism (predicted minus executed
     reach, paired over starts) greater; x reaching the goal more often on the disentangled
-    model, by the paired interval of the two models' executed reach (the same starts and keys)."""
+    model, by the paired interval of the two models' executed reach (the same starts and keys).
+
+    Args:
+        results: {x's planner: its result}, both MODELS among them.
+        reach: the disentangled model's executed reach minus the conditional's, paired over starts.
+
+    Returns:
+        {claim: True or False; for "disentangled_reaches_more", ``stats.verdict``'s word}.
+    """
     cond, dis = results["conditional"], results["disentangled"]
     return {"conditional_over_optimistic": cond["p_over_optimistic"] < 0.05,
             "disentangled_not_over_optimistic": dis["p_over_optimistic"] >= 0.05,
@@ -267,6 +372,14 @@ def claim(results: dict, reach: stats.Paired) -> dict:
 
 
 def markdown(result: dict) -> str:
+    """The result's page: per x planner its reach, McNemar p and gauges, then the claim and the ceilings.
+
+    Args:
+        result: ``run``'s (or ``rescore``'s) result, with its records.
+
+    Returns:
+        The markdown text.
+    """
     cfg, pc = result["config"], result["config"]["planner"]
     lines = [f"# Box bumper: worst-case predictions against outcomes ({cfg['starts']} starts above the wall, "
              f"seed {cfg['seed']})", "",
@@ -314,13 +427,28 @@ def markdown(result: dict) -> str:
 
 
 def write(result: dict, out: str | Path) -> list[Path]:
-    """box_bumper.{json,md} and figure5.png in out."""
+    """box_bumper.{json,md} and figure5.png in out.
+
+    Args:
+        result: ``run``'s result.
+        out: the folder.
+
+    Returns:
+        The paths written.
+    """
     return report.write(out, "box_bumper", result, markdown(result),
                         figures=(lambda r, o: plot_figure5(r, o / "figure5.png"),))
 
 
 def number_segments(ax, xy: np.ndarray, horizon: int, color) -> None:
-    """Label the end of each segment of a path [T, 2] with its order in time (1, 2, ...)."""
+    """Label the end of each segment of a path [T, 2] with its order in time (1, 2, ...).
+
+    Args:
+        ax: the matplotlib axes.
+        xy: the path [T, 2].
+        horizon: the segment length H: a label at steps H - 1, 2 H - 1, ...
+        color: the labels' colour.
+    """
     for i, point in enumerate(xy[horizon - 1::horizon], start=1):
         ax.annotate(str(i), point, color=color, fontsize=7, ha="center", va="center", weight="bold",
                     xytext=(0, 7), textcoords="offset points")
@@ -328,7 +456,15 @@ def number_segments(ax, xy: np.ndarray, horizon: int, color) -> None:
 
 def plot_figure5(result: dict, out) -> Path:
     """Figure 5: per x-model, its first worst-case prediction (segments numbered) and the
-    episode executed against the blocker, from the same start."""
+    episode executed against the blocker, from the same start.
+
+    Args:
+        result: ``run``'s result (its ``figure5``, ``env_config`` and ``horizon``).
+        out: the PNG's path.
+
+    Returns:
+        The path written.
+    """
     from matsm.plot import AGENT_COLORS, draw_arena, draw_trajectory, plt, save_figure  # matplotlib only when drawing
     env = make_from_dict("box_bumper", result["env_config"])
     h, size = result["horizon"], env.config.agent.size

@@ -42,7 +42,14 @@ class ClusterError(Exception):
 
 
 def archive(folder: Path) -> bytes:
-    """A run folder as a tar archive (its lock left out)."""
+    """A run folder as a tar archive (its lock left out).
+
+    Args:
+        folder: the run folder.
+
+    Returns:
+        The archive's bytes.
+    """
     buf = io.BytesIO()
     with tarfile.open(fileobj=buf, mode="w") as tar:
         for p in sorted(folder.rglob("*")):
@@ -54,7 +61,16 @@ def archive(folder: Path) -> bytes:
 def unpack(blob: bytes, folder: Path, cfg=None) -> Path:
     """An archive unpacked as ``folder`` (atomically: beside it, then renamed; an existing
     ``folder`` is kept). With ``cfg`` its config.json is rewritten as that config, the run as
-    this side would have started it (a worker's temporary paths replaced)."""
+    this side would have started it (a worker's temporary paths replaced).
+
+    Args:
+        blob: the archive's bytes (``archive``'s).
+        folder: where it goes.
+        cfg: the run config to write as its config.json, or None to keep the archive's.
+
+    Returns:
+        The folder.
+    """
     folder = Path(folder)
     if folder.exists():
         return folder
@@ -73,7 +89,15 @@ def unpack(blob: bytes, folder: Path, cfg=None) -> Path:
 
 def train_task(rc, data: bytes | None) -> bytes:
     """On a worker: the run of ``rc`` trained in a temporary folder (on ``data``, its data
-    file's bytes, where it names one), returned as an archive."""
+    file's bytes, where it names one), returned as an archive.
+
+    Args:
+        rc: the resolved run config.
+        data: its data file's bytes, or None where it names none.
+
+    Returns:
+        The finished run folder as an archive (``archive``'s).
+    """
     from matsm.experiments.runs import trained
 
     with tempfile.TemporaryDirectory(prefix="matsm-train-") as tmp:
@@ -84,9 +108,17 @@ def train_task(rc, data: bytes | None) -> bytes:
 
 
 def point_task(play_point, point, *blobs: bytes) -> dict:
-    """On a worker: a point played by ``play_point`` (the sweep's) on its models (archives, in
-    the order of ``point.runs``; top-level arguments, so that Ray hands the objects over) in a
-    temporary folder; its result files."""
+    """On a worker: a point played by ``play_point`` on its models in a temporary folder; its result files.
+
+    Args:
+        play_point: the sweep's ``play_point``.
+        point: the point, resolved (a ``sweep.Point``).
+        *blobs: its models' archives, in the order of ``point.runs`` (top-level arguments, so that Ray hands
+            the objects over).
+
+    Returns:
+        The bytes of its result files, by file name.
+    """
     with tempfile.TemporaryDirectory(prefix="matsm-point-") as tmp:
         folders = {w: str(unpack(b, Path(tmp) / w)) for w, b in zip(point.runs, blobs)}
         point = replace(point, experiment=replace(point.experiment, out=str(Path(tmp) / "point")))
@@ -96,7 +128,14 @@ def point_task(play_point, point, *blobs: bytes) -> dict:
 def threads(cpus: int) -> dict:
     """A task's environment: XLA's CPU threads limited to its CPUs where it has one, after the
     driver's own XLA flags (XLA has no flag for a number above one; Ray's own OMP_NUM_THREADS
-    is set from num_cpus)."""
+    is set from num_cpus).
+
+    Args:
+        cpus: the task's CPUs.
+
+    Returns:
+        The environment variables to set (none for more than one CPU).
+    """
     if cpus > 1:
         return {}
     flags = os.environ.get("XLA_FLAGS", "")
@@ -104,7 +143,13 @@ def threads(cpus: int) -> dict:
 
 
 def connect(ray, address: str, cpus: int) -> None:
-    """ray.init for ``address``, after checking it (``ClusterError``)."""
+    """ray.init for ``address``, after checking it (``ClusterError``).
+
+    Args:
+        ray: the ``ray`` module.
+        address: ``local``, ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT``.
+        cpus: the CPUs of a local instance.
+    """
     if address == "local":
         os.environ.pop("RAY_ADDRESS", None)
         ray.init(address="local", num_cpus=cpus, include_dashboard=False, log_to_driver=False,
@@ -137,13 +182,31 @@ def disconnect() -> None:
 
 
 def say(text: str) -> None:
+    """One line on stderr, after ``matsm sweep:``.
+
+    Args:
+        text: the line.
+    """
     print(f"matsm sweep: {text}", file=sys.stderr, flush=True)
 
 
 def run(cfg, todo: list, runs: dict, address: str, keep, play_point, progress: bool = True) -> list[str]:
     """The points of ``todo`` on their models (``runs``: {folder: run config}) played as a Ray
     task graph by ``play_point``, each kept by ``keep`` (the sweep's); the names of those that
-    failed for good."""
+    failed for good.
+
+    Args:
+        cfg: the sweep config (its ``cpus``, ``memory_gb`` and ``retries`` per task).
+        todo: the points to play (``sweep.Point``).
+        runs: the run configs of their models, by folder.
+        address: the Ray address (``connect``).
+        keep: the sweep's ``keep``, called with each finished point's result files.
+        play_point: the sweep's ``play_point``, run in each point's task.
+        progress: whether to show a progress bar over the points.
+
+    Returns:
+        The names of the points that failed for good.
+    """
     import ray
 
     from matsm.progress import progress_bar
@@ -231,7 +294,14 @@ def run(cfg, todo: list, runs: dict, address: str, keep, play_point, progress: b
 
 
 def finished(rc) -> bool:
-    """Whether the driver holds the run of ``rc``, trained to the end."""
+    """Whether the driver holds the run of ``rc``, trained to the end.
+
+    Args:
+        rc: the run config (its ``out`` the driver's folder).
+
+    Returns:
+        True where its config.json exists and its latest checkpoint is its last epoch.
+    """
     from matsm.models.run import Run
 
     return (Path(rc.out) / "config.json").exists() and Run(rc).latest() == rc.train.epochs

@@ -61,7 +61,15 @@ class DemoConfig:
 
 
 def run(cfg: DemoConfig) -> None:
-    """The whole pipeline, printing each table and the closing screen."""
+    """The whole pipeline, printing each table and the closing screen; every table and figure is
+    written under ``cfg.out``, with OUT/index.md.
+
+    Args:
+        cfg: the demo's budget.
+
+    Raises:
+        ConfigError: when a config of the two-robot part cannot be read (run outside the repository's root).
+    """
     out = Path(cfg.out)
     table_cfg, bumper_cfg = cfg.table1, cfg.box_bumper
     try:  # every config file the two-robot part reads, found before any work

@@ -41,7 +41,16 @@ SPREADS = ("actions_x", "actions_y", "positions_x", "positions_y")
 
 
 def decoded_actions(model, params, past):
-    """f(z [B, 2l]) -> (U, W) [B, H, 2] each, from past [B, H, 2, C], and Z_x's and Z_y's blocks."""
+    """f(z [B, 2l]) -> (U, W) [B, H, 2] each, from past [B, H, 2, C], and Z_x's and Z_y's blocks.
+
+    Args:
+        model: a model of both agents (joint or conditional).
+        params: its parameters.
+        past: the past segments [B, H, 2, C].
+
+    Returns:
+        (f, (Z_x's slice, Z_y's slice) of z's last axis).
+    """
     if not model.both_agents:
         raise TypeError(f"a {model.name} model models one agent: no (U, W) to decode")
     lat = model.cfg.latent
@@ -50,16 +59,37 @@ def decoded_actions(model, params, past):
 
 @partial(jax.jit, static_argnames="model")
 def cross_terms(model, params, past, z) -> dict:
-    """``jacobian_norms`` of the actions decoded from past [B, H, 2, C] at z [B, 2l]."""
+    """``jacobian_norms`` of the actions decoded from past [B, H, 2, C] at z [B, 2l].
+
+    Args:
+        model: a model of both agents (joint or conditional).
+        params: its parameters.
+        past: the past segments [B, H, 2, C].
+        z: the latents [B, 2l], Z_x's then Z_y's.
+
+    Returns:
+        {"U/z_x", "U/z_y", "W/z_x", "W/z_y"}: each block's Frobenius norm at each sample [B].
+    """
     f, blocks = decoded_actions(model, params, past)
     return jacobian_norms(f, z, blocks)
 
 
 @partial(jax.jit, static_argnames="model")
 def decode_frozen(model, params, pasts, frozen, free, x_frozen):
-    """k segments from each past [E, H, 2, C]: the frozen agent's latents ``frozen`` [E, k, l],
-    the other's each of ``free`` [E, S, k, l]; x frozen where ``x_frozen`` (traced, so both
-    freezes share one program). -> [E, S, k H, 2, C]."""
+    """k segments from each past, one agent's latents frozen and the other's drawn; both freezes
+    share one program.
+
+    Args:
+        model: a model of both agents (joint or conditional).
+        params: its parameters.
+        pasts: the past segments [E, H, 2, C].
+        frozen: the frozen agent's latents [E, k, l].
+        free: the other agent's latents, each of S draws decoded [E, S, k, l].
+        x_frozen: whether x is the frozen agent (traced, not static).
+
+    Returns:
+        The decoded steps [E, S, k H, 2, C].
+    """
     def one(past, fixed, drawn):
         return jax.vmap(lambda d: model.rollout(params, past, jnp.where(x_frozen, fixed, d),
                                                 jnp.where(x_frozen, d, fixed)))(drawn)
@@ -68,7 +98,21 @@ def decode_frozen(model, params, pasts, frozen, free, x_frozen):
 
 def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: int = 32, segments: int = 3,
             seed: int = 4321) -> dict:
-    """The cross terms, freeze spreads and held-out fit of one run folder."""
+    """The cross terms, freeze spreads and held-out fit of one run folder.
+
+    Args:
+        run: a finished run folder of a joint or conditional model.
+        episodes: held-out episodes, each of max(2 H, (segments + 1) H) steps.
+        windows: held-out windows the cross terms and the fit are measured on (at most).
+        samples: draws of the free agent's latents per episode (the freeze).
+        segments: segments decoded per freeze, k.
+        seed: of the held-out episodes, the windows' order and the latents; not the models' training seed.
+
+    Returns:
+        {"run", "model", "disentangle", "env", "env_config", "horizon", "heldout_recon", "cross_U", "cross_W",
+        "norms" (each Jacobian block's mean norm), "freeze": {frozen agent: its four spreads}, "figure": the
+        first episode's paths}.
+    """
     opened = Run.open(run)
     model, params, data = opened.model_and_params()
     h, lat = model.horizon, model.cfg.latent
@@ -108,6 +152,16 @@ def measure(run: str | Path, episodes: int = 200, windows: int = 1024, samples: 
 
 
 def evaluate_runs(runs: Sequence[str | Path], progress: bool = True, **kwargs) -> dict:
+    """``measure`` of each run, every run checked to model both agents before any is measured.
+
+    Args:
+        runs: run folders of joint or conditional models.
+        progress: show a progress bar over the runs.
+        **kwargs: ``measure``'s settings (episodes, windows, samples, segments, seed).
+
+    Returns:
+        {"settings": kwargs, "models": each run's ``measure``}.
+    """
     from matsm.progress import progress_bar
 
     for run in runs:  # before the work
@@ -124,6 +178,14 @@ def evaluate_runs(runs: Sequence[str | Path], progress: bool = True, **kwargs) -
 
 
 def markdown(result: dict) -> str:
+    """The result's table: per run its cross terms, freeze spreads and held-out recon.
+
+    Args:
+        result: ``evaluate_runs``' result.
+
+    Returns:
+        The markdown text.
+    """
     s = result["settings"]
     lines = ["# Disentanglement on held-out data", "",
              f"{s.get('episodes', 200)} held-out episodes (seed {s.get('seed', 4321)}). Cross terms: mean Jacobian "
@@ -145,7 +207,15 @@ def markdown(result: dict) -> str:
 
 
 def write(result: dict, out: str | Path) -> list[Path]:
-    """disentanglement.{json,md} and freeze.png in out."""
+    """disentanglement.{json,md} and freeze.png in out.
+
+    Args:
+        result: ``evaluate_runs``' result.
+        out: the folder.
+
+    Returns:
+        The paths written.
+    """
     return report.write(out, "disentanglement", result, markdown(result),
                         figures=(lambda r, o: plot_freeze(r, o / "freeze.png"),))
 
@@ -153,7 +223,15 @@ def write(result: dict, out: str | Path) -> list[Path]:
 def plot_freeze(result: dict, out) -> Path:
     """Figure 6: per model, one held-out past with x's latents frozen (left) and y's (right):
     the frozen agent's predictions in blue, the sampled agent's in red, the episode's true
-    paths (x magenta, y cyan) for reference."""
+    paths (x magenta, y cyan) for reference.
+
+    Args:
+        result: ``evaluate_runs``' result.
+        out: the PNG's path.
+
+    Returns:
+        The path written.
+    """
     from matsm.plot import draw_arena, plt, save_figure  # matplotlib only when drawing
     models = result["models"]
     fig, axes = plt.subplots(len(models), 2, figsize=(8.6, 4.9 * len(models)), squeeze=False)

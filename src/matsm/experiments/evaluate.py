@@ -95,15 +95,32 @@ class EvaluateConfig:
 
 
 def load(path: str | Path, **overrides) -> EvaluateConfig:
-    """An EvaluateConfig from a TOML file; keyword arguments that are not None replace its fields."""
+    """An EvaluateConfig from a TOML file; keyword arguments that are not None replace its fields.
+
+    Args:
+        path: the TOML file.
+        **overrides: fields to replace; None leaves the file's value.
+
+    Returns:
+        The evaluation's config.
+    """
     from matsm.config import load_toml
 
     return load_toml(EvaluateConfig, path, **overrides)
 
 
 def preflight(cfg: EvaluateConfig) -> tuple[str, tuple[int, ...]]:
-    """(the env's name, the first team's agents) after every check that the configs allow,
-    before any model trains."""
+    """Every check that the configs allow, before any model trains.
+
+    Args:
+        cfg: the evaluation.
+
+    Returns:
+        (the env's name, the first team's agents as indices).
+
+    Raises:
+        ValueError: when the env steps on the host, the runs' envs differ, or horizon or opponent do not fit.
+    """
     from matsm.baselines.maddpg_run import load_config as maddpg_config
     from matsm.models.config import load_config
 
@@ -128,9 +145,19 @@ def preflight(cfg: EvaluateConfig) -> tuple[str, tuple[int, ...]]:
 
 
 def task_cost(cfg: EvaluateConfig, name: str, env, data, team: tuple[int, ...]) -> tuple[Callable, Any, str]:
-    """(the planners' cost, its parameters or None, how it was made): the registry's task cost,
-    or the env's own reward learned from ours' data (``cost = "reward"``, or an entry without
-    a cost)."""
+    """The planners' cost: the registry's task cost, or the env's own reward learned from ours'
+    data (``cost = "reward"``, or an entry without a cost).
+
+    Args:
+        cfg: the evaluation (its ``cost``, and ``seed`` for the reward's fit).
+        name: the env's registry name.
+        env: the env.
+        data: ours' training data, which the reward is fit on.
+        team: the first team's agents (indices), whose reward is learned.
+
+    Returns:
+        (the cost, its parameters or None, how it was made).
+    """
     e = entry(name)
     if cfg.cost == "registry" and e.cost is not None:
         return e.cost(env), None, "the registry's task cost"
@@ -141,7 +168,18 @@ def task_cost(cfg: EvaluateConfig, name: str, env, data, team: tuple[int, ...]) 
 
 
 def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[Any, dict, str]:
-    """(the env, {column: its policy}, how the cost was made), the models trained first where needed."""
+    """Every column's policy, the models trained first where needed.
+
+    Args:
+        cfg: the evaluation.
+        progress: show training's progress.
+
+    Returns:
+        (the env, {column: its policy}, how the cost was made).
+
+    Raises:
+        ValueError: when ours and single_step were trained on different configs of the env (or ``preflight``'s).
+    """
     from matsm.experiments.runs import trained_model
 
     name, team = preflight(cfg)
@@ -173,7 +211,16 @@ def policies(cfg: EvaluateConfig, progress: bool = True) -> tuple[Any, dict, str
 
 def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
     """Every column's episodes on the same starts and keys, their first team's returns, and
-    each column against ours, paired."""
+    each column against ours, paired.
+
+    Args:
+        cfg: the evaluation.
+        progress: show progress bars (training and the columns).
+
+    Returns:
+        The result: the config, env, agents, team, cost, horizon and exploration policy, each column's returns
+        and seconds ("cells"), and ``judged``'s entries.
+    """
     env, columns, made = policies(cfg, progress)
     team = columns["ours"].team
     explore = columns["random"].policy
@@ -196,20 +243,42 @@ def run(cfg: EvaluateConfig, progress: bool = True) -> dict:
 
 
 def judged(cells: dict) -> dict:
-    """Each column against ours, paired, and the gap decomposed: from the columns' values."""
+    """Each column against ours, paired, and the gap decomposed: from the columns' values.
+
+    Args:
+        cells: {column: its ``Column``}, "ours" among them.
+
+    Returns:
+        {"ours_minus": {column: ours minus it, paired}, "gap": ``gap.decompose``'s terms}.
+    """
     return {"ours_minus": {c: stats.paired(cells["ours"].values, cells[c].values) for c in cells if c != "ours"},
             "gap": gap.decompose({c: cell.values for c, cell in cells.items()}, higher_is_better=True)}
 
 
 def rescore(result: dict) -> dict:
     """An evaluation's JSON (``write``'s) scored again with today's statistics from its columns'
-    values (``matsm rescore``); plays nothing."""
+    values (``matsm rescore``); plays nothing.
+
+    Args:
+        result: the JSON, loaded.
+
+    Returns:
+        The result with its cells, ``ours_minus`` and gap recomputed.
+    """
     cells = {name: Column(**vars(stats.sample(c["values"])), seconds=c["seconds"])
              for name, c in result["cells"].items()}
     return {**result, "cells": cells, **judged(cells)}
 
 
 def markdown(result: dict) -> str:
+    """The evaluation's page: each column's returns and ours against it, then the gap decomposed.
+
+    Args:
+        result: ``run``'s (or ``rescore``'s) result, with its records.
+
+    Returns:
+        The markdown text.
+    """
     cfg, pc = result["config"], result["config"]["planner"]
     lines = [f"# MPC on {result['env']}: every agent of the first team plans ({cfg['rollouts']} paired rollouts, "
              f"seed {cfg['seed']})", "",
@@ -235,7 +304,15 @@ def markdown(result: dict) -> str:
 
 
 def write(result: dict, out: str | Path) -> list[Path]:
-    """evaluate.{json,md,csv} in out."""
+    """evaluate.{json,md,csv} in out.
+
+    Args:
+        result: ``run``'s result.
+        out: the folder.
+
+    Returns:
+        The paths written.
+    """
     rows = [["column", "mean", "mean_lo", "mean_hi", "std", "iqm", "n", "diff_ours", "diff_lo", "diff_hi", "p_paired_t",
              "p_wilcoxon", "mde", "seconds"]]
     for name, c in result["cells"].items():

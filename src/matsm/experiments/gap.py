@@ -40,8 +40,15 @@ LEGEND = ("The gap decomposed (paired, as costs: positive where the second colum
 
 
 def decompose(values: dict[str, list], higher_is_better: bool) -> dict[str, stats.Paired]:
-    """Each term of ``TERMS`` whose two columns are among ``values`` (column -> per-episode
-    scores, paired by position)."""
+    """Each term of ``TERMS`` whose two columns are among ``values``.
+
+    Args:
+        values: column -> per-episode scores, paired by position.
+        higher_is_better: the scores' direction; the terms are signed as costs either way.
+
+    Returns:
+        {term: its paired difference (``stats.Paired``), positive where the second column does worse}.
+    """
     out = {}
     for term, (first, second) in TERMS.items():
         if first in values and second in values:
@@ -51,7 +58,15 @@ def decompose(values: dict[str, list], higher_is_better: bool) -> dict[str, stat
 
 
 def table(terms: dict, what: str = "cost") -> list[str]:
-    """Markdown rows of a decomposition (records, or their JSON)."""
+    """Markdown rows of a decomposition (records, or their JSON).
+
+    Args:
+        terms: {term: a ``stats.Paired``, or its JSON}.
+        what: the difference column's header ("cost", or "gain" for ``versus``).
+
+    Returns:
+        The header, its rule and one row per term.
+    """
     lines = [f"| term | {what} [95% CI] | MDE | paired t p | n |", "|---|---|---|---|---|"]
     for term, d in terms.items():
         d = d if isinstance(d, stats.Paired) else stats.Paired(**d)
@@ -62,13 +77,31 @@ def table(terms: dict, what: str = "cost") -> list[str]:
 
 
 def digits(mde: float) -> int:
-    """Decimals that resolve a tenth of the smallest detectable difference (1 to 3)."""
+    """Decimals that resolve a tenth of the smallest detectable difference (1 to 3).
+
+    Args:
+        mde: the minimal detectable difference (``stats.Paired.mde``); not positive (or NaN) gives 3.
+
+    Returns:
+        The number of decimals.
+    """
     return int(np.clip(1 - np.floor(np.log10(mde)), 1, 3)) if mde > 0 else 3
 
 
 def domains(result: dict, source: str) -> list[dict]:
     """A results file's decompositions: per domain (a Table 1 row of its headline prey, box
-    bumper, an evaluate run) its name, score, direction and terms."""
+    bumper, an evaluate run) its name, score, direction and terms.
+
+    Args:
+        result: the results file's JSON, loaded: Table 1's, box bumper's or an evaluate run's.
+        source: where it came from, recorded in each domain.
+
+    Returns:
+        One {"domain", "source", "score", "higher_is_better", "terms"} per domain.
+
+    Raises:
+        ValueError: when the result is not a Table 1, box bumper or evaluate result.
+    """
     if "headline_prey" in result:  # Table 1: distance to the prey, lower is better
         prey = result["headline_prey"]
         return [{"domain": f"Table 1, {row.replace('_', ' ')} (prey: {prey})", "source": source,
@@ -89,13 +122,31 @@ def domains(result: dict, source: str) -> list[dict]:
 
 
 def label(result: dict) -> str:
-    """An evaluate run's env, ours' config and the planner's departures from Adam without a residual."""
+    """An evaluate run's env, ours' config and the planner's departures from Adam without a residual.
+
+    Args:
+        result: an evaluate result (its ``env`` and ``config``).
+
+    Returns:
+        The domain's name.
+    """
     cfg, pc = result["config"], result["config"]["planner"]
     return (f"{result['env']}, ours {cfg['ours']}" + (", CEM" if pc.get("optimizer") == "cem" else "")
             + (f", action residual {pc['action_residual']:g}" if pc.get("action_residual") else ""))
 
 
 def read(path: str | Path) -> dict:
+    """A results file's JSON.
+
+    Args:
+        path: the file.
+
+    Returns:
+        Its contents, loaded.
+
+    Raises:
+        ValueError: when the file is not JSON.
+    """
     try:
         return json.loads(Path(path).read_text())
     except json.JSONDecodeError as e:
@@ -104,7 +155,19 @@ def read(path: str | Path) -> dict:
 
 def versus(base: dict, other: dict, source: str) -> dict:
     """Two evaluate results on the same starts and keys: per column of both, the second's gain
-    (paired, positive where it does better), and its ours against the first's single step."""
+    (paired, positive where it does better), and its ours against the first's single step.
+
+    Args:
+        base: the first evaluate result.
+        other: the second: the same env, seed, rollouts, warm-up (and its exploration) and opponent.
+        source: the comparison's name, in its domain and its errors.
+
+    Returns:
+        A domain (as ``domains``'), whose terms are the gains, with "unchanged": the columns equal episode for episode.
+
+    Raises:
+        ValueError: when either is not an evaluate result, or their episodes are not paired.
+    """
     if "ours_minus" not in base or "ours_minus" not in other:
         raise ValueError(f"{source}: versus compares two evaluate results")
     same = ("seed", "rollouts", "warmup", "opponent")
@@ -125,7 +188,18 @@ def versus(base: dict, other: dict, source: str) -> dict:
 
 def page(paths: list[str | Path], pairs: Sequence[tuple[str, str]] = ()) -> dict:
     """Every domain of the results files at ``paths``, decomposed; and each (base, other) of
-    ``pairs`` compared (``versus``)."""
+    ``pairs`` compared (``versus``).
+
+    Args:
+        paths: results files: Table 1's, box bumper's or evaluate runs'.
+        pairs: (base, other) paths of two evaluate results each.
+
+    Returns:
+        {"domains": every file's ``domains``, "versus": each pair's ``versus``}.
+
+    Raises:
+        ValueError: when a file is not JSON or not such a result, or a pair is not two paired evaluate results.
+    """
     out = []
     for path in paths:
         try:
@@ -144,6 +218,14 @@ def page(paths: list[str | Path], pairs: Sequence[tuple[str, str]] = ()) -> dict
 
 
 def markdown(result: dict) -> str:
+    """The page: the legend, then each domain's score and terms, then the pairs compared.
+
+    Args:
+        result: ``page``'s result.
+
+    Returns:
+        The markdown text.
+    """
     lines = ["# Where the multi-step model wins: the gap decomposed", "", LEGEND, ""]
     for d in result["domains"]:
         lines += [f"## {d['domain']}", "", f"Score: {d['score']} ({'higher' if d['higher_is_better'] else 'lower'}"
@@ -158,7 +240,15 @@ def markdown(result: dict) -> str:
 
 
 def write(result: dict, out: str | Path) -> list[Path]:
-    """gap.{json,md,csv} in out."""
+    """gap.{json,md,csv} in out.
+
+    Args:
+        result: ``page``'s result.
+        out: the folder.
+
+    Returns:
+        The paths written.
+    """
     rows = [["domain", "term", "cost", "lo", "hi", "mde", "p_paired_t", "n"]]
     for d in [*result["domains"], *result.get("versus", [])]:
         for term, p in d["terms"].items():

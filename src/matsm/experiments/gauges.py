@@ -38,8 +38,17 @@ GAUGES = ("consistency", "continuity", "overspeed", "inside")
 
 
 def replay(env: ParticleEnv, pos, vel, actions):
-    """The true physics from pos, vel [A, 2] under actions [T, A, 2] (clipped to the action
-    space, as the env does) -> the positions after each action [T, A, 2]."""
+    """The true physics from a state under actions (clipped to the action space, as the env does).
+
+    Args:
+        env: the particle env (its ``step_physics``).
+        pos: the positions at the start [A, 2].
+        vel: the velocities at the start [A, 2].
+        actions: the actions [T, A, 2].
+
+    Returns:
+        The positions after each action [T, A, 2].
+    """
     def body(carry, u):
         p, v = env.step_physics(carry[0], carry[1], jnp.clip(u, -1.0, 1.0))
         return (p, v), p
@@ -48,14 +57,33 @@ def replay(env: ParticleEnv, pos, vel, actions):
 
 
 def depth_limit(env: ParticleEnv, positions) -> jax.Array:
-    """The deepest that true positions [..., A, 2] lie in a wall, per agent: [A]."""
+    """The deepest that true positions lie in a wall, per agent.
+
+    Args:
+        env: the particle env (its ``wall_depth``).
+        positions: true positions [..., A, 2].
+
+    Returns:
+        The depth per agent [A].
+    """
     depth = env.wall_depth(positions)
     return jnp.max(depth.reshape(-1, depth.shape[-1]), 0)
 
 
 def gauges(env: ParticleEnv, pos, vel, positions, actions, limit) -> dict:
-    """One decoded stretch: pos, vel [A, 2] the true state at its first step; positions,
-    actions [T, A, 2] decoded; limit [A] (``depth_limit``) -> each gauge per agent, [A]."""
+    """The gauges of one decoded stretch, per agent.
+
+    Args:
+        env: the particle env.
+        pos: the true positions at the stretch's first step [A, 2].
+        vel: the true velocities there [A, 2].
+        positions: the decoded positions [T, A, 2].
+        actions: the decoded actions [T, A, 2].
+        limit: per agent, the deepest a true position lies in a wall [A] (``depth_limit``).
+
+    Returns:
+        {gauge of GAUGES: its value per agent [A]}.
+    """
     replayed = replay(env, pos, vel, actions[:-1])
     top = jnp.asarray(env.scene.column("max_speed")[: pos.shape[0]] * env.physics.dt)
     moved = jnp.linalg.norm(jnp.diff(positions, axis=0), axis=-1)  # [T - 1, A]
@@ -66,11 +94,23 @@ def gauges(env: ParticleEnv, pos, vel, positions, actions, limit) -> dict:
 
 
 def plan_gauges(env: ParticleEnv, cost, agent: int, limit, pos, vel, own, other) -> dict:
-    """A plan of ``agent`` made at the true state pos, vel [2, 2]: own [T, C] its predicted
-    trajectory, other (a 1-tuple of [T, C]) the opponent's it was chosen against (positions
-    first, actions last) -> its gauges (``agent``'s), whether any planned position lies
-    inside a wall, and its predicted and achieved cost. ``cost(own, other)``: the planner's
-    summed cost (``mpc.Objective``)."""
+    """The gauges of a plan of ``agent`` made at a true state, and its predicted and achieved cost.
+
+    Args:
+        env: the particle env (two agents).
+        cost: ``cost(own, other)``, the planner's summed cost (``mpc.Objective``).
+        agent: the planning agent, 0 or 1.
+        limit: per agent, the deepest a true position lies in a wall [2] (``depth_limit``).
+        pos: the true positions when the plan was made [2, 2].
+        vel: the true velocities then [2, 2].
+        own: the plan's predicted trajectory [T, C], positions first, actions last.
+        other: a 1-tuple of the opponent's predicted trajectory [T, C] that the plan was chosen against.
+
+    Returns:
+        ``agent``'s gauges, "through_wall" (whether any planned position lies deeper in a wall than ``limit``),
+        "predicted_cost" and "achieved_cost" (its actions replayed in the true physics, against the same
+        opponent path).
+    """
     steps = jnp.stack([own, other[0]] if agent == 0 else [other[0], own], 1)  # [T, 2, C]
     g = {k: v[agent] for k, v in gauges(env, pos, vel, steps[..., :2], steps[..., -2:], limit).items()}
     achieved = replay(env, pos, vel, steps[:-1, :, -2:])[:, agent]
@@ -81,8 +121,18 @@ def plan_gauges(env: ParticleEnv, cost, agent: int, limit, pos, vel, own, other)
 
 @partial(jax.jit, static_argnames=("env", "cost", "agent"))
 def episode_plan_gauges(env: ParticleEnv, cost, agent: int, limit, ep) -> dict:
-    """Every plan of ``agent`` in a batch of MPC episodes (``episode.Episode`` with leading axis
-    R) -> the gauges of each, [R, decisions]."""
+    """Every plan of ``agent`` in a batch of MPC episodes, gauged.
+
+    Args:
+        env: the particle env (two agents).
+        cost: ``cost(own, other)``, the planner's summed cost.
+        agent: the planning agent, 0 or 1.
+        limit: per agent, the deepest a true position lies in a wall [2] (``depth_limit``).
+        ep: the episodes (``episode.Episode`` with leading axis R), with ``agent``'s predicted plans.
+
+    Returns:
+        ``plan_gauges``' entries for each plan, [R, decisions] each.
+    """
     decisions = ep.predicted[agent].shape[1]
     h = ep.actions.shape[1] // decisions
     at = jnp.arange(decisions) * h
@@ -91,5 +141,12 @@ def episode_plan_gauges(env: ParticleEnv, cost, agent: int, limit, ep) -> dict:
 
 
 def summarize(values: dict) -> dict:
-    """Means over every entry (booleans as shares), as floats."""
+    """Means over every entry (booleans as shares), as floats.
+
+    Args:
+        values: {name: an array of numbers or booleans}.
+
+    Returns:
+        {name: its mean}.
+    """
     return {k: float(np.mean(np.asarray(v, float))) for k, v in values.items()}

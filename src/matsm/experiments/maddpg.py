@@ -67,11 +67,28 @@ class MADDPGChecksConfig:
 
 
 def load(path, **overrides) -> MADDPGChecksConfig:
+    """A MADDPGChecksConfig from a TOML file; keyword arguments that are not None replace its fields.
+
+    Args:
+        path: the TOML file.
+        **overrides: fields to replace; None leaves the file's value.
+
+    Returns:
+        The checks' config.
+    """
     return load_toml(MADDPGChecksConfig, path, **overrides)
 
 
 def trained(config: str, progress: bool = True) -> MADDPGRun:
-    """The run of a MADDPG config, trained first (or to its end) unless it is finished."""
+    """The run of a MADDPG config, trained first (or to its end) unless it is finished.
+
+    Args:
+        config: a MADDPG run config (a TOML file).
+        progress: show training's progress.
+
+    Returns:
+        The run, its final policy saved.
+    """
     return maddpg_run(config, "final", progress)
 
 
@@ -87,7 +104,20 @@ SPREAD_POLICIES = {"maddpg": lambda alg, actor, k, o: alg.policy(actor, o),
 
 @partial(jax.jit, static_argnames=("env", "alg", "policy", "steps"))
 def spread_episodes(env, alg, policy: str, steps: int, actor, keys):
-    """Per key, one simple-spread episode of ``SPREAD_POLICIES[policy]``: (distance, collisions, return)."""
+    """Per key, one simple-spread episode of ``SPREAD_POLICIES[policy]``: (distance, collisions, return).
+
+    Args:
+        env: the registry's simple-spread env (JaxMARL's inside its wrapper).
+        alg: the MADDPG algorithm (its action dimension and bounds, and ``policy``).
+        policy: a name of SPREAD_POLICIES: "maddpg", "random" or "still".
+        steps: steps per episode.
+        actor: the MADDPG actor's parameters ("maddpg" only uses them).
+        keys: one key per episode, leading axis E.
+
+    Returns:
+        (the sum over landmarks of the nearest agent's distance, mean over steps; agent pairs touching, summed
+        over steps; agent 0's return), [E] each.
+    """
     n, agents, act = env.num_agents, env.agents, SPREAD_POLICIES[policy]
     rad = env.env.rad  # the JaxMARL env inside the registry's wrapper
 
@@ -115,7 +145,18 @@ def spread_episodes(env, alg, policy: str, steps: int, actor, keys):
 def spread(run: MADDPGRun, episodes: int, seed: int, steps: int = 25) -> dict:
     """Each policy's episodes of ``steps`` steps: the sum over landmarks of the nearest
     agent's distance (mean over steps), collisions (agent pairs closer than their radii,
-    summed over steps) and the return of agent 0 (JaxMARL's reward, PettingZoo's)."""
+    summed over steps) and the return of agent 0 (JaxMARL's reward, PettingZoo's).
+
+    Args:
+        run: the trained simple-spread MADDPG run.
+        episodes: episodes per policy.
+        seed: of the episode keys, the same for every policy.
+        steps: steps per episode (25, as in the original's episodes).
+
+    Returns:
+        {policy: {"distance", "collisions", "return"}, each a ``stats.Sample``; "distance_maddpg_vs_random":
+        MADDPG's distance minus random's, paired}.
+    """
     env = make_env(run.cfg)
     alg, actor = load_policy(run)
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
@@ -132,7 +173,17 @@ def spread(run: MADDPGRun, episodes: int, seed: int, steps: int = 25) -> dict:
 
 def predator(run: MADDPGRun, episodes: int, seed: int) -> dict:
     """The MADDPG predator and the exploration policy as the predator, against the exploration
-    prey from the same starts and keys: the predator's mean distance to the prey over the steps."""
+    prey from the same starts and keys: the predator's mean distance to the prey over the steps.
+
+    Args:
+        run: the trained predator-prey MADDPG run.
+        episodes: episodes per predator.
+        seed: of the start states and episode keys.
+
+    Returns:
+        {"maddpg", "random": each predator's distances (``stats.Sample``), "maddpg_vs_random": MADDPG minus random,
+        paired, "claim": {"maddpg_closer": whether that paired interval lies below 0}}.
+    """
     from matsm.envs import entry
     from matsm.planning.episode import rollouts, starts
     from matsm.planning.policies import Explore
@@ -156,7 +207,18 @@ def predator(run: MADDPGRun, episodes: int, seed: int) -> dict:
 
 def curve(run: MADDPGRun, episodes: int, seed: int, progress: bool = True) -> dict:
     """Every saved policy's return (agent 0) over ``episodes`` episodes without noise, and
-    the training returns (with noise) of metrics.jsonl."""
+    the training returns (with noise) of metrics.jsonl.
+
+    Args:
+        run: the trained two-robot MADDPG run.
+        episodes: evaluation episodes per saved policy.
+        seed: of the evaluation episodes.
+        progress: show a progress bar over the policies.
+
+    Returns:
+        {"policies": a ``Point`` per saved policy, by step; "training": (step, return) pairs; "paper" and
+        "paper_std": the paper's MADDPG figures by step; "budget": the run's env steps}.
+    """
     steps = sorted(int(p.name) for p in (run.out / "policies").iterdir() if p.name.isdigit())
     points = []
     with progress_bar("MADDPG policies", total=len(steps), unit="policies", enabled=progress) as bar:
@@ -174,6 +236,15 @@ def curve(run: MADDPGRun, episodes: int, seed: int, progress: bool = True) -> di
 
 
 def run(cfg: MADDPGChecksConfig, progress: bool = True) -> dict:
+    """The three checks, each run trained first unless it is finished.
+
+    Args:
+        cfg: the checks.
+        progress: show progress bars (training and the learning curve).
+
+    Returns:
+        {"config", "spread", "predator", "curve": each check's result, "runs": their folders, "lowe": LOWE}.
+    """
     runs = {k: trained(getattr(cfg, k), progress) for k in ("spread", "predator_prey", "two_robot")}
     return {"config": asdict(cfg), "spread": spread(runs["spread"], cfg.episodes, cfg.seed),
             "predator": predator(runs["predator_prey"], cfg.episodes, cfg.seed),
@@ -182,16 +253,40 @@ def run(cfg: MADDPGChecksConfig, progress: bool = True) -> dict:
 
 
 def fmt(s: stats.Estimate, digits: int = 3) -> str:
+    """An estimate as its mean ± standard deviation.
+
+    Args:
+        s: the estimate.
+        digits: decimals of each.
+
+    Returns:
+        The text.
+    """
     return f"{s.mean:.{digits}f} ± {s.std:.{digits}f}"
 
 
 def paired(d: stats.Paired) -> str:
-    """A paired comparison in words."""
+    """A paired comparison in words.
+
+    Args:
+        d: the comparison.
+
+    Returns:
+        The difference, its interval, the paired t, Wilcoxon and Welch p and the MDE.
+    """
     return (f"{d.diff:+.3f} [{d.diff_ci[0]:.3f}, {d.diff_ci[1]:.3f}], paired t p = {d.p_t:.2g}, "
             f"Wilcoxon p = {d.p_wilcoxon:.2g}, Welch p = {d.p_welch:.2g}, MDE {d.mde:.3f}")
 
 
 def markdown(result: dict) -> str:
+    """The checks' page: simple spread's policies, the predators' distances and the learning curve.
+
+    Args:
+        result: ``run``'s result.
+
+    Returns:
+        The markdown text.
+    """
     sp, pr, cu = result["spread"], result["predator"], result["curve"]
     lines = ["## MADDPG checks", "",
              f"### Simple spread (JaxMARL MPE, continuous), {sp['maddpg']['distance'].n} episodes of 25 steps",
@@ -222,6 +317,15 @@ def markdown(result: dict) -> str:
 
 
 def plot_curve(result: dict, out) -> Path:
+    """The two-robot learning curve: the training returns, every saved policy's and the paper's MADDPG.
+
+    Args:
+        result: ``run``'s result (its ``curve``).
+        out: the folder; the PNG is maddpg_two_robot_curve.png in it.
+
+    Returns:
+        The PNG's path.
+    """
     import matplotlib.pyplot as plt
 
     from matsm.plot import save_figure
@@ -245,6 +349,15 @@ def plot_curve(result: dict, out) -> Path:
 
 
 def write(result: dict, out) -> list[Path]:
+    """maddpg_checks.{json,md,csv} and maddpg_two_robot_curve.png in out.
+
+    Args:
+        result: ``run``'s result.
+        out: the folder, made if missing.
+
+    Returns:
+        The paths written.
+    """
     Path(out).mkdir(parents=True, exist_ok=True)
     rows = [["step", "mean", "std", "n"]] + [[p.step, p.sample.mean, p.sample.std, p.sample.n]
                                               for p in result["curve"]["policies"]]

@@ -40,7 +40,17 @@ TABLE_STEPS = (1, 5, 10, 20, 30, 40, 50)
 
 
 def held_out(data_meta: dict, episodes: int, steps: int, seed: int):
-    """Fresh exploration episodes in the training data's environment and config, by its policy."""
+    """Fresh exploration episodes in the training data's environment and config, by its policy.
+
+    Args:
+        data_meta: the training data's meta (its env, env config and exploration policy).
+        episodes: how many.
+        steps: steps per episode.
+        seed: the collection's; one the models were not trained on.
+
+    Returns:
+        The episodes (``collect``'s dataset).
+    """
     name = data_meta["env"]
     cfg = make_from_dict(name, data_meta["env_config"]).config
     overrides = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name != "max_steps"}
@@ -49,8 +59,20 @@ def held_out(data_meta: dict, episodes: int, steps: int, seed: int):
 
 @partial(jax.jit, static_argnames=("model", "offset", "samples"))
 def tsm_predictions(model: TSMModel, params, seqs, offset, samples: int, key):
-    """seqs: [S, H + 50 + ..., C] true steps -> predicted positions from the encoder's latents
-    and from the segment-by-segment best of ``samples`` prior draws: ([S, 50, 2], [S, 50, 2])."""
+    """Predicted positions from the encoder's latents and from the segment-by-segment best of
+    ``samples`` prior draws.
+
+    Args:
+        model: the TSM.
+        params: its parameters.
+        seqs: true steps [S, H + 50 + ..., C]: at least (k + 1) H of them, k = ceil(50 / H).
+        offset: the channels of the segment frame (the env's ``offset_features``).
+        samples: prior draws per segment, N.
+        key: the prior draws' key.
+
+    Returns:
+        (from the encoder, the best of the prior), [S, 50, 2] each.
+    """
     h = model.horizon
     k = math.ceil(STEPS / h)
     module = model.module
@@ -84,8 +106,20 @@ def decoding_gauges(model: TSMModel, params, test, env, samples: int, key) -> di
     """The physical-consistency gauges (``matsm.experiments.gauges``) of the TSM's decoded
     segments on held-out episodes: from every window of non-overlapping segments of each
     episode and agent, the future decoded from its encoder's mean latent and from
-    ``samples`` prior draws, the other agent following its true steps. -> {"encoder":
-    gauges, "prior": gauges}, each averaged over agents and windows."""
+    ``samples`` prior draws, the other agent following its true steps.
+
+    Args:
+        model: the TSM.
+        params: its parameters.
+        test: held-out episodes (``held_out``).
+        env: their env.
+        samples: prior draws per window.
+        key: the prior draws' key.
+
+    Returns:
+        {"encoder": gauges, "prior": gauges}, each averaged over agents and windows (and draws), with "windows"
+        (how many) and "depth_limit" (per agent, ``gauges.depth_limit`` of the held-out positions).
+    """
     h, f = model.horizon, env.model_features
     grid = test.grid()
     obs, actions = jnp.asarray(grid.obs), jnp.asarray(grid.actions)
@@ -104,10 +138,24 @@ def decoding_gauges(model: TSMModel, params, test, env, samples: int, key) -> di
 
 @partial(jax.jit, static_argnames=("model", "env"))
 def window_gauges(model: TSMModel, env, params, steps, obs, limit, e, t0, agent, z=None) -> dict:
-    """The gauges of windows (episode e, past from step t0, ``agent``) [W] each: the TSM decodes
-    the agent's next segment from its past in ``steps`` [E, T, A, C], the latent its encoder's
-    mean of the true future (``z`` None) or each of ``z`` [S, W, l]; the other agent follows
-    its true steps. -> each gauge [W] (or [S, W])."""
+    """The gauges of windows: the TSM decodes an agent's next segment from its past; the other
+    agent follows its true steps.
+
+    Args:
+        model: the TSM.
+        env: the particle env.
+        params: the TSM's parameters.
+        steps: the true steps [E, T, A, C].
+        obs: the true observations [E, T + 1, A, O], positions and velocities their first four channels.
+        limit: per agent, the deepest a true position lies in a wall [A] (``depth_limit``).
+        e: each window's episode [W].
+        t0: each window's first past step [W].
+        agent: each window's decoded agent [W].
+        z: None for the encoder's mean of the true future, or latents [S, W, l], each decoded.
+
+    Returns:
+        Each gauge [W] (or [S, W]).
+    """
     h, offset, module = model.horizon, env.offset_features, model.module
 
     def window(e, t0, agent, z):
@@ -130,7 +178,17 @@ def window_gauges(model: TSMModel, env, params, steps, obs, limit, e, t0, agent,
 
 @partial(jax.jit, static_argnames=("model", "h"))
 def single_step_predictions(model: SingleStepModel, params, seqs, h: int):
-    """From the state at step h - 1 under the true actions -> positions [S, 50, 2]."""
+    """From the state at step h - 1 under the true actions, open loop.
+
+    Args:
+        model: the single-step model.
+        params: its parameters.
+        seqs: true steps [S, T, C], states then actions, T >= h + 49.
+        h: the TSM's segment length H, so that both predict steps H .. H + 49.
+
+    Returns:
+        The predicted positions [S, 50, 2].
+    """
     f = model.channels - 2
     x0, actions = seqs[:, h - 1, :f], seqs[:, h - 1:h - 1 + STEPS, f:]
     return jax.vmap(lambda x, u: single_step.rollout(model.module, params, x, u, model.offset))(x0, actions)[..., :2]
@@ -138,7 +196,19 @@ def single_step_predictions(model: SingleStepModel, params, seqs, h: int):
 
 def prediction_error(tsm_run: str, single_step_run: str, episodes: int = 200, samples: int = 32,
                      seed: int = 12345) -> dict:
-    """Per-step position errors of both models on held-out episodes, and held-out ELBO terms."""
+    """Per-step position errors of both models on held-out episodes, and held-out ELBO terms.
+
+    Args:
+        tsm_run: the TSM's finished run folder.
+        single_step_run: the single-step model's, on the same environment.
+        episodes: held-out episodes.
+        samples: prior draws per segment (the best of N) and per window (the gauges).
+        seed: of the held-out episodes and the draws; not a training data seed of either run.
+
+    Returns:
+        {"env", "episodes", "agents", "seed", "samples", "horizon", "per_step": {predictor: the error's mean and
+        standard error at each step}, "held_out": the ELBO terms and MSE, "gauges": ``decoding_gauges``', the runs}.
+    """
     runs = [Run.open(r) for r in (tsm_run, single_step_run)]
     trained_on = {r.cfg.data.seed for r in runs}
     if seed in trained_on:
@@ -177,6 +247,14 @@ def prediction_error(tsm_run: str, single_step_run: str, episodes: int = 200, sa
 
 
 def markdown(result: dict) -> str:
+    """The page: the errors at ``TABLE_STEPS``, the decoded segments' gauges and the held-out ELBO terms.
+
+    Args:
+        result: ``prediction_error``'s result.
+
+    Returns:
+        The markdown text.
+    """
     names = list(result["per_step"])
     lines = [f"Position error predicting 50 steps open loop in the states, on {result['episodes']} held-out "
              f"{result['env']} episodes x {result['agents']} agents (seed {result['seed']}): mean (standard "
@@ -206,7 +284,15 @@ def markdown(result: dict) -> str:
 
 
 def write(result: dict, out: str | Path) -> list[Path]:
-    """prediction_error.{json,csv,md,png} in out."""
+    """prediction_error.{json,csv,md,png} in out.
+
+    Args:
+        result: ``prediction_error``'s result.
+        out: the folder.
+
+    Returns:
+        The paths written.
+    """
     names = list(result["per_step"])
     rows: list[list] = [["step"] + [f"{n}_{s}" for n in names for s in ("mean", "sem")]]
     rows += [[i + 1] + [f"{result['per_step'][n][s][i]:.6f}" for n in names for s in ("mean", "sem")]
@@ -219,7 +305,15 @@ __all__ = ["markdown", "prediction_error", "write"]
 
 
 def plot_errors(result: dict, out) -> Path:
-    """Open-loop position error against prediction step, one line per model (+- 1 s.e.)."""
+    """Open-loop position error against prediction step, one line per model (+- 1 s.e.).
+
+    Args:
+        result: ``prediction_error``'s result.
+        out: the PNG's path.
+
+    Returns:
+        The path written.
+    """
     from matsm.plot import plt, save_figure  # matplotlib only when drawing
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     colors = {"single_step": "tab:orange", "tsm_encoder": "tab:blue"}  # other columns: the TSM's prior

@@ -14,9 +14,19 @@ from matsm.io import atomic_path
 
 def write(out: str | Path, name: str, result: dict, markdown: str, rows: list[list] | None = None,
           figures: Iterable[Callable] = ()) -> list[Path]:
-    """The result as JSON (records as theirs: ``stats.jsonable``), its markdown, ``rows`` (a
-    header, then one list per line) as CSV, and each figure(result, out) -> a PNG path or a
-    list of them. Returns every path written."""
+    """The result as JSON, its markdown, ``rows`` as CSV and each figure, written in ``out``.
+
+    Args:
+        out: the folder.
+        name: the files' stem (NAME.json, NAME.md, NAME.csv).
+        result: the result (records as theirs: ``stats.jsonable``).
+        markdown: the markdown.
+        rows: the CSV's, a header then one list per line; None for no CSV.
+        figures: functions figure(result, out) that draw and return a PNG path or a list of them.
+
+    Returns:
+        Every path written.
+    """
     out = Path(out)
     paths = [out / f"{name}.json", out / f"{name}.md"]
     with atomic_path(paths[0]) as tmp:

@@ -33,15 +33,50 @@ class Experiment:
         return importlib.import_module(self.module)
 
     def load(self, path: str | Path, **overrides) -> Any:
+        """The module's ``load``: its config from a TOML file.
+
+        Args:
+            path: the TOML file.
+            **overrides: top-level fields to replace; None leaves the file's.
+
+        Returns:
+            The config.
+        """
         return self.code.load(path, **overrides)
 
     def run(self, cfg, progress: bool = True) -> Any:
+        """The module's ``run``; for a two-robot table, of that table.
+
+        Args:
+            cfg: the experiment config.
+            progress: whether to show progress bars.
+
+        Returns:
+            The result; for a two-robot table (result, episodes).
+        """
         return self.code.run(cfg, self.table, progress) if self.table else self.code.run(cfg, progress)
 
     def markdown(self, result) -> str:
+        """The module's ``markdown`` of a result.
+
+        Args:
+            result: ``run``'s.
+
+        Returns:
+            The markdown.
+        """
         return self.code.markdown(result[0] if self.table else result)
 
     def write(self, result, out: str | Path) -> list[Path]:
+        """The module's ``write``: the result's files.
+
+        Args:
+            result: ``run``'s.
+            out: the folder.
+
+        Returns:
+            Every path written.
+        """
         return self.code.write(result[0], out, result[1]) if self.table else self.code.write(result, out)
 
 

@@ -12,8 +12,15 @@ from matsm.models.train import train
 
 
 def pair(tsm_run: str | Path | Run, single_step_run: str | Path | Run):
-    """(tsm model, params, single-step model, params, the TSM's data) from two finished run
-    folders (or the runs, opened)."""
+    """The models of a comparison, from two finished run folders (or the runs, opened) on the same env.
+
+    Args:
+        tsm_run: the TSM's run folder, or its ``Run``.
+        single_step_run: the single-step model's.
+
+    Returns:
+        (tsm model, params, single-step model, params, the TSM's data).
+    """
     tsm_model, tsm_params, data = opened(tsm_run).model_and_params()
     ss_model, ss_params, ss_data = opened(single_step_run).model_and_params()
     if (tsm_model.name, ss_model.name) != ("tsm", "single_step"):
@@ -24,12 +31,28 @@ def pair(tsm_run: str | Path | Run, single_step_run: str | Path | Run):
 
 
 def opened(run: str | Path | Run) -> Run:
+    """A run, opened from its folder unless it is one.
+
+    Args:
+        run: a run folder, or a ``Run``.
+
+    Returns:
+        The ``Run``.
+    """
     return run if isinstance(run, Run) else Run.open(run)
 
 
 def trained(config: str | Path | RunConfig, progress: bool = True) -> str:
     """The run folder of a run config (a file, or the config), trained (or its training
-    resumed) unless it is finished."""
+    resumed) unless it is finished.
+
+    Args:
+        config: a run config file, or the config.
+        progress: whether to show training's progress bar.
+
+    Returns:
+        The run folder (the config's ``out``).
+    """
     cfg = config if isinstance(config, RunConfig) else load_config(config)
     run = Run(cfg)
     if not (run.config_path.exists() and run.latest() == cfg.train.epochs):
@@ -38,18 +61,47 @@ def trained(config: str | Path | RunConfig, progress: bool = True) -> str:
 
 
 def trained_pair(tsm_config: str | Path, single_step_config: str | Path, progress: bool = True):
-    """``pair`` of two run configs, each trained first if it is not finished."""
+    """``pair`` of two run configs, each trained first if it is not finished.
+
+    Args:
+        tsm_config: the TSM's run config file.
+        single_step_config: the single-step model's.
+        progress: whether to show training's progress bars.
+
+    Returns:
+        ``pair``'s (tsm model, params, single-step model, params, the TSM's data).
+    """
     return pair(trained(tsm_config, progress), trained(single_step_config, progress))
 
 
 def trained_model(config: str | Path, progress: bool = True):
-    """(model, params, data) of a run config, trained first unless its run is finished."""
+    """(model, params, data) of a run config, trained first unless its run is finished.
+
+    Args:
+        config: the run config file.
+        progress: whether to show training's progress bar.
+
+    Returns:
+        The model, its latest parameters and its data.
+    """
     return Run.open(trained(config, progress)).model_and_params()
 
 
 def maddpg_run(config: str, policy: str, progress: bool = True):
     """The MADDPG run of ``config`` with ``policy`` saved and its replay data flushed past it:
-    trained (or resumed) up to the first checkpoint at or after the policy's step, if needed."""
+    trained (or resumed) up to the first checkpoint at or after the policy's step, if needed.
+
+    Args:
+        config: the MADDPG run config file.
+        policy: the policy's name (one of the config's ``names``, or ``final``).
+        progress: whether to show training's progress bar.
+
+    Returns:
+        The ``MADDPGRun``, opened.
+
+    Raises:
+        ConfigError: when the config names no such policy.
+    """
     from matsm.baselines.maddpg_run import MADDPGRun
     from matsm.baselines.maddpg_run import load_config as maddpg_config
     from matsm.baselines.maddpg_run import train as train_maddpg
@@ -69,7 +121,17 @@ def maddpg_run(config: str, policy: str, progress: bool = True):
 
 def replay_model(config: str, maddpg: str, policy: str, progress: bool = True):
     """(model, params, data) of a model config, its data file first written from the MADDPG
-    run's replay data up to ``policy`` if missing, then trained unless its run is finished."""
+    run's replay data up to ``policy`` if missing, then trained unless its run is finished.
+
+    Args:
+        config: the model's run config file (its ``data.file`` the replay data's).
+        maddpg: the MADDPG run config file.
+        policy: the policy whose env step the replay data stops at.
+        progress: whether to show training's progress bars.
+
+    Returns:
+        The model, its latest parameters and its data.
+    """
     from matsm.baselines.replay import replay_dataset
     from matsm.data import save
 
@@ -80,7 +142,16 @@ def replay_model(config: str, maddpg: str, policy: str, progress: bool = True):
 
 
 def maddpg_actor(config: str, policy: str, progress: bool = True):
-    """A MADDPG run's saved actors as a policy of the planners' episodes (``maddpg_run`` first)."""
+    """A MADDPG run's saved actors as a policy of the planners' episodes (``maddpg_run`` first).
+
+    Args:
+        config: the MADDPG run config file.
+        policy: the policy's name (one of the config's ``names``, or ``final``).
+        progress: whether to show training's progress bar.
+
+    Returns:
+        The ``Actor``.
+    """
     from matsm.baselines.maddpg import Actor
     from matsm.baselines.maddpg_run import load_policy
 

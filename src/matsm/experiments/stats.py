@@ -55,7 +55,15 @@ LARGEST = 1e12  # a score or value beyond it in size is no episode's (its square
 
 
 def iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:
-    """The interquartile mean: the mean of the middle 50% (rliable's aggregate)."""
+    """The interquartile mean: the mean of the middle 50% (rliable's aggregate).
+
+    Args:
+        x: the values.
+        axis: the axis it reduces.
+
+    Returns:
+        The IQM, ``axis`` reduced.
+    """
     return stats.trim_mean(x, 0.25, axis=axis)
 
 
@@ -63,9 +71,19 @@ STATISTICS = {"mean": lambda x: np.mean(x, -1), "std": lambda x: np.std(x, -1, d
 
 
 def bootstrap(values: np.ndarray, statistic, resamples: int = RESAMPLES, seed: int = SEED) -> tuple[float, float]:
-    """The percentile bootstrap interval of ``statistic`` (of an array's last axis, batched):
-    values [runs] or [runs, strata], runs resampled with replacement within each stratum
-    (rliable's stratified bootstrap) and the strata pooled for the statistic."""
+    """The percentile bootstrap interval of ``statistic`` (of an array's last axis, batched): runs
+    resampled with replacement within each stratum (rliable's stratified bootstrap) and the strata
+    pooled for the statistic.
+
+    Args:
+        values: [runs] or [runs, strata].
+        statistic: a function of an array's last axis, batched over the leading ones (one of ``STATISTICS``).
+        resamples: how many.
+        seed: of the resamples.
+
+    Returns:
+        (lo, hi), at ``LEVEL``.
+    """
     x = np.asarray(values, float)
     x = x[:, None] if x.ndim == 1 else x
     runs, strata = x.shape
@@ -79,7 +97,16 @@ def bootstrap(values: np.ndarray, statistic, resamples: int = RESAMPLES, seed: i
 def mean_interval(d, resamples: int = RESAMPLES, seed: int = SEED) -> tuple[float, float]:
     """The interval of a mean that covers (of paired differences): the hull of Student's
     t-interval and the studentized bootstrap's (quantiles of (mean* - mean) / (s* / sqrt(n))
-    over resamples; a resample of one repeated value counts as 0)."""
+    over resamples; a resample of one repeated value counts as 0).
+
+    Args:
+        d: [n] the values (paired differences).
+        resamples: how many, for the bootstrap.
+        seed: of the resamples.
+
+    Returns:
+        (lo, hi), at ``LEVEL``; (mean, mean) where the values do not vary.
+    """
     d = np.asarray(d, float)
     n, m, s = len(d), float(d.mean()), float(d.std(ddof=1))
     se = s / math.sqrt(n)
@@ -95,7 +122,14 @@ def mean_interval(d, resamples: int = RESAMPLES, seed: int = SEED) -> tuple[floa
 
 
 def finite(values) -> np.ndarray:
-    """The values that are not NaN (an episode without a metric, e.g. a prey never outside the zone)."""
+    """The values that are not NaN (an episode without a metric, e.g. a prey never outside the zone).
+
+    Args:
+        values: an array of any shape.
+
+    Returns:
+        A flat array of them.
+    """
     x = np.asarray(values, float)
     return x[~np.isnan(x)]
 
@@ -107,6 +141,11 @@ class Record:
     field is left out while it is None."""
 
     def json(self) -> dict:
+        """The record as a JSON object (the class says how).
+
+        Returns:
+            Its fields by name.
+        """
         out: dict = {}
         for f in fields(self):
             v = getattr(self, f.name)
@@ -118,17 +157,32 @@ class Record:
 
 
 def omitted():
-    """A field that a record has only sometimes (absent from its JSON while None)."""
+    """A field that a record has only sometimes (absent from its JSON while None).
+
+    Returns:
+        The dataclass field, None by default.
+    """
     return field(default=None, metadata={"omit": True})
 
 
 def merged():
-    """A record's field whose fields its JSON holds in its place."""
+    """A record's field whose fields its JSON holds in its place.
+
+    Returns:
+        The dataclass field.
+    """
     return field(metadata={"merge": True})
 
 
 def jsonable(obj):
-    """``json.dumps``'s ``default``: a record as its JSON."""
+    """``json.dumps``'s ``default``: a record as its JSON.
+
+    Args:
+        obj: what ``json`` cannot encode itself.
+
+    Returns:
+        The record's JSON object.
+    """
     if isinstance(obj, Record):
         return obj.json()
     raise TypeError(f"{type(obj).__name__} is not JSON serializable")
@@ -161,7 +215,14 @@ class Sample(Estimate):
 
 
 def describe(values) -> Estimate:
-    """A cell's ``Estimate``. Fewer than two values give NaNs."""
+    """A cell's ``Estimate``. Fewer than two values give NaNs.
+
+    Args:
+        values: the cell's values, NaN for an episode without a metric (left out, counted as ``missing``).
+
+    Returns:
+        The ``Estimate``.
+    """
     x = finite(values)
     ok = len(x) > 1
     est: dict = {}
@@ -172,14 +233,28 @@ def describe(values) -> Estimate:
 
 
 def sample(values) -> Sample:
-    """``describe`` of the values, and the values."""
+    """``describe`` of the values, and the values.
+
+    Args:
+        values: the cell's values, NaN for an episode without a metric.
+
+    Returns:
+        The ``Sample``, every value kept in it (NaNs too).
+    """
     values = np.asarray(values, float)
     return Sample(**vars(describe(values)), values=values.tolist())
 
 
 def wilson(hits) -> list[float]:
     """Wilson's 95% score interval of a proportion, from 0/1 values (unlike the bootstrap it
-    does not collapse to a point when every value is 0 or every value is 1)."""
+    does not collapse to a point when every value is 0 or every value is 1).
+
+    Args:
+        hits: 0/1 values (NaNs left out).
+
+    Returns:
+        [lo, hi] at ``LEVEL``; NaNs where no value is finite.
+    """
     x = finite(hits)
     n = len(x)
     if n == 0:
@@ -192,8 +267,18 @@ def wilson(hits) -> list[float]:
 def mde(sd: float, n: int, power: float = POWER, alpha: float = ALPHA) -> float:
     """The minimal detectable difference of a two-sided one-sample (or paired) t-test at
     level ``alpha`` with ``power``, for n values of standard deviation sd: (t_{1-alpha/2} +
-    t_power) sd / sqrt(n), on n - 1 degrees of freedom. For two unpaired samples pass
-    sd = sqrt(sd_a^2 + sd_b^2) and the per-group n."""
+    t_power) sd / sqrt(n), on n - 1 degrees of freedom.
+
+    Args:
+        sd: the values' standard deviation (the pairs' differences' when paired); for two unpaired samples
+            sqrt(sd_a^2 + sd_b^2).
+        n: how many values (pairs; for two unpaired samples the per-group n).
+        power: of the test.
+        alpha: its level.
+
+    Returns:
+        The difference; NaN below two values or without an sd.
+    """
     if n < 2 or not sd >= 0:
         return math.nan
     df = n - 1
@@ -201,7 +286,17 @@ def mde(sd: float, n: int, power: float = POWER, alpha: float = ALPHA) -> float:
 
 
 def rollouts_for(sd: float, effect: float, power: float = POWER, alpha: float = ALPHA) -> int | None:
-    """The fewest values whose ``mde`` is at most |effect| (None for no effect or no sd)."""
+    """The fewest values whose ``mde`` is at most |effect| (None for no effect or no sd).
+
+    Args:
+        sd: the values' standard deviation (the pairs' differences' when paired).
+        effect: the difference to detect.
+        power: of the test.
+        alpha: its level.
+
+    Returns:
+        How many; None for no effect or no sd.
+    """
     if not abs(effect) > 0 or not sd >= 0:
         return None
     n = max(2, math.ceil(((stats.norm.ppf(1 - alpha / 2) + stats.norm.ppf(power)) * sd / abs(effect)) ** 2))
@@ -231,7 +326,18 @@ class Paired(Record):
 
 
 def paired(a, b) -> Paired:
-    """a - b for two policies on the same episodes (pairs where either is NaN are dropped)."""
+    """a - b for two policies on the same episodes (pairs where either is NaN are dropped).
+
+    Args:
+        a: the values of one policy, an episode's NaN where it has none.
+        b: the other's, on the same episodes (the same shape).
+
+    Returns:
+        The ``Paired`` of a - b; below two pairs only its n.
+
+    Raises:
+        ValueError: when a and b differ in shape.
+    """
     a, b = np.asarray(a, float), np.asarray(b, float)
     if a.shape != b.shape:
         raise ValueError(f"paired samples need equal shapes, got {a.shape} and {b.shape}")
@@ -262,10 +368,20 @@ RULE = ("holds: the interval excludes 0 on the claim's side and includes the pap
 
 
 def verdict(d: Paired, side: int, effect: float | None = None) -> str:
-    """The one rule (``VERDICTS``) for a claim that a - b lies on ``side`` of 0 (+1 above, -1
-    below: the claim as the paper states it), against the paper's ``effect`` (None where the
-    paper claims only the direction): from the paired interval of ``d``, with at least
-    ``MIN_PAIRS`` pairs."""
+    """The one rule (``VERDICTS``) for a claim that a - b lies on ``side`` of 0, against the paper's
+    ``effect``: from the paired interval of ``d``, with at least ``MIN_PAIRS`` pairs.
+
+    Args:
+        d: the paired comparison of a - b.
+        side: +1 (above) or -1 (below): the claim as the paper states it.
+        effect: the paper's a - b, or None where the paper claims only the direction.
+
+    Returns:
+        One of ``VERDICTS``.
+
+    Raises:
+        ValueError: when side is not +1 or -1.
+    """
     if side not in (-1, 1):
         raise ValueError(f"side must be +1 or -1, got {side}")
     lo, hi = (side * x for x in d.diff_ci)  # the claim's side made positive
@@ -299,12 +415,31 @@ class Ceiling(Paired):
 
     @classmethod
     def of(cls, d: Paired, room: Headroom, **more) -> Ceiling:
+        """A comparison with a ceiling from its ``Paired`` and ``Headroom``.
+
+        Args:
+            d: the comparison with the ceiling.
+            room: the headroom it leaves (``headroom``).
+            **more: the fields of a subclass (Table 1's ``rollouts_to_detect_headroom``).
+
+        Returns:
+            The record.
+        """
         return cls(**vars(d), **vars(room), **more)
 
 
 def headroom(baseline: float, ours: float, ceiling: float) -> Headroom:
     """What a ceiling leaves: baseline - ceiling, and the share of it that ours closes
     ((baseline - ours) / (baseline - ceiling); 1 reaches the ceiling, < 0 is worse than
-    the baseline). Lower is better for the metric."""
+    the baseline). Lower is better for the metric.
+
+    Args:
+        baseline: the baseline's mean.
+        ours: ours' mean.
+        ceiling: the ceiling's mean.
+
+    Returns:
+        The ``Headroom``, its share NaN where the ceiling equals the baseline.
+    """
     room = baseline - ceiling
     return Headroom(float(room), float((baseline - ours) / room) if room != 0 else math.nan)

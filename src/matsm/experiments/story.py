@@ -33,17 +33,41 @@ class Part:
 
 
 def ci(d) -> str:
+    """A paired difference and its interval, signed, to 3 decimals.
+
+    Args:
+        d: the comparison (its ``diff`` and ``diff_ci``).
+
+    Returns:
+        The text.
+    """
     return f"{d.diff:+.3f} [{d.diff_ci[0]:+.3f}, {d.diff_ci[1]:+.3f}]"
 
 
 def decided(verdicts) -> str:
-    """What a set of verdicts says: how many hold, fail, or were left undecided."""
+    """What a set of verdicts says: how many hold, fail, or were left undecided.
+
+    Args:
+        verdicts: words of ``stats.VERDICTS``.
+
+    Returns:
+        The count of each verdict present, in VERDICTS' order, e.g. "3 holds, 1 undecided".
+    """
     verdicts = list(verdicts)
     counts = {v: verdicts.count(v) for v in stats.VERDICTS if v in verdicts}
     return ", ".join(f"{n} {v}" for v, n in counts.items())
 
 
 def prediction(result: dict, files) -> Part:
+    """The prediction experiment's part: both models' error at the first and last step, and which is lower.
+
+    Args:
+        result: ``prediction.prediction_error``'s result.
+        files: the files it wrote.
+
+    Returns:
+        Its part.
+    """
     errors = {name: s["mean"] for name, s in result["per_step"].items()}
     tsm, single = errors["tsm_encoder"], errors["single_step"]
     last = len(tsm)
@@ -54,6 +78,15 @@ def prediction(result: dict, files) -> Part:
 
 
 def table1(result: dict, files) -> Part:
+    """Table 1's part: ours against single step and random per row, the verdicts, the MDE and the ceiling.
+
+    Args:
+        result: Table 1's result.
+        files: the files it wrote.
+
+    Returns:
+        Its part.
+    """
     prey = result["headline_prey"]
     rows = result["comparisons"][prey]
     lines = [f"{row.replace('_', ' ')}: ours - single step {ci(vs['single_step'])}, ours - random {ci(vs['random'])}"
@@ -72,6 +105,15 @@ def table1(result: dict, files) -> Part:
 
 
 def box_bumper(result: dict, files) -> Part:
+    """The box bumper's part: x's predicted and executed reach per model, and the claims.
+
+    Args:
+        result: ``box_bumper.run``'s result.
+        files: the files it wrote.
+
+    Returns:
+        Its part.
+    """
     reach = ", ".join(f"{m} {r['predicted']:.0%} / {r['executed']:.0%}" for m, r in result["models"].items())
     c = result["claim"]
     return Part("box bumper", f"x's reach, predicted / executed: {reach}",
@@ -81,6 +123,15 @@ def box_bumper(result: dict, files) -> Part:
 
 
 def disentanglement(result: dict, files) -> Part:
+    """The disentanglement part: each run's cross terms.
+
+    Args:
+        result: ``disentanglement.evaluate_runs``' result.
+        files: the files it wrote.
+
+    Returns:
+        Its part.
+    """
     cross = ", ".join(f"{Path(m['run']).name} {m['cross_U']:.3f} / {m['cross_W']:.3f}" for m in result["models"])
     return Part("disentanglement", f"cross terms U / W: {cross}",
                 "0 where each agent's latent moves only its own actions (Proposition 1); the conditional model's "
@@ -88,6 +139,15 @@ def disentanglement(result: dict, files) -> Part:
 
 
 def table2(result: dict, files) -> Part:
+    """Table 2's part: each paired cell's ours minus MADDPG, and how many claims were decided how.
+
+    Args:
+        result: Table 2's result.
+        files: the files it wrote.
+
+    Returns:
+        Its part.
+    """
     claims = [(g, r, c) for g, rows in result.get("claim", {}).items() for r, c in rows.items()]
     lines = [f"{g}: {r} - MADDPG {c.diff:+.2f} [{c.diff_ci[0]:+.2f}, {c.diff_ci[1]:+.2f}]" for g, r, c in claims
              if not math.isnan(c.diff)]
@@ -98,7 +158,15 @@ def table2(result: dict, files) -> Part:
 
 
 def screen(out: Path, parts: list[Part]) -> str:
-    """The last screen of the main job."""
+    """The last screen of the main job.
+
+    Args:
+        out: the run folder.
+        parts: the job's parts, in order.
+
+    Returns:
+        The text, wrapped to ``COLUMNS``.
+    """
     width = max(len(p.name) for p in parts) + 2
     lines = [f"matsm demo: the paper's pipeline end to end on a small budget, in {out}", ""]
     for p in parts:
@@ -112,7 +180,15 @@ def screen(out: Path, parts: list[Part]) -> str:
 
 
 def index(out: Path, parts: list[Part]) -> Path:
-    """``out/index.md``: each part's headline and meaning, and links to its files."""
+    """``out/index.md``: each part's headline and meaning, and links to its files.
+
+    Args:
+        out: the run folder.
+        parts: the job's parts, in order.
+
+    Returns:
+        The path written.
+    """
     lines = ["# matsm demo", "", "The paper's pipeline end to end on a small budget. At this budget a verdict is a "
              f"smoke test; the claims decided at the medium budget are in the repository's `{RESULTS}`.", ""]
     for p in parts:

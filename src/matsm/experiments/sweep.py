@@ -113,24 +113,54 @@ class SweepConfig:
 
 
 def load(path: str | Path, **overrides) -> SweepConfig:
+    """A SweepConfig from a TOML file; keyword arguments that are not None replace its fields.
+
+    Args:
+        path: the TOML file (a ``base`` file that it names is merged under it).
+        **overrides: top-level fields to replace (the command line's options); None leaves the file's.
+
+    Returns:
+        The config, checked.
+    """
     return load_toml(SweepConfig, path, **overrides)
 
 
 def points(cfg: SweepConfig) -> list[dict]:
-    """Every combination of the grid's values, in the grid's order."""
+    """Every combination of the grid's values, in the grid's order.
+
+    Args:
+        cfg: the sweep config.
+
+    Returns:
+        One dict per point, each grid field to its value.
+    """
     keys = list(cfg.grid)
     return [dict(zip(keys, combo)) for combo in itertools.product(*(cfg.grid[k] for k in keys))]
 
 
 def name(values: dict) -> str:
-    """A point's folder name: its values by their fields' last names (``episodes=1000``)."""
+    """A point's folder name: its values by their fields' last names (``episodes=1000``).
+
+    Args:
+        values: a point's grid values, by dotted field.
+
+    Returns:
+        The name; where two fields share a last name, every field by its full name, dots as underscores.
+    """
     short = [k.rsplit(".", 1)[-1] for k in values]
     keys = short if len(set(short)) == len(short) else [k.replace(".", "_") for k in values]
     return ",".join(f"{k}={v}" for k, v in zip(keys, values.values()))
 
 
 def nested(flat: dict) -> dict:
-    """{"a.b": 1} -> {"a": {"b": 1}}."""
+    """{"a.b": 1} -> {"a": {"b": 1}}.
+
+    Args:
+        flat: values by dotted field name.
+
+    Returns:
+        The same values in nested dicts.
+    """
     out: dict = {}
     for key, value in flat.items():
         *path, last = key.split(".")
@@ -142,13 +172,31 @@ def nested(flat: dict) -> dict:
 
 
 def merged(config, flat: dict, where: str):
-    """A config dataclass with dotted fields replaced (checked as a config file would be)."""
+    """A config dataclass with dotted fields replaced (checked as a config file would be).
+
+    Args:
+        config: a config dataclass.
+        flat: new values by dotted field name.
+        where: what an error names first (the config file, and which run config).
+
+    Returns:
+        A new config of the same class.
+    """
     return from_dict(type(config), merge(to_dict(config), nested(flat)), where=where)
 
 
 def run_configs(cfg: SweepConfig, exp, values: dict) -> dict:
     """The point's run configs, by the experiment field that names each, with the grid's
-    (and the fixed) model fields applied and ``out`` the folder their content names."""
+    (and the fixed) model fields applied and ``out`` the folder their content names.
+
+    Args:
+        cfg: the sweep config.
+        exp: the point's experiment config, whose fields of ``MODELS`` name the run-config files.
+        values: the point's grid values (over ``fixed``'s).
+
+    Returns:
+        Per field of the experiment's ``MODELS``, its ``RunConfig`` with ``out`` ``OUT/models/FIELD-HASH``.
+    """
     from matsm.models.config import load_config
 
     values = cfg.fixed | values
@@ -163,7 +211,18 @@ def run_configs(cfg: SweepConfig, exp, values: dict) -> dict:
 
 
 def experiment_config(cfg: SweepConfig, values: dict):
-    """The point's experiment config: the base with the grid's experiment fields applied."""
+    """The point's experiment config: the base with the grid's experiment fields applied.
+
+    Args:
+        cfg: the sweep config.
+        values: the point's grid values (over ``fixed``'s; the run-config fields left to ``run_configs``).
+
+    Returns:
+        The experiment config, checked by its module's ``preflight``, with ``out`` ``OUT/points/NAME``.
+
+    Raises:
+        ConfigError: when a Table 1 point's columns leave out ``single_step``.
+    """
     flat = {k: v for k, v in (cfg.fixed | values).items() if k.split(".", 1)[0] not in cfg.model_keys}
     exp = merged(cfg.module.load(cfg.config), flat, str(cfg.config))
     cfg.module.preflight(exp)  # the run configs' envs and kinds, before any work
@@ -191,7 +250,16 @@ class Point:
 
 def key(kind: type, experiment: dict, runs: dict) -> str:
     """A point's hash: of its experiment (a ``kind``) and run configs as their classes read them
-    (defaults of fields added since filled in), their folders left out."""
+    (defaults of fields added since filled in), their folders left out.
+
+    Args:
+        kind: the experiment's config class.
+        experiment: its config as a dict (``to_dict``'s, or a point.json's).
+        runs: each run config as a dict, by the experiment field that names it.
+
+    Returns:
+        The hash, 16 hex digits of SHA-256.
+    """
     from matsm.models.config import RunConfig
 
     def content(cls, d: dict) -> dict:
@@ -203,7 +271,17 @@ def key(kind: type, experiment: dict, runs: dict) -> str:
 
 def plan(cfg: SweepConfig) -> list[Point]:
     """Every point's configs resolved before any work (a bad field fails here, in one line), and
-    with ``commit`` the results folder inside a git work tree."""
+    with ``commit`` the results folder inside a git work tree.
+
+    Args:
+        cfg: the sweep config.
+
+    Returns:
+        The points, in the grid's order.
+
+    Raises:
+        ConfigError: when ``commit`` is set and the results folder is not inside a git work tree.
+    """
     out = []
     for values in points(cfg):
         exp = experiment_config(cfg, values)
@@ -218,13 +296,29 @@ def plan(cfg: SweepConfig) -> list[Point]:
 
 
 def check(cfg: SweepConfig) -> list[dict]:
-    """``plan``'s checks; the points' grid values."""
+    """``plan``'s checks; the points' grid values.
+
+    Args:
+        cfg: the sweep config.
+
+    Returns:
+        The grid values of every point, in order.
+    """
     return [p.values for p in plan(cfg)]
 
 
 def play_point(point: Point, folders: dict, progress: bool = True) -> dict:
     """Play a point's experiment on its trained models ({which: run folder}), and return its
-    result files {name: bytes} (``point.json``, with its summary, among them)."""
+    result files {name: bytes} (``point.json``, with its summary, among them).
+
+    Args:
+        point: the point, resolved.
+        folders: its finished run folders, by the experiment field that names each.
+        progress: whether to show the experiment's progress bar.
+
+    Returns:
+        The bytes of its result files, by file name.
+    """
     exp = point.experiment
     module = importlib.import_module(type(exp).__module__)
     result = module.run_models(exp, module.models_of(folders), progress)
@@ -237,7 +331,16 @@ def play_point(point: Point, folders: dict, progress: bool = True) -> dict:
 
 
 def keep(cfg: SweepConfig, point: str, files: dict) -> Path:
-    """Write a finished point's result files to ``results/POINT`` and commit them if asked."""
+    """Write a finished point's result files to ``results/POINT`` and commit them if asked.
+
+    Args:
+        cfg: the sweep config (its results folder and ``commit``).
+        point: the point's name.
+        files: the bytes of its result files, by file name (``play_point``'s).
+
+    Returns:
+        The folder written.
+    """
     folder = cfg.results_dir / point
     folder.mkdir(parents=True, exist_ok=True)
     for fname, data in files.items():
@@ -248,7 +351,13 @@ def keep(cfg: SweepConfig, point: str, files: dict) -> Path:
 
 
 def commit(cfg: SweepConfig, folder: Path, what: str) -> None:
-    """With ``commit``, git-commit what is new in ``folder`` (nothing else)."""
+    """With ``commit``, git-commit what is new in ``folder`` (nothing else).
+
+    Args:
+        cfg: the sweep config (its ``commit``; its ``out`` names the commit).
+        folder: the folder whose new files are committed.
+        what: the end of the commit message (``point NAME``).
+    """
     if cfg.commit:
         git = ["git", "-C", str(folder)]
         try:
@@ -263,7 +372,15 @@ def commit(cfg: SweepConfig, folder: Path, what: str) -> None:
 
 
 def done(cfg: SweepConfig, point: Point) -> dict | None:
-    """A finished point's point.json (in its results) where its configs hash as ``point``'s; else None."""
+    """A finished point's point.json (in its results) where its configs hash as ``point``'s; else None.
+
+    Args:
+        cfg: the sweep config (its results folder).
+        point: the point, resolved.
+
+    Returns:
+        The point.json's record, or None.
+    """
     path = cfg.results_dir / point.name / "point.json"
     if not path.exists():
         return None
@@ -276,14 +393,30 @@ def done(cfg: SweepConfig, point: Point) -> dict | None:
 
 
 def models(todo: list[Point]) -> dict[str, Any]:
-    """The distinct run configs of the points, by their folders (named by their content)."""
+    """The distinct run configs of the points, by their folders (named by their content).
+
+    Args:
+        todo: the points to play.
+
+    Returns:
+        Each distinct run config, by its folder.
+    """
     return {rc.out: rc for p in todo for rc in p.runs.values()}
 
 
 def run(cfg: SweepConfig, ray: str | None = None, progress: bool = True) -> dict:
     """Every point not yet finished, locally in order (each model first) or as a Ray task graph;
     then the summary, with the points that failed for good on Ray (``failed``; each said in one
-    line, the others kept)."""
+    line, the others kept).
+
+    Args:
+        cfg: the sweep config.
+        ray: a Ray address (``local``, ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT``), or None to play here.
+        progress: whether to show progress bars.
+
+    Returns:
+        ``summarize``'s result, with ``failed`` the names of the points that failed for good (none locally).
+    """
     todo = [p for p in plan(cfg) if done(cfg, p) is None]
     failed: list[str] = []
     if ray is None:
@@ -303,7 +436,14 @@ def run(cfg: SweepConfig, ray: str | None = None, progress: bool = True) -> dict
 
 
 def summarize(cfg: SweepConfig) -> dict:
-    """The sweep's finished points (the others left out) and the extrapolation through them."""
+    """The sweep's finished points (the others left out) and the extrapolation through them.
+
+    Args:
+        cfg: the sweep config.
+
+    Returns:
+        The config as a dict, the finished points' records (their point.json) and ``extrapolate``'s.
+    """
     result = {"config": to_dict(cfg), "points": [r for p in plan(cfg) if (r := done(cfg, p))]}
     return result | {"extrapolation": extrapolate(result)}
 
@@ -313,7 +453,15 @@ def extrapolate(result: dict) -> dict:
     the grid's first field through the points at the largest value of every other field,
     weighted by the inverse squared standard errors (from each paired 95% interval), its
     value and standard error at the target's first field; and, for every target field, how
-    many times the grid's largest value it is. {} without a target or two such points."""
+    many times the grid's largest value it is. {} without a target or two such points.
+
+    Args:
+        result: the config as a dict and the finished points' records (``summarize``'s).
+
+    Returns:
+        Along which field, at which values of the others, how far beyond the grid the target lies, and per
+            row the line's slope a decade and its value at the target, each with its standard error.
+    """
     import numpy as np
 
     cfg = result["config"]
@@ -339,6 +487,16 @@ def extrapolate(result: dict) -> dict:
 
 
 def markdown(result: dict) -> str:
+    """The sweep's summary as markdown: for Table 1 a table of every point and row (ours minus single step
+    with its interval, MDE, n and verdict, the headroom, the plans through the wall and predicted minus achieved
+    cost) and the extrapolation; for box bumper ``box_bumper_markdown``'s.
+
+    Args:
+        result: ``summarize``'s (or ``run``'s) result.
+
+    Returns:
+        The markdown.
+    """
     from matsm.experiments import table1
 
     cfg = result["config"]
@@ -375,6 +533,15 @@ def markdown(result: dict) -> str:
 
 
 def box_bumper_markdown(result: dict) -> str:
+    """A box-bumper sweep's summary as markdown: per point each model's predicted and executed reach,
+    and the disentangled model's minus the conditional one's, paired, with its verdict.
+
+    Args:
+        result: ``summarize``'s (or ``run``'s) result.
+
+    Returns:
+        The markdown.
+    """
     cfg = result["config"]
     lines = [f"# Sweep of box-bumper from {cfg['config']}", "",
              "Per point: how often x's first worst-case plan predicts reaching the goal and how often x reaches it, "
@@ -392,7 +559,15 @@ def box_bumper_markdown(result: dict) -> str:
 
 def plot(result: dict, out) -> Path:
     """Ours minus single step (paired 95% interval) against the grid's first field, one line
-    per row and combination of the other fields."""
+    per row and combination of the other fields.
+
+    Args:
+        result: a Table 1 sweep's ``summarize`` result.
+        out: the folder.
+
+    Returns:
+        The path of sweep.png.
+    """
     import numpy as np
 
     from matsm.experiments import table1
@@ -429,6 +604,15 @@ def plot(result: dict, out) -> Path:
 
 
 def write(result: dict, out: str | Path) -> list[Path]:
+    """sweep.{json,md} in out, and for Table 1 sweep.png (``plot``).
+
+    Args:
+        result: ``summarize``'s (or ``run``'s) result.
+        out: the folder.
+
+    Returns:
+        Every path written.
+    """
     from matsm.experiments import report
 
     figures = (plot,) if result["config"]["experiment"] == "table1" else ()

@@ -129,7 +129,15 @@ class Ceiling(stats.Ceiling):
 
 
 def load(path: str | Path, **overrides) -> Table1Config:
-    """A Table1Config from a TOML file; keyword arguments that are not None replace its fields."""
+    """A Table1Config from a TOML file; keyword arguments that are not None replace its fields.
+
+    Args:
+        path: the TOML file (a ``base`` file that it names is merged under it).
+        **overrides: top-level fields to replace (the command line's options); None leaves the file's.
+
+    Returns:
+        The config, checked.
+    """
     from matsm.config import load_toml
 
     return load_toml(Table1Config, path, **overrides)
@@ -138,7 +146,14 @@ def load(path: str | Path, **overrides) -> Table1Config:
 def preflight(cfg: Table1Config) -> None:
     """What the configs can tell before any model trains: both run configs are of predator-prey,
     ours a TSM and the baseline single step (``ConfigError``), and a cell's episodes fit in
-    memory (``matsm.io.TooLarge``)."""
+    memory (``matsm.io.TooLarge``).
+
+    Args:
+        cfg: the experiment config, whose run configs ``tsm`` and ``single_step`` are read.
+
+    Raises:
+        ConfigError: when a run config is not of predator-prey, or not of its model kind.
+    """
     from matsm.config import ConfigError
     from matsm.envs import spec_of
     from matsm.models.config import load_config
@@ -153,7 +168,16 @@ def preflight(cfg: Table1Config) -> None:
 
 
 def table_env(data_meta: dict, start: str, steps: int) -> PredatorPrey:
-    """The training data's predator-prey physics with the safe zone, a named start and episodes of ``steps``."""
+    """The training data's predator-prey physics with the safe zone, a named start and episodes of ``steps``.
+
+    Args:
+        data_meta: the training data's meta (its ``env`` and ``env_config``).
+        start: ``same_side``, ``different_sides`` or ``random`` (uniform over free space).
+        steps: the episodes' length T (the env's ``max_steps``).
+
+    Returns:
+        The env.
+    """
     if data_meta["env"] not in ("predator_prey", "predator_prey_safe_zone"):
         from matsm.folder import TrainError
         raise TrainError(f"Table 1 needs models of predator-prey, these were trained on {data_meta['env']}")
@@ -163,7 +187,15 @@ def table_env(data_meta: dict, start: str, steps: int) -> PredatorPrey:
 
 def distance_outside_safe_zone(env: PredatorPrey, pos) -> jax.Array:
     """Table 1's metric: the predator's mean distance to the prey over the steps 1..T at
-    which the prey is outside the safe zone (NaN if it never is). pos: [T + 1, 2, 2]."""
+    which the prey is outside the safe zone (NaN if it never is).
+
+    Args:
+        env: the table's env (its safe zone).
+        pos: [T + 1, 2, 2] positions of the predator and the prey, the start included (not counted).
+
+    Returns:
+        The metric, a scalar.
+    """
     pos = pos[1:]
     outside = ~env.prey_safe(pos[:, 1])
     dist = jnp.linalg.norm(pos[:, 0] - pos[:, 1], axis=-1)
@@ -171,14 +203,33 @@ def distance_outside_safe_zone(env: PredatorPrey, pos) -> jax.Array:
 
 
 def run(cfg: Table1Config, progress: bool = True) -> dict:
-    """Table 1 of the config: its checks, its two models trained unless finished, then ``run_models``."""
+    """Table 1 of the config: its checks, its two models trained unless finished, then ``run_models``.
+
+    Args:
+        cfg: the experiment config.
+        progress: whether to show progress bars (training, then the cells).
+
+    Returns:
+        ``run_models``' result.
+    """
     preflight(cfg)
     return run_models(cfg, trained_pair(cfg.tsm, cfg.single_step, progress=progress), progress)
 
 
 def run_models(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
-    """Table 1 and Figure 3's data. models: (tsm model, params, single-step model, params,
-    their data), as ``matsm.experiments.runs.pair`` returns them."""
+    """Table 1 and Figure 3's data.
+
+    Args:
+        cfg: the experiment config.
+        models: (tsm model, params, single-step model, params, their data), as
+            ``matsm.experiments.runs.pair`` returns them.
+        progress: whether to show a progress bar over the cells.
+
+    Returns:
+        The result, a dict of the config, the headline prey, the cells (``stats.Sample`` by prey, row and
+            column), the comparisons (``judged``), ``PAPER``, Figure 3's data (``figure3``), the headline
+            claim and ``paper_fit``.
+    """
     tsm_model, tsm_params, ss_model, ss_params, data = models
     env = table_env(data.meta, "random", cfg.steps)  # the episodes' physics and reward; each row draws its own starts
     explore = policy_of(data.meta)
@@ -219,12 +270,28 @@ def run_models(cfg: Table1Config, models: tuple, progress: bool = True) -> dict:
 
 
 def models_of(folders: dict) -> tuple:
-    """``run_models``' models from trained run folders ({field of MODELS: folder})."""
+    """``run_models``' models from trained run folders ({field of MODELS: folder}).
+
+    Args:
+        folders: the finished run folders of ``tsm`` and ``single_step``.
+
+    Returns:
+        (tsm model, params, single-step model, params, the TSM's data), as ``runs.pair`` returns them.
+    """
     return pair(folders["tsm"], folders["single_step"])
 
 
 def summary(result: dict) -> dict:
-    """A Table 1 in a few numbers (a sweep's point), per row of the headline prey."""
+    """A Table 1 in a few numbers (a sweep's point), per row of the headline prey.
+
+    Args:
+        result: ``run_models``' (or ``rescore``'s) result.
+
+    Returns:
+        The headline prey, its claim, per row ours minus single step (its interval, MDE, n and the headroom
+            to each ceiling played), and per model its plans' share through the wall and predicted minus
+            achieved cost.
+    """
     prey = result["headline_prey"]
     chase = result["figure3"]["chase"]
     out = {"prey": prey, "claim": result["claim"], "rows": {}}
@@ -239,7 +306,15 @@ def summary(result: dict) -> dict:
 
 
 def judged(cells: dict, headline: str) -> dict:
-    """From the cells' values: every row's columns compared with ours, and the headline prey's claim."""
+    """From the cells' values: every row's columns compared with ours, and the headline prey's claim.
+
+    Args:
+        cells: {prey: {row: {column: ``stats.Sample``}}}, ours among the columns.
+        headline: the prey whose claim is decided.
+
+    Returns:
+        The comparisons (``compare``'s, by prey and row) and the headline prey's ``claim``.
+    """
     comparisons = {prey: {row: compare(c) for row, c in rows.items()} for prey, rows in cells.items()}
     return {"comparisons": comparisons, "claim": claim(comparisons[headline])}
 
@@ -247,7 +322,14 @@ def judged(cells: dict, headline: str) -> dict:
 def paper_fit(cells: dict) -> dict:
     """Per prey, how near its baseline columns (single step, random: never ours) come to the
     paper's: the mean absolute difference of their cell means from the paper's numbers. The
-    headline prey is chosen by it, on validation seeds."""
+    headline prey is chosen by it, on validation seeds.
+
+    Args:
+        cells: {prey: {row: {column: ``stats.Sample``}}}.
+
+    Returns:
+        Per prey, the mean absolute difference (None where no baseline column was played).
+    """
     out = {}
     for prey, rows in cells.items():
         gaps = [abs(rows[row][c].mean - PAPER[row][c]) for row in ROWS for c in COLUMNS[1:] if c in rows[row]]
@@ -258,7 +340,14 @@ def paper_fit(cells: dict) -> dict:
 def compare(row: dict) -> dict:
     """One row's columns against ours, paired (``stats.paired``: ours minus the column), and
     for each ceiling the headroom it leaves the single-step baseline, ours' share of it, and
-    the rollouts whose MDE of ours against single step lies below that headroom."""
+    the rollouts whose MDE of ours against single step lies below that headroom.
+
+    Args:
+        row: one row's cells, {column: ``stats.Sample``}, ours among them.
+
+    Returns:
+        Per column but ours, the ``stats.Paired`` of ours minus it (a ceiling's a ``Ceiling``).
+    """
     ours = row["ours"].values
     out = {col: stats.paired(ours, c.values) for col, c in row.items() if col != "ours"}
     for col in CEILINGS:
@@ -270,20 +359,42 @@ def compare(row: dict) -> dict:
 
 
 def paper_effect(row: str, column: str) -> float:
-    """The paper's ours minus the column, in a row."""
+    """The paper's ours minus the column, in a row.
+
+    Args:
+        row: ``same_side`` or ``different_sides``.
+        column: ``ours``, ``single_step`` or ``random``.
+
+    Returns:
+        The difference, from ``PAPER``.
+    """
     return PAPER[row]["ours"] - PAPER[row][column]
 
 
 def claim(comparisons: dict) -> dict:
     """Per row and baseline: the verdict (``stats.verdict``) of the paired ours minus the
-    baseline against the paper's difference."""
+    baseline against the paper's difference.
+
+    Args:
+        comparisons: one prey's {row: ``compare``'s}.
+
+    Returns:
+        Per row, the verdict of each baseline played (single step, random).
+    """
     return {row: {c: stats.verdict(comparisons[row][c], -1, paper_effect(row, c)) for c in COLUMNS[1:]
                   if c in comparisons[row]} for row in ROWS}
 
 
 def rescore(result: dict) -> dict:
     """A table's JSON (``write``'s) scored again with today's statistics from its cells'
-    values: the cells, the comparisons and the claim (``matsm rescore``); plays nothing."""
+    values: the cells, the comparisons and the claim (``matsm rescore``); plays nothing.
+
+    Args:
+        result: the table's JSON, loaded (every cell's ``values`` in it).
+
+    Returns:
+        The result with its cells as ``stats.Sample``, and its comparisons and claim decided again.
+    """
     cells = {prey: {row: {col: stats.sample(c["values"]) for col, c in cols.items()} for row, cols in rows.items()}
              for prey, rows in result["cells"].items()}
     return {**result, "cells": cells, **judged(cells, result["headline_prey"])}
@@ -298,6 +409,19 @@ def figure3(cfg: Table1Config, env: PredatorPrey, predators: dict, plans: dict, 
     executed step of the experiment went, per agent: each plan's consistency, continuity, overspeed and inside
     shares, whether it goes through the wall, and its predicted and achieved cost.
     (c): the TSM's max-min and cooperative plans from that rollout's start.
+
+    Args:
+        cfg: the experiment config (its planner and seed).
+        env: the episodes' env.
+        predators: {column: policy} as played; ``ours`` plans (c).
+        plans: {model: its episodes, one batch per cell}, per prey then row, for ``ours`` and ``single_step``
+            among the columns.
+        deepest: [A] the wall-depth limit per agent.
+
+    Returns:
+        Per model (a, b) its first plan, the prey's path it was chosen against, the executed episode, the
+            count of plans, the gauges and ``fidelity``; (c)'s worst and best cases (each agent's path and the
+            predicted cost); the start; and ``deepest``.
     """
     row = ROWS.index("different_sides")
     chase = {}
@@ -325,7 +449,18 @@ def figure3(cfg: Table1Config, env: PredatorPrey, predators: dict, plans: dict, 
 
 @partial(jax.jit, static_argnames="objective")
 def open_loop(planner: Planner, objective, past, key):
-    """Algorithm 1 once from ``past`` [H, 2, C], both agents on ``planner``'s model (of independent dynamics)."""
+    """Algorithm 1 once from ``past`` [H, 2, C], both agents on ``planner``'s model (of independent dynamics).
+
+    Args:
+        planner: the ``Planner`` whose config plans and whose model rolls out either agent.
+        objective: the predator's objective (static).
+        past: [H, 2, C] the past steps of the predator and the prey.
+        key: the PRNG key of the plan.
+
+    Returns:
+        Algorithm 1's ``Plan``, with the predator's path ``x``, the prey's (``y``, a tuple of one), the
+            losses [N, m] and the chosen restart and sample.
+    """
     return plan(planner.cfg, lambda z: planner.rollout(past[:, 0], z), lambda z: (planner.rollout(past[:, 1], z[0]),),
                 objective, planner.shape(), key, others=1)
 
@@ -333,7 +468,14 @@ def open_loop(planner: Planner, objective, past, key):
 def fidelity(eps: list) -> dict:
     """Whether the predator does what it plans, over the episodes of every cell: the mean
     distance between each plan's first segment (its step h predicts the state h steps after
-    the decision) and the executed one, and the mean magnitude of the executed actions."""
+    the decision) and the executed one, and the mean magnitude of the executed actions.
+
+    Args:
+        eps: one model's ``Episode`` batches, one per cell.
+
+    Returns:
+        The mean error (``first_segment_error``) and the mean action magnitude (``action_magnitude``).
+    """
     errors, actions = [], []
     for e in eps:
         r, s, _, _ = e.predicted[0].shape
@@ -346,10 +488,27 @@ def fidelity(eps: list) -> dict:
 
 
 def interval(ci) -> str:
+    """A 95% interval as text, ``[lo, hi]`` to three decimals.
+
+    Args:
+        ci: (lo, hi).
+
+    Returns:
+        The text.
+    """
     return f"[{ci[0]:.3f}, {ci[1]:.3f}]"
 
 
 def markdown(result: dict) -> str:
+    """Table 1 as markdown: the metric and planner, per prey its cells and comparisons with ours and the
+    ceilings' headroom, the headline claim, each prey's fit to the paper and the gauges of every plan.
+
+    Args:
+        result: ``run_models``' (or ``rescore``'s) result.
+
+    Returns:
+        The markdown.
+    """
     cfg = result["config"]
     pc = cfg["planner"]
     lines = [f"# Table 1: safe-zone predator-prey, {cfg['rollouts']} rollouts per cell (seed {cfg['seed']})", "",
@@ -416,7 +575,15 @@ def markdown(result: dict) -> str:
 
 
 def write(result: dict, out: str | Path) -> list[Path]:
-    """table1.{json,csv,md,png} and figure3_{chase,safe_zone}.png in out."""
+    """table1.{json,csv,md,png} and figure3_{chase,safe_zone}.png in out.
+
+    Args:
+        result: ``run_models``' (or ``rescore``'s) result.
+        out: the folder.
+
+    Returns:
+        Every path written.
+    """
     rows = [["prey", "start", "column", "mean", "mean_lo", "mean_hi", "std", "iqm", "n", "missing", "diff_ours",
              "diff_lo", "diff_hi", "p_paired_t", "p_wilcoxon", "p_welch", "mde", "paper"]]
     for prey, cells in result["cells"].items():
@@ -434,7 +601,15 @@ def write(result: dict, out: str | Path) -> list[Path]:
 
 def plot_table1(result: dict, out) -> Path:
     """Table 1 as bars: each predator's mean with its bootstrap 95% interval per start, one
-    panel per prey policy, the paper's numbers as black ticks."""
+    panel per prey policy, the paper's numbers as black ticks.
+
+    Args:
+        result: ``run_models``' (or ``rescore``'s) result.
+        out: the PNG's path.
+
+    Returns:
+        The path written.
+    """
     from matsm.plot import plt, save_figure  # matplotlib only when drawing
     colors = {"ours": "tab:blue", "single_step": "tab:orange", "random": "0.6", "oracle_actions": "tab:green",
               "oracle_prior": "tab:olive"}
@@ -463,7 +638,15 @@ def plot_table1(result: dict, out) -> Path:
 
 def plot_figure3(result: dict, out) -> list[Path]:
     """figure3_chase.png (each model's first plan, predicted against executed) and
-    figure3_safe_zone.png (the TSM's worst- and best-case predictions)."""
+    figure3_safe_zone.png (the TSM's worst- and best-case predictions).
+
+    Args:
+        result: ``run_models``' (or ``rescore``'s) result.
+        out: the folder.
+
+    Returns:
+        The two paths written.
+    """
     from matsm.plot import AGENT_COLORS, draw_arena, draw_trajectory, plt, save_figure  # matplotlib only when drawing
     fig3, out = result["figure3"], Path(out)
     env = make("predator_prey_safe_zone")

@@ -26,19 +26,66 @@ class ModelKind(Protocol):
     offset: tuple[int, ...]  # the position features a segment is offset by
 
     @classmethod
-    def build(cls, cfg: RunConfig, spec: Any) -> ModelKind: ...
+    def build(cls, cfg: RunConfig, spec: Any) -> ModelKind:
+        """The model of a run config, for data of an env spec.
+
+        Args:
+            cfg: the run config (its model's table: ``tsm``, ``joint`` or ``single_step``).
+            spec: the data's env spec (``matsm.envs.spec.EnvSpec``: channels, offset features, action size).
+
+        Returns:
+            The model kind.
+        """
 
     @classmethod
-    def windows(cls, cfg: RunConfig) -> tuple[int, bool]: ...
+    def windows(cls, cfg: RunConfig) -> tuple[int, bool]:
+        """The windows a run config's model trains on, known before any data.
+
+        Args:
+            cfg: the run config.
+
+        Returns:
+            (horizon H, whether the windows are joint: every agent's steps together).
+        """
 
     @property
     def horizon(self) -> int: ...
 
-    def init(self, key: jax.Array, past: jax.Array, future: jax.Array) -> Any: ...
+    def init(self, key: jax.Array, past: jax.Array, future: jax.Array) -> Any:
+        """Initial parameters, shaped by a batch of example windows.
 
-    def loss(self, params: Any, past: jax.Array, future: jax.Array, key: jax.Array) -> tuple[jax.Array, dict]: ...
+        Args:
+            key: the initialization's PRNG key.
+            past: past segments [B, H, C] (joint windows: [B, H, A, C]).
+            future: future segments, shaped as ``past``.
 
-    def plan_shape(self, segments: int, replan: int) -> tuple[int, int]: ...
+        Returns:
+            The parameters, a pytree.
+        """
+
+    def loss(self, params: Any, past: jax.Array, future: jax.Array, key: jax.Array) -> tuple[jax.Array, dict]:
+        """The training loss of a batch of windows.
+
+        Args:
+            params: the model's parameters.
+            past: past segments [B, H, C] (joint windows: [B, H, A, C]).
+            future: future segments, shaped as ``past``.
+            key: the PRNG key of its noise (the reparameterization's).
+
+        Returns:
+            (the scalar loss, its terms by name: batch means).
+        """
+
+    def plan_shape(self, segments: int, replan: int) -> tuple[int, int]:
+        """The shape of one agent's plan variables.
+
+        Args:
+            segments: k, the segments a plan holds.
+            replan: the steps of each segment (the planner's ``horizon``, else the model's).
+
+        Returns:
+            (rows, columns) of the variables: one latent per segment, or one action per step.
+        """
 
 
 KINDS: dict[str, type[ModelKind]] = {}  # name -> model class (matsm.models.kinds; importing matsm.models fills it)
@@ -151,5 +198,13 @@ class RunConfig:
 
 
 def load_config(path: str | Path, **overrides) -> RunConfig:
-    """A RunConfig from a TOML file; keyword arguments replace top-level fields."""
+    """A RunConfig from a TOML file; keyword arguments replace top-level fields.
+
+    Args:
+        path: the TOML file (a top-level ``base`` names a config it starts from: ``matsm.config.load_toml``).
+        **overrides: top-level fields to replace; None leaves the file's value (an option not given).
+
+    Returns:
+        The run config.
+    """
     return load_toml(RunConfig, path, **overrides)

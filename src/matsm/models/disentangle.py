@@ -26,25 +26,62 @@ LOG_2PI = float(jnp.log(2 * jnp.pi))
 
 
 def gaussian_log_density(z, mean, logvar):
-    """log N(z; mean, diag(exp(logvar))), summed over the last axis."""
+    """log N(z; mean, diag(exp(logvar))), summed over the last axis.
+
+    Args:
+        z: the points [..., L].
+        mean: the Gaussian's means [..., L].
+        logvar: its log-variances [..., L].
+
+    Returns:
+        The log densities [...], in nats.
+    """
     return -0.5 * jnp.sum(jnp.square(z - mean) * jnp.exp(-logvar) + logvar + LOG_2PI, axis=-1)
 
 
 def standard_normal_entropy(dim: int) -> float:
-    """H(N(0, I_dim)) in nats: the prior's entropy, the bound's constant."""
+    """H(N(0, I_dim)) in nats: the prior's entropy, the bound's constant.
+
+    Args:
+        dim: the dimension of the standard normal.
+
+    Returns:
+        The entropy, in nats.
+    """
     return 0.5 * dim * (1.0 + LOG_2PI)
 
 
 def mi_lower_bound(z, mean, logvar):
     """Per sample: H(Z) + log q(z | v) for z drawn from the standard normal prior and
-    q = N(mean, exp(logvar)) the auxiliary encoder's output for the decoded v. Its
-    expectation is the InfoGAN lower bound on I(Z; V)."""
+    q the auxiliary encoder's output for the decoded v. Its expectation is the InfoGAN
+    lower bound on I(Z; V).
+
+    Args:
+        z: the codes drawn from the prior and decoded, [B, l] (one agent's block, z_x or z_y).
+        mean: q's means for the decoded v, [B, l].
+        logvar: q's log-variances, [B, l]: q = N(mean, exp(logvar)).
+
+    Returns:
+        The bound's term of each sample [B], in nats.
+    """
     return standard_normal_entropy(z.shape[-1]) + gaussian_log_density(z, mean, logvar)
 
 
 def block_tangents(key, batch: int, size: int, block: slice, mode: Literal["exact", "random"], directions: int):
     """Tangents [D, batch, size] nonzero only in ``block`` of the latent: its basis vectors
-    (exact, D = block size) or D standard normal directions (random)."""
+    (exact, D = block size) or D standard normal directions (random).
+
+    Args:
+        key: the PRNG key of the random directions (unused by "exact").
+        batch: B, the samples.
+        size: L, the size of the whole latent Z.
+        block: where in Z the tangents lie (Z_x's or Z_y's slice).
+        mode: "exact" (the block's basis vectors) or "random" (standard normal directions).
+        directions: D for "random" (unused by "exact").
+
+    Returns:
+        The tangents [D, batch, size], the same for every sample with "exact".
+    """
     idx = jnp.arange(size)[block]
     if mode == "exact":
         basis = jax.nn.one_hot(idx, size)  # [D, size]
@@ -56,7 +93,17 @@ def block_tangents(key, batch: int, size: int, block: slice, mode: Literal["exac
 def jacobian_sq_norms(f: Callable, z, tangents, mode: Literal["exact", "random"]):
     """For each output of f(z) -> tuple of [B, ...] arrays: per sample [B], the squared
     Frobenius norm of its Jacobian restricted to the tangents' block (exact), or an
-    unbiased estimate of it (random): one batched JVP per tangent."""
+    unbiased estimate of it (random): one batched JVP per tangent.
+
+    Args:
+        f: the function of z [B, L], such as the decoded actions z -> (U, W).
+        z: the latents to differentiate at, [B, L].
+        tangents: [D, B, L], from ``block_tangents``.
+        mode: how the tangents came: "exact" sums their squared products, "random" averages them.
+
+    Returns:
+        One [B] array per output of f.
+    """
     def jvp(t):
         return jax.jvp(f, (z,), (t,))[1]
 
@@ -66,10 +113,18 @@ def jacobian_sq_norms(f: Callable, z, tangents, mode: Literal["exact", "random"]
 
 
 def jacobian_norms(f: Callable, z, blocks: tuple[slice, slice]):
-    """The Frobenius norms [B] of the four blocks of the Jacobian of f(z) -> (U, W) at each
-    sample of z [B, L]: {"U/z_x", "U/z_y", "W/z_x", "W/z_y"}, exactly (one JVP per latent
-    dimension of Z_x and Z_y). One compiled function: run eagerly, each of its many small
-    operations would compile by itself."""
+    """The Frobenius norms of the four blocks of the Jacobian of f(z) -> (U, W) at each
+    sample of z, exactly (one JVP per latent dimension of Z_x and Z_y). One compiled
+    function: run eagerly, each of its many small operations would compile by itself.
+
+    Args:
+        f: the decoded actions, z [B, L] -> (U, W).
+        z: the latents [B, L].
+        blocks: the slices of Z_x and Z_y in z.
+
+    Returns:
+        {"U/z_x", "U/z_y", "W/z_x", "W/z_y"}: each block's norm per sample, [B].
+    """
     b, size = z.shape
 
     @jax.jit
@@ -83,7 +138,13 @@ def jacobian_norms(f: Callable, z, blocks: tuple[slice, slice]):
 
 
 def cross_ratios(norms: dict) -> dict:
-    """Proposition 1's cross terms relative to the own terms, from ``jacobian_norms``:
-    mean ||dU/dz_y|| / mean ||dU/dz_x|| and mean ||dW/dz_x|| / mean ||dW/dz_y||."""
+    """Proposition 1's cross terms relative to the own terms.
+
+    Args:
+        norms: the per-sample block norms of ``jacobian_norms``.
+
+    Returns:
+        {"U": mean ||dU/dz_y|| / mean ||dU/dz_x||, "W": mean ||dW/dz_x|| / mean ||dW/dz_y||}, scalars.
+    """
     return {"U": jnp.mean(norms["U/z_y"]) / jnp.mean(norms["U/z_x"]),
             "W": jnp.mean(norms["W/z_x"]) / jnp.mean(norms["W/z_y"])}

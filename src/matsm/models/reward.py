@@ -29,6 +29,14 @@ class RewardNet(nn.Module):
 
     @nn.compact
     def __call__(self, x):
+        """The standardised reward predicted from standardised features.
+
+        Args:
+            x: every agent's model features after a step, standardised, [..., A F].
+
+        Returns:
+            The predictions [...].
+        """
         for h in self.hidden:
             x = nn.relu(nn.Dense(h)(x))
         return nn.Dense(1)(x)[..., 0]
@@ -44,11 +52,29 @@ class RewardCost:
     features: int
 
     def __call__(self, params, *rows):
+        """The cost of each step: minus the team's predicted reward.
+
+        Args:
+            params: the learned reward's parameters (``Fit.params``: "net", "x_mean", "x_scale", "r_mean",
+                "r_scale").
+            *rows: every agent's rows [T, C], in agent order.
+
+        Returns:
+            The cost per step [T].
+        """
         x = jnp.concatenate([r[..., :self.features] for r in rows], -1)
         return -self.reward(params, x)
 
     def reward(self, params, x):
-        """The team's mean reward per step from [..., A F] features."""
+        """The team's mean reward per step.
+
+        Args:
+            params: the learned reward's parameters, as for ``__call__``.
+            x: every agent's model features after the step, concatenated in agent order, [..., A F].
+
+        Returns:
+            The predicted rewards [...].
+        """
         return self.net.apply(params["net"], (x - params["x_mean"]) / params["x_scale"]) * params["r_scale"] \
             + params["r_mean"]
 
@@ -65,13 +91,26 @@ class Fit:
     validation: int
 
     def describe(self) -> str:
+        """One line for reports: what the cost is, and its held-out R^2 and RMSE.
+
+        Returns:
+            The line.
+        """
         return (f"the env's reward, learned from the data (held-out R^2 {self.r2:.2f}, RMSE {self.rmse:.3g} "
                 f"on {self.validation} episodes)")
 
 
 def examples(data: Dataset, team: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(every agent's model features after each step [S, A F], the team's mean reward [S], each
-    step's episode [S])."""
+    """The reward's training examples, one per step of the dataset.
+
+    Args:
+        data: the dataset.
+        team: the team's agents' indices.
+
+    Returns:
+        (every agent's model features after each step [S, A F], the team's mean reward [S], each
+        step's episode [S]).
+    """
     f = data.spec.model_features
     episode = np.repeat(np.arange(data.episodes), data.lengths)
     after = data.obs[np.arange(data.actions.shape[0]) + episode + 1, :, :f]
@@ -84,7 +123,24 @@ def fit(data: Dataset, team: tuple[int, ...], steps: int = 3000, batch: int = 51
     AdamW updates on batches of its training episodes' steps, scored on a ``validation``
     fraction of its episodes (drawn by ``seed``). The weight decay is strong because episodes,
     not steps, are the independent samples: on simple spread's 2,000 exploration episodes it
-    lifts the held-out R^2 from 0.55 (none) to 0.73 (1.0; 0.1: 0.60, 3: 0.61, 10: 0.41)."""
+    lifts the held-out R^2 from 0.55 (none) to 0.73 (1.0; 0.1: 0.60, 3: 0.61, 10: 0.41).
+
+    Args:
+        data: the dataset (its rewards and the spec's model features).
+        team: the first team's agents' indices.
+        steps: the AdamW updates.
+        batch: the steps per batch, drawn with replacement.
+        seed: draws the held-out episodes, the initialization and the batches.
+        validation: the fraction of episodes held out (at least one).
+        learning_rate: AdamW's learning rate.
+        weight_decay: AdamW's decoupled weight decay.
+
+    Returns:
+        The fit: its cost, parameters and held-out R^2 and RMSE.
+
+    Raises:
+        ValueError: when the split leaves no training or no held-out episode (fewer than 2 episodes).
+    """
     x, y, episode = examples(data, team)
     order = np.random.default_rng(seed).permutation(data.episodes)
     held = np.isin(episode, order[:max(1, int(round(validation * data.episodes)))])
@@ -109,7 +165,22 @@ def fit(data: Dataset, team: tuple[int, ...], steps: int = 3000, batch: int = 51
 def train(cost: RewardCost, params: dict, x, y, key, steps: int, batch: int, learning_rate: float,
           weight_decay: float) -> dict:
     """``steps`` Adam updates of the net's parameters on the mean squared error of the
-    standardised reward (the standardisation fixed)."""
+    standardised reward (the standardisation fixed). Jitted.
+
+    Args:
+        cost: the reward cost (its net).
+        params: the initial parameters, with the fixed standardisation.
+        x: the training features [S, A F].
+        y: the team's mean rewards [S].
+        key: the PRNG key of the batches.
+        steps: the updates.
+        batch: the examples per batch, drawn with replacement.
+        learning_rate: AdamW's learning rate.
+        weight_decay: AdamW's decoupled weight decay.
+
+    Returns:
+        ``params`` with the trained "net".
+    """
     opt = optax.adamw(learning_rate, weight_decay=weight_decay)
 
     def loss(net, idx):

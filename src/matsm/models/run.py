@@ -24,14 +24,30 @@ from matsm.models.kinds import build
 
 
 def split_episodes(episodes: int, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(train, validation) episode indices: a seeded shuffle, the first part held out."""
+    """(train, validation) episode indices: a seeded shuffle, the first part held out.
+
+    Args:
+        episodes: E, the dataset's episodes.
+        fraction: the fraction held out: 0 for none, else at least one episode.
+        seed: the shuffle's seed.
+
+    Returns:
+        (training indices, validation indices), each sorted.
+    """
     order = np.random.default_rng([seed, 1]).permutation(episodes)
     n_val = max(1, math.ceil(fraction * episodes)) if fraction > 0 else 0
     return np.sort(order[n_val:]), np.sort(order[:n_val])
 
 
 def preflight(cfg: RunConfig) -> None:
-    """Refuse, before any data is collected, a config whose windows cannot be formed."""
+    """Refuse, before any data is collected, a config whose windows cannot be formed.
+
+    Raises ``TrainError`` when episodes are shorter than 2H or give fewer training windows than a batch; a
+    config that trains on a file is checked once its data are read (``train.windows``).
+
+    Args:
+        cfg: the run config.
+    """
     from matsm.envs import make
 
     horizon, joint = KINDS[cfg.model].windows(cfg)
@@ -54,6 +70,14 @@ class Run(RunFolder):
     config_type = RunConfig
 
     def data(self, progress: bool = True) -> Dataset:
+        """The run's dataset: its ``data.npz``, else the config's file or a new collection, saved there.
+
+        Args:
+            progress: whether to show a progress bar while collecting.
+
+        Returns:
+            The dataset.
+        """
         path = self.out / "data.npz"
         if path.exists():
             return load(path)
@@ -71,7 +95,11 @@ class Run(RunFolder):
         return data
 
     def model_and_params(self):
-        """The trained model, its latest parameters and its data."""
+        """The trained model, its latest parameters and its data.
+
+        Returns:
+            (model, params, data).
+        """
         if self.latest() is None:
             raise TrainError(f"{self.out}: no checkpoint to restore; train the run first")
         data = self.data(progress=False)

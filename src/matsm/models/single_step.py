@@ -31,21 +31,49 @@ class MLP(nn.Module):
 
     @nn.compact
     def __call__(self, x):
+        """The predicted change of every feature, x_{t+1} - x_t.
+
+        Args:
+            x: the step inputs [..., F + U] (``step_inputs``).
+
+        Returns:
+            The changes [..., out].
+        """
         for width in self.hidden:
             x = nn.relu(nn.Dense(width)(x))
         return nn.Dense(self.out)(x)
 
 
 def step_inputs(x, u, offset: tuple[int, ...]):
-    """[x with its positions zeroed, u]: the MLP's input. x [..., F], u [..., 2]."""
+    """[x with its positions zeroed, u]: the MLP's input.
+
+    Args:
+        x: the state's model features [..., F].
+        u: the action [..., U].
+        offset: the indices of the position features, zeroed.
+
+    Returns:
+        The input [..., F + U].
+    """
     if offset:
         x = x.at[..., jnp.asarray(offset)].set(0.0)
     return jnp.concatenate([x, u], -1)
 
 
 def loss(model: MLP, params, past, future, offset: tuple[int, ...]):
-    """Windows of one step: past [B, 1, C] = (x_t, u_t), future [B, 1, C] = (x_{t+1}, .),
-    positions already offset by x_t's. 0.5 * squared error of the predicted change."""
+    """0.5 * squared error of the predicted change, on windows of one step (positions already
+    offset by x_t's).
+
+    Args:
+        model: the MLP (its ``out``: F).
+        params: its parameters.
+        past: [B, 1, C] = (x_t, u_t).
+        future: [B, 1, C] = (x_{t+1}, .).
+        offset: the indices of the position features, zeroed in the input.
+
+    Returns:
+        (the batch mean; {"mse": the same}).
+    """
     features = model.out
     x, u = past[:, 0, :features], past[:, 0, features:]
     change = future[:, 0, :features] - x
@@ -55,7 +83,18 @@ def loss(model: MLP, params, past, future, offset: tuple[int, ...]):
 
 
 def rollout(model: MLP, params, x0, actions, offset: tuple[int, ...]):
-    """Open loop from x0 [F] under actions [T, 2] -> states x_1..x_T [T, F]."""
+    """Open loop from x0 under the actions, summing the predicted changes.
+
+    Args:
+        model: the MLP.
+        params: its parameters.
+        x0: the first state's model features [F].
+        actions: the actions u_0 .. u_{T-1} [T, U].
+        offset: the indices of the position features, zeroed in the input.
+
+    Returns:
+        The states x_1 .. x_T [T, F].
+    """
     def body(x, u):
         x = x + model.apply(params, step_inputs(x, u, offset))
         return x, x

@@ -27,7 +27,16 @@ from matsm.progress import progress_bar
 
 def make_epoch(model, optimizer, segments: Segments):
     """A jitted epoch: (params, opt_state, steps, windows, idx [n, B], key) -> (params, opt_state,
-    mean loss terms). One ``lax.scan`` over the batches; each gathers its windows by index."""
+    mean loss terms). One ``lax.scan`` over the batches; each gathers its windows by index.
+
+    Args:
+        model: the model kind (its ``loss``).
+        optimizer: the optax optimizer.
+        segments: the training windows (their horizon, offset and joint are baked in).
+
+    Returns:
+        The epoch function; its terms also hold "parameters": 0 if the parameters are finite, else NaN.
+    """
     horizon, offset, joint = segments.horizon, segments.offset, segments.joint
 
     @jax.jit
@@ -50,13 +59,36 @@ def make_epoch(model, optimizer, segments: Segments):
 
 @partial(jax.jit, static_argnums=(0, 4, 5, 6))
 def evaluate(model, params, steps, windows, horizon, offset, joint, key):
-    """Loss terms on the given windows (one batch)."""
+    """Loss terms on the given windows (one batch).
+
+    Args:
+        model: the model kind (its ``loss``); static.
+        params: its parameters.
+        steps: the dataset's steps [S, A, C] (``Segments.steps``).
+        windows: the windows' rows [B, 3] of ``Segments.windows``.
+        horizon: H; static.
+        offset: the indices of the position features; static.
+        joint: whether the windows are joint; static.
+        key: the PRNG key of the loss's noise.
+
+    Returns:
+        The loss terms by name, batch means.
+    """
     past, future = gather(steps, windows, horizon, offset, joint)
     return model.loss(params, past, future, key)[1]
 
 
 def windows(model, data, t: TrainConfig) -> tuple[Segments, Segments | None]:
-    """The training windows and the held-out ones (None without validation)."""
+    """The training windows and the held-out ones (None without validation).
+
+    Args:
+        model: the model kind (its ``horizon`` and ``joint_windows``).
+        data: the dataset.
+        t: the training config (``validation``, ``seed``, ``batch_size``).
+
+    Returns:
+        (training segments, held-out segments or None).
+    """
     train_eps, val_eps = split_episodes(data.episodes, t.validation, t.seed)
     train_seg = Segments(data, model.horizon, joint=model.joint_windows, episodes=train_eps)
     val_seg = Segments(data, model.horizon, joint=model.joint_windows, episodes=val_eps) if len(val_eps) else None
@@ -66,20 +98,47 @@ def windows(model, data, t: TrainConfig) -> tuple[Segments, Segments | None]:
 
 
 def not_finite(record: dict, finite) -> list[str]:
-    """What of an epoch's record (and its parameters) is not finite: the NaN guard."""
+    """What of an epoch's record (and its parameters) is not finite: the NaN guard.
+
+    Args:
+        record: the epoch's metrics by name (its "epoch" is skipped).
+        finite: the epoch's "parameters" term: 0 if the parameters are finite, else NaN.
+
+    Returns:
+        The names of the values that are not finite, "the parameters" among them.
+    """
     bad = [k for k, v in record.items() if k != "epoch" and not math.isfinite(v)]
     return bad + ([] if math.isfinite(float(finite)) else ["the parameters"])
 
 
 def train(cfg: RunConfig, resume: bool = False, progress: bool = True, stop_after: int | None = None):
-    """Train (or resume) the run; returns (model, params). ``stop_after`` ends the call after
-    that many epochs of this call (for tests of resuming)."""
+    """Train (or resume) the run.
+
+    Args:
+        cfg: the run config.
+        resume: go on from the run folder's last checkpoint.
+        progress: whether to show progress bars.
+        stop_after: end the call after that many epochs of this call (for tests of resuming), or None.
+
+    Returns:
+        (model, params).
+    """
     preflight(cfg)
     return training(Run, cfg, resume, lambda run: fit(run, resume, progress, stop_after))
 
 
 def fit(run: Run, resume: bool, progress: bool, stop_after: int | None):
-    """``train``'s work, in the folder it holds."""
+    """``train``'s work, in the folder it holds.
+
+    Args:
+        run: the run folder.
+        resume: go on from its last checkpoint.
+        progress: whether to show progress bars.
+        stop_after: end after that many epochs of this call, or None.
+
+    Returns:
+        (model, params).
+    """
     cfg = run.cfg
     t = cfg.train
     data = run.data(progress)

@@ -122,6 +122,15 @@ class CausalConv(nn.Module):
 
     @nn.compact
     def __call__(self, x, first: int = 0):
+        """The convolution's outputs from step ``first`` on.
+
+        Args:
+            x: the input sequence [B, T, C].
+            first: the first step whose output is computed.
+
+        Returns:
+            The outputs [B, T - first, features].
+        """
         t, d = x.shape[1], self.dilation
         padded = jnp.pad(x, ((0, 0), ((self.kernel - 1) * d, 0), (0, 0)))
         taps = [padded[:, first + j * d: j * d + t] for j in range(self.kernel)]
@@ -138,6 +147,16 @@ class Gated(nn.Module):
 
     @nn.compact
     def __call__(self, s, z, first: int = 0):
+        """The gated activation of a causal convolution of ``s``, conditioned on ``z``.
+
+        Args:
+            s: the input sequence [B, T, C].
+            z: the latent [B, l] (V_f z and V_g z, the same at every step), or None.
+            first: the first step whose output is computed.
+
+        Returns:
+            The outputs [B, T - first, features].
+        """
         h = CausalConv(2 * self.features, self.kernel, self.dilation)(s, first)
         if z is not None:
             h = h + nn.Dense(2 * self.features, use_bias=False)(z)[:, None, :]
@@ -150,7 +169,15 @@ class Encoder(nn.Module):
 
     @nn.compact
     def __call__(self, future, context=None):
-        """future [B, H, C] (context [B, H, Cc]) -> (mean, logvar), each [B, l]."""
+        """Q(Z | X+, U+): the posterior's statistics from a future segment.
+
+        Args:
+            future: the future segment [B, H, C].
+            context: another agent's steps over the same segment [B, H, Cc], appended to the channels, or None.
+
+        Returns:
+            (mean, logvar) of Z, each [B, l].
+        """
         h = future if context is None else jnp.concatenate([future, context], -1)
         for ch, d in zip(self.cfg.encoder_channels, self.cfg.encoder_dilations):
             h = jnp.tanh(CausalConv(ch, self.cfg.kernel, d)(h))
@@ -166,7 +193,16 @@ class Decoder(nn.Module):
     action_dim: int = 2  # the size of an agent's action: the last channels of its block
 
     def __call__(self, past, z, context=None):
-        """past [B, H, C], z [B, l] (context [B, 2H, Cc]) -> predicted future [B, H, C]."""
+        """D(X-, U-, Z): the future segment predicted from the past and the latent.
+
+        Args:
+            past: the past segment [B, H, C].
+            z: the latent [B, l].
+            context: another agent's past and future steps [B, 2H, Cc], appended to the channels, or None.
+
+        Returns:
+            The predicted future [B, H, C] (with ``delta``, its states as the last past step's plus the outputs).
+        """
         seq = jnp.concatenate([past, jnp.zeros_like(past)], axis=1)
         if context is not None:
             seq = jnp.concatenate([seq, context], -1)
@@ -191,7 +227,17 @@ class Decoder(nn.Module):
         sees, where rerunning the stack over the whole sequence for every output would compute
         all of them; one ``lax.scan`` over the steps, so that tracing and compiling it do not
         grow with them. (Its modules must already hold their parameters: generation is not
-        for ``init``.)"""
+        for ``init``.)
+
+        Args:
+            seq: the sequence [B, T, C (+ Cc)]; with ``feed``, its known first T steps.
+            z: the latent [B, l] every gated layer adds, or None (the dynamics network).
+            first: the first step whose output is returned (without ``feed``).
+            feed: None, or (fn, carry, xs) to generate step by step.
+
+        Returns:
+            The outputs at steps first .. T - 1 [B, T - first, C]; with ``feed``, the ys [B, steps, ...].
+        """
         k, width = self.cfg.kernel, seq.shape[-1]
         blocks: list[tuple[int, nn.Dense | None, Gated, Gated | None]] = []
         for ch, d in zip(self.cfg.decoder_channels, self.cfg.decoder_dilations):
@@ -238,7 +284,18 @@ class Decoder(nn.Module):
 
     def layers(self, blocks, seq, z, first: int, cache: list | None = None):
         """The gated layers over seq (outputs from step ``first`` on); ``cache`` collects each
-        convolution's input."""
+        convolution's input.
+
+        Args:
+            blocks: the layers, (dilation, skip projection or None, outer Gated, inner Gated or None) each.
+            seq: the input sequence [B, T, C (+ Cc)].
+            z: the latent [B, l], or None.
+            first: the first step whose output is computed.
+            cache: a list to append every convolution's input to (in the modules' order), or None.
+
+        Returns:
+            The last layer's outputs [B, T - first, width].
+        """
         k, at, h = self.cfg.kernel, 0, seq  # h: the current layer's input at steps at .. T - 1
         conv_inputs = [] if cache is None else cache
         for (d, skip, outer, inner), start in zip(blocks, self.needs(first)):
@@ -255,7 +312,14 @@ class Decoder(nn.Module):
         return h
 
     def needs(self, first: int) -> list[int]:
-        """The first step each layer's output must have for the stack's outputs from ``first`` on."""
+        """The first step each layer's output must have for the stack's outputs from ``first`` on.
+
+        Args:
+            first: the first step of the stack's outputs.
+
+        Returns:
+            One first step per layer, the last layer's being ``first``.
+        """
         starts, k = [first], self.cfg.kernel
         for d in reversed(self.cfg.decoder_dilations[1:]):
             starts.insert(0, max(0, starts[0] - (2 if self.cfg.residual else 1) * (k - 1) * d))
@@ -281,8 +345,18 @@ class Dynamics(Decoder):
     mode: str = "segment"
 
     def __call__(self, past, actions, context=None, states=None):
-        """past [B, H, A * (F + U)], actions [B, H, A * U] (context [B, 2H, Cc]; states: the
-        true future states [B, H, A * F], for teacher forcing) -> states [B, H, A * F]."""
+        """P(X+ | X-, U-, U+): the future's states that the past and the future's actions lead to.
+
+        Args:
+            past: the past segment [B, H, A * (F + U)].
+            actions: the future's actions [B, H, A * U].
+            context: another agent's past and future steps [B, 2H, Cc], or None.
+            states: the true future states [B, H, A * F], for teacher forcing ("steps" only), or None:
+                generated step by step.
+
+        Returns:
+            The future's states [B, H, A * F].
+        """
         b, h = past.shape[:2]
         last = split_steps(past[:, -1:], self.agents, self.action_dim)[0]
 
@@ -308,14 +382,33 @@ class Dynamics(Decoder):
 
 
 def split_steps(steps, agents: int, action_dim: int = 2):
-    """Steps [..., A * (F + U)] -> (states [..., A * F], actions [..., A * U]), U = ``action_dim``."""
+    """Steps -> their states and their actions, every agent's side by side.
+
+    Args:
+        steps: the steps [..., A * (F + U)], each agent's block ending in its action.
+        agents: A.
+        action_dim: U, the size of an agent's action.
+
+    Returns:
+        (states [..., A * F], actions [..., A * U]).
+    """
     per = steps.reshape(*steps.shape[:-1], agents, -1)
     lead, u = steps.shape[:-1], action_dim
     return per[..., :-u].reshape(*lead, -1), per[..., -u:].reshape(*lead, -1)
 
 
 def merge_steps(states, actions, agents: int, action_dim: int = 2):
-    """The inverse of ``split_steps``."""
+    """The inverse of ``split_steps``.
+
+    Args:
+        states: the states [..., A * F].
+        actions: the actions [..., A * U].
+        agents: A.
+        action_dim: U, the size of an agent's action.
+
+    Returns:
+        The steps [..., A * (F + U)], each agent's block its states then its action.
+    """
     lead = states.shape[:-1]
     per = jnp.concatenate([states.reshape(*lead, agents, -1), actions.reshape(*lead, agents, action_dim)], -1)
     return per.reshape(*lead, -1)
@@ -328,6 +421,7 @@ class TSM(nn.Module):
     action_dim: int = 2  # U, the size of an agent's action
 
     def setup(self):
+        """The encoder and the decoder; with ``dynamics``, a decoder of the actions and the dynamics network."""
         self.encoder = Encoder(self.cfg)
         if self.cfg.dynamics != "none":
             u = self.action_dim * self.agents
@@ -338,8 +432,19 @@ class TSM(nn.Module):
             self.decoder = Decoder(self.cfg, self.channels, self.agents, self.action_dim)
 
     def __call__(self, past, future, eps, context=None):
-        """Reconstruct: (prediction [B, H, C], mean, logvar) with z = mean + std * eps. With
-        ``dynamics`` the predicted states follow the true future actions (teacher forcing)."""
+        """Reconstruct the future through Q and D with z = mean + std * eps. With ``dynamics`` the
+        predicted states follow the true future actions (teacher forcing).
+
+        Args:
+            past: the past segment [B, H, C].
+            future: the future segment [B, H, C].
+            eps: standard normal noise [B, l].
+            context: another agent's past and future steps [B, 2H, Cc] (the encoder sees the future half),
+                or None.
+
+        Returns:
+            (prediction [B, H, C], mean [B, l], logvar [B, l]).
+        """
         mean, logvar = self.encode(future, None if context is None else context[:, past.shape[1]:])
         z = mean + jnp.exp(0.5 * logvar) * eps
         if self.cfg.dynamics == "none":
@@ -350,12 +455,31 @@ class TSM(nn.Module):
                            self.action_dim), mean, logvar
 
     def encode(self, future, context=None):
+        """Q(Z | X+, U+), the encoder.
+
+        Args:
+            future: the future segment [B, H, C].
+            context: another agent's future steps [B, H, Cc], or None.
+
+        Returns:
+            (mean, logvar) of Z, each [B, l].
+        """
         return self.encoder(future, context)
 
     def decode(self, past, z, context=None, residual=None):
-        """The decoded future [B, H, C]; with ``dynamics``, the states that the decoded
-        actions (clipped to [-1, 1]) lead to; ``residual`` [B, H, A * U] is added to those
-        actions first (a planner's per-step action residual: the states follow it)."""
+        """The decoded future; with ``dynamics``, the states that the decoded actions (clipped
+        to [-1, 1]) lead to.
+
+        Args:
+            past: the past segment [B, H, C].
+            z: the latent [B, l].
+            context: another agent's past and future steps [B, 2H, Cc], or None.
+            residual: [B, H, A * U], added to the decoded actions first (a planner's per-step action
+                residual: the states follow it; the sum clipped to [-1, 1]), or None. Used only with ``dynamics``.
+
+        Returns:
+            The decoded future [B, H, C].
+        """
         if self.cfg.dynamics == "none":
             return self.decoder(past, z, context)
         actions = self.decode_actions(past, z, context)
@@ -364,20 +488,49 @@ class TSM(nn.Module):
         return merge_steps(self.dynamics(past, actions, context), actions, self.agents, self.action_dim)
 
     def decode_actions(self, past, z, context=None):
-        """The decoded future's actions only, every agent's side by side: [B, H, A * U]."""
+        """The decoded future's actions only, every agent's side by side.
+
+        Args:
+            past: the past segment [B, H, C].
+            z: the latent [B, l].
+            context: another agent's past and future steps [B, 2H, Cc], or None.
+
+        Returns:
+            The actions [B, H, A * U] (with ``dynamics``, clipped to [-1, 1]).
+        """
         if self.cfg.dynamics == "none":
             return split_steps(self.decoder(past, z, context), self.agents, self.action_dim)[1]
         return jnp.clip(self.decoder(past, z, context), -1.0, 1.0)
 
 
 def kl_standard_normal(mean, logvar):
-    """KL(N(mean, exp(logvar)) || N(0, I)), summed over the last axis."""
+    """KL(N(mean, exp(logvar)) || N(0, I)), summed over the last axis.
+
+    Args:
+        mean: the posterior's means [..., l].
+        logvar: its log-variances [..., l].
+
+    Returns:
+        The KL divergences [...], in nats.
+    """
     return 0.5 * jnp.sum(jnp.square(mean) + jnp.exp(logvar) - 1.0 - logvar, axis=-1)
 
 
 def elbo_terms(model: TSM, params, past, future, eps, context=None):
     """Batch means of the two ELBO terms, recon = 0.5 ||future - D(past, z)||^2 with
-    z = mean + std * eps ~ Q(Z | future) (reparameterized) and kl = KL(Q || N(0, I)); and z."""
+    z = mean + std * eps ~ Q(Z | future) (reparameterized) and kl = KL(Q || N(0, I)); and z.
+
+    Args:
+        model: the TSM module.
+        params: its parameters.
+        past: the past segments [B, H, C].
+        future: the future segments [B, H, C].
+        eps: standard normal noise [B, l].
+        context: other agents' past and future steps [B, 2H, Cc], or None.
+
+    Returns:
+        ({"recon", "kl"}, scalars; the posterior sample z [B, l]).
+    """
     pred, mean, logvar = cast(tuple, model.apply(params, past, future, eps, context))
     recon = 0.5 * jnp.sum(jnp.square(pred - future), axis=(1, 2))
     z = mean + jnp.exp(0.5 * logvar) * eps
@@ -385,30 +538,69 @@ def elbo_terms(model: TSM, params, past, future, eps, context=None):
 
 
 def loss(model: TSM, params, past, future, key, context=None):
-    """recon + beta * kl, and the terms."""
+    """recon + beta * kl, and the terms.
+
+    Args:
+        model: the TSM module (its ``cfg.beta`` and ``cfg.latent``).
+        params: its parameters.
+        past: the past segments [B, H, C].
+        future: the future segments [B, H, C].
+        key: the PRNG key of the reparameterization noise.
+        context: other agents' past and future steps [B, 2H, Cc], or None.
+
+    Returns:
+        (the scalar loss; {"recon", "kl"}, the terms' batch means).
+    """
     eps = jax.random.normal(key, (past.shape[0], model.cfg.latent), past.dtype)
     terms, _ = elbo_terms(model, params, past, future, eps, context)
     return terms["recon"] + model.cfg.beta * terms["kl"], terms
 
 
 def offset_frame(step, offset: tuple[int, ...]):
-    """The segment frame of a window starting at ``step`` [..., C]: its position features
-    (``offset``), zeros elsewhere. Subtract it to enter the frame, add it to leave."""
+    """The segment frame of a window starting at ``step``: its position features, zeros
+    elsewhere. Subtract it to enter the frame, add it to leave.
+
+    Args:
+        step: the window's first step [..., C].
+        offset: the indices of the position features (the spec's ``offset_features``).
+
+    Returns:
+        The frame [..., C].
+    """
     kept = np.isin(np.arange(step.shape[-1]), offset)  # a select, not a scatter: one fused kernel
     return jnp.where(kept, step, 0.0)
 
 
 def in_frame(decode, past, offset: tuple[int, ...]):
-    """Decode in the frame of ``past`` [H, ...] (positions offset by its first step's, as
-    in training) and move the prediction back: decode(past in its frame) + the frame."""
+    """Decode in the frame of ``past`` (positions offset by its first step's, as in training)
+    and move the prediction back: decode(past in its frame) + the frame.
+
+    Args:
+        decode: the past in its frame [H, ...] -> the predicted future [H, ...].
+        past: the past segment [H, ...], in the environment's coordinates.
+        offset: the indices of the position features.
+
+    Returns:
+        The predicted future [H, ...], in the environment's coordinates.
+    """
     frame = offset_frame(past[0], offset)
     return decode(past - frame) + frame
 
 
 def chain(decode, past, xs, offset: tuple[int, ...], unroll: bool = True):
-    """k segments, each decoded in its own past's frame and becoming the next past:
-    decode(past in its frame, x_i) -> [H, ...] for each x_i of xs (leading axis k).
-    Returns [k * H, ...]; one ``lax.scan``, unrolled if ``unroll`` (``TSMConfig.unroll``)."""
+    """k segments, each decoded in its own past's frame and becoming the next past; one
+    ``lax.scan``.
+
+    Args:
+        decode: (past in its frame [H, ...], x_i) -> the predicted segment [H, ...].
+        past: the first past segment [H, ...], in the environment's coordinates.
+        xs: each segment's input x_i (a latent, say), a pytree with leading axis k.
+        offset: the indices of the position features.
+        unroll: whether to unroll the scan (``TSMConfig.unroll``).
+
+    Returns:
+        The k segments one after another, [k * H, ...].
+    """
     def body(past, x):
         pred = in_frame(lambda p: decode(p, x), past, offset)
         return pred, pred
@@ -420,10 +612,19 @@ def chain(decode, past, xs, offset: tuple[int, ...], unroll: bool = True):
 def rollout(model: TSM, params, past, z, offset: tuple[int, ...] = (), context=None, residual=None):
     """k segments of a TSM from k latents (``chain``), differentiable in z.
 
-    past: [H, C] in the environment's coordinates; z: [k, l]; context (conditional model):
-    [k, 2H, Cc], the other agent's (past, future) windows, each already in the frame the
-    training windows used (its own positions offset by its first step: ``offset_frame``);
-    residual: [k H, U], added to the decoded actions (``TSM.decode``). Returns [k * H, C].
+    Args:
+        model: the TSM module.
+        params: its parameters.
+        past: the past segment [H, C], in the environment's coordinates.
+        z: the segments' latents [k, l].
+        offset: the indices of the position features.
+        context: the conditional model's: [k, 2H, Cc], the other agent's (past, future) windows, each
+            already in the frame the training windows used (its own positions offset by its first step:
+            ``offset_frame``); or None.
+        residual: [k H, U], added to the decoded actions (``TSM.decode``), or None.
+
+    Returns:
+        The predicted steps [k * H, C].
     """
     def decode(past, xs):
         z_i, ctx, du = xs

@@ -55,7 +55,17 @@ class Episode:
 
 
 def segment_length(policies) -> int:
-    """The H that every multi-step policy decides at (1 if none does)."""
+    """The H that every multi-step policy decides at (1 if none does).
+
+    Args:
+        policies: every agent's policy, in agent order.
+
+    Returns:
+        The multi-step policies' segment length H, or 1 where every policy acts step by step.
+
+    Raises:
+        ValueError: when two multi-step policies decide at different H.
+    """
     hs = {p.steps for p in policies if p.steps > 1}
     if len(hs) > 1:
         raise ValueError(f"the policies' segment lengths differ: {sorted(hs)}")
@@ -63,7 +73,22 @@ def segment_length(policies) -> int:
 
 
 def check(policies, horizon: int | None, max_steps: int, warmup: bool, explore) -> int:
-    """H (the planners', or ``horizon`` when every policy is scripted) after checks."""
+    """H (the planners', or ``horizon`` when every policy is scripted) after checks.
+
+    Args:
+        policies: every agent's policy, in agent order.
+        horizon: H where every policy is scripted (None: 10); where a planner decides, None or its H.
+        max_steps: the episode's steps, a whole number of segments.
+        warmup: whether the episode starts with H steps of the exploration policy.
+        explore: the data's exploration policy (needed with ``warmup``), or None.
+
+    Returns:
+        The episode's segment length H.
+
+    Raises:
+        ValueError: when ``warmup`` lacks ``explore``, ``horizon`` is not the planners' H, or
+            ``max_steps`` is not a multiple of H.
+    """
     if warmup and explore is None:
         raise ValueError("a warm-up follows the data's exploration policy: pass explore")
     h = segment_length(policies)
@@ -76,27 +101,65 @@ def check(policies, horizon: int | None, max_steps: int, warmup: bool, explore) 
 
 
 def keys(key, n: int):
-    """An episode's keys: (the scripted policies' init, each agent's init [n], the segments'
-    root, the warm-up)."""
+    """An episode's keys, laid out the same way by both runners.
+
+    Args:
+        key: the episode's key.
+        n: the number of agents A.
+
+    Returns:
+        (the scripted policies' init, each agent's init [n], the segments' root, the warm-up).
+    """
     k_policy, k_z, k_run = jax.random.split(key, 3)
     return k_policy, jax.random.split(k_z, n), k_run, jax.random.fold_in(key, 1)
 
 
 def initial_states(policies, k_policy, k_agents):
-    """Per agent: scripted (per-step) policies start from the shared key, so that agents
-    exploring together draw as one joint policy; planners from their own."""
+    """Every agent's policy state at the episode's start.
+
+    Scripted (per-step) policies start from the shared key, so that agents exploring together
+    draw as one joint policy; planners from their own.
+
+    Args:
+        policies: every agent's policy, in agent order.
+        k_policy: the scripted policies' shared key.
+        k_agents: each agent's own key [A].
+
+    Returns:
+        The states, a list in agent order.
+    """
     return [p.init(k_policy if p.steps == 1 else k) for p, k in zip(policies, k_agents)]
 
 
 def at_rest(now, h: int, actions: int = 2):
-    """The past segment [H, A, C] of agents at rest: their features repeated, zero actions (of size ``actions``)."""
+    """The past segment [H, A, C] of agents at rest: their features repeated, zero actions.
+
+    Args:
+        now: every agent's model features [A, F].
+        h: the segment length H.
+        actions: the action size U of the zeros.
+
+    Returns:
+        The past [H, A, F + U].
+    """
     return jnp.concatenate([jnp.broadcast_to(now, (h, *now.shape)), jnp.zeros((h, now.shape[0], actions))], -1)
 
 
 def decide(policies, states, past, key, env_state=None):
-    """The decisions of the multi-step policies before a segment: (per agent (actions
-    [H, U], info) or None for a per-step policy, the new states, the key of the segment's
-    steps). ``env_state`` goes to the policies that need it (``needs_state``)."""
+    """The decisions of the multi-step policies before a segment.
+
+    Args:
+        policies: every agent's policy, in agent order.
+        states: every agent's policy state.
+        past: the last H real steps of every agent [H, A, C] (model features, then actions).
+        key: the segment's key.
+        env_state: the env's state at the decision; goes only to the policies that need it
+            (``needs_state``).
+
+    Returns:
+        (per agent (actions [H, U], info) or None for a per-step policy; the new states; the key
+        of the segment's steps).
+    """
     ks = jax.random.split(key, len(policies) + 1)
     out = [p.act(ks[a], states[a], a, past, env_state if needs_state(p) else None) if p.steps > 1 else None
            for a, p in enumerate(policies)]
@@ -105,7 +168,20 @@ def decide(policies, states, past, key, env_state=None):
 
 
 def step_actions(policies, decided, states, t, key, past, now):
-    """Every agent's action at step t of a segment: (actions [A, U], the new states, the env's key)."""
+    """Every agent's action at step t of a segment.
+
+    Args:
+        policies: every agent's policy, in agent order.
+        decided: ``decide``'s per agent (actions [H, U], info), or None for a per-step policy.
+        states: every agent's policy state.
+        t: the step within the segment, 0 to H - 1.
+        key: the step's key.
+        past: the segment's past [H, A, C], for the per-step policies.
+        now: every agent's observation at this step [A, D].
+
+    Returns:
+        (actions [A, U], the new states, the env's key).
+    """
     k_policy, k_env = jax.random.split(key)
     acts, new = [], []
     for a, p in enumerate(policies):
@@ -120,7 +196,17 @@ def step_actions(policies, decided, states, t, key, past, now):
 
 
 def warm_action(guide: Explore, ps, key, now):
-    """A warm-up step's actions: every agent follows the exploration policy. -> (actions, ps, the env's key)."""
+    """A warm-up step's actions: every agent follows the exploration policy.
+
+    Args:
+        guide: the exploration policy that all agents follow.
+        ps: its joint policy state.
+        key: the step's key.
+        now: every agent's observation [A, D].
+
+    Returns:
+        (actions [A, U], the new joint state, the env's key).
+    """
     k_policy, k_env = jax.random.split(key)
     action, ps = guide.policy.act(k_policy, ps, guide.positions(now))
     return action, ps, k_env
@@ -128,11 +214,23 @@ def warm_action(guide: Explore, ps, key, now):
 
 def episode(env, policies: tuple, key, state, warmup: bool = False, explore: ExplorationPolicy | None = None,
             horizon: int | None = None, rewards: bool = False) -> Episode:
-    """One episode of a JAX env's ``max_steps`` from ``state`` (after H steps of warm-up
-    with ``warmup``), agent a following ``policies[a]``. ``explore``: the data's exploration
-    policy (needed for the warm-up). ``horizon``: H where every policy is scripted.
-    ``rewards``: record the env's rewards (an output more, so a program of its own). Pure
-    and jittable."""
+    """One episode of a JAX env's ``max_steps`` from ``state``, agent a following ``policies[a]``.
+
+    Pure and jittable.
+
+    Args:
+        env: a JAX env.
+        policies: one policy per agent, in agent order.
+        key: the episode's key (``keys`` splits it).
+        state: the env's start state.
+        warmup: play H steps of the exploration policy first; the episode proper starts after them.
+        explore: the data's exploration policy (needed for the warm-up), or None.
+        horizon: H where every policy is scripted.
+        rewards: record the env's rewards (an output more, so a program of its own).
+
+    Returns:
+        The episode (its ``rewards`` None unless asked).
+    """
     n, f = env.num_agents, env.spec.model_features
     h = check(policies, horizon, env.max_steps, warmup, explore)
     mask = jnp.asarray(env.spec.action_mask or 1.0)  # [A, U]: zero on agents' padding (EnvSpec.action_sizes)
@@ -197,22 +295,62 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
 @partial(jax.jit, static_argnames=("env", "warmup", "explore", "horizon", "rewards"))
 def rollouts(env, policies: tuple, keys, states, warmup: bool = False, explore: ExplorationPolicy | None = None,
              horizon: int | None = None, rewards: bool = False) -> Episode:
-    """``episode`` for each of keys [R] and start states [R], as one vmapped program: compiled
-    once per structure (env, the policies' kinds and settings, R), whatever their parameters."""
+    """``episode`` for each of keys [R] and start states [R], as one vmapped program.
+
+    Compiled once per structure (env, the policies' kinds and settings, R), whatever their parameters.
+
+    Args:
+        env: a JAX env.
+        policies: one policy per agent, in agent order.
+        keys: the episodes' keys [R].
+        states: their start states, a pytree with leading axis R.
+        warmup: play H steps of the exploration policy first.
+        explore: the data's exploration policy (needed for the warm-up), or None.
+        horizon: H where every policy is scripted.
+        rewards: record the env's rewards.
+
+    Returns:
+        The R episodes, a leading axis R on every array.
+    """
     return jax.vmap(lambda k, s: episode(env, policies, k, s, warmup, explore, horizon, rewards))(keys, states)
 
 
 def fits_episodes(spec, max_steps: int, rollouts: int) -> None:
     """Refuse (``matsm.io.TooLarge``, one line) a batch of episodes whose features, actions and
-    rewards alone would not fit in memory: the least that ``play`` keeps."""
+    rewards alone would not fit in memory: the least that ``play`` keeps.
+
+    Args:
+        spec: the env's ``EnvSpec``.
+        max_steps: steps per episode.
+        rollouts: the number of episodes R.
+
+    Raises:
+        TooLarge: when they would take more memory than the machine has.
+    """
     fits(rollouts * (max_steps + 1) * spec.num_agents * (spec.model_features + spec.action_dim + 1) * 4,
          f"{rollouts:,} episodes of {max_steps:,} steps")
 
 
 def play(env, policies: tuple, keys, states, warmup: bool = False, explore: ExplorationPolicy | None = None,
          horizon: int | None = None, chunk: int = 0, rewards: bool = False) -> Episode:
-    """``rollouts`` of keys [R] and start states [R] in chunks of ``chunk`` (0: all at once),
-    the last padded with repeats of the final rollout so that every chunk runs one program."""
+    """``rollouts`` of keys [R] and start states [R] in chunks of ``chunk``.
+
+    The last chunk is padded with repeats of the final rollout so that every chunk runs one program.
+
+    Args:
+        env: a JAX env.
+        policies: one policy per agent, in agent order.
+        keys: the episodes' keys [R].
+        states: their start states, a pytree with leading axis R.
+        warmup: play H steps of the exploration policy first.
+        explore: the data's exploration policy (needed for the warm-up), or None.
+        horizon: H where every policy is scripted.
+        chunk: episodes per program (0, or R or more: all at once).
+        rewards: record the env's rewards.
+
+    Returns:
+        The R episodes, a leading axis R on every array.
+    """
     r = keys.shape[0]
     fits_episodes(env.spec, env.max_steps, r)
     if not 0 < chunk < r:
@@ -249,10 +387,26 @@ _warm_action = jax.jit(warm_action)
 
 def host_episode(env: HostEnv, policies: tuple, key, warmup: bool = False,
                  explore: ExplorationPolicy | None = None, horizon: int | None = None) -> Episode:
-    """``episode`` for an env stepped on the host: the same keys and the same decision and
-    action functions, jitted, the env stepped in Python between them. The episode starts at
-    the env's current state and ends early where the env says ``done`` (then with fewer
-    steps than ``max_steps``)."""
+    """``episode`` for an env stepped on the host.
+
+    The same keys and the same decision and action functions, jitted, the env stepped in Python
+    between them. The episode starts at the env's current state and ends early where the env
+    says ``done`` (then with fewer steps than ``max_steps``).
+
+    Args:
+        env: the host env, at the state to start from.
+        policies: one policy per agent, in agent order.
+        key: the episode's key.
+        warmup: play H steps of the exploration policy first.
+        explore: the data's exploration policy (needed for the warm-up), or None.
+        horizon: H where every policy is scripted.
+
+    Returns:
+        The episode, its rewards always recorded.
+
+    Raises:
+        ValueError: when a policy plans from a JAX env's state (``needs_state``).
+    """
     n, f = env.num_agents, env.spec.model_features
     h = check(policies, horizon, env.max_steps, warmup, explore)
     if any(needs_state(p) for p in policies):

@@ -96,7 +96,15 @@ class Plan:
 
 
 def aggregate(cfg: PlannerConfig, losses):
-    """losses [..., m] -> [...]: the configured aggregate over the opponent's samples."""
+    """The configured aggregate over the opponent's samples.
+
+    Args:
+        cfg: the planner's settings (its ``aggregate`` and ``temperature``).
+        losses: loss_ij [..., m], the last axis over the opponent samples j.
+
+    Returns:
+        The aggregated losses [...].
+    """
     if cfg.aggregate == "worst":
         return jnp.max(losses, -1)
     if cfg.aggregate == "best":
@@ -109,14 +117,25 @@ def aggregate(cfg: PlannerConfig, losses):
 
 def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Callable, shape: tuple[int, ...],
          key, init=None, others: int | None = None) -> Plan:
-    """Algorithm 1 for independent dynamics.
+    """Algorithm 1 for independent dynamics. Pure and jittable.
 
-    rollout_x(z) -> x's trajectory [T, C] (its past already bound), likewise rollout_y
-    (with ``others`` agents: from a tuple of their latents to the tuple of their
-    trajectories); cost(x, y) -> the controlled agent's summed cost. z has ``shape`` and a
-    standard normal prior: a TSM's latents (k, l), or the single-step baseline's action
-    sequence before its squashing (k * H, U). ``init`` (of ``shape``), if given, starts the
-    first restart instead of a prior sample (MPC's warm start). Pure and jittable.
+    Args:
+        cfg: the planner's settings (N, m, iterations, aggregate, optimizer).
+        rollout_x: z -> x's trajectory [T, C] (its past already bound).
+        rollout_y: likewise for y (with ``others`` agents: from a tuple of their latents to the
+            tuple of their trajectories).
+        cost: cost(x, y) -> the controlled agent's summed cost.
+        shape: the shape of z, standard normal a priori: a TSM's latents (k, l), or the
+            single-step baseline's action sequence before its squashing (k * H, U).
+        key: the draws of the restarts and samples (and CEM's).
+        init: of ``shape``, if given, starts the first restart instead of a prior sample (MPC's
+            warm start).
+        others: the number of other agents (their samples a tuple; 0: none, no rollout_y), or
+            None for one opponent.
+
+    Returns:
+        The plan: the chosen restart, its trajectory and the sample it was chosen against, the
+        loss matrix [N, m].
     """
     z_x, z_y = initial(cfg, shape, key, init, others)
     ys = jax.vmap(rollout_y)(z_y) if others != 0 else ()  # [m, T, C]: fixed while x optimises (none alone)
@@ -132,9 +151,23 @@ def plan(cfg: PlannerConfig, rollout_x: Callable, rollout_y: Callable, cost: Cal
 
 def plan_joint(cfg: PlannerConfig, rollout: Callable, cost: Callable, shape: tuple[int, ...], key,
                init=None, others: int | None = None) -> Plan:
-    """Algorithm 1 for a model of all agents (joint or conditional): rollout(z_x, z_y) ->
-    (x [T, C], y) decodes each pair (z_x^i, z_y^j) together, N x m decodings per iteration.
-    Otherwise as ``plan``."""
+    """Algorithm 1 for a model of all agents (joint or conditional), otherwise as ``plan``.
+
+    Each pair (z_x^i, z_y^j) is decoded together: N x m decodings per iteration.
+
+    Args:
+        cfg: the planner's settings.
+        rollout: rollout(z_x, z_y) -> (x [T, C], y), one pair decoded together.
+        cost: cost(x, y) -> the controlled agent's summed cost.
+        shape: the shape of one agent's z: latents (k, l) or raw actions (k * H, U).
+        key: the draws of the restarts and samples (and CEM's).
+        init: of ``shape``, if given, starts the first restart (MPC's warm start).
+        others: the number of other agents (z_y a tuple of theirs), or None for one opponent.
+
+    Returns:
+        The plan: the chosen restart, its trajectory and the sample it was chosen against, the
+        loss matrix [N, m].
+    """
     z_x, z_y = initial(cfg, shape, key, init, others)
 
     def pairs(z_x):
@@ -145,9 +178,19 @@ def plan_joint(cfg: PlannerConfig, rollout: Callable, cost: Callable, shape: tup
 
 
 def initial(cfg: PlannerConfig, shape, key, init, others: int | None = None):
-    """x's N restarts (the first replaced by ``init`` if given) and y's m samples, from the
-    prior; with ``others`` agents a tuple of their m samples each, the first drawn as y's,
-    the i-th from y's key folded with i."""
+    """x's N restarts and y's m samples, from the prior.
+
+    Args:
+        cfg: the planner's settings (N and m).
+        shape: one agent's variables' shape, e.g. (k, l).
+        key: the draws: x's from one half, y's from the other.
+        init: if given (of ``shape``), replaces the first restart.
+        others: the number of other agents: a tuple of their m samples each, the first drawn as
+            y's, the i-th from y's key folded with i; None: y alone.
+
+    Returns:
+        (z_x [N, *shape], z_y [m, *shape] or a tuple of ``others`` of them).
+    """
     kx, ky = jax.random.split(key)
     z_x = jax.random.normal(kx, (cfg.restarts, *shape))
     if init is not None:
@@ -162,15 +205,27 @@ def initial(cfg: PlannerConfig, shape, key, init, others: int | None = None):
 
 def search(cfg: PlannerConfig, pairs: Callable, cost: Callable, z_x, chosen: Callable | None = None,
            key=None) -> Plan:
-    """Adam (or CEM, drawing from ``key``) on z_x [N, ...] against pairs(z_x) -> (xs, ys),
-    each [N, m, T, C]; then the choice.
+    """Adam (or CEM, drawing from ``key``) on z_x against the pairs it is rolled out with; then the choice.
 
     With the worst or best case the gradient of restart i is that of its selected pair
-    (i, j_i) alone. So given ``chosen(z_x, j [N]) -> (xs, ys)`` [N, T, C] each, the pairs
-    (i, j_i) rolled out by themselves (``plan_joint``), each iteration rolls out all N x m
-    pairs forward only, to select, and differentiates through the N chosen ones: the same
-    gradients (a tie between two samples, of probability zero, would have split them)
-    for about a third of differentiating through every pair."""
+    (i, j_i) alone. So given ``chosen``, each iteration rolls out all N x m pairs forward
+    only, to select, and differentiates through the N chosen ones: the same gradients (a tie
+    between two samples, of probability zero, would have split them) for about a third of
+    differentiating through every pair.
+
+    Args:
+        cfg: the planner's settings.
+        pairs: pairs(z_x) -> (xs, ys), each [N, m, T, C] (ys a tuple of them with others).
+        cost: cost(x, y) -> the controlled agent's summed cost of one pair.
+        z_x: the N restarts [N, ...], the optimisation's start.
+        chosen: chosen(z_x, j [N]) -> (xs, ys) [N, T, C] each, the pairs (i, j_i) rolled out
+            by themselves (``plan_joint``), or None.
+        key: CEM's draws (not used by Adam).
+
+    Returns:
+        The plan of the restart with the lowest aggregated (and prior-penalised) loss, against
+        its worst (or, cooperative, best) sample.
+    """
     def loss_matrix(z_x):
         xs, ys = pairs(z_x)
         return jax.vmap(jax.vmap(cost))(xs, ys), xs, ys  # [N, m]
@@ -211,9 +266,20 @@ MIN_STD = 0.05  # CEM's floor on the refitted spread, so that a population never
 
 
 def cem(cfg: PlannerConfig, score: Callable, z, key):
-    """The cross-entropy method on the population z [N, ...]: ``cfg.iterations`` times, score(z)
-    -> [N] (lower is better), refit a diagonal Gaussian to the elites, draw N from it with the
-    best so far as row 0. Returns the last population."""
+    """The cross-entropy method on the population z [N, ...].
+
+    ``cfg.iterations`` times: score the population, refit a diagonal Gaussian to the elites,
+    draw N from it with the best so far as row 0.
+
+    Args:
+        cfg: the planner's settings (its ``iterations`` and ``elite_count``).
+        score: score(z) -> [N], lower is better.
+        z: the first population [N, ...].
+        key: the draws.
+
+    Returns:
+        The last population [N, ...].
+    """
     k = cfg.elite_count
 
     def step(z, key):

@@ -50,7 +50,17 @@ class Model(Protocol):
     @property
     def both_agents(self) -> bool: ...
 
-    def plan_shape(self, segments: int, replan: int) -> tuple[int, int]: ...
+    def plan_shape(self, segments: int, replan: int) -> tuple[int, int]:
+        """The shape of one agent's plan variables.
+
+        Args:
+            segments: the k segments planned.
+            replan: the steps H of a segment.
+
+        Returns:
+            (rows, columns): a latent per segment [k, l], or raw actions [k H, U].
+        """
+        ...
 
     @property
     def rollout(self) -> Callable[..., Any]: ...  # each kind's own signature
@@ -70,17 +80,44 @@ class Objective:
     team: tuple[int, ...] = (0,)  # the agents whose cost it is
 
     def __call__(self, own, others: tuple):
+        """The agent's summed cost of a predicted future.
+
+        Args:
+            own: the planning agent's trajectory [T, C].
+            others: the other agents' trajectories [T, C] each, in agent order.
+
+        Returns:
+            The task cost summed over the steps, negated for an opponent under the zero-sum objective.
+        """
         c = jnp.sum(self.cost(*others[:self.agent], own, *others[self.agent:]))
         return c if self.agent in self.team or self.shared else -c
 
 
 def zero_sum(cost: Callable, agent: int, team: tuple[int, ...] = (0,)) -> Objective:
-    """The task cost of ``team``'s agents, its negation for the others."""
+    """The task cost of ``team``'s agents, its negation for the others.
+
+    Args:
+        cost: the task's cost per step of ``team``, from every agent's trajectory in agent order.
+        agent: the planning agent's index.
+        team: the agents whose cost it is.
+
+    Returns:
+        The objective of ``agent``.
+    """
     return Objective(cost, agent, team=team)
 
 
 def shared(cost: Callable, agent: int, team: tuple[int, ...] = (0,)) -> Objective:
-    """The cooperative objective: the task cost, for every agent."""
+    """The cooperative objective: the task cost, for every agent.
+
+    Args:
+        cost: the task's cost per step, from every agent's trajectory in agent order.
+        agent: the planning agent's index.
+        team: the agents whose cost it is.
+
+    Returns:
+        The objective of ``agent``.
+    """
     return Objective(cost, agent, shared=True, team=team)
 
 
@@ -123,21 +160,43 @@ class Planner:
         return needs_state(self.model)
 
     def shape(self) -> tuple[int, int]:
-        """A plan's variables: the model's, then with ``action_residual`` each segment's H U residual values."""
+        """A plan's variables: the model's, then with ``action_residual`` each segment's H U residual values.
+
+        Returns:
+            One agent's variables' shape: the model's ``plan_shape`` (rows, n), with the residual (rows, n + H U).
+        """
         k, n = self.model.plan_shape(self.cfg.segments, self.steps)
         return (k, n + self.steps * self.model.action_dim) if self.cfg.action_residual else (k, n)
 
     def split(self, z) -> tuple[Any, Any]:
-        """One agent's plan variables -> (the model's, the per-step action residual [k H, U] or None):
-        the residual's variables, standard normal a priori as the latents, times ``action_residual``."""
+        """One agent's plan variables -> the model's and the per-step action residual.
+
+        The residual's variables are standard normal a priori, as the latents, times ``action_residual``.
+
+        Args:
+            z: one agent's plan variables, of ``shape()``.
+
+        Returns:
+            (the model's variables, the residual [k H, U] or None without ``action_residual``).
+        """
         if not self.cfg.action_residual:
             return z, None
         u, n = self.model.action_dim, self.steps * self.model.action_dim
         return z[:, :-n], self.cfg.action_residual * z[:, -n:].reshape(-1, u)
 
     def rollout(self, past, *z, state=None, agent: int = 0):
-        """The model's rollout of every agent's variables (a model of all agents, from past [H, A,
-        C]) or of ``agent``'s (from its past [H, C]). ``state``: the env's, for a model that plans from it."""
+        """The model's rollout of every agent's variables, or of ``agent``'s.
+
+        Args:
+            past: every agent's past [H, A, C] for a model of all agents; else ``agent``'s [H, C].
+            *z: the plan variables, of ``shape()``: every agent's in agent order (a model of all
+                agents), or ``agent``'s alone.
+            state: the env's, for a model that plans from it (``needs_state``).
+            agent: the agent rolled out by a model of independent agents.
+
+        Returns:
+            The predicted steps: [k H, A, C] for a model of all agents, else [k H, C].
+        """
         agents = range(len(z)) if self.model.both_agents else (agent,)
         parts = [self.masked(*self.split(z_a), b) for z_a, b in zip(z, agents)]
         kw = {"state": state} if self.needs_state else {}
@@ -149,24 +208,58 @@ class Planner:
 
     def masked(self, z, residual, agent: int):
         """An agent's plan variables with its action padding zero: raw actions (``raw_actions``
-        models) and the residual."""
+        models) and the residual.
+
+        Args:
+            z: the model's variables of the agent.
+            residual: its action residual [k H, U], or None.
+            agent: the agent's index (its row of ``action_mask``).
+
+        Returns:
+            (z, residual), masked where the model's variables are actions.
+        """
         if not self.action_mask:
             return z, residual
         m = jnp.asarray(self.action_mask[agent])
         return (z * m if getattr(self.model, "raw_actions", False) else z), (None if residual is None else residual * m)
 
     def init(self, key):
+        """The first solution that a warm start shifts: a prior sample.
+
+        Args:
+            key: the draw.
+
+        Returns:
+            Plan variables of ``shape()``.
+        """
         return jax.random.normal(key, self.shape())
 
     def shifted(self, z, key):
-        """The previous solution one segment on: its segments 2..k, then a prior sample."""
+        """The previous solution one segment on: its segments 2..k, then a prior sample.
+
+        Args:
+            z: the previous solution, of ``shape()``.
+            key: the draw of the new last segment.
+
+        Returns:
+            The shifted solution, of ``shape()``.
+        """
         n = z.shape[0] // self.cfg.segments
         return jnp.concatenate([z[n:], jax.random.normal(key, z[:n].shape)])
 
     def plan(self, key, z_prev, agent: int, past, state=None):
-        """The plan of ``agent`` from ``past`` [H, A, C] (``latent.Plan``), against the m joint
-        samples of the other A - 1 agents' latents (a tuple: the others' in agent order).
-        ``state``: the env's at the decision, for a model that plans from it (``needs_state``)."""
+        """The plan of ``agent`` from ``past``, against the m joint samples of the other A - 1 agents' latents.
+
+        Args:
+            key: the plan's randomness (the warm start's new segment, then Algorithm 1's draws).
+            z_prev: the previous solution, of ``shape()``; shifted into the first restart with ``warm_start``.
+            agent: the planning agent's index.
+            past: every agent's last H real steps [H, A, C].
+            state: the env's at the decision, for a model that plans from it (``needs_state``).
+
+        Returns:
+            The ``latent.Plan``, its ``y`` a tuple: the others' trajectories in agent order.
+        """
         k_warm, k_plan = jax.random.split(key)
         init = self.shifted(z_prev, k_warm) if self.warm_start else None
         cost = self.cost if self.cost_params is None else partial(self.cost, self.cost_params)
@@ -185,9 +278,19 @@ class Planner:
                     objective, self.shape(), k_plan, init, n - 1)
 
     def act(self, key, z_prev, agent: int, past, now):
-        """The first planned segment's actions [H, U] (clipped to the action space), the
-        solution, and (the plan, the others' trajectories it was chosen against: a tuple).
-        ``now``: the env's state where the planner ``needs_state``, else None."""
+        """The first planned segment's actions, and what the episode keeps of the decision.
+
+        Args:
+            key: the decision's randomness.
+            z_prev: the previous solution, of ``shape()`` (the policy's state).
+            agent: the acting agent's index.
+            past: every agent's last H real steps [H, A, C].
+            now: the env's state where the planner ``needs_state``, else None.
+
+        Returns:
+            (actions [H, U], clipped to the action space; the solution, the next decision's ``z_prev``;
+            (the plan's trajectory [k H, C], the others' trajectories it was chosen against: a tuple)).
+        """
         result = self.plan(key, z_prev, agent, past, now)
         u = jnp.clip(result.x[:self.steps, -self.model.action_dim:], -1.0, 1.0)
         return (u * jnp.asarray(self.action_mask[agent]) if self.action_mask else u), result.z_x, (result.x, result.y)

@@ -79,6 +79,15 @@ class Oracle:
         return self.prior.horizon if self.prior else self.steps
 
     def plan_shape(self, segments: int, replan: int) -> tuple[int, int]:
+        """The shape of one agent's plan variables: the prior's, or raw actions.
+
+        Args:
+            segments: the k segments planned.
+            replan: the steps H of a segment.
+
+        Returns:
+            The prior's ``plan_shape``, or raw actions [k H, U] without a prior.
+        """
         return self.prior.plan_shape(segments, replan) if self.prior else (segments * replan, self.action_dim)
 
 
@@ -89,10 +98,29 @@ class TruePhysics(Oracle):
     both_agents = False
 
     def features(self, pos, vel):
+        """Predator-prey model features: position, velocity, and the vector to the wall's middle.
+
+        Args:
+            pos: positions [..., 2].
+            vel: velocities [..., 2].
+
+        Returns:
+            The features [..., 6].
+        """
         return jnp.concatenate([pos, vel, jnp.asarray(self.env.config.wall.center) - pos], -1)
 
     def simulate(self, agent: int, pos, vel, actions):
-        """The agent's states [T, 2] (positions, velocities) after each of actions [T, 2]."""
+        """The agent's states after each of ``actions``, stepped alone with the walls and the arena.
+
+        Args:
+            agent: the agent's index (its circle in the scene).
+            pos: its position [2] before the first action.
+            vel: its velocity [2].
+            actions: accelerations [T, 2].
+
+        Returns:
+            (positions [T, 2], velocities [T, 2]).
+        """
         scene = physics.Scene(circles=(self.env.scene.circles[agent],), rects=self.env.scene.rects,
                               arena=self.env.scene.arena)
 
@@ -102,9 +130,20 @@ class TruePhysics(Oracle):
         return jax.lax.scan(body, (pos, vel), actions)[1]
 
     def rollout(self, params, past, z, agent: int = 0):
-        """past [H, C] (features, then the action taken) of ``agent``, z -> [k H, C]: step h
-        is the state before action h, and action h; step 0 is the current state, the past's
-        last state moved by its action, as a learned model would predict it."""
+        """The predicted steps of ``agent``'s plan on the true physics.
+
+        Step h is the state before action h, and action h; step 0 is the current state, the past's
+        last state moved by its action, as a learned model would predict it.
+
+        Args:
+            params: the prior's parameters (not used without a prior).
+            past: the agent's past [H, C] (features, then the action taken).
+            z: raw actions [k H, 2] (through tanh), or the prior's latents [k, l].
+            agent: the agent's index.
+
+        Returns:
+            The steps [k H, C].
+        """
         def follow(past, u):  # the steps of actions u [T, 2] after past
             ps, vs = self.simulate(agent, past[-1, :2], past[-1, 2:4], jnp.concatenate([past[-1:, -2:], u[:-1]]))
             return jnp.concatenate([self.features(ps, vs), u], -1)
@@ -129,14 +168,31 @@ class JointPhysics(Oracle):
     both_agents = True
 
     def features(self, pos, vel):
-        """Both agents' model features [2, F] at positions and velocities [2, 2]."""
+        """Both agents' model features [2, F] at positions and velocities [2, 2].
+
+        Args:
+            pos: both agents' positions [2, 2].
+            vel: their velocities [2, 2].
+
+        Returns:
+            The env's observations' first ``model_features`` [2, F].
+        """
         state = ParticleState(p_pos=pos, p_vel=vel, done=jnp.array(False), step=jnp.array(0, jnp.int32))
         obs = self.env.get_obs(state)
         return jnp.stack([obs[a] for a in self.env.agents])[:, :self.env.model_features]
 
     def follow(self, past, actions):
-        """The steps [T, 2, C] of both agents' actions [T, 2, 2] after past [H, 2, C] (step t:
-        the state before action t, and action t; step 0 the past's last state moved by its action)."""
+        """The steps of both agents' actions after ``past``, stepped together in the env's scene.
+
+        Step t is the state before action t, and action t; step 0 the past's last state moved by its action.
+
+        Args:
+            past: both agents' past [H, 2, C].
+            actions: both agents' actions [T, 2, 2].
+
+        Returns:
+            The steps [T, 2, C].
+        """
         def body(carry, u):
             pos, vel = self.env.step_physics(carry[0], carry[1], u)
             return (pos, vel), self.features(pos, vel)
@@ -146,7 +202,17 @@ class JointPhysics(Oracle):
         return jnp.concatenate([jax.lax.scan(body, start, taken)[1], actions], -1)
 
     def rollout(self, params, past, z_x, z_y):
-        """past [H, 2, C], z_x, z_y -> [k H, 2, C]."""
+        """A pair of x's plan and y's sample, rolled out jointly on the true physics.
+
+        Args:
+            params: the prior's parameters (not used without a prior).
+            past: both agents' past [H, 2, C].
+            z_x: x's raw actions [k H, 2] (through tanh), or its prior latents [k, l].
+            z_y: y's, likewise.
+
+        Returns:
+            The steps [k H, 2, C].
+        """
         if self.prior is None:
             return self.follow(past, jnp.tanh(jnp.stack([z_x, z_y], 1)))
         offset = self.prior.offset
@@ -179,8 +245,15 @@ class EnvPhysics(Oracle):
         return self.prior is not None
 
     def follow(self, state, actions):
-        """Every agent's steps [T, A, C] (features before action t, and action t) as the env
-        plays actions [T, A, U] from ``state``; and the state after them."""
+        """Every agent's steps as the env plays ``actions`` from ``state``, with one fixed key.
+
+        Args:
+            state: the env's state before the first action.
+            actions: every agent's actions [T, A, U].
+
+        Returns:
+            (the steps [T, A, C]: features before action t, and action t; the state after them).
+        """
         env, f = self.env, self.env.spec.model_features
 
         def features(obs):
@@ -195,9 +268,18 @@ class EnvPhysics(Oracle):
         return steps, state
 
     def rollout(self, params, past, *z, state, residual=None):
-        """past [H, A, C], z one per agent in agent order (raw actions [k H, U], or a prior's
-        latents [k, l]), ``state`` the env's at the decision -> [k H, A, C]: step 0 is that
-        state. residual [k H, A, U]: added to a prior's decoded actions."""
+        """Every agent's plan played in the env from its true state at the decision.
+
+        Args:
+            params: the prior's parameters (not used without a prior).
+            past: every agent's past [H, A, C], the prior's context (not used without a prior).
+            *z: one per agent in agent order: raw actions [k H, U] (through tanh), or a prior's latents [k, l].
+            state: the env's at the decision; step 0 is that state.
+            residual: [k H, A, U], added to a prior's decoded actions, or None.
+
+        Returns:
+            The steps [k H, A, C].
+        """
         if self.prior is None:
             return self.follow(state, jnp.tanh(jnp.stack(z, 1)))[0]
         offset, zs = self.prior.offset, jnp.stack(z, 1)  # [k, A, l]

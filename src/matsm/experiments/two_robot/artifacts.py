@@ -20,7 +20,15 @@ FIGURE4 = {  # panel -> (table, group, row, what the episode shows)
 
 
 def touches(model, qpos) -> np.ndarray:
-    """[T, 2]: whether any geom of each arm (links or hand) touches the cube, at each qpos [T, nq]."""
+    """Whether any geom of each arm (links or hand) touches the cube, at each step.
+
+    Args:
+        model: the scene's MuJoCo model (``two_robot.build_model``'s).
+        qpos: the scene's positions at each step, [T, nq].
+
+    Returns:
+        A bool array [T, 2]: the left arm's, then the right's.
+    """
     import mujoco
 
     data, cube = mujoco.MjData(model), model.geom("object").id
@@ -38,6 +46,16 @@ def touches(model, qpos) -> np.ndarray:
 
 
 def shows(panel: str, touching, fell: bool) -> bool:
+    """Whether an episode shows a panel of Figure 4 (``FIGURE4``'s description of it).
+
+    Args:
+        panel: one of ``FIGURE4``'s panels.
+        touching: ``touches``'s [T, 2] of the episode.
+        fell: whether the cube fell.
+
+    Returns:
+        True where the episode's touches and fall are the panel's.
+    """
     both, each = (touching[:, 0] & touching[:, 1]).any(), touching.any(0)
     if panel == "together":
         return fell and both
@@ -53,7 +71,17 @@ def shows(panel: str, touching, fell: bool) -> bool:
 def figure4(result: dict, episodes: dict, out: str | Path, panels=None) -> list[Path]:
     """Each panel of Figure 4 that this table's episodes show: the first episode that shows
     it, rendered (MP4, GIF and a PNG strip: ``figure4_PANEL``). A panel no episode shows is
-    listed in ``result["figure4"]`` as None."""
+    listed in ``result["figure4"]`` as None.
+
+    Args:
+        result: the table's result (``run``'s); its ``figure4`` is set here, {panel: "GROUP/ROW/E" or None}.
+        episodes: the table's episodes (``run``'s), {"GROUP/ROW/E": {"qpos": [T + 1, nq], ...}}.
+        out: the folder the files go to.
+        panels: the panels to look for; None: all of the table's.
+
+    Returns:
+        The files written, three per panel found.
+    """
     from matsm.envs import config_of
     from matsm.envs.render import frames, write_strip, write_video
     from matsm.envs.two_robot import build_model
@@ -80,7 +108,15 @@ def figure4(result: dict, episodes: dict, out: str | Path, panels=None) -> list[
 
 def curve(result: dict, out: str | Path) -> Path:
     """Table 2 as the sample-efficiency claim: each row's mean return (95% interval) against
-    MADDPG's env steps at each budget, and ours minus MADDPG, paired, beneath."""
+    MADDPG's env steps at each budget, and ours minus MADDPG, paired, beneath.
+
+    Args:
+        result: a scored Table 2 (``scored``'s), with ``env_steps``.
+        out: the folder the figure goes to.
+
+    Returns:
+        The figure's path, ``OUT/table2_curve.png``.
+    """
     from matsm.plot import plt, save_figure
 
     steps = result["env_steps"]

@@ -28,6 +28,19 @@ from matsm.planning.mpc import Planner
 
 
 def cells(cfg: TwoRobotTablesConfig, table: str) -> list[Cell]:
+    """A table's cells, group by group: each group's MADDPG row (and ceiling row) first, then ours.
+
+    Args:
+        cfg: the tables' config.
+        table: "table2", "table3" or "table4".
+
+    Returns:
+        The cells: per budget, Table 2's "mi" and Table 4's kinds with their ablations; Table 3's "coop" and
+        "comp" as the pusher (agent 0 scored) and the keeper (agent 1).
+
+    Raises:
+        ValueError: when ``table`` is not one of ``TABLES``.
+    """
     first = ("maddpg", "ceiling") if cfg.ceiling else ("maddpg",)
     if table == "table2":
         return [Cell(table, b, r, "coop", 0) for b in cfg.budgets for r in (*first, "mi")]
@@ -43,12 +56,31 @@ def cells(cfg: TwoRobotTablesConfig, table: str) -> list[Cell]:
 
 
 def maddpg_policy(cfg: TwoRobotTablesConfig, cell: Cell) -> str:
-    """The cooperative MADDPG policy a cell plays: its budget's, or the ceiling's."""
+    """The cooperative MADDPG policy a cell plays: its budget's, or the ceiling's.
+
+    Args:
+        cfg: the tables' config.
+        cell: a cooperative cell.
+
+    Returns:
+        The policy's name in the cooperative MADDPG run.
+    """
     return cfg.ceiling if cell.row == "ceiling" else cell.group
 
 
 def policies(cfg: TwoRobotTablesConfig, cell: Cell, cost, progress: bool = True) -> tuple:
-    """The cell's two policies."""
+    """The cell's two policies, MADDPG's run or our model trained first where it is not.
+
+    Args:
+        cfg: the tables' config.
+        cell: the cell.
+        cost: the task's planning cost (``PushCost``), for our planners.
+        progress: show progress bars of the training and data writing this may need first.
+
+    Returns:
+        Agent 0's policy and agent 1's, each MADDPG's actor or our ``Planner`` (the shared cost and the
+        best case in the cooperative task; the zero-sum cost and the worst case against MADDPG's in push/keep).
+    """
     if cell.task == "coop":
         if cell.row in ("maddpg", "ceiling"):
             actor = maddpg_actor(cfg.maddpg, maddpg_policy(cfg, cell), progress)
@@ -65,7 +97,16 @@ def policies(cfg: TwoRobotTablesConfig, cell: Cell, cost, progress: bool = True)
 
 
 def model_config(cfg: TwoRobotTablesConfig, cell: Cell) -> tuple[str, str, str]:
-    """(the model config of a cell of ours, the MADDPG config and policy of its data)."""
+    """The model config of a cell of ours and the MADDPG run and policy of its data.
+
+    Args:
+        cfg: the tables' config.
+        cell: a cell of ours (not a MADDPG or ceiling row).
+
+    Returns:
+        (model config, MADDPG config, policy), as ``runs.replay_model`` takes them: a cooperative row's kind
+        at its budget; Table 3's "coop" the first budget's mutual-information model, "comp" ``cfg.comp``.
+    """
     if cell.task == "coop":
         configs = getattr(cfg, cell.row.split("_no_")[0])
         if cfg.models_per_budget:
@@ -78,7 +119,16 @@ def model_config(cfg: TwoRobotTablesConfig, cell: Cell) -> tuple[str, str, str]:
 
 
 def model_check(cfg: TwoRobotTablesConfig, cell: Cell, progress: bool = True) -> dict:
-    """A cell's model's ``prior_errors`` on its run's validation episodes; {} for the conditional kind."""
+    """A cell's model's ``prior_errors`` on its run's validation episodes; {} for the conditional kind.
+
+    Args:
+        cfg: the tables' config.
+        cell: a cell of ours.
+        progress: show progress bars of the training and data writing this may need first.
+
+    Returns:
+        ``prior_errors``'s dict, or {} where the model is not a joint one.
+    """
     from matsm.models.config import load_config
     from matsm.models.run import split_episodes
 
@@ -93,7 +143,15 @@ def model_check(cfg: TwoRobotTablesConfig, cell: Cell, progress: bool = True) ->
 def cell_key(cfg: TwoRobotTablesConfig, cell: Cell) -> dict:
     """Everything a cell's episodes depend on: cells of equal keys (Table 4's MADDPG and
     mutual-information rows are Table 2's; Table 3's MADDPG rows are one set of episodes,
-    scored for either agent) are played once, in OUT/cells/."""
+    scored for either agent) are played once, in OUT/cells/.
+
+    Args:
+        cfg: the tables' config.
+        cell: the cell.
+
+    Returns:
+        The key, JSON's kinds of values only: the MADDPG and model configs as their contents, not their names.
+    """
     key = {"task": cell.task, "seed": cfg.seed, "episodes": cfg.episodes, "max_steps": cfg.max_steps}
     if cell.task == "coop":
         key |= {"maddpg": cfg.maddpg, "budget": maddpg_policy(cfg, cell)}
@@ -115,6 +173,14 @@ def cell_key(cfg: TwoRobotTablesConfig, cell: Cell) -> dict:
 
 
 def save_cell(path: Path, key: dict, played: dict, eps: list) -> None:
+    """Write a played cell: its episodes' arrays as PATH.npz, then its key and measures as PATH.json.
+
+    Args:
+        path: the cell's file, less its suffix (OUT/cells/HASH).
+        key: the cell's ``cell_key``.
+        played: ``play``'s measures of its episodes.
+        eps: ``play``'s episodes, {"qpos", "features"} each.
+    """
     from matsm.io import atomic_path
 
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -125,8 +191,19 @@ def save_cell(path: Path, key: dict, played: dict, eps: list) -> None:
 
 
 def run(cfg: TwoRobotTablesConfig, table: str, progress: bool = True) -> tuple[dict, dict]:
-    """One table: every cell's episodes, statistics against its MADDPG cell, gauges; and the
-    episodes themselves, {"GROUP/ROW/E": {"qpos": [T + 1, nq], "features": [T + 1, 2, 21]}}."""
+    """One table: every cell's episodes (played unless OUT/cells/ holds them), statistics against its
+    MADDPG cell, gauges.
+
+    Args:
+        cfg: the tables' config.
+        table: "table2", "table3" or "table4".
+        progress: show progress bars (the episodes, and any training first).
+
+    Returns:
+        The result (``scored``'s: per group and row the cell's measures, scores and statistics; the
+        claims; each model's ``model_check``) and the episodes themselves,
+        {"GROUP/ROW/E": {"qpos": [T + 1, nq], "features": [T + 1, 2, 21]}}.
+    """
     from matsm.envs import config_of
     from matsm.envs.two_robot import PushCost
 

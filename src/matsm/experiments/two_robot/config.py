@@ -98,7 +98,15 @@ class Cell:
 
 
 def load(path: str | Path, **overrides) -> TwoRobotTablesConfig:
-    """A TwoRobotTablesConfig from a TOML file; keyword arguments that are not None replace its fields."""
+    """A TwoRobotTablesConfig from a TOML file; keyword arguments that are not None replace its fields.
+
+    Args:
+        path: the TOML file (``base`` as ``matsm.config.load_toml`` takes it).
+        **overrides: fields to replace; None ones are ignored.
+
+    Returns:
+        The tables' config.
+    """
 
     return load_toml(TwoRobotTablesConfig, path, **overrides)
 
@@ -106,7 +114,18 @@ def load(path: str | Path, **overrides) -> TwoRobotTablesConfig:
 def moved(path: str | Path, out: str | Path) -> TwoRobotTablesConfig:
     """The tables config of ``path`` with every MADDPG run, model run and data file it names
     moved under ``out``: each named config is rewritten there on top of the original (the
-    demo runs the small tables in its own folder)."""
+    demo runs the small tables in its own folder).
+
+    Args:
+        path: the tables config's TOML file.
+        out: the folder everything moves under, the tables' ``out`` too; the configs go to OUT/configs/.
+
+    Returns:
+        The tables' config, naming the rewritten configs.
+
+    Raises:
+        ConfigError: when a config it names is not a file (relative to the working folder).
+    """
     path, out = Path(path).absolute(), Path(out).absolute()
     cfg = load(path, out=str(out))
     (out / "configs").mkdir(parents=True, exist_ok=True)
@@ -127,6 +146,18 @@ def moved(path: str | Path, out: str | Path) -> TwoRobotTablesConfig:
 
 
 def planner_config(cfg: TwoRobotTablesConfig, row: str, cooperative: bool) -> PlannerConfig:
+    """A row's planner config: ``cfg.planner`` with the best case over the other's samples (cooperative)
+    or the worst (push/keep); without optimisation (``_no_opt``) ``no_optimisation_restarts``
+    restarts of 0 iterations, without restarts (``_no_restarts``) one.
+
+    Args:
+        cfg: the tables' config.
+        row: the cell's row ("mi", "mi_no_opt", "conditional_no_restarts", ...).
+        cooperative: the cooperative task (max-max) rather than push/keep (max-min).
+
+    Returns:
+        The planner config.
+    """
     p = dataclasses.replace(cfg.planner, aggregate="best" if cooperative else "worst")
     if row.endswith("_no_opt"):
         return dataclasses.replace(p, restarts=cfg.no_optimisation_restarts, iterations=0)
@@ -138,7 +169,16 @@ def planner_config(cfg: TwoRobotTablesConfig, row: str, cooperative: bool) -> Pl
 def budget_config(cfg: TwoRobotTablesConfig, name: str, budget: str) -> str:
     """A model config for one budget (``models_per_budget``): ``name`` with its run at
     OUT/models/STEM-BUDGET and its data the MADDPG run's replay up to the budget, at
-    OUT/data/MADDPG-BUDGET.npz (one file for every kind), written to OUT/configs/."""
+    OUT/data/MADDPG-BUDGET.npz (one file for every kind), written to OUT/configs/.
+
+    Args:
+        cfg: the tables' config (its ``out`` and ``maddpg``).
+        name: the model config to start from.
+        budget: the MADDPG policy's name.
+
+    Returns:
+        The written config's path (rewritten only where its text differs).
+    """
     out, stem = Path(cfg.out).absolute(), f"{Path(name).stem}-{budget}"
     path = out / "configs" / f"{stem}.toml"
     text = (f'base = "{Path(name).absolute()}"\nout = "{out / "models" / stem}"\n\n'
@@ -150,7 +190,17 @@ def budget_config(cfg: TwoRobotTablesConfig, name: str, budget: str) -> str:
 
 
 def env_steps(cfg: TwoRobotTablesConfig) -> dict:
-    """{budget: the env step of its MADDPG policy}; an unknown budget fails here, in one line."""
+    """{budget: the env step of its MADDPG policy}; an unknown budget fails here, in one line.
+
+    Args:
+        cfg: the tables' config (its ``maddpg``, ``budgets`` and ``ceiling``).
+
+    Returns:
+        The env steps by policy name, the ceiling's included.
+
+    Raises:
+        ConfigError: when a budget or the ceiling is not a policy of the MADDPG run.
+    """
     from matsm.baselines.maddpg_run import load_config
     from matsm.config import ConfigError
 

@@ -21,7 +21,19 @@ from matsm.progress import progress_bar
 def decision_gauges(cost, objective: str, agent: int, ep, h: int) -> dict:
     """Per planned decision of ``agent`` in a host episode: its first segment's predicted cost
     and the cost the executed steps achieved (both as the agent's objective: negated for the
-    keeper), and the mean distance between predicted and real object and own hand over them."""
+    keeper), and the mean distance between predicted and real object and own hand over them.
+
+    Args:
+        cost: the task's cost per step (``PushCost``).
+        objective: the agent's planner's objective, "shared" or "zero_sum" (``mpc.OBJECTIVES``).
+        agent: the planning agent, 0 or 1.
+        ep: the host episode (``host_episode``'s), with the agent's plans.
+        h: the steps of a segment (the planner's ``steps``).
+
+    Returns:
+        {"predicted_cost", "achieved_cost", "object_error", "hand_error"}: a list each, a value per
+        decision (the errors in m).
+    """
     obj = OBJECTIVES[objective](cost, agent)
     real = np.asarray(ep.features)
     out: dict[str, list] = {"predicted_cost": [], "achieved_cost": [], "object_error": [], "hand_error": []}
@@ -38,7 +50,20 @@ def decision_gauges(cost, objective: str, agent: int, ep, h: int) -> dict:
 
 
 def play(cfg: TwoRobotTablesConfig, cell: Cell, pols: tuple, cost, progress: bool = True) -> tuple[dict, list]:
-    """The cell's episodes: both agents' returns, lengths, falls and, for each planning agent, its gauges."""
+    """The cell's episodes: both agents' returns, lengths, falls and, for each planning agent, its gauges.
+
+    Args:
+        cfg: the tables' config (its ``episodes``, ``seed`` and ``max_steps``).
+        cell: the cell.
+        pols: (agent 0's policy, agent 1's), ``policies``'s.
+        cost: the task's cost per step (``PushCost``), for the gauges.
+        progress: show a progress bar over the episodes.
+
+    Returns:
+        The measures, {"returns": [both agents'] per episode, "lengths", "fell": one per episode,
+        "gauges": {"AGENT/GAUGE": values over every decision}}, and the episodes,
+        [{"qpos": [T + 1, nq], "features": [T + 1, 2, 21]}].
+    """
     from matsm.envs import config_of
     from matsm.envs.two_robot import TwoRobotHost
 
@@ -74,9 +99,17 @@ class CellStats(stats.Estimate):
 
 
 def cell_stats(values, against=None) -> CellStats:
-    """A cell's ``stats.describe``; against its baseline's scores (MADDPG's, from the same
-    episode seeds, so episode e of each starts alike) the paired comparison of the two
-    (``vs``: this cell minus the baseline), and Welch's and Student's p (the paper's kind)."""
+    """A cell's ``stats.describe``; against its baseline's scores the paired comparison of the two
+    (``vs``: this cell minus the baseline), and Welch's and Student's p (the paper's kind).
+
+    Args:
+        values: the cell's scores, one per episode.
+        against: its baseline's scores (MADDPG's, from the same episode seeds, so episode e of each
+            starts alike); None: none.
+
+    Returns:
+        The statistics; ``vs`` only where both hold as many scores.
+    """
     from scipy import stats as st
 
     v = np.asarray(values, float)
@@ -93,6 +126,15 @@ def cell_stats(values, against=None) -> CellStats:
 
 
 def summarize_gauges(gauges: dict) -> dict:
+    """Each gauge's mean over the decisions (NaN where none), and per planning agent the mean cost gap
+    (achieved minus predicted) and the number of decisions.
+
+    Args:
+        gauges: ``play``'s, {"AGENT/GAUGE": values}.
+
+    Returns:
+        {"AGENT/GAUGE": mean, "AGENT/cost_gap": mean, "AGENT/decisions": count}.
+    """
     out = {}
     for key, v in gauges.items():
         out[key] = float(np.mean(v)) if v else math.nan
@@ -111,7 +153,19 @@ def prior_errors(model, params, data, episodes, windows: int = 256, seed: int = 
     encoder's latent, the prior's mean (0) and prior samples; and how far the object truly
     moved. Prior decodings that miss by far more than the encoder's mean a model whose latent
     carries the future rather than what the past leaves open: planning from the prior then
-    exploits it."""
+    exploits it.
+
+    Args:
+        model: a joint model (of both agents).
+        params: its parameters.
+        data: its dataset.
+        episodes: the held-out episodes' indices.
+        windows: how many windows to draw (all where there are fewer).
+        seed: of the windows' draw and of the decodings' keys.
+
+    Returns:
+        Mean distances in m: {"posterior" | "zero" | "prior": {"object", "hands"}, "object_moved"}.
+    """
     from matsm.data import Segments
 
     seg = Segments(data, model.horizon, joint=True, episodes=episodes)
@@ -132,7 +186,18 @@ def prior_errors(model, params, data, episodes, windows: int = 256, seed: int = 
 @partial(jax.jit, static_argnames="model")
 def three_decodings(model, params, past, future, key) -> dict:
     """A joint model's futures [B, H, 2, C] from pasts [B, H, 2, C]: decoded from the encoder's
-    latent of the true future, the prior's mean (0) and a prior sample."""
+    latent of the true future, the prior's mean (0) and a prior sample.
+
+    Args:
+        model: the joint model (static).
+        params: its parameters.
+        past: the pasts, [B, H, 2, C].
+        future: the true futures, [B, H, 2, C], that the encoder's latent is of.
+        key: a PRNG key of the encoder's noise and the prior sample.
+
+    Returns:
+        {"posterior", "zero", "prior"}: the decoded futures, [B, H, 2, C] each.
+    """
     from matsm.models import tsm
 
     b, h = past.shape[:2]

@@ -39,7 +39,19 @@ class Claim(stats.Record):
 
     @classmethod
     def of(cls, d: stats.Paired, effect: float | None, room: stats.Headroom | None = None, scale: float = 1.0):
-        """Without the paper's effect, only the claim's direction (ours above) is decided."""
+        """The claim of a paired difference, decided against the paper's effect scaled to our episodes
+        (``verdict``) and as the paper has it (``verdict_unscaled``). Without the paper's effect, only
+        the claim's direction (ours above) is decided.
+
+        Args:
+            d: the paired difference (ours minus MADDPG, or a full planner minus its ablation).
+            effect: the paper's difference; None: none.
+            room: the headroom a ceiling row leaves MADDPG and ours' share of it; None: no ceiling.
+            scale: the tables' ``max_steps`` over the paper's 2,000 steps.
+
+        Returns:
+            The claim.
+        """
         scaled = None if effect is None else effect * scale
         return cls(d.diff, d.diff_ci, d.mde, effect, stats.verdict(d, 1, scaled), d.n, d.p_t, scaled,
                    stats.verdict(d, 1, effect), **(vars(room) if room else {}))
@@ -49,7 +61,14 @@ def scored(result: dict) -> dict:
     """``result`` with each cell's statistics recomputed from its scores (``cell_stats``: every
     row against its group's MADDPG cell, episode e of both from the same start) and its claims:
     how a table is scored when played, and how a table written before today's statistics is
-    rescored from its JSON (``matsm rescore``)."""
+    rescored from its JSON (``matsm rescore``).
+
+    Args:
+        result: a table's result (``run``'s, or its JSON read back), each cell with its ``scores``.
+
+    Returns:
+        A new result: each cell with its ``stats``, and the table's ``claim``.
+    """
     groups = {}
     for g, rows_ in result["groups"].items():
         base = rows_.get("maddpg")
@@ -61,7 +80,18 @@ def scored(result: dict) -> dict:
 
 def rescore(path: str | Path) -> dict:
     """A table's JSON (``write``'s) scored again (``scored``); a table written before the budgets'
-    env steps were recorded gets them from its config's MADDPG run."""
+    env steps were recorded gets them from its config's MADDPG run.
+
+    Args:
+        path: the table's JSON file.
+
+    Returns:
+        The table's result, scored.
+
+    Raises:
+        ValueError: when the file is not a two-robot table's JSON (unknown keys, a config, group or cell
+            that does not fit).
+    """
     from matsm.config import from_dict
     from matsm.experiments.two_robot.config import TABLES, TwoRobotTablesConfig, env_steps
 
@@ -98,7 +128,17 @@ def check_group(path, g: str, rows_: dict, max_steps: int) -> None:
     """A group's rows, as ``rescore`` takes them: paired (one score per episode, as many in every
     row), finite and bounded scores that are each episode's return of the scored agent, lengths
     of 1 to max_steps steps, an episode shorter than that only where the cube fell; the MADDPG
-    row every claim is against; no unknown fields."""
+    row every claim is against; no unknown fields.
+
+    Args:
+        path: the table's JSON file, named in errors.
+        g: the group's name.
+        rows_: its rows, {row: cell}.
+        max_steps: the tables' episode length (their config's).
+
+    Raises:
+        ValueError: when the group is not as above.
+    """
     where = f"{path}: group {g}"
     if "maddpg" not in rows_:
         raise ValueError(f"{where} has no maddpg row, which its claims are against")
@@ -127,7 +167,14 @@ def claim(result: dict) -> dict:
     cell (a curve's other budgets), of its direction (ours at least MADDPG's). With a ceiling
     row: the headroom it leaves MADDPG (the ceiling's mean minus MADDPG's) and ours' share.
     In Table 4 also each ablation's claim, "KIND - KIND_no_opt": the full planner minus the
-    same model without that part, paired, against the paper's difference of the two."""
+    same model without that part, paired, against the paper's difference of the two.
+
+    Args:
+        result: a table's result, each cell with its ``stats`` (``scored``'s).
+
+    Returns:
+        {group: {row, or "KIND - KIND_ABLATION": Claim}}.
+    """
     out: dict[str, dict] = {}
     scale = result.get("config", {}).get("max_steps", PAPER_STEPS) / PAPER_STEPS
     for g, rows_ in result["groups"].items():
@@ -151,10 +198,27 @@ def claim(result: dict) -> dict:
 
 
 def fmt(s) -> str:
+    """A cell's mean ± std, to two decimals.
+
+    Args:
+        s: the cell's statistics.
+
+    Returns:
+        The text.
+    """
     return f"{s.mean:.2f} ± {s.std:.2f}"
 
 
 def markdown(result: dict) -> str:
+    """The table as markdown: its config, a line per cell (ours and the paper's, the paired difference
+    from MADDPG, p values, falls, length, gauges), the claims, and the models' decodings of held-out windows.
+
+    Args:
+        result: the scored table (``scored``'s).
+
+    Returns:
+        The markdown.
+    """
     table, c = result["table"], result["config"]
     paper = PAPER[table]
     lines = [f"## {table}: {c['episodes']} episodes per cell of at most {c['max_steps']} steps, seed {c['seed']}",
@@ -210,6 +274,14 @@ def markdown(result: dict) -> str:
 
 
 def rows(result: dict) -> list[list]:
+    """The table as CSV rows: a header, then a row per cell.
+
+    Args:
+        result: the scored table (``scored``'s).
+
+    Returns:
+        The rows, lists of values.
+    """
     out = [["table", "group", "row", "mean", "std", "n", "welch_p", "student_p", "fell_share", "mean_length"]]
     for g, cells_ in result["groups"].items():
         for r, cell in cells_.items():
@@ -221,7 +293,16 @@ def rows(result: dict) -> list[list]:
 
 def write(result: dict, out: str | Path, episodes: dict | None = None) -> list[Path]:
     """The table (JSON, markdown, CSV); with ``episodes``, them (TABLE_episodes.npz) and Figure 4's
-    panels; Table 2 of several budgets also as a curve (``curve``)."""
+    panels; Table 2 of several budgets also as a curve (``curve``).
+
+    Args:
+        result: the scored table (``scored``'s); Figure 4's panels are recorded in it.
+        out: the folder the files go to.
+        episodes: the table's episodes (``run``'s); None: neither they nor Figure 4.
+
+    Returns:
+        Every path written.
+    """
     from matsm.io import atomic_path
 
     paths = [curve(result, out)] if result["table"] == "table2" and len(result["groups"]) > 1 else []
