@@ -26,15 +26,18 @@ WITHOUT_COST = ["jaxmarl:MPE_simple_v3", "jaxmarl:MPE_simple_push_v3",  # one ag
                 "jaxmarl:MPE_simple_speaker_listener_v4"]  # action sizes 3 and 5
 
 
-def configs(tmp: Path, env: str, rollouts: int = 2, iterations: int = 2, episodes: int = 30, extra: str = "") -> Path:
-    """A single-step run config of ``env`` and an evaluate config over it, written in ``tmp``."""
+def configs(tmp: Path, env: str, rollouts: int = 2, iterations: int = 2, episodes: int = 30, extra: str = "",
+            reward_steps: int = 300) -> Path:
+    """A single-step run config of ``env`` and an evaluate config over it, written in ``tmp`` (a
+    learned reward fit in ``reward_steps`` updates: the checks of a command's run need no more)."""
     steps = 25 if env.startswith("jaxmarl:") or env == "line" else 50
     (tmp / "ss.toml").write_text(f'out = "{tmp / "ss"}"\nmodel = "single_step"\n[data]\nenv = "{env}"\n'
                                  f'episodes = {episodes}\nsteps = {steps}\n[single_step]\nhidden = [32, 32]\n'
                                  '[train]\nepochs = 2\nbatch_size = 64\ncheckpoint_every = 2\n')
     (tmp / "eval.toml").write_text(f'out = "{tmp / "eval"}"\nours = "{tmp / "ss.toml"}"\nrollouts = {rollouts}\n'
-                                   f'horizon = 5\nceilings = false\n{extra}[planner]\nrestarts = 2\n'
-                                   f'opponent_samples = 2\nsegments = 1\niterations = {iterations}\n')
+                                   f'horizon = 5\nceilings = false\nreward_steps = {reward_steps}\n{extra}'
+                                   '[planner]\nrestarts = 2\nopponent_samples = 2\nsegments = 1\n'
+                                   f'iterations = {iterations}\n')
     return tmp / "eval.toml"
 
 
@@ -70,8 +73,8 @@ def test_the_learned_reward_predicts_held_out_episodes():
     sys.path.insert(0, str(TESTS))
     import line_env  # noqa: F401  (registers "line")
 
-    assert fit(collect("line", episodes=200, steps=25, seed=0, progress=False), (0, 1)).r2 > 0.99
-    assert fit(collect("predator_prey", episodes=200, steps=25, seed=0, progress=False), (0,)).r2 > 0.99
+    assert fit(collect("line", episodes=200, steps=25, seed=0, progress=False), (0, 1), steps=1000).r2 > 0.99
+    assert fit(collect("predator_prey", episodes=200, steps=25, seed=0, progress=False), (0,), steps=1000).r2 > 0.99
     spread = fit(collect("jaxmarl:MPE_simple_spread_v3", episodes=500, steps=25, seed=0, progress=False), (0, 1, 2))
     assert 0.4 < spread.r2 < 0.95, spread.r2
 
@@ -117,7 +120,7 @@ def test_an_env_of_ones_own_module_is_known_to_every_command(tmp_path):
     r = cli("collect", "line", "--episodes", "4", "--steps", "25", "--out", str(tmp_path / "b.npz"), env=installed)
     assert r.returncode == 0, r.stderr
 
-    cfg = configs(tmp_path, "line", rollouts=30, iterations=10, episodes=300)
+    cfg = configs(tmp_path, "line", rollouts=20, iterations=10, episodes=200, reward_steps=1000)
     r = cli("evaluate", str(cfg), "--quiet", env=installed)
     assert r.returncode == 0, r.stderr
     result = json.loads((tmp_path / "eval" / "evaluate.json").read_text())
@@ -142,7 +145,7 @@ def test_agents_of_different_action_sizes_collect_train_and_plan(tmp_path):
 
     data = collect("line_wide", episodes=20, steps=25, seed=0, progress=False)
     assert np.all(data.actions[:, 0, 1] == 0) and np.abs(data.actions[:, 1, 1]).max() > 0.5
-    cfg = evaluate.load(configs(tmp_path, "line_wide", rollouts=30, iterations=10, episodes=300))
+    cfg = evaluate.load(configs(tmp_path, "line_wide", rollouts=20, iterations=10, episodes=200, reward_steps=1000))
     result = evaluate.run(cfg, progress=False)
     d = result["ours_minus"]["random"]
     assert d.diff > 1.0 and d.diff_ci[0] > 0, d

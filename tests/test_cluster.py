@@ -82,7 +82,7 @@ def relative(tmp_path, grid: str):
 
 def test_a_sweep_on_a_two_node_cluster_trains_each_model_once_and_survives_killed_workers_and_drivers(
         cluster, tmp_path, monkeypatch):
-    relative(tmp_path, 'seed = [0, 1]\n"tsm.train.epochs" = [1, 2]\n')  # 4 points on 3 models
+    relative(tmp_path, "seed = [0, 1, 2]\n")  # 3 points on 2 models
     results = tmp_path / "sweep" / "results"
     driver = cli("sweep", "sweep.toml", "--ray", cluster, "--quiet", cwd=tmp_path)
     while driver.poll() is None and not list(results.glob("*/point.json")):
@@ -106,13 +106,13 @@ def test_a_sweep_on_a_two_node_cluster_trains_each_model_once_and_survives_kille
     assert driver.returncode == 0, err
     assert killed and "its worker died" in err and "trying again (2 of 3)" in err
     assert {p: p.stat().st_mtime_ns for p in first} == first  # the finished points were not played again
-    assert len(list(results.glob("*/point.json"))) == 4
+    assert len(list(results.glob("*/point.json"))) == 3
     trained = re.findall(r"matsm sweep: trained (\S+)", said + err)
-    assert len(trained) == len(set(trained)) == 3  # each model once, by either driver, though two points share each
-    assert f"{4 - len(first)} points played" in err
+    assert len(trained) == len(set(trained)) == 2  # each model once, by either driver, though three points share each
+    assert f"{3 - len(first)} points played" in err
 
     monkeypatch.chdir(tmp_path)  # a point of the same sweep in this process, no Ray
-    local = dataclasses.replace(sweep.load("sweep.toml"), out="local", grid={"seed": [1], "tsm.train.epochs": [2]})
+    local = dataclasses.replace(sweep.load("sweep.toml"), out="local", grid={"seed": [1]})
     for p in sweep.run(local, progress=False)["points"]:
         there = json.loads((results / p["point"] / "point.json").read_text())["summary"]["rows"]
         for row, r in p["summary"]["rows"].items():

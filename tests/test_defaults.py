@@ -21,4 +21,4 @@ def test_the_claims_hold_with_xlas_defaults(tmp_path):
                            *MARKED], cwd=ROOT, env=env, capture_output=True, text=True, timeout=1200)
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-2000:]
     counts = dict((k, int(n)) for n, k in re.findall(r"(\d+) (passed|failed|skipped|deselected)", done.stdout))
-    assert counts.get("passed", 0) >= 10 and not counts.get("skipped"), done.stdout[-2000:]  # every marked test
+    assert counts.get("passed", 0) >= 8 and not counts.get("skipped"), done.stdout[-2000:]  # every marked test

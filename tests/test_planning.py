@@ -158,8 +158,9 @@ def test_joint_planning_differentiates_only_the_chosen_pairs_to_the_same_plan():
         assert not np.allclose(every.z_x, z_x[every.i]), "the optimisation moved the plan"
 
 
-@pytest.mark.defaults
-@pytest.mark.parametrize("dynamics", ["none", "steps"])
+# "steps" (generation from the layers' cache, the fast path's whole machinery) with XLA's defaults,
+# "none" with the tests' fast flags: each compile with optimisations costs seconds
+@pytest.mark.parametrize("dynamics", ["none", pytest.param("steps", marks=pytest.mark.defaults)])
 def test_fast_decoding_plans_as_the_models_definition(dynamics):
     """The planner's rollouts decode with the pruned stack and, for "steps", generate from
     the layers' cache: the plan (restart, opponent sample, latents, trajectories) of the
@@ -281,8 +282,7 @@ def test_mpc_executes_the_first_segment_of_each_plan(predator, prey):
     np.testing.assert_allclose(float(distance_outside_safe_zone(env, ep.pos)), metric, rtol=1e-5)
 
 
-@pytest.mark.defaults
-@pytest.mark.parametrize("warmup", [False, True])
+@pytest.mark.parametrize("warmup", [False, pytest.param(True, marks=pytest.mark.defaults)])  # True: XLA's defaults
 def test_the_host_runner_plays_the_compiled_runners_episode(warmup):
     """The same policies and key give the same episode whether the env is stepped inside
     the compiled function or from a Python loop around jitted decisions."""

@@ -74,6 +74,7 @@ class EvaluateConfig:
     ceilings: bool = True  # play oracle_actions and oracle_prior (ours a TSM) on the env's own step
     cost: str = "registry"  # the planners' cost: the registry's (the env's reward where it has none), or "reward":
     # the env's own reward, learned from ours' data (matsm.models.reward)
+    reward_steps: int = 3000  # AdamW updates of the learned reward (matsm.models.reward.fit)
 
     def __post_init__(self):
         if not self.ours:
@@ -84,6 +85,8 @@ class EvaluateConfig:
             raise ValueError(f"opponent must be 'same' or one of {', '.join(COLUMNS)}, got {self.opponent!r}")
         if self.cost not in ("registry", "reward"):
             raise ValueError(f"cost must be 'registry' or 'reward', got {self.cost!r}")
+        if self.reward_steps < 1:
+            raise ValueError(f"reward_steps must be at least 1, got {self.reward_steps}")
         if self.chunk < 0 or self.horizon < 0:
             raise ValueError(f"chunk and horizon must be >= 0, got {self.chunk} and {self.horizon}")
 
@@ -163,7 +166,7 @@ def task_cost(cfg: EvaluateConfig, name: str, env, data, team: tuple[int, ...]) 
         return e.cost(env), None, "the registry's task cost"
     from matsm.models.reward import fit
 
-    learned = fit(data, team, seed=cfg.seed)
+    learned = fit(data, team, steps=cfg.reward_steps, seed=cfg.seed)
     return learned.cost, learned.params, learned.describe()
 
 
