@@ -140,27 +140,32 @@ def test_wilson_interval_matches_its_formula_and_covers_proportions():
     assert 0.92 <= np.mean(hits) <= 0.98
 
 
-@pytest.mark.parametrize("path", ["docs/results/table1_medium_planner/table1.json",
-                                  "docs/results/box_bumper_steps/box_bumper.json",
-                                  "docs/results/evaluate_tag_small/evaluate.json"])
-def test_rescore_decides_a_committed_table_again_from_its_values_alone(path, tmp_path):
-    """``matsm rescore`` of a Table 1, box bumper or evaluate JSON whose statistics and claims
-    were spoiled writes back the committed ones (re-decided from the values with today's
-    statistics), so the committed files are what the code says of their episodes."""
+TABLES = ("table1.json", "box_bumper.json", "evaluate.json", "table2.json", "table3.json", "table4.json")
+
+
+def test_every_committed_table_is_what_the_code_writes_from_its_values(tmp_path):
+    """``matsm rescore`` of every committed table's JSON (Table 1, box bumper, evaluate, Tables
+    2-4), its statistics, comparisons and claims spoiled first, writes back the committed
+    JSON, markdown and CSV byte for byte: re-decided from the values with today's statistics,
+    the committed files are what the code says of their episodes."""
     import json
     from pathlib import Path
 
     from matsm.cli import main
 
     root = Path(__file__).resolve().parents[1]
-    committed = json.loads((root / path).read_text())
-    spoiled = json.loads(json.dumps(committed))
-    for key in ("comparisons", "ours_minus", "reach_disentangled_vs_conditional", "ceilings", "gap"):
-        spoiled.pop(key, None)
-    if "claim" in spoiled:
-        spoiled["claim"] = {}
-    (tmp_path / "in.json").write_text(json.dumps(spoiled))
-    assert main(["rescore", str(tmp_path / "in.json"), "--out", str(tmp_path / "out")]) == 0
-    again = json.loads(next((tmp_path / "out").glob("*.json")).read_text())
-    for key in ("claim", "comparisons", "ours_minus", "reach_disentangled_vs_conditional", "gap"):
-        assert again.get(key) == committed.get(key), key
+    paths = sorted(p for d in ("docs/results/*", "docs/two_robot_tables_*") for p in root.glob(f"{d}/*.json")
+                   if p.name in TABLES)
+    assert len(paths) >= 20
+    for i, path in enumerate(paths):
+        spoiled = json.loads(path.read_text())  # emptied in place: the keys' order is the file's
+        for key in ("comparisons", "ours_minus", "reach_disentangled_vs_conditional", "ceilings", "gap", "claim"):
+            if key in spoiled:
+                spoiled[key] = {}
+        (tmp_path / f"{i}").mkdir()
+        (tmp_path / f"{i}" / path.name).write_text(json.dumps(spoiled))
+        out = tmp_path / f"{i}" / "out"
+        assert main(["rescore", str(tmp_path / f"{i}" / path.name), "--out", str(out)]) == 0, path
+        for written in out.iterdir():
+            if written.suffix in (".json", ".md", ".csv"):
+                assert written.read_bytes() == (path.parent / written.name).read_bytes(), f"{written.name} of {path}"

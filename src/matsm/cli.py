@@ -261,8 +261,10 @@ def cmd_eval_disentanglement(args) -> None:
 
 
 def scores_checked(node, path, depth: int = 0) -> None:
-    """Every ``values`` and ``scores`` list of a results JSON holds finite numbers below
-    ``stats.LARGEST`` in size, and nothing is nested deeper than a table's (64)."""
+    """Every ``values`` and ``scores`` list of a results JSON holds numbers below
+    ``stats.LARGEST`` in size, or NaN (an episode whose measure is undefined, as Table 1's
+    distance where the prey never left its safe zone: the statistics leave it out), and
+    nothing is nested deeper than a table's (64)."""
     from matsm.experiments.stats import LARGEST
 
     if depth > 64:
@@ -270,9 +272,9 @@ def scores_checked(node, path, depth: int = 0) -> None:
     if isinstance(node, dict):
         for k, v in node.items():
             if k in ("values", "scores") and isinstance(v, list) and not all(
-                    isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and abs(x) < LARGEST
+                    isinstance(x, (int, float)) and not isinstance(x, bool) and (math.isnan(x) or abs(x) < LARGEST)
                     for x in v):
-                raise ValueError(f"{path}: its {k} must be finite numbers below {LARGEST:g} in size")
+                raise ValueError(f"{path}: its {k} must be numbers below {LARGEST:g} in size, or NaN")
             scores_checked(v, path, depth + 1)
     elif isinstance(node, list):
         for v in node:

@@ -21,6 +21,7 @@ import numpy as np
 import matsm
 from matsm.config import to_dict
 from matsm.data.dataset import SCHEMA_VERSION, Dataset
+from matsm.envs.base import JaxEnv
 from matsm.envs.exploration import ExplorationPolicy, HeldTorques
 from matsm.io import fits
 from matsm.progress import progress_bar
@@ -46,7 +47,7 @@ def policy_of(meta: dict) -> ExplorationPolicy:
     return from_dict(ExplorationPolicy, fields, where="dataset policy")
 
 
-def rollout(env, policy: ExplorationPolicy, key, steps: int):
+def rollout(env: JaxEnv, policy: ExplorationPolicy, key, steps: int):
     """One episode: (obs [T + 1, A, D], actions [T, A, U], rewards [T, A], dones [T, A]).
     The policy's pull towards another agent (``toward_other``) reads the particle state's
     positions (ours and JaxMARL's MPE). Its actions lie in [-1, 1]^U, as every env's here
@@ -79,7 +80,7 @@ def rollout(env, policy: ExplorationPolicy, key, steps: int):
     return jnp.concatenate([stack(env, obs)[None], obs_t]), actions, rewards, dones
 
 
-def stack(env, per_agent: dict) -> jax.Array:
+def stack(env: JaxEnv, per_agent: dict) -> jax.Array:
     """A per-agent dict's values, stacked in the env's agent order.
 
     Args:
@@ -93,7 +94,7 @@ def stack(env, per_agent: dict) -> jax.Array:
 
 
 @partial(jax.jit, static_argnums=(0, 1, 3))
-def rollouts(env, policy, keys, steps):
+def rollouts(env: JaxEnv, policy, keys, steps):
     """``rollout`` for every key, vmapped and jitted.
 
     Args:

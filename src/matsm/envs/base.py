@@ -1,4 +1,6 @@
-"""The JaxMARL ``MultiAgentEnv`` interface, without importing JaxMARL.
+"""The JaxMARL ``MultiAgentEnv`` interface, without importing JaxMARL, and the two contracts
+that the rest of matsm types against: ``JaxEnv`` (an env stepped inside compiled functions)
+and ``HostEnv`` (one stepped from the host).
 
 Method names, signatures and auto-reset semantics are those of
 ``jaxmarl.environments.multi_agent_env.MultiAgentEnv`` (JaxMARL 0.2), so JaxMARL's
@@ -12,11 +14,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial, update_wrapper
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import jax
 import jax.numpy as jnp
 from flax import struct
+
+if TYPE_CHECKING:
+    from matsm.envs.spec import EnvSpec
 
 
 @struct.dataclass
@@ -54,6 +59,74 @@ class Box:
         return jnp.logical_and(jnp.all(x >= self.low), jnp.all(x <= self.high))
 
 
+class JaxEnv(Protocol):
+    """What collection, the planners and the episode runners read of a JAX env: ours
+    (``MultiAgentEnv``'s subclasses) and JaxMARL's through ``matsm.envs.jaxmarl.JaxMARL``."""
+
+    agents: list[str]
+    config: Any  # a frozen dataclass: equal configs, equal envs
+    max_steps: int
+
+    @property
+    def spec(self) -> EnvSpec:
+        """What the core knows of the env (an attribute or a property)."""
+        ...
+
+    @property
+    def num_agents(self) -> int:
+        """How many agents act."""
+        ...
+
+    def reset(self, key) -> tuple[dict, Any]:
+        """A new episode's start.
+
+        Args:
+            key: a JAX PRNG key.
+
+        Returns:
+            The observations {agent: [obs_dim]} and the start state.
+        """
+        ...
+
+    def step(self, key, state, actions, reset_state=None) -> tuple:
+        """Step, and reset where the episode ended.
+
+        Args:
+            key: a JAX PRNG key.
+            state: the env state.
+            actions: {agent: [U]}.
+            reset_state: the state to start again from where the episode ended; None: a fresh reset.
+
+        Returns:
+            (obs, state, rewards, dones, infos), as JaxMARL's.
+        """
+        ...
+
+    def step_env(self, key, state, actions) -> tuple:
+        """One transition without auto-reset.
+
+        Args:
+            key: a JAX PRNG key.
+            state: the env state.
+            actions: {agent: [U]}.
+
+        Returns:
+            (obs, state, rewards, dones, infos).
+        """
+        ...
+
+    def get_obs(self, state) -> dict:
+        """Every agent's observation of ``state``.
+
+        Args:
+            state: the env state.
+
+        Returns:
+            {agent: [obs_dim]}.
+        """
+        ...
+
+
 class MultiAgentEnv:
     """Jittable multi-agent environment: pure ``reset`` and ``step`` over dicts per agent. Ours
     also have a ``config`` (a frozen dataclass: equal configs, equal envs), a ``spec``
@@ -63,7 +136,7 @@ class MultiAgentEnv:
     observation_spaces: dict[str, Box]
     action_spaces: dict[str, Box]
     config: Any
-    spec: Any  # its EnvSpec
+    spec: Any  # its EnvSpec (a property of the particle envs, an attribute of JaxMARL's)
     max_steps: int
 
     @property
@@ -243,7 +316,7 @@ class BoundMethod:
         return self.fn(self.obj, *args, **kwargs)
 
 
-class HostEnv:
+class HostEnv(Protocol):
     """An env stepped outside JAX, for ``matsm.planning.episode.host_episode``: ``num_agents``, ``max_steps``,
     ``spec``, ``observe() -> [A, D]`` (numpy, every agent's current observation, whose leading
     ``spec.model_features`` are its model features),
@@ -253,7 +326,7 @@ class HostEnv:
 
     num_agents: int
     max_steps: int
-    spec: Any  # its EnvSpec
+    spec: EnvSpec
     done: bool = False
     rewards: Any = None  # [A], numpy: the last step's
 

@@ -34,6 +34,7 @@ import numpy as np
 
 from matsm.data import policy_of
 from matsm.envs import config_of, entry, make_from_dict
+from matsm.envs.base import JaxEnv
 from matsm.experiments import gap, report, stats
 from matsm.planning.episode import fits_episodes, play, starts
 from matsm.planning.latent import PlannerConfig
@@ -147,7 +148,7 @@ def preflight(cfg: EvaluateConfig) -> tuple[str, tuple[int, ...]]:
     return name, e.team_of(env.agents)
 
 
-def task_cost(cfg: EvaluateConfig, name: str, env, data, team: tuple[int, ...]) -> tuple[Callable, Any, str]:
+def task_cost(cfg: EvaluateConfig, name: str, env: JaxEnv, data, team: tuple[int, ...]) -> tuple[Callable, Any, str]:
     """The planners' cost: the registry's task cost, or the env's own reward learned from ours'
     data (``cost = "reward"``, or an entry without a cost).
 

@@ -32,6 +32,7 @@ from matsm.baselines.maddpg import Actor
 from matsm.baselines.maddpg_run import MADDPGRun, evaluate, load_policy
 from matsm.baselines.steppers import make_env
 from matsm.config import load_toml
+from matsm.envs.jaxmarl import JaxMARL
 from matsm.experiments import report, stats
 from matsm.experiments.runs import maddpg_run
 from matsm.progress import progress_bar
@@ -103,7 +104,7 @@ SPREAD_POLICIES = {"maddpg": lambda alg, actor, k, o: alg.policy(actor, o),
 
 
 @partial(jax.jit, static_argnames=("env", "alg", "policy", "steps"))
-def spread_episodes(env, alg, policy: str, steps: int, actor, keys):
+def spread_episodes(env: JaxMARL, alg, policy: str, steps: int, actor, keys):
     """Per key, one simple-spread episode of ``SPREAD_POLICIES[policy]``: (distance, collisions, return).
 
     Args:

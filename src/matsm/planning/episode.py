@@ -25,7 +25,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Float
 
-from matsm.envs.base import HostEnv
+from matsm.envs.base import HostEnv, JaxEnv
 from matsm.envs.exploration import ExplorationPolicy
 from matsm.io import fits
 from matsm.planning.policies import Explore, needs_state
@@ -212,7 +212,7 @@ def warm_action(guide: Explore, ps, key, now):
     return action, ps, k_env
 
 
-def episode(env, policies: tuple, key, state, warmup: bool = False, explore: ExplorationPolicy | None = None,
+def episode(env: JaxEnv, policies: tuple, key, state, warmup: bool = False, explore: ExplorationPolicy | None = None,
             horizon: int | None = None, rewards: bool = False) -> Episode:
     """One episode of a JAX env's ``max_steps`` from ``state``, agent a following ``policies[a]``.
 
@@ -293,7 +293,7 @@ def episode(env, policies: tuple, key, state, warmup: bool = False, explore: Exp
 
 
 @partial(jax.jit, static_argnames=("env", "warmup", "explore", "horizon", "rewards"))
-def rollouts(env, policies: tuple, keys, states, warmup: bool = False, explore: ExplorationPolicy | None = None,
+def rollouts(env: JaxEnv, policies: tuple, keys, states, warmup: bool = False, explore: ExplorationPolicy | None = None,
              horizon: int | None = None, rewards: bool = False) -> Episode:
     """``episode`` for each of keys [R] and start states [R], as one vmapped program.
 
@@ -331,7 +331,7 @@ def fits_episodes(spec, max_steps: int, rollouts: int) -> None:
          f"{rollouts:,} episodes of {max_steps:,} steps")
 
 
-def play(env, policies: tuple, keys, states, warmup: bool = False, explore: ExplorationPolicy | None = None,
+def play(env: JaxEnv, policies: tuple, keys, states, warmup: bool = False, explore: ExplorationPolicy | None = None,
          horizon: int | None = None, chunk: int = 0, rewards: bool = False) -> Episode:
     """``rollouts`` of keys [R] and start states [R] in chunks of ``chunk``.
 
@@ -363,7 +363,7 @@ def play(env, policies: tuple, keys, states, warmup: bool = False, explore: Expl
     return jax.tree.map(lambda *x: jnp.concatenate(x)[:r], *parts)
 
 
-def starts(env, key, n: int) -> tuple:
+def starts(env: JaxEnv, key, n: int) -> tuple:
     """The paired starts that every column of a table plays from, with the same keys.
 
     Args:
