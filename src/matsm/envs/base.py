@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial, update_wrapper
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -59,6 +59,7 @@ class Box:
         return jnp.logical_and(jnp.all(x >= self.low), jnp.all(x <= self.high))
 
 
+@runtime_checkable
 class JaxEnv(Protocol):
     """What collection, the planners and the episode runners read of a JAX env: ours
     (``MultiAgentEnv``'s subclasses) and JaxMARL's through ``matsm.envs.jaxmarl.JaxMARL``."""
@@ -316,6 +317,7 @@ class BoundMethod:
         return self.fn(self.obj, *args, **kwargs)
 
 
+@runtime_checkable
 class HostEnv(Protocol):
     """An env stepped outside JAX, for ``matsm.planning.episode.host_episode``: ``num_agents``, ``max_steps``,
     ``spec``, ``observe() -> [A, D]`` (numpy, every agent's current observation, whose leading
