@@ -150,9 +150,10 @@ def test_schema_2_files_still_read(tmp_path):
 
 def test_rescore_refuses_a_table_that_no_run_could_have_written(tmp_path, capsys):
     """Each damage of a committed two-robot table is one line, exit status 2, nothing written:
-    a group without its MADDPG row (its claims vanished without a word), an overflowing score
-    (an interval of [-0.69, +nan]), a score that is no episode's return, returns cut short, an
-    unknown config field or key, and nesting beyond any table's (a RecursionError)."""
+    a group without its MADDPG row (its claims vanished without a word), an overflowing or
+    infinite score (an interval of [-0.69, +nan]; NaN, an undefined episode, is taken), a
+    score that is no episode's return, returns cut short, an unknown config field or key, and
+    nesting beyond any table's (a RecursionError)."""
     import copy
     import json
 
@@ -168,6 +169,7 @@ def test_rescore_refuses_a_table_that_no_run_could_have_written(tmp_path, capsys
     cases = {
         "no maddpg row": damaged(lambda t: t["groups"]["long"].pop("maddpg")),
         "below 1e+12": damaged(lambda t: t["groups"]["long"]["mi"]["scores"].__setitem__(0, 1e308)),
+        "in size, or NaN": damaged(lambda t: t["groups"]["long"]["mi"]["scores"].__setitem__(0, float("inf"))),
         "not its episode's return": damaged(lambda t: t["groups"]["long"]["mi"]["scores"].__setitem__(1, 0.123)),
         "one entry per score": damaged(lambda t: t["groups"]["long"]["mi"]["returns"].pop()),
         "shorter only where the cube fell": damaged(lambda t: t["groups"]["long"]["mi"]["fell"].__setitem__(0, False)),
